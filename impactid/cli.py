@@ -1,0 +1,87 @@
+"""Command-line interface: ``impactid simulate | identify | estimators | bench | report | speed``.
+
+Bad input gets one line on stderr naming the problem and exit status 2, never a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+from typing import Callable, NoReturn, Sequence
+
+import numpy as np
+
+from impactid.log import LogError
+
+EXIT_BAD_INPUT = 2
+
+
+class CliError(Exception):
+    """An error to report to the user in one line (exit status 2)."""
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> NoReturn:  # one line, exit 2
+        self.exit(EXIT_BAD_INPUT, f"{self.prog}: error: {message}\n")
+
+
+def _seeded_streams(seed: int, n: int) -> list[np.random.Generator]:
+    """Independent generators derived from one seed."""
+    return [np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(n)]
+
+
+def cmd_simulate(args: argparse.Namespace) -> int:
+    """Simulate one scenario run and write its log."""
+    from impactid.plant import random_scenario, simulate
+
+    out = Path(args.out)
+    if out.suffix.lower() not in (".csv", ".npz"):
+        raise CliError(f"--out {out}: unknown log format {out.suffix!r} (use .csv or .npz)")
+    links = {"paper": 3, "link1": 1, "link2": 2, "free": None}
+    if args.scenario not in links:
+        raise CliError(f"unknown scenario {args.scenario!r}; known: {', '.join(links)}")
+    scenario_rng, noise_rng = _seeded_streams(args.seed, 2)
+    scenario = random_scenario(scenario_rng, link=links[args.scenario], sensors=args.sensors, name=args.scenario)
+    log = simulate(scenario, noise_rng)
+    log.meta["seed"] = args.seed
+    log.save(out)
+    summary = f"wrote {out}: {log.n_samples} samples at {1 / log.dt:.0f} Hz, sensors {args.sensors}"
+    for imp in scenario.impacts:
+        summary += (
+            f"; impact on link {imp.link} at d={imp.d:.3f} m, |F|={imp.magnitude:.1f} N, "
+            f"angle {imp.angle_deg:.1f} deg, {imp.profile} from t={imp.t_start:.3f} s for {imp.duration * 1e3:.0f} ms"
+        )
+    print(summary)
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of the ``impactid`` command."""
+    parser = _Parser(prog="impactid", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    p = sub.add_parser("simulate", help="simulate one scenario run and write its log (CSV or NPZ)")
+    p.add_argument("--scenario", default="paper", help="paper (impact on link 3), link1, link2 or free")
+    p.add_argument("--sensors", default="ideal", choices=["ideal", "realistic"], help="sensor preset")
+    p.add_argument("--seed", type=int, default=0, help="seed of the scenario draw and the sensor noise")
+    p.add_argument("--out", default="run.csv", help="output log, .csv or .npz (default: run.csv)")
+    p.set_defaults(func=cmd_simulate)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``impactid`` console script."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    func: Callable[[argparse.Namespace], int] = args.func
+    try:
+        return func(args)
+    except (CliError, LogError, ValueError, KeyError, OSError) as exc:
+        message = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        print(f"impactid: error: {message}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+
+
+if __name__ == "__main__":
+    sys.exit(main())

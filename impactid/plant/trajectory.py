@@ -1,0 +1,128 @@
+"""Trapezoidal-acceleration joint profiles (the paper's law of motion).
+
+A move from ``q_a`` to ``q_b`` in time ``T`` follows q(t) = q_a + (q_b - q_a) s(t / T), where the
+normalized law s has a trapezoidal acceleration: it ramps up over a fraction ``ramp`` of the move,
+holds over ``hold``, ramps down over ``ramp``, cruises at constant speed, then mirrors to a stop.
+The acceleration is continuous (the jerk is piecewise constant), and q, q_dot, q_ddot are exact
+piecewise polynomials.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+from scipy.interpolate import PPoly
+
+
+@lru_cache(maxsize=32)
+def _law(ramp: float, hold: float) -> tuple[PPoly, PPoly, PPoly]:
+    """Normalized law s(u), s'(u), s''(u) on u in [0, 1] with s(0)=0, s(1)=1 and zero end speeds."""
+    if ramp <= 0 or hold < 0 or 2 * (2 * ramp + hold) > 1 + 1e-12:
+        raise ValueError(f"invalid trapezoid fractions ramp={ramp}, hold={hold} (need 2*(2*ramp+hold) <= 1)")
+    t1, t2 = ramp, ramp + hold
+    t3 = 2 * ramp + hold
+    v_cruise = 1.0 / (1.0 - t3)
+    peak = v_cruise / (ramp + hold)
+    knots = [0.0, t1, t2, t3, 1 - t3, 1 - t2, 1 - t1, 1.0]
+    values = [0.0, peak, peak, 0.0, 0.0, -peak, -peak, 0.0]
+    # Remove zero-length pieces (hold == 0 or no cruise) while keeping the shape.
+    pts = [(knots[0], values[0])]
+    for k, v in zip(knots[1:], values[1:]):
+        if k - pts[-1][0] > 1e-15:
+            pts.append((k, v))
+        else:
+            pts[-1] = (pts[-1][0], v)
+    x = np.array([p[0] for p in pts])
+    y = np.array([p[1] for p in pts])
+    slope = np.diff(y) / np.diff(x)
+    acc = PPoly(np.vstack([slope, y[:-1]]), x)
+    vel = acc.antiderivative()
+    pos = vel.antiderivative()
+    return pos, vel, acc
+
+
+@dataclass(frozen=True)
+class Move:
+    """One synchronized move of all joints.
+
+    Parameters
+    ----------
+    goal : tuple of float
+        Target joint angles in rad, shape (n,).
+    duration : float
+        Duration of the move in s.
+    dwell : float
+        Time to rest at the goal after the move, in s.
+    """
+
+    goal: tuple[float, ...]
+    duration: float
+    dwell: float = 0.0
+
+
+@dataclass(frozen=True)
+class TrapezoidalTrajectory:
+    """A sequence of trapezoidal-acceleration moves from ``start``.
+
+    Parameters
+    ----------
+    start : tuple of float
+        Initial joint angles in rad, shape (n,).
+    moves : tuple of Move
+        The moves, executed one after the other.
+    delay : float
+        Rest at ``start`` before the first move, in s.
+    ramp, hold : float
+        Fractions of each move spent ramping and holding the acceleration (see module docstring).
+    """
+
+    start: tuple[float, ...]
+    moves: tuple[Move, ...]
+    delay: float = 0.0
+    ramp: float = 0.125
+    hold: float = 0.125
+
+    def evaluate(self, t: np.ndarray | float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Reference q, q_dot, q_ddot at times ``t``.
+
+        Parameters
+        ----------
+        t : array_like, shape (N,)
+            Times in s.
+
+        Returns
+        -------
+        tuple of numpy.ndarray, each shape (N, n)
+            Positions (rad), velocities (rad/s), accelerations (rad/s^2).
+        """
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        n = len(self.start)
+        q = np.tile(np.asarray(self.start, dtype=float), (t.size, 1))
+        qd = np.zeros((t.size, n))
+        qdd = np.zeros((t.size, n))
+        pos, vel, acc = _law(self.ramp, self.hold)
+        t0 = self.delay
+        here = np.asarray(self.start, dtype=float)
+        for move in self.moves:
+            goal = np.asarray(move.goal, dtype=float)
+            span = goal - here
+            u = (t - t0) / move.duration
+            active = (u >= 0) & (u <= 1)
+            after = u > 1
+            ua = u[active]
+            q[active] = here + np.outer(pos(ua), span)
+            qd[active] = np.outer(vel(ua), span) / move.duration
+            qdd[active] = np.outer(acc(ua), span) / move.duration**2
+            q[after] = goal
+            qd[after] = 0.0
+            qdd[after] = 0.0
+            t0 += move.duration + move.dwell
+            here = goal
+        return q, qd, qdd
+
+    @property
+    def end_time(self) -> float:
+        """Time at which the last move and its dwell end, in s."""
+        return self.delay + sum(m.duration + m.dwell for m in self.moves)
