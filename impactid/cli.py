@@ -12,6 +12,7 @@ from typing import Callable, NoReturn, Sequence
 
 import numpy as np
 
+from impactid.estimators.registry import EstimatorLoadError
 from impactid.log import LogError
 
 EXIT_BAD_INPUT = 2
@@ -56,6 +57,43 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_estimators(args: argparse.Namespace) -> int:
+    """List every registered estimator with its needs and method."""
+    from impactid.estimators import available, get_class
+
+    rows = []
+    for name in available():
+        cls = get_class(name)
+        needs = ", ".join(sorted(cls.needs)) + (f" (+{', '.join(sorted(cls.uses))} if measured)" if cls.uses else "")
+        rows.append((name, cls.output, needs, cls.method))
+    width = max(len(r[0]) for r in rows)
+    for name, output, needs, method in rows:
+        print(f"{name:<{width}}  {output:<12}  needs {needs}")
+        print(f"{'':<{width}}  {method}")
+    return 0
+
+
+def cmd_speed(args: argparse.Namespace) -> int:
+    """Time every estimator on a 10 s, 1 kHz log."""
+    import json
+
+    from impactid.comparison.speed import measure_speed
+    from impactid.estimators import available, get_class
+
+    names = args.estimator or list(available())
+    for name in names:
+        get_class(name)  # fail early, in one line, on an unknown id
+    results = measure_speed(names, repeats=args.repeats)
+    if args.json:
+        print(json.dumps(results, indent=2, sort_keys=True))
+        return 0
+    print(f"{'estimator':<16} {'update (us)':>12} {'batch (us/sample)':>18} {'numpy reference':>16}")
+    for name, row in results.items():
+        ref = row.get("reference_us_per_sample")
+        print(f"{name:<16} {row['update_us']:>12.2f} {row['batch_us_per_sample']:>18.3f} {'' if ref is None else f'{ref:.3f}':>16}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of the ``impactid`` command."""
     parser = _Parser(prog="impactid", description=__doc__.splitlines()[0])
@@ -67,6 +105,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, help="seed of the scenario draw and the sensor noise")
     p.add_argument("--out", default="run.csv", help="output log, .csv or .npz (default: run.csv)")
     p.set_defaults(func=cmd_simulate)
+
+    p = sub.add_parser("estimators", help="list the registered estimators with their needs and method")
+    p.set_defaults(func=cmd_estimators)
+
+    p = sub.add_parser("speed", help="time every estimator's streaming update and batch run (10 s, 1 kHz)")
+    p.add_argument("--estimator", action="append", help="an id or module:Class (repeatable; default: all)")
+    p.add_argument("--repeats", type=int, default=3, help="timings per figure, the best kept (default 3)")
+    p.add_argument("--json", action="store_true", help="print one JSON object keyed by estimator id")
+    p.set_defaults(func=cmd_speed)
     return parser
 
 
@@ -77,7 +124,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     func: Callable[[argparse.Namespace], int] = args.func
     try:
         return func(args)
-    except (CliError, LogError, ValueError, KeyError, OSError) as exc:
+    except (CliError, LogError, EstimatorLoadError, ValueError, KeyError, OSError) as exc:
         message = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         print(f"impactid: error: {message}", file=sys.stderr)
         return EXIT_BAD_INPUT

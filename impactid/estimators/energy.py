@@ -1,0 +1,80 @@
+"""``energy``: the scalar energy observer (detection only).
+
+The total energy E = T + V of the arm obeys E_dot = q_dot^T (tau_m + tau_ext), so
+
+    sigma(t) = k [ E(t) - E(0) - int_0^t (q_dot^T tau_m + sigma) ds ]
+
+obeys sigma_dot = k (q_dot^T tau_ext - sigma): a low-pass of the power the contact injects.  One
+scalar cannot say which link was hit, nor the force; and it is blind whenever q_dot^T tau_ext = 0
+(the arm at rest, or a force doing no work).
+
+Discretization: with the motor torque held over each period, int q_dot^T tau_m dt over one period is
+exactly tau_m[k-1]^T (q[k] - q[k-1]); the residual is the zero-order-hold discretization of
+k / (s + k): sigma[k] = e^(-k dt) sigma[k-1] + (1 - e^(-k dt)) / dt * dY[k].
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from scipy import signal
+
+from impactid.estimators.base import Estimator
+from impactid.log import Log, Sample
+from impactid.model.kernels import dynamics_terms
+
+
+class EnergyObserver(Estimator):
+    """Scalar energy observer: residual in W (the power of the external forces, low-passed).
+
+    Parameters
+    ----------
+    gain : float
+        Observer gain k in 1/s.
+    """
+
+    id = "energy"
+    needs = frozenset({"q", "qd", "tau_m"})
+    method = "Energy observer (scalar power residual): detection only"
+    output = "scalar"
+
+    def __init__(self, gain: float = 100.0) -> None:
+        self.gain = gain
+
+    def _reset_state(self) -> None:
+        if not (np.isfinite(self.gain) and self.gain > 0):
+            raise ValueError(f"energy: gain must be positive, got {self.gain!r}")
+        self._pole = float(np.exp(-self.gain * self.dt_))
+        self._input_gain = (1.0 - self._pole) / self.dt_
+        self._theta = self.model_.theta_array
+        self._grav = float(self.model_.gravity)
+        self._prev: tuple[float, np.ndarray, np.ndarray] | None = None
+        self._sigma = 0.0
+
+    def _energy(self, q: np.ndarray, qd: np.ndarray) -> float:
+        m, _, _, _ = dynamics_terms(self._theta, self._grav, q, qd)
+        return 0.5 * float(qd @ m @ qd) + float(self.model_.potential_energy(q))
+
+    def _update(self, sample: Sample) -> np.ndarray:
+        energy = self._energy(sample.q, sample.qd)
+        if self._prev is not None:
+            e_prev, q_prev, tau_prev = self._prev
+            dy = energy - e_prev - float(tau_prev @ (sample.q - q_prev))
+            self._sigma = self._pole * self._sigma + self._input_gain * dy
+        self._prev = (energy, np.array(sample.q, dtype=float), np.array(sample.tau_m, dtype=float))
+        return np.array([self._sigma])
+
+    def _run(self, log: Log) -> np.ndarray:
+        model = self.model_
+        energy = model.kinetic_energy(log.q, log.qd) + model.potential_energy(log.q)
+        dy = np.zeros(log.n_samples)
+        dy[1:] = np.diff(energy) - np.einsum("ni,ni->n", log.tau_m[:-1], np.diff(log.q, axis=0))
+        return signal.lfilter([self._input_gain], [1.0, -self._pole], dy)[:, None]
+
+    def residual_system(self) -> Any:
+        """Power q_dot^T tau_ext (W) -> sigma: (1 - e^(-k dt)) / (z - e^(-k dt))."""
+        import control
+
+        self._require_reset()
+        return control.ss(control.tf([1.0 - self._pole], [1.0, -self._pole], dt=self.dt_))

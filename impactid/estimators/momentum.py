@@ -1,0 +1,144 @@
+"""``momentum``: De Luca's generalized-momentum observer.
+
+With p = M(q) q_dot the dynamics give p_dot = tau_m + C^T(q, q_dot) q_dot - g(q) + tau_ext, so
+
+    r(t) = K [ p(t) - p(0) - int_0^t (tau_m + C^T q_dot - g + r) ds ]
+
+obeys r_dot = K (tau_ext - r): each joint's residual is a first-order low-pass of its external
+torque, and no acceleration is needed.
+
+Discretization (the ``discretization`` hyperparameter).  Forward Euler on the integral leaves a bias
+of about (K dt / 2) |p_dot|, several N m at 1 kHz in fast motion.  Two careful forms are offered; both
+integrate the motor torque exactly as the digital controller holds it (zero-order hold):
+
+``"semi-implicit"`` (default)
+    The exact momentum balance of one step of a semi-implicit Euler integrator (q_dot first, then q;
+    PyBullet's plant advances this way):
+
+        p[k] - p[k-1] = dt (tau_m[k-1] + tau_ext[k-1] - C q_dot[k-1] - g[k-1]) + (M[k] - M[k-1]) q_dot[k]
+
+    whose continuous limit is the equation above (the last term is the Mdot q_dot that turns C q_dot
+    into -C^T q_dot).  The residual is then the exact zero-order-hold discretization of K / (s + K):
+    r[k] = e^(-K dt) r[k-1] + (1 - e^(-K dt)) tau_ext[k-1], exact on the plant (measured: 1e-9 N m
+    against the filtered truth).  On a continuous plant it is first-order accurate.
+``"trapezoidal"``
+    C^T q_dot - g and r integrated with the trapezoidal rule (second-order on a continuous plant):
+    (1 + a) r[k] = (1 - a) r[k-1] + K dY[k], a = K dt / 2,
+    dY[k] = p[k] - p[k-1] - dt tau_m[k-1] - dt/2 (w[k-1] + w[k]), w = C^T q_dot - g.
+    On the PyBullet plant it sees the integrator's own first-order error: 0.01-0.04 N m in free
+    motion on the paper's trajectories.
+
+The batch form evaluates the increments vectorized over the log and runs the recursion with
+``scipy.signal.lfilter``; streaming runs the same recursion on compiled model terms.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from scipy import signal
+
+from impactid.estimators.base import Estimator
+from impactid.log import Log, Sample
+from impactid.model.kernels import momentum_and_input, momentum_step
+
+DISCRETIZATIONS = ("semi-implicit", "trapezoidal")
+
+
+class MomentumObserver(Estimator):
+    """Generalized-momentum observer (De Luca 2006) with a per-joint gain.
+
+    Parameters
+    ----------
+    gain : float or sequence of float
+        Observer gain K in 1/s, one value for all joints or one per joint.  The residual follows
+        tau_ext with time constant 1/K.
+    discretization : str
+        ``"semi-implicit"`` or ``"trapezoidal"`` (see the module docstring).
+    """
+
+    id = "momentum"
+    needs = frozenset({"q", "qd", "tau_m"})
+    method = "Generalized momentum observer (De Luca 2006), Cᵀq̇, no q̈ needed"
+    output = "joint_torque"
+
+    def __init__(self, gain: float | tuple[float, ...] = 100.0, discretization: str = "semi-implicit") -> None:
+        self.gain = gain
+        self.discretization = discretization
+
+    def _reset_state(self) -> None:
+        n = self.model_.n_joints
+        k = np.broadcast_to(np.asarray(self.gain, dtype=float), (n,)).copy()
+        if not np.all(np.isfinite(k)) or np.any(k <= 0):
+            raise ValueError(f"momentum: gain must be positive, got {self.gain!r}")
+        if self.discretization not in DISCRETIZATIONS:
+            raise ValueError(
+                f"momentum: unknown discretization {self.discretization!r}; known: {', '.join(DISCRETIZATIONS)}"
+            )
+        self.gain_ = k
+        if self.discretization == "semi-implicit":
+            self._pole = np.exp(-k * self.dt_)
+            self._input_gain = (1.0 - self._pole) / self.dt_
+        else:
+            a = k * self.dt_ / 2.0
+            self._pole = (1.0 - a) / (1.0 + a)
+            self._input_gain = k / (1.0 + a)
+        self._theta = self.model_.theta_array
+        self._grav = float(self.model_.gravity)
+        self._prev: tuple[np.ndarray, ...] | None = None
+        self._r = np.zeros(n)
+        self._state = np.zeros(20)
+
+    # ---------------------------------------------------------------- streaming
+    def _update(self, sample: Sample) -> np.ndarray:
+        dt = self.dt_
+        if self.discretization == "semi-implicit":
+            return momentum_step(
+                self._theta, self._grav, sample.q, sample.qd, sample.tau_m, self._state,
+                self._pole, self._input_gain, dt,
+            )
+        else:
+            p, w = momentum_and_input(self._theta, self._grav, sample.q, sample.qd)
+            if self._prev is not None:
+                p_prev, w_prev, tau_prev = self._prev
+                dy = p - p_prev - dt * tau_prev - 0.5 * dt * (w_prev + w)
+                self._r = self._pole * self._r + self._input_gain * dy
+            self._prev = (p, w, np.array(sample.tau_m, dtype=float))
+        return self._r.copy()
+
+    # -------------------------------------------------------------------- batch
+    def increments(self, log: Log) -> np.ndarray:
+        """The known-input-free momentum increments dY (N, n); dY[0] = 0.  dY[k] ~ dt tau_ext[k-1]."""
+        model, dt = self.model_, self.dt_
+        dy = np.zeros(log.q.shape)
+        if self.discretization == "semi-implicit":
+            m = model.mass_matrix(log.q[:-1])
+            held = model.coriolis(log.q[:-1], log.qd[:-1]) + model.gravity_torque(log.q[:-1]) - log.tau_m[:-1]
+            dy[1:] = np.einsum("nij,nj->ni", m, np.diff(log.qd, axis=0)) + dt * held
+        else:
+            p = model.momentum(log.q, log.qd)
+            w = model.coriolis_transpose(log.q, log.qd) - model.gravity_torque(log.q)
+            dy[1:] = np.diff(p, axis=0) - dt * log.tau_m[:-1] - 0.5 * dt * (w[1:] + w[:-1])
+        return dy
+
+    def _run(self, log: Log) -> np.ndarray:
+        dy = self.increments(log)
+        out = np.empty_like(dy)
+        for j in range(dy.shape[1]):
+            out[:, j] = signal.lfilter([self._input_gain[j]], [1.0, -self._pole[j]], dy[:, j])
+        return out
+
+    def residual_system(self) -> Any:
+        """tau_ext -> r, per joint, for a torque held over each period (diagonal MIMO, discrete time).
+
+        semi-implicit: (1 - e^(-K dt)) / (z - e^(-K dt)); trapezoidal: K dt / ((1 + a) z - (1 - a)).
+        """
+        import control
+
+        self._require_reset()
+        blocks = [
+            control.ss(control.tf([gain * self.dt_], [1.0, -pole], dt=self.dt_))
+            for gain, pole in zip(self._input_gain, self._pole)
+        ]
+        return control.append(*blocks)

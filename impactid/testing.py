@@ -1,0 +1,286 @@
+"""``check_estimator``: the conformance suite every estimator, built-in or plugin, must pass.
+
+Modelled on scikit-learn's ``check_estimator``: each check is a function of an estimator instance
+that raises ``AssertionError`` with a message; :func:`check_estimator` runs them all and raises one
+``AssertionError`` naming every check that failed.  :data:`CHECKS` lists them, so a test suite can
+give each its own pytest id::
+
+    @pytest.mark.parametrize("check", CHECKS, ids=lambda c: c.__name__)
+    def test_conformance(check):
+        check(MyEstimator())
+
+The checks run on logs of a small numpy plant of the analytic model (:func:`synthetic_log`), which
+advances by semi-implicit Euler like the PyBullet plant: fast, and independent of the simulator.
+"""
+
+from __future__ import annotations
+
+import copy
+import functools
+import inspect
+from typing import Callable
+
+import numpy as np
+
+from impactid.estimators.base import OUTPUTS, SIGNALS, Estimator
+from impactid.log import Log, Sample
+from impactid.model.planar3 import Planar3Model
+from impactid.plant.trajectory import Move, TrapezoidalTrajectory
+from impactid.robot import RobotParams
+
+DT = 1e-3
+FREE_MOTION_TOLERANCE_NM = 0.05
+"""Largest joint-torque residual allowed on collision-free motion with the exact model, N m (after 0.3 s)."""
+FREE_MOTION_TOLERANCE_W = 0.25
+"""The same for a scalar power residual, in W: semi-implicit Euler does not conserve energy exactly, and an
+energy observer sees that drift (0.08 W on the check's motion)."""
+CONSTANT_TORQUE = np.array([4.0, -3.0, 2.0])
+"""External torque of the constant-torque check, N m."""
+
+
+def synthetic_log(
+    model: Planar3Model | None = None,
+    tau_ext: np.ndarray | None = None,
+    t_contact: float = 0.5,
+    duration: float = 3.0,
+    dt: float = DT,
+) -> Log:
+    """A log of the analytic model under computed-torque control, integrated semi-implicitly.
+
+    Parameters
+    ----------
+    model : Planar3Model or None
+        Plant and controller model (default: Table 2).
+    tau_ext : numpy.ndarray of shape (3,) or None
+        Constant external joint torque applied from ``t_contact`` on, N m.
+    t_contact, duration, dt : float
+        Contact start, run length and sample period, s.
+
+    Returns
+    -------
+    Log
+        Ideal measurements (q, q_dot, q_ddot, tau_m) and the truth.
+    """
+    model = model or Planar3Model.from_params(RobotParams())
+    traj = TrapezoidalTrajectory(
+        start=(0.1, 1.2, -0.6),
+        moves=(Move(goal=(0.7, 0.6, 0.4), duration=1.2, dwell=0.2), Move(goal=(0.2, 1.4, -0.3), duration=1.0)),
+        delay=0.2,
+    )
+    n_samples = int(round(duration / dt))
+    t = np.arange(n_samples) * dt
+    q_ref, qd_ref, qdd_ref = traj.evaluate(t)
+    ext = np.zeros((n_samples, 3))
+    if tau_ext is not None:
+        ext[t >= t_contact] = np.asarray(tau_ext, dtype=float)
+    q = np.empty((n_samples, 3))
+    qd = np.empty((n_samples, 3))
+    qdd = np.empty((n_samples, 3))
+    tau = np.empty((n_samples, 3))
+    qk, qdk = q_ref[0].copy(), qd_ref[0].copy()
+    for k in range(n_samples):
+        m = model.mass_matrix(qk)
+        h = model.coriolis(qk, qdk) + model.gravity_torque(qk)
+        tau[k] = m @ (qdd_ref[k] + 400.0 * (q_ref[k] - qk) + 40.0 * (qd_ref[k] - qdk)) + h
+        q[k], qd[k] = qk, qdk
+        qdd[k] = np.linalg.solve(m, tau[k] + ext[k] - h)
+        qdk = qdk + dt * qdd[k]
+        qk = qk + dt * qdk
+    on = np.any(ext != 0, axis=1)
+    return Log(
+        t=t, q=q, qd=qd, qdd=qdd, tau_m=tau, tau_ext=ext, force=np.zeros((n_samples, 3)),
+        contact_link=np.where(on, 3, 0), contact_d=np.zeros(n_samples), meta={"dt": dt, "synthetic": True},
+    )
+
+
+@functools.lru_cache(maxsize=2)
+def _log(kind: str) -> Log:
+    """The checks' logs: ``"free"`` motion or a ``"constant"`` external torque (deterministic, cached)."""
+    return synthetic_log(tau_ext=CONSTANT_TORQUE if kind == "constant" else None)
+
+
+def _model() -> Planar3Model:
+    return Planar3Model.from_params(RobotParams(), source="exact")
+
+
+def _fresh(estimator: Estimator) -> Estimator:
+    return estimator.clone().reset(_model(), DT)
+
+
+def _stream(estimator: Estimator, log: Log) -> np.ndarray:
+    return np.array([estimator.update(s) for s in log.samples()])
+
+
+# ---------------------------------------------------------------------------------- the checks
+def check_declarations(estimator: Estimator) -> None:
+    """id, needs, method and output are declared and valid."""
+    cls = type(estimator)
+    assert isinstance(cls.id, str) and cls.id, "no id declared"
+    assert cls.needs <= set(SIGNALS), f"needs {sorted(cls.needs)} not within {SIGNALS}"
+    assert cls.uses <= set(SIGNALS), f"uses {sorted(cls.uses)} not within {SIGNALS}"
+    assert isinstance(cls.method, str) and cls.method and "\n" not in cls.method, "method must be one line"
+    assert cls.output in OUTPUTS, f"output {cls.output!r} not in {OUTPUTS}"
+
+
+def check_params_stored_and_clone(estimator: Estimator) -> None:
+    """Hyperparameters are explicit keywords stored unchanged; clone round-trips; no work in __init__."""
+    sig = inspect.signature(type(estimator).__init__)
+    for name, par in sig.parameters.items():
+        if name == "self":
+            continue
+        assert par.default is not inspect.Parameter.empty, f"hyperparameter {name!r} has no default"
+    default = type(estimator)()
+    for name, par in sig.parameters.items():
+        if name != "self":
+            assert getattr(default, name) is par.default or getattr(default, name) == par.default, (
+                f"hyperparameter {name!r} not stored unchanged"
+            )
+    fitted = [a for a in vars(default) if a.endswith("_") and not a.startswith("__")]
+    assert not fitted, f"__init__ sets state {fitted} (do it in reset)"
+    params = estimator.get_params()
+    twin = estimator.clone()
+    assert twin is not estimator and type(twin) is type(estimator), "clone must be a new object"
+    assert repr(twin.get_params()) == repr(params), "clone changed the hyperparameters"
+    assert not hasattr(twin, "model_"), "clone must not carry reset state"
+
+
+def check_shapes_and_dtypes(estimator: Estimator) -> None:
+    """run gives (N, n_outputs) float64, update (n_outputs,) float64."""
+    est = _fresh(estimator)
+    log = _log("free").slice(0, 200)
+    expected = 1 if est.output == "scalar" else 3
+    assert est.n_outputs == expected, f"n_outputs {est.n_outputs} for output {est.output!r}"
+    out = est.run(log)
+    assert out.shape == (200, expected) and out.dtype == np.float64, f"run gave {out.shape} {out.dtype}"
+    one = est.update(log.sample(0))
+    assert one.shape == (expected,) and one.dtype == np.float64, f"update gave {one.shape} {one.dtype}"
+
+
+def check_determinism(estimator: Estimator) -> None:
+    """Two runs, and two clones, give identical bytes."""
+    log = _log("constant")
+    a = _fresh(estimator).run(log)
+    est = _fresh(estimator)
+    b, c = est.run(log), est.run(log)
+    assert a.tobytes() == b.tobytes() == c.tobytes(), "same input, different output"
+
+
+def check_reset_resets(estimator: Estimator) -> None:
+    """After streaming part of a log, reset gives the same output as a fresh estimator."""
+    log = _log("constant").slice(0, 800)
+    est = _fresh(estimator)
+    for s in log.slice(300, 700).samples():
+        est.update(s)
+    est.reset(_model(), DT)
+    again = _stream(est, log)
+    fresh = _stream(_fresh(estimator), log)
+    assert np.array_equal(again, fresh), "reset did not restore the initial state"
+
+
+def check_causality(estimator: Estimator) -> None:
+    """The future does not change the past: the residual of a log's first part is the same alone."""
+    log = _log("constant")
+    full = _fresh(estimator).run(log)
+    head = _fresh(estimator).run(log.slice(0, 1200))
+    assert np.allclose(full[:1200], head, rtol=0, atol=1e-9), "output depends on later samples"
+
+
+def check_inputs_not_mutated(estimator: Estimator) -> None:
+    """Neither run nor update writes into the log's arrays."""
+    log = _log("constant").slice(0, 600)
+    before = copy.deepcopy(log.columns())
+    est = _fresh(estimator)
+    est.run(log)
+    for s in log.samples():
+        est.update(s)
+    after = log.columns()
+    changed = [k for k in before if not np.array_equal(before[k], after[k])]
+    assert not changed, f"inputs mutated: {changed}"
+
+
+def check_streaming_equals_batch(estimator: Estimator) -> None:
+    """run over a log equals update sample by sample, within 1e-9."""
+    log = _log("constant").slice(0, 1500)
+    batch = _fresh(estimator).run(log)
+    stream = _stream(_fresh(estimator), log)
+    err = np.abs(batch - stream).max()
+    assert err <= 1e-9, f"streaming differs from batch by {err:.3g}"
+
+
+def check_free_motion_near_zero(estimator: Estimator) -> None:
+    """On collision-free motion with the exact model the residual stays near zero (after 0.3 s)."""
+    log = _log("free")
+    out = _fresh(estimator).run(log)[int(0.3 / DT):]
+    worst = np.abs(out).max()
+    limit = FREE_MOTION_TOLERANCE_W if estimator.output == "scalar" else FREE_MOTION_TOLERANCE_NM
+    assert worst < limit, f"free-motion residual reaches {worst:.3g} (limit {limit})"
+
+
+def check_constant_torque_tracked(estimator: Estimator) -> None:
+    """A constant external torque is tracked without bias after settling (the last 1.5 s).
+
+    For a scalar (power) residual the truth is q_dot^T tau_ext.
+    """
+    log = _log("constant")
+    out = _fresh(estimator).run(log)
+    window = slice(int(1.5 / DT), None)
+    if estimator.output == "scalar":
+        truth = np.einsum("ni,ni->n", log.qd, log.tau_ext)[:, None]
+    else:
+        truth = log.tau_ext
+    bias = np.abs(np.mean(out[window] - truth[window], axis=0))
+    limit = 0.01 * np.abs(truth[window]).mean(axis=0) + 0.01
+    assert np.all(bias <= limit), f"bias {np.round(bias, 4).tolist()} exceeds {np.round(limit, 4).tolist()}"
+
+
+def check_nan_input_is_refused(estimator: Estimator) -> None:
+    """A NaN in a sample gives a clear ValueError naming the input."""
+    est = _fresh(estimator)
+    log = _log("free")
+    for s in log.slice(0, 5).samples():
+        est.update(s)
+    s = log.sample(5)
+    bad = Sample(t=s.t, q=s.q, qd=np.array([s.qd[0], np.nan, s.qd[2]]), qdd=s.qdd, tau_m=s.tau_m)
+    try:
+        est.update(bad)
+    except ValueError as exc:
+        assert "qd" in str(exc) and "\n" not in str(exc), f"unclear message: {exc}"
+        return
+    raise AssertionError("a NaN input was accepted")
+
+
+CHECKS: tuple[Callable[[Estimator], None], ...] = (
+    check_declarations,
+    check_params_stored_and_clone,
+    check_shapes_and_dtypes,
+    check_determinism,
+    check_reset_resets,
+    check_causality,
+    check_inputs_not_mutated,
+    check_streaming_equals_batch,
+    check_free_motion_near_zero,
+    check_constant_torque_tracked,
+    check_nan_input_is_refused,
+)
+"""Every conformance check, in order."""
+
+
+def check_estimator(estimator: Estimator) -> None:
+    """Run every check of :data:`CHECKS` on ``estimator``.
+
+    Raises
+    ------
+    AssertionError
+        Naming each failed check and why.
+    """
+    failures = []
+    for check in CHECKS:
+        try:
+            check(estimator)
+        except AssertionError as exc:
+            failures.append(f"{check.__name__}: {exc}")
+        except Exception as exc:  # noqa: BLE001 - a crash is a failed check too
+            failures.append(f"{check.__name__}: raised {type(exc).__name__}: {exc}")
+    if failures:
+        name = type(estimator).id or type(estimator).__name__
+        raise AssertionError(f"check_estimator({name}) failed {len(failures)} check(s): " + "; ".join(failures))

@@ -1,0 +1,291 @@
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy import signal
+
+from impactid.estimators import Estimator, EstimatorLoadError, available, get_class, make
+from impactid.estimators.direct import DirectEstimator
+from impactid.model import Planar3Model
+from impactid.plant import Impact, Scenario, TrapezoidalTrajectory, random_scenario, simulate
+from impactid.robot import RobotParams
+from impactid.testing import CHECKS, check_estimator, synthetic_log
+
+from conftest import simulated
+
+EXAMPLE_SRC = Path(__file__).resolve().parents[1] / "examples" / "impactid_lowpass_direct" / "src"
+
+
+@pytest.mark.parametrize("name", available())
+@pytest.mark.parametrize("check", CHECKS, ids=lambda c: c.__name__)
+def test_conformance_of_every_registered_estimator(name, check):
+    check(make(name))
+
+
+class OffsetDirect(DirectEstimator):
+    """Deliberately wrong: Eq. (3) plus 0.5 N m."""
+
+    id = "offset-direct"
+
+    def _update(self, sample):
+        return super()._update(sample) + 0.5
+
+    def _run(self, log):
+        return super()._run(log) + 0.5
+
+
+def test_check_estimator_fails_a_wrong_estimator_and_names_the_checks():
+    with pytest.raises(AssertionError) as info:
+        check_estimator(OffsetDirect())
+    text = str(info.value)
+    assert "check_free_motion_near_zero" in text and "check_constant_torque_tracked" in text
+    assert "check_determinism" not in text
+
+
+class Sloppy(Estimator):
+    """Wrong in other ways: work in __init__, hidden randomness, no NaN guard."""
+
+    id = "sloppy"
+    method = "sloppy"
+
+    def __init__(self, gain: float = 1.0) -> None:
+        self.gain = gain * 2
+        self.state_ = 0
+
+    def _update(self, sample):
+        return np.zeros(3) + np.random.default_rng().normal(0, 1e-3)
+
+
+def test_check_estimator_catches_parameters_state_and_determinism():
+    with pytest.raises(AssertionError) as info:
+        check_estimator(Sloppy())
+    text = str(info.value)
+    for check in ("check_params_stored_and_clone", "check_determinism", "check_streaming_equals_batch"):
+        assert check in text
+
+
+def test_builtins_pass_the_whole_suite():
+    for name in ("direct", "momentum", "kalman", "energy"):
+        check_estimator(make(name))
+
+
+# ------------------------------------------------------------------------------ registry & plugins
+def _dist_info(root: Path, dist: str, entries: dict[str, str]) -> None:
+    info = root / f"{dist}-0.1.dist-info"
+    info.mkdir(parents=True)
+    (info / "METADATA").write_text(f"Metadata-Version: 2.1\nName: {dist}\nVersion: 0.1\n")
+    lines = "\n".join(f"{k} = {v}" for k, v in entries.items())
+    (info / "entry_points.txt").write_text(f"[impactid.estimators]\n{lines}\n")
+
+
+def test_plugin_by_entry_point_is_listed_conforms_and_runs(tmp_path, monkeypatch):
+    _dist_info(tmp_path, "impactid_lowpass_direct", {"lowpass-direct": "impactid_lowpass_direct:LowpassDirect"})
+    monkeypatch.syspath_prepend(str(tmp_path))
+    monkeypatch.syspath_prepend(str(EXAMPLE_SRC))
+    assert "lowpass-direct" in available()
+    est = make("lowpass-direct", time_constant=0.02)
+    check_estimator(est)
+    log = simulated(0)
+    est.reset(Planar3Model.from_params(RobotParams()), log.dt)
+    r = est.run(log)
+    assert np.abs(r).max() > 1.0
+    env = {"PYTHONPATH": f"{tmp_path}:{EXAMPLE_SRC}", "PATH": "/usr/bin:/bin"}
+    out = subprocess.run([sys.executable, "-m", "impactid.cli", "estimators"], capture_output=True, text=True, env=env)
+    assert out.returncode == 0 and "lowpass-direct" in out.stdout and "example plugin" in out.stdout
+
+
+def test_plugin_by_module_class_string(monkeypatch):
+    monkeypatch.syspath_prepend(str(EXAMPLE_SRC))
+    est = make("impactid_lowpass_direct:LowpassDirect")
+    assert est.id == "lowpass-direct"
+    check_estimator(est)
+
+
+@pytest.mark.parametrize(
+    "entries,message",
+    [
+        ({"direct": "impactid_lowpass_direct:LowpassDirect"}, "duplicates a built-in"),
+    ],
+)
+def test_duplicate_ids_are_an_error(tmp_path, monkeypatch, entries, message):
+    _dist_info(tmp_path, "dup_plugin", entries)
+    monkeypatch.syspath_prepend(str(tmp_path))
+    with pytest.raises(EstimatorLoadError, match=message):
+        available()
+
+
+def test_two_plugins_with_one_id_are_an_error(tmp_path, monkeypatch):
+    _dist_info(tmp_path, "plugin_a", {"same": "impactid_lowpass_direct:LowpassDirect"})
+    _dist_info(tmp_path, "plugin_b", {"same": "impactid.estimators.direct:DirectEstimator"})
+    monkeypatch.syspath_prepend(str(tmp_path))
+    with pytest.raises(EstimatorLoadError, match="duplicate estimator id 'same'"):
+        available()
+
+
+@pytest.mark.parametrize(
+    "spec,message",
+    [
+        ("nope", "unknown estimator 'nope'"),
+        ("no_such_module_xyz:Thing", "cannot import 'no_such_module_xyz'"),
+        ("impactid.estimators.direct:Missing", "has no 'Missing'"),
+        ("impactid.log:Log", "not a subclass"),
+    ],
+)
+def test_unloadable_estimators_give_one_line_errors(spec, message):
+    with pytest.raises(EstimatorLoadError, match=message) as info:
+        get_class(spec)
+    assert "\n" not in str(info.value)
+
+
+def test_unknown_hyperparameter_is_named():
+    with pytest.raises(ValueError, match="unknown parameter 'gian'"):
+        make("momentum", gian=3)
+
+
+# --------------------------------------------------------------------------------- accuracy
+@pytest.fixture(scope="module")
+def exact():
+    return Planar3Model.from_params(RobotParams(), source="exact")
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_direct_recovers_tau_ext_exactly_and_momentum_is_its_filtered_truth(seed, exact):
+    log = simulated(seed)
+    direct = make("direct").reset(exact, log.dt).run(log)
+    assert np.abs(direct - log.tau_ext).max() < 1e-6
+    mom = make("momentum").reset(exact, log.dt)
+    r = mom.run(log)
+    # r[k] = a r[k-1] + (1 - a) tau_ext[k-1]: the observer is exact on the plant
+    a = float(np.exp(-100.0 * log.dt))
+    shifted = np.vstack([np.zeros((1, 3)), log.tau_ext[:-1]])
+    np.testing.assert_allclose(r, signal.lfilter([1 - a], [1, -a], shifted, axis=0), rtol=0, atol=1e-9)
+
+
+def test_momentum_settles_on_tau_ext_within_1e3_on_a_held_push(exact):
+    """The arm holds still while pushed (tau_ext constant): after settling every estimator is on it."""
+    hold = TrapezoidalTrajectory(start=(0.3, 1.1, -0.7), moves=(), delay=2.0)
+    push = Impact(link=3, d=0.3, magnitude=120.0, angle_deg=10.0, t_start=0.3, duration=1.5)
+    log = simulate(Scenario(trajectory=hold, impacts=(push,)), np.random.default_rng(0))
+    on = np.flatnonzero(log.contact_link)
+    settled = slice(on[-1] - 200, on[-1] + 1)  # the PD controller has yielded and settled by then
+    assert np.abs(log.tau_ext[settled]).max() > 20
+    for name, params in (("momentum", {}), ("momentum", {"discretization": "trapezoidal"}), ("direct", {}), ("kalman", {"velocity_noise": 1e-6})):
+        r = make(name, **params).reset(exact, log.dt).run(log)
+        assert np.abs(r[settled] - log.tau_ext[settled]).max() < 1e-3, (name, params)
+
+
+def test_trapezoidal_momentum_sees_only_the_integrators_first_order_error(exact):
+    log = simulated(1)
+    r = make("momentum", discretization="trapezoidal").reset(exact, log.dt).run(log)
+    free = np.arange(log.n_samples) < np.flatnonzero(log.contact_link)[0]
+    assert 1e-4 < np.abs(r[free]).max() < 0.1
+
+
+@pytest.fixture(scope="module")
+def realistic_runs():
+    """150 N rectangular impacts roughly normal to link 3 at five poses, realistic sensors."""
+    runs = []
+    for seed in range(5):
+        scen = random_scenario(
+            np.random.default_rng(seed), sensors="realistic", profiles=("rectangular",),
+            contact_time=(0.2, 0.25), force_range=(150.0, 150.0),
+        )
+        runs.append(simulate(scen, np.random.default_rng(100 + seed)))
+    return runs
+
+
+def _errors(est, runs, exact):
+    """Per run: (worst error over the settled contact, error of the estimated peak), both % of the true peak."""
+    band, peak_err = [], []
+    for log in runs:
+        on = np.flatnonzero(log.contact_link)
+        window = slice(on[0] + 100, on[-1] + 1)
+        r = est.reset(exact, log.dt).run(log)
+        peak = np.abs(log.tau_ext).max()
+        j = int(np.argmax(np.abs(log.tau_ext).max(axis=0)))
+        band.append(100 * np.abs(r[window] - log.tau_ext[window]).max() / peak)
+        peak_err.append(100 * abs(np.abs(r[window, j]).max() - np.abs(log.tau_ext[window, j]).max()) / peak)
+    return np.array(band), np.array(peak_err)
+
+
+def test_realistic_sensors_momentum_and_kalman_hold_2_percent_direct_does_not(realistic_runs, exact):
+    for name in ("momentum", "kalman"):
+        band, peak_err = _errors(make(name), realistic_runs, exact)
+        assert peak_err.max() < 2.0, (name, peak_err)
+        assert np.median(band) < 2.0, (name, band)
+    band, peak_err = _errors(make("direct"), realistic_runs, exact)
+    assert band.min() > 5.0 and np.median(peak_err) > 2.0, (band, peak_err)
+    band_filtered, _ = _errors(make("direct", cutoff_hz=30.0), realistic_runs, exact)
+    assert np.median(band_filtered) < np.median(band) / 3
+
+
+def test_kinematic_kalman_lags_at_phase_changes_disturbance_kalman_does_not(exact):
+    log = simulated(11, None, "realistic")
+    kin = make("kalman", design="kinematic").reset(exact, log.dt).run(log)
+    dist = make("kalman").reset(exact, log.dt).run(log)
+    later = slice(300, None)
+    assert np.abs(kin[later]).max() > 3 * np.abs(dist[later]).max()
+
+
+# ------------------------------------------------------------------------- residual dynamics
+@pytest.mark.parametrize("params", [{}, {"discretization": "trapezoidal"}, {"gain": (50.0, 80.0, 120.0)}])
+def test_momentum_residual_system_reproduces_the_observer(params, exact):
+    import control
+
+    log = simulated(2)
+    est = make("momentum", **params).reset(exact, log.dt)
+    sys_ = est.residual_system()
+    assert sys_.ninputs == 3 and sys_.noutputs == 3 and sys_.dt == log.dt
+    np.testing.assert_allclose(np.diag(control.dcgain(sys_)), 1.0, atol=1e-12)
+    if params.get("discretization") != "trapezoidal":
+        resp = control.forced_response(sys_, T=log.t, U=log.tau_ext.T)
+        np.testing.assert_allclose(resp.outputs.T, est.run(log), atol=1e-9)
+
+
+def test_residual_systems_of_the_other_estimators(exact):
+    import control
+
+    for name, params in (("kalman", {}), ("energy", {}), ("direct", {}), ("direct", {"cutoff_hz": 20.0})):
+        est = make(name, **params).reset(exact, 1e-3)
+        sys_ = est.residual_system()
+        gain = np.atleast_2d(control.dcgain(sys_))
+        np.testing.assert_allclose(np.diag(gain), 1.0, atol=1e-6, err_msg=name)
+    assert make("kalman", design="kinematic").reset(exact, 1e-3).residual_system() is None
+
+
+def test_energy_observer_is_blind_at_rest(exact):
+    """Once the arm stands still under a constant push, no power flows: sigma -> 0 while tau_ext is large."""
+    hold = TrapezoidalTrajectory(start=(0.3, 1.1, -0.7), moves=(), delay=2.0)
+    push = Impact(link=3, d=0.3, magnitude=120.0, angle_deg=10.0, t_start=0.3, duration=1.5)
+    log = simulate(Scenario(trajectory=hold, impacts=(push,)), np.random.default_rng(0))
+    sigma = make("energy").reset(exact, log.dt).run(log)[:, 0]
+    on = np.flatnonzero(log.contact_link)
+    still = slice(on[-1] - 200, on[-1] + 1)
+    assert np.abs(sigma[on[0]:on[0] + 100]).max() > 1.0  # it does see the yielding at the start
+    assert np.abs(sigma[still]).max() < 0.05 and np.abs(log.tau_ext[still]).min() > 5
+
+
+class NeedsBase(DirectEstimator):
+    id = "needs-base"
+    needs = frozenset({"q", "qd", "tau_m", "base_wrench"})
+
+
+def test_estimators_refuse_logs_without_their_signals(exact):
+    log = simulated(1, 3, "realistic")
+    make("direct").reset(exact, log.dt).run(log)  # qdd is optional for direct
+    bare = log.without_truth()
+    bare.base_wrench = None
+    with pytest.raises(ValueError, match="needs-base: the log does not measure base_wrench"):
+        NeedsBase().reset(exact, log.dt).run(bare)
+    with pytest.raises(ValueError, match="sampled at"):
+        make("momentum").reset(exact, 2e-3).run(log)
+    with pytest.raises(RuntimeError, match="call reset"):
+        make("momentum").run(log)
+
+
+def test_synthetic_plant_matches_the_oracle():
+    log = synthetic_log(tau_ext=np.array([1.0, 2.0, 3.0]))
+    model = Planar3Model.from_params(RobotParams())
+    np.testing.assert_allclose(model.inverse_dynamics(log.q, log.qd, log.qdd) - log.tau_m, log.tau_ext, atol=1e-9)
