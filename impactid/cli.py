@@ -8,12 +8,15 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
-from typing import Callable, NoReturn, Sequence
+from typing import TYPE_CHECKING, Callable, NoReturn, Sequence
 
 import numpy as np
 
 from impactid.estimators.registry import EstimatorLoadError
 from impactid.log import LogError
+
+if TYPE_CHECKING:
+    from impactid.model import Planar3Model
 
 EXIT_BAD_INPUT = 2
 
@@ -94,6 +97,70 @@ def cmd_speed(args: argparse.Namespace) -> int:
     return 0
 
 
+def _load_model(path: str | None) -> "Planar3Model":
+    import json
+
+    from impactid.model import Planar3Model
+    from impactid.robot import RobotParams
+
+    if path is None:
+        return Planar3Model.from_params(RobotParams(), source="nominal")
+    try:
+        data = json.loads(Path(path).read_text())
+    except FileNotFoundError:
+        raise CliError(f"--model {path}: no such file") from None
+    except json.JSONDecodeError as exc:
+        raise CliError(f"--model {path}: not JSON ({exc.msg} at line {exc.lineno})") from None
+    if not isinstance(data, dict):
+        raise CliError(f"--model {path}: expected a JSON object")
+    try:
+        return Planar3Model.from_dict(data.get("model", data))
+    except (ValueError, TypeError) as exc:
+        raise CliError(f"--model {path}: {exc}") from None
+
+
+def cmd_identify(args: argparse.Namespace) -> int:
+    """Detect, isolate and identify a collision in a log."""
+    import json
+
+    from impactid.estimators import make
+    from impactid.identification import Prior, identify_log
+    from impactid.log import Log
+
+    if args.robot != "planar3":
+        raise CliError(f"unknown robot {args.robot!r}; known: planar3")
+    log = Log.load(args.log)
+    model = _load_model(args.model)
+    estimator = make(args.estimator)
+    prior = Prior(d=args.prior_d, angle_deg=args.prior_angle, normal=args.prior_normal)
+    thresholds = None
+    if args.thresholds is not None:
+        try:
+            thresholds = np.array([float(x) for x in args.thresholds.split(",")])
+        except ValueError:
+            raise CliError(f"--thresholds {args.thresholds!r}: expected comma-separated numbers") from None
+    event, _ = identify_log(log, estimator, model, calibrate_s=args.calibrate, thresholds=thresholds, prior=prior)
+    out = event.to_dict(dt=log.dt)
+    out["estimator"] = estimator.id
+    if args.json:
+        print(json.dumps(out, indent=2))
+        return 0
+    print(f"{args.log}: {log.n_samples} samples at {1 / log.dt:.0f} Hz, estimator {estimator.id}, model {model.source}")
+    print(f"  thresholds: {', '.join(f'{x:.3g}' for x in event.thresholds)}")
+    if not event.detected:
+        print("  no collision detected")
+        return 0
+    print(f"  collision detected at t = {event.t_detect:.3f} s" + (f" on link {event.link}" if event.link else ""))
+    print(f"  status: {event.status}" + (f" ({event.reason})" if event.reason else ""))
+    if event.force is not None:
+        print(f"  force: |F| = {event.magnitude:.2f} N at {event.angle_deg:.2f} deg (Fx = {event.force[0]:.2f} N, Fz = {event.force[2]:.2f} N)")
+    if event.d_c is not None:
+        print(f"  contact point: d_c = {event.d_c:.4f} m from joint {event.link}")
+    if event.prior:
+        print(f"  prior used: {event.prior}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of the ``impactid`` command."""
     parser = _Parser(prog="impactid", description=__doc__.splitlines()[0])
@@ -105,6 +172,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, help="seed of the scenario draw and the sensor noise")
     p.add_argument("--out", default="run.csv", help="output log, .csv or .npz (default: run.csv)")
     p.set_defaults(func=cmd_simulate)
+
+    p = sub.add_parser("identify", help="detect, isolate and identify a collision in a log")
+    p.add_argument("log", help="log file, .csv or .npz")
+    p.add_argument("--robot", default="planar3", help="robot model (planar3)")
+    p.add_argument("--estimator", default="momentum", help="estimator id or module:Class (default momentum)")
+    p.add_argument("--model", help="model JSON (from impactid calibrate); default: the nominal Table 2 model")
+    p.add_argument("--calibrate", type=float, default=0.25, help="initial collision-free seconds for thresholds")
+    p.add_argument("--thresholds", help="explicit thresholds, one per residual channel, comma-separated")
+    p.add_argument("--prior-d", type=float, help="known contact point, m from the link's joint")
+    p.add_argument("--prior-angle", type=float, help="known force direction atan2(Fz, Fx), degrees")
+    p.add_argument("--prior-normal", action="store_true", help="the force is normal to the contact link")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(func=cmd_identify)
 
     p = sub.add_parser("estimators", help="list the registered estimators with their needs and method")
     p.set_defaults(func=cmd_estimators)

@@ -25,6 +25,7 @@ import numpy as np
 from impactid.estimators.base import OUTPUTS, SIGNALS, Estimator
 from impactid.log import Log, Sample
 from impactid.model.planar3 import Planar3Model
+from impactid.plant.base_sensor import base_wrench
 from impactid.plant.trajectory import Move, TrapezoidalTrajectory
 from impactid.robot import RobotParams
 
@@ -39,7 +40,7 @@ CONSTANT_TORQUE = np.array([4.0, -3.0, 2.0])
 
 
 def synthetic_log(
-    model: Planar3Model | None = None,
+    params: RobotParams | None = None,
     tau_ext: np.ndarray | None = None,
     t_contact: float = 0.5,
     duration: float = 3.0,
@@ -49,19 +50,21 @@ def synthetic_log(
 
     Parameters
     ----------
-    model : Planar3Model or None
-        Plant and controller model (default: Table 2).
+    params : RobotParams or None
+        Physical parameters of plant and controller (default: Table 2).
     tau_ext : numpy.ndarray of shape (3,) or None
-        Constant external joint torque applied from ``t_contact`` on, N m.
+        Constant external joint torque (a pure couple: no external force) applied from
+        ``t_contact`` on, N m.
     t_contact, duration, dt : float
         Contact start, run length and sample period, s.
 
     Returns
     -------
     Log
-        Ideal measurements (q, q_dot, q_ddot, tau_m) and the truth.
+        Ideal measurements (q, q_dot, q_ddot, tau_m, base force) and the truth.
     """
-    model = model or Planar3Model.from_params(RobotParams())
+    params = params or RobotParams()
+    model = Planar3Model.from_params(params)
     traj = TrapezoidalTrajectory(
         start=(0.1, 1.2, -0.6),
         moves=(Move(goal=(0.7, 0.6, 0.4), duration=1.2, dwell=0.2), Move(goal=(0.2, 1.4, -0.3), duration=1.0)),
@@ -87,8 +90,10 @@ def synthetic_log(
         qdk = qdk + dt * qdd[k]
         qk = qk + dt * qdk
     on = np.any(ext != 0, axis=1)
+    no_force = np.zeros((n_samples, 3))
+    wrench = base_wrench(params, q, qd, qdd, no_force, no_force)
     return Log(
-        t=t, q=q, qd=qd, qdd=qdd, tau_m=tau, tau_ext=ext, force=np.zeros((n_samples, 3)),
+        t=t, q=q, qd=qd, qdd=qdd, tau_m=tau, base_wrench=wrench, tau_ext=ext, force=no_force,
         contact_link=np.where(on, 3, 0), contact_d=np.zeros(n_samples), meta={"dt": dt, "synthetic": True},
     )
 
@@ -148,7 +153,7 @@ def check_shapes_and_dtypes(estimator: Estimator) -> None:
     """run gives (N, n_outputs) float64, update (n_outputs,) float64."""
     est = _fresh(estimator)
     log = _log("free").slice(0, 200)
-    expected = 1 if est.output == "scalar" else 3
+    expected = {"scalar": 1, "joint_torque": 3, "joint_torque_and_force": 5}[est.output]
     assert est.n_outputs == expected, f"n_outputs {est.n_outputs} for output {est.output!r}"
     out = est.run(log)
     assert out.shape == (200, expected) and out.dtype == np.float64, f"run gave {out.shape} {out.dtype}"
@@ -219,13 +224,16 @@ def check_free_motion_near_zero(estimator: Estimator) -> None:
 def check_constant_torque_tracked(estimator: Estimator) -> None:
     """A constant external torque is tracked without bias after settling (the last 1.5 s).
 
-    For a scalar (power) residual the truth is q_dot^T tau_ext.
+    For a scalar (power) residual the truth is q_dot^T tau_ext; force channels must stay at the
+    external force (zero: the check applies a pure couple).
     """
     log = _log("constant")
     out = _fresh(estimator).run(log)
     window = slice(int(1.5 / DT), None)
     if estimator.output == "scalar":
         truth = np.einsum("ni,ni->n", log.qd, log.tau_ext)[:, None]
+    elif estimator.output == "joint_torque_and_force":
+        truth = np.hstack([log.tau_ext, log.force[:, [0, 2]]])
     else:
         truth = log.tau_ext
     bias = np.abs(np.mean(out[window] - truth[window], axis=0))
@@ -240,7 +248,8 @@ def check_nan_input_is_refused(estimator: Estimator) -> None:
     for s in log.slice(0, 5).samples():
         est.update(s)
     s = log.sample(5)
-    bad = Sample(t=s.t, q=s.q, qd=np.array([s.qd[0], np.nan, s.qd[2]]), qdd=s.qdd, tau_m=s.tau_m)
+    bad = Sample(t=s.t, q=s.q, qd=np.array([s.qd[0], np.nan, s.qd[2]]), qdd=s.qdd, tau_m=s.tau_m,
+                 base_wrench=s.base_wrench)
     try:
         est.update(bad)
     except ValueError as exc:

@@ -28,8 +28,9 @@ from impactid.model.planar3 import Planar3Model
 SIGNALS = ("q", "qd", "qdd", "tau_m", "base_wrench")
 """Measured signals an estimator may declare it needs (Table 3's "Needed measurements")."""
 
-OUTPUTS = ("joint_torque", "scalar")
-"""What a residual is: one external torque per joint, or a scalar (detection only)."""
+OUTPUTS = ("joint_torque", "scalar", "joint_torque_and_force")
+"""What a residual is: one external torque per joint (N m); a scalar (detection only); or the joint
+torques followed by the planar external force (Fx, Fz) in N, from a base force/torque sensor."""
 
 
 class Estimator:
@@ -50,7 +51,8 @@ class Estimator:
     method : str
         One-line description of the method (Table 3's "Method" row).
     output : str
-        ``"joint_torque"`` (residual of shape (N, n)) or ``"scalar"`` (shape (N, 1)).
+        ``"joint_torque"`` (residual of shape (N, n)), ``"scalar"`` (shape (N, 1)) or
+        ``"joint_torque_and_force"`` (shape (N, n + 2): torques, then Fx, Fz).
     """
 
     id: ClassVar[str] = ""
@@ -98,7 +100,8 @@ class Estimator:
     def n_outputs(self) -> int:
         """Width of the residual: the number of joints, or 1 for a scalar residual."""
         self._require_reset()
-        return 1 if self.output == "scalar" else self.model_.n_joints
+        n = self.model_.n_joints
+        return {"scalar": 1, "joint_torque": n, "joint_torque_and_force": n + 2}[self.output]
 
     def reset(self, model: Planar3Model, dt: float) -> "Estimator":
         """Forget all history and prepare for a run with ``model`` at sample period ``dt`` (s)."""
@@ -196,6 +199,23 @@ class Estimator:
         Only for estimators whose residual is a linear (or linearized) function of tau_ext.
         """
         return None
+
+    def residual_delay(self) -> float:
+        """Low-frequency group delay of the residual behind tau_ext, in s (0 without a residual system).
+
+        A low-pass residual of a slowly varying torque is that torque delayed by this much (1/K for a
+        first-order observer of gain K), so the shared stage pairs the residual with the pose that long ago.
+        """
+        system = self.residual_system()
+        if system is None:
+            return 0.0
+        dt = self.dt_
+        omega = 1e-3 / dt  # well below every bandwidth here
+        a, b, c, d = (np.atleast_2d(np.asarray(m, dtype=float)) for m in (system.A, system.B, system.C, system.D))
+        z = np.exp(1j * omega * dt)
+        resp = c @ np.linalg.solve(z * np.eye(a.shape[0]) - a, b) + d if a.size else d.astype(complex)
+        diag = np.diag(resp)
+        return float(np.mean(-np.angle(diag) / omega))
 
 
 def discrete_lowpass_tf(gain: float, dt: float) -> tuple[np.ndarray, np.ndarray]:

@@ -24,6 +24,7 @@ BUILTINS: dict[str, str] = {
     "momentum": "impactid.estimators.momentum:MomentumObserver",
     "kalman": "impactid.estimators.kalman:KalmanEstimator",
     "energy": "impactid.estimators.energy:EnergyObserver",
+    "base-wrench": "impactid.estimators.base_wrench:BaseWrenchObserver",
 }
 """Built-in estimators: id -> ``"module:Class"``."""
 

@@ -86,12 +86,16 @@ class Planar3Model:
         Magnitude of gravity in m/s^2 (acting along -z).
     source : str
         Where the parameters come from (``"nominal"``, ``"exact"``, ``"calibrated"``, ...), for reports.
+    total_mass : float or None
+        Mass of the whole arm in kg.  Joint torques do not depend on it (it is not among the lumped
+        parameters); the base-wrench pipeline needs it for the arm's linear-momentum balance.
     """
 
     lengths: tuple[float, float, float]
     theta: tuple[float, ...]
     gravity: float = GRAVITY
     source: str = "nominal"
+    total_mass: float | None = None
 
     def __post_init__(self) -> None:
         lengths = tuple(float(x) for x in self.lengths)
@@ -111,7 +115,12 @@ class Planar3Model:
     @classmethod
     def from_params(cls, params: RobotParams, source: str = "nominal") -> "Planar3Model":
         """Model computed from physical parameters."""
-        return cls(lengths=params.lengths, theta=tuple(lumped_parameters(params)), source=source)
+        return cls(
+            lengths=params.lengths,
+            theta=tuple(lumped_parameters(params)),
+            source=source,
+            total_mass=sum(params.masses) + params.tip_mass,
+        )
 
     @property
     def theta_array(self) -> np.ndarray:
@@ -207,6 +216,38 @@ class Planar3Model:
         q1, _, _, q12, q123, _ = _angles(q)
         return self.gravity * (g1 * np.sin(q1) + g2 * np.sin(q12) + g3 * np.sin(q123))
 
+    def linear_momentum_jacobian(self, q: np.ndarray) -> np.ndarray:
+        """J_P with P = J_P(q) q_dot the arm's linear momentum (Px, Pz); shape ``q.shape[:-1] + (2, 3)``, kg m.
+
+        The arm's first moment of mass is sum_i g_i (cos phi_i, sin phi_i), phi_i the absolute angle of
+        link i, so J_P follows from the lumped gravity moments g1, g2, g3 alone.
+        """
+        q = np.asarray(q, dtype=float)
+        phi = np.cumsum(q, axis=-1)
+        moments = np.asarray(self.theta[6:9])
+        dx = -moments * np.sin(phi)  # d(first moment)/d(phi_i)
+        dz = moments * np.cos(phi)
+        jac = np.empty(q.shape[:-1] + (2, 3))
+        # joint k moves every link i >= k
+        jac[..., 0, :] = np.cumsum(dx[..., ::-1], axis=-1)[..., ::-1]
+        jac[..., 1, :] = np.cumsum(dz[..., ::-1], axis=-1)[..., ::-1]
+        return jac
+
+    def linear_momentum(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
+        """Linear momentum (Px, Pz) of the whole arm, kg m/s; shape ``q.shape[:-1] + (2,)``."""
+        return np.einsum("...ij,...j->...i", self.linear_momentum_jacobian(q), np.asarray(qd, dtype=float))
+
+    def centripetal_force(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
+        """dJ_P/dt q_dot = -sum_i g_i phi_dot_i^2 (cos phi_i, sin phi_i), N; shape ``q.shape[:-1] + (2,)``."""
+        q = np.asarray(q, dtype=float)
+        phi = np.cumsum(q, axis=-1)
+        phid2 = np.cumsum(np.asarray(qd, dtype=float), axis=-1) ** 2
+        moments = np.asarray(self.theta[6:9])
+        out = np.empty(q.shape[:-1] + (2,))
+        out[..., 0] = -np.sum(moments * phid2 * np.cos(phi), axis=-1)
+        out[..., 1] = -np.sum(moments * phid2 * np.sin(phi), axis=-1)
+        return out
+
     # ---------------------------------------------------------------- kinematics
     def joint_positions(self, q: np.ndarray) -> np.ndarray:
         """World positions (x, y, z) of joints 1-3 and the tip; shape ``q.shape[:-1] + (4, 3)``, in m."""
@@ -268,12 +309,13 @@ class Planar3Model:
             "theta": dict(zip(THETA_NAMES, self.theta)),
             "gravity": self.gravity,
             "source": self.source,
+            "total_mass": self.total_mass,
         }
 
     @classmethod
     def from_dict(cls, data: dict[str, object]) -> "Planar3Model":
         """Inverse of :meth:`to_dict`; unknown or missing keys are errors naming the key."""
-        allowed = {"robot", "lengths", "theta", "gravity", "source"}
+        allowed = {"robot", "lengths", "theta", "gravity", "source", "total_mass"}
         unknown = sorted(set(data) - allowed)
         if unknown:
             raise ValueError(f"unknown model key {unknown[0]!r}")
@@ -294,6 +336,7 @@ class Planar3Model:
             theta=tuple(float(theta[n]) for n in THETA_NAMES),
             gravity=float(data.get("gravity", GRAVITY)),  # type: ignore[arg-type]
             source=str(data.get("source", "file")),
+            total_mass=None if data.get("total_mass") is None else float(data["total_mass"]),  # type: ignore[arg-type]
         )
 
 

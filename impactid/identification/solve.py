@@ -1,0 +1,168 @@
+"""Per-sample solutions for the contact force and point of the planar arm.
+
+Notation: phi_i = q1 + ... + qi is the absolute angle of link i, u_i = (cos phi_i, sin phi_i) its
+axis and n_i = (-sin phi_i, cos phi_i) its normal in the (x, z) plane.  A force F = (Fx, Fz) at
+distance d along link j gives the joint torques
+
+    tau_i = F . (sum_{k=i}^{j-1} l_k n_k + d n_j)   for i <= j,   tau_i = 0 for i > j   (Eq. 2)
+
+Every function takes K samples at once: ``q`` of shape (K, 3) and ``tau`` of shape (K, 3), and
+returns per-sample arrays; the stage aggregates them robustly.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Solution:
+    """Per-sample contact estimates.
+
+    Attributes
+    ----------
+    force : numpy.ndarray, shape (K, 2)
+        (Fx, Fz) in N, world frame.
+    d : numpy.ndarray, shape (K,)
+        Contact point in m from the link's upstream joint.
+    conditioning : numpy.ndarray, shape (K,)
+        How well posed each sample is, in [0, 1] (|sin q2| for Eq. 9, the inverse condition number of
+        the linear system otherwise): small means near singular.
+    observability : numpy.ndarray, shape (K,)
+        For the contact point: |F . n_j| / |F|, the share of the force normal to the link (d is
+        unobservable when the force runs along the link).  1 where d was given.
+    """
+
+    force: np.ndarray
+    d: np.ndarray
+    conditioning: np.ndarray
+    observability: np.ndarray
+
+
+def _frames(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    phi = np.cumsum(q, axis=-1)
+    normals = np.stack([-np.sin(phi), np.cos(phi)], axis=-1)  # (K, 3, 2)
+    axes = np.stack([np.cos(phi), np.sin(phi)], axis=-1)
+    return normals, axes
+
+
+def _lever(q: np.ndarray, lengths: np.ndarray, link: int) -> np.ndarray:
+    """sum_{k=i}^{j-1} l_k n_k for i = 1..j: shape (K, j, 2)."""
+    normals, _ = _frames(q)
+    weighted = lengths[None, :, None] * normals  # (K, 3, 2)
+    out = np.zeros((q.shape[0], link, 2))
+    for i in range(link):
+        out[:, i] = weighted[:, i:link - 1].sum(axis=1)
+    return out
+
+
+def _observability(force: np.ndarray, normal: np.ndarray) -> np.ndarray:
+    mag = np.linalg.norm(force, axis=-1)
+    return np.where(mag > 0, np.abs(np.einsum("ki,ki->k", force, normal)) / np.where(mag > 0, mag, 1.0), 0.0)
+
+
+def link3_closed_form(q: np.ndarray, tau: np.ndarray, lengths: np.ndarray) -> Solution:
+    """Eq. (9) solved in closed form for a contact on link 3 (no prior needed).
+
+    tau1 - tau2 = l1 F . n_1 and tau2 - tau3 = l2 F . n_2 give F from a 2x2 system of determinant
+    l1 l2 sin q2; then d = tau3 / (F . n_3).
+    """
+    q, tau, lengths = np.asarray(q, float), np.asarray(tau, float), np.asarray(lengths, float)
+    normals, _ = _frames(q)
+    a = np.stack([lengths[0] * normals[:, 0], lengths[1] * normals[:, 1]], axis=1)  # (K, 2, 2)
+    b = np.stack([tau[:, 0] - tau[:, 1], tau[:, 1] - tau[:, 2]], axis=1)
+    sin_q2 = np.abs(np.sin(q[:, 1]))
+    safe = sin_q2 > 1e-12
+    force = np.full((q.shape[0], 2), np.nan)
+    if safe.any():
+        force[safe] = np.linalg.solve(a[safe], b[safe][..., None])[..., 0]
+    f_normal = np.einsum("ki,ki->k", force, normals[:, 2])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        d = tau[:, 2] / f_normal
+    return Solution(force=force, d=d, conditioning=sin_q2, observability=_observability(force, normals[:, 2]))
+
+
+def _lstsq_batch(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Least squares per sample, a (K, m, p), b (K, m); returns x (K, p) and 1/cond (K,)."""
+    u, s, vt = np.linalg.svd(a, full_matrices=False)
+    smax = s[:, :1]
+    keep = s > 1e-12 * np.maximum(smax, 1e-300)
+    s_inv = np.where(keep, 1.0 / np.where(keep, s, 1.0), 0.0)
+    x = np.einsum("kji,kj,klj,kl->ki", vt, s_inv, u, b)
+    inv_cond = np.where(smax[:, 0] > 0, s[:, -1] / np.where(smax[:, 0] > 0, smax[:, 0], 1.0), 0.0)
+    return x, inv_cond
+
+
+def known_point(q: np.ndarray, tau: np.ndarray, lengths: np.ndarray, link: int, d: float) -> Solution:
+    """Eq. (4): F = (J_c^T)^+ tau for a known contact point d on ``link``.
+
+    Uses the rows of joints 1..link (the others carry no information).  ``conditioning`` is the
+    inverse condition number of J_c^T: zero for link 1, whose single equation cannot give two force
+    components.
+    """
+    q, tau, lengths = np.asarray(q, float), np.asarray(tau, float), np.asarray(lengths, float)
+    normals, _ = _frames(q)
+    jac_t = _lever(q, lengths, link) + d * normals[:, link - 1][:, None, :]  # (K, link, 2)
+    force, inv_cond = _lstsq_batch(jac_t, tau[:, :link])
+    if link == 1:
+        inv_cond = np.zeros(q.shape[0])
+    return Solution(force=force, d=np.full(q.shape[0], float(d)), conditioning=inv_cond,
+                    observability=np.ones(q.shape[0]))
+
+
+def known_direction(q: np.ndarray, tau: np.ndarray, lengths: np.ndarray, link: int, direction: np.ndarray) -> Solution:
+    """Force along a known unit direction u (K, 2): tau_i = f (u . lever_i) + (f d) (u . n_j); solve f, d.
+
+    Linear in (f, f d); ``conditioning`` is the inverse condition number of that system (zero for link 1,
+    where one equation cannot give two unknowns).
+    """
+    q, tau, lengths = np.asarray(q, float), np.asarray(tau, float), np.asarray(lengths, float)
+    u = np.asarray(direction, float)
+    normals, _ = _frames(q)
+    lever = _lever(q, lengths, link)
+    a = np.stack([np.einsum("kic,kc->ki", lever, u), np.broadcast_to(np.einsum("kc,kc->k", u, normals[:, link - 1])[:, None], lever.shape[:2])], axis=-1)
+    x, inv_cond = _lstsq_batch(a, tau[:, :link])
+    if link == 1:
+        inv_cond = np.zeros(q.shape[0])
+    f, fd = x[:, 0], x[:, 1]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        d = fd / f
+    force = f[:, None] * u
+    return Solution(force=force, d=d, conditioning=inv_cond, observability=_observability(force, normals[:, link - 1]))
+
+
+def known_point_and_direction(
+    q: np.ndarray, tau: np.ndarray, lengths: np.ndarray, link: int, d: float, direction: np.ndarray
+) -> Solution:
+    """Force magnitude only, for a known point and direction: tau = f J_c^T u (least squares in f)."""
+    q, tau, lengths = np.asarray(q, float), np.asarray(tau, float), np.asarray(lengths, float)
+    u = np.asarray(direction, float)
+    normals, _ = _frames(q)
+    jac_t = _lever(q, lengths, link) + d * normals[:, link - 1][:, None, :]
+    col = np.einsum("kic,kc->ki", jac_t, u)[..., None]  # (K, link, 1)
+    x, _ = _lstsq_batch(col, tau[:, :link])
+    norm = np.linalg.norm(col[..., 0], axis=1)
+    scale = np.linalg.norm(jac_t.reshape(q.shape[0], -1), axis=1)
+    return Solution(force=x[:, :1] * u, d=np.full(q.shape[0], float(d)),
+                    conditioning=np.where(scale > 0, norm / np.where(scale > 0, scale, 1.0), 0.0),
+                    observability=np.ones(q.shape[0]))
+
+
+def point_from_force(q: np.ndarray, tau: np.ndarray, lengths: np.ndarray, link: int, force: np.ndarray) -> Solution:
+    """Contact point d on ``link`` for a measured force (the base-wrench pipeline).
+
+    tau_i - F . lever_i = d (F . n_j) for i = 1..j: least squares in d.  ``observability`` is
+    |F . n_j| / |F| (the force must not run along the link).
+    """
+    q, tau, lengths = np.asarray(q, float), np.asarray(tau, float), np.asarray(lengths, float)
+    force = np.asarray(force, float)
+    normals, _ = _frames(q)
+    lever = _lever(q, lengths, link)
+    rhs = tau[:, :link] - np.einsum("kic,kc->ki", lever, force)
+    coef = np.einsum("kc,kc->k", force, normals[:, link - 1])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        d = rhs.sum(axis=1) * coef / (link * coef**2)
+    return Solution(force=force, d=d, conditioning=np.ones(q.shape[0]),
+                    observability=_observability(force, normals[:, link - 1]))

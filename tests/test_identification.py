@@ -1,0 +1,252 @@
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from hypothesis import assume, given, settings
+from hypothesis import strategies as st
+
+from impactid.estimators import make
+from impactid.identification import DetectorConfig, Prior, StageConfig, analyze, calibrate_thresholds, detect, identify_log
+from impactid.identification import solve
+from impactid.model import Planar3Model
+from impactid.plant import random_scenario, simulate
+from impactid.robot import RobotParams
+
+from conftest import simulated
+
+MODEL = Planar3Model.from_params(RobotParams())
+LENGTHS = np.asarray(MODEL.lengths)
+
+angles = st.floats(-np.pi, np.pi, allow_nan=False)
+forces = st.floats(5.0, 400.0)
+
+
+def _synthetic_residual(q, link, d, force, n=400, start=100, stop=300):
+    """A rectangular contact at a fixed pose: residual exactly J_c^T F between start and stop."""
+    tau = MODEL.contact_jacobian(q, link, d).T @ np.array([force[0], 0.0, force[1]])
+    r = np.zeros((n, 3))
+    r[start:stop] = tau
+    return r, np.tile(q, (n, 1))
+
+
+@settings(max_examples=200, deadline=None)
+@given(q1=angles, q2=angles, q3=angles, d=st.floats(0.0, 0.4), mag=forces, angle=angles)
+def test_eq9_inverts_synthetic_link3_residuals_exactly(q1, q2, q3, d, mag, angle):
+    q = np.array([q1, q2, q3])
+    f = mag * np.array([np.cos(angle), np.sin(angle)])
+    phi3 = q.sum()
+    normal_share = abs(-np.sin(phi3) * f[0] + np.cos(phi3) * f[1]) / mag
+    residual, qs = _synthetic_residual(q, 3, d, f)
+    event = analyze(residual, qs, MODEL.lengths, 1e-3, np.full(3, 0.5))
+    tau = residual[150]
+    if np.abs(tau).max() <= 0.5:
+        assert not event.detected and event.status == "none"
+        return
+    assume(np.abs(tau[2]) > 0.5)  # the paper's rule needs joint 3 above threshold to say "link 3"
+    assert event.detected and event.link == 3
+    if abs(np.sin(q2)) < 0.1:
+        # links 1 and 2 aligned: refused, never a confident number
+        assert event.status == "unidentifiable" and "singular" in event.reason and event.force is None
+        return
+    if normal_share < 0.1:
+        assert event.status == "unidentifiable" and "unobservable" in event.reason and event.d_c is None
+        return
+    assert event.status == "identified"
+    np.testing.assert_allclose(event.force[[0, 2]], f, atol=1e-9 * max(1.0, mag) / min(1.0, abs(np.sin(q2))))
+    assert abs(event.d_c - d) < 1e-9 / (normal_share * min(1.0, abs(np.sin(q2))))
+    assert event.d_c_on_link
+
+
+@settings(max_examples=100, deadline=None)
+@given(q1=angles, q2=st.floats(0.3, 2.8), q3=angles, link=st.sampled_from([2, 3]), frac=st.floats(0.1, 1.0), mag=forces, angle=angles)
+def test_known_point_prior_inverts_eq4(q1, q2, q3, link, frac, mag, angle):
+    q = np.array([[q1, q2, q3]])
+    d = frac * LENGTHS[link - 1]
+    f = mag * np.array([np.cos(angle), np.sin(angle)])
+    tau = (MODEL.contact_jacobian(q[0], link, d).T @ np.array([f[0], 0, f[1]]))[None]
+    sol = solve.known_point(q, tau, LENGTHS, link, d)
+    assert sol.conditioning[0] > 0
+    np.testing.assert_allclose(sol.force[0], f, atol=1e-8 * mag / (frac * np.sin(q2)) + 1e-9)
+
+
+def test_link1_with_one_prior_is_refused_as_rank_deficient():
+    q = np.array([0.3, 1.0, -0.4])
+    residual, qs = _synthetic_residual(q, 1, 0.5, (30.0, 80.0))
+    event = analyze(residual, qs, MODEL.lengths, 1e-3, np.full(3, 0.5), prior=Prior(d=0.5))
+    assert event.link == 1 and event.status == "unidentifiable" and "rank-deficient" in event.reason
+    both = analyze(residual, qs, MODEL.lengths, 1e-3, np.full(3, 0.5), prior=Prior(d=0.5, angle_deg=np.degrees(np.arctan2(80, 30))))
+    assert both.status == "identified" and abs(both.magnitude - np.hypot(30, 80)) < 1e-9
+
+
+def test_link2_needs_a_prior_and_says_which_it_used():
+    q = np.array([0.3, 1.0, -0.4])
+    phi2 = q[0] + q[1]
+    normal = np.array([-np.sin(phi2), np.cos(phi2)])
+    residual, qs = _synthetic_residual(q, 2, 0.25, 90.0 * normal)
+    plain = analyze(residual, qs, MODEL.lengths, 1e-3, np.full(3, 0.5))
+    assert plain.link == 2 and plain.status == "isolated" and plain.force is None and "underdetermined" in plain.reason
+    with_normal = analyze(residual, qs, MODEL.lengths, 1e-3, np.full(3, 0.5), prior=Prior(normal=True))
+    assert with_normal.status == "identified" and with_normal.prior == "force normal to the link"
+    assert abs(with_normal.magnitude - 90.0) < 1e-9 and abs(with_normal.d_c - 0.25) < 1e-12
+    with_point = analyze(residual, qs, MODEL.lengths, 1e-3, np.full(3, 0.5), prior=Prior(d=0.25))
+    assert with_point.status == "identified" and abs(with_point.magnitude - 90.0) < 1e-9
+
+
+def test_contact_point_outside_the_link_is_flagged():
+    q = np.array([0.3, 1.0, -0.4])
+    residual, qs = _synthetic_residual(q, 3, 0.55, (0.0, 100.0))
+    event = analyze(residual, qs, MODEL.lengths, 1e-3, np.full(3, 0.5))
+    assert event.status == "identified" and event.d_c_on_link is False and "outside link 3" in event.reason
+
+
+# ------------------------------------------------------------------------------- detection
+def test_single_noisy_sample_is_not_a_collision():
+    r = np.zeros((500, 3))
+    r[200] = [10.0, 0, 0]
+    cfg = DetectorConfig()
+    assert detect(r, np.ones(3), 1e-3, cfg) is None
+    r[300:310] = [0, 5.0, 0]
+    found = detect(r, np.ones(3), 1e-3, cfg)
+    assert found is not None and found.start == 300 and found.n_events == 1
+
+
+def test_thresholds_have_margin_and_floor():
+    free = np.array([[0.1, -2.0, 0.01], [-0.3, 1.0, 0.02]])
+    thr = calibrate_thresholds([free], DetectorConfig(margin=2.0, floor=0.5))
+    np.testing.assert_allclose(thr, [0.6, 4.0, 0.5])
+    with pytest.raises(ValueError, match="at least one"):
+        calibrate_thresholds([], DetectorConfig())
+
+
+def _truth_in_window(log, event):
+    a, b = event.window
+    f = np.median(log.force[a:b], axis=0)
+    return np.linalg.norm(f), np.degrees(np.arctan2(f[2], f[0])), float(np.median(log.contact_d[a:b]))
+
+
+def _check_accuracy(log, event, rel, abs_n, deg, metres):
+    assert event.status == "identified" and event.link == 3, event
+    mag, angle, d = _truth_in_window(log, event)
+    assert abs(event.magnitude - mag) <= abs_n + rel * mag, (event.magnitude, mag)
+    assert abs(event.angle_deg - angle) <= deg
+    assert abs(event.d_c - d) <= metres
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_ideal_logs_exact_model_direct_identifies_every_profile(seed):
+    log = simulated(seed)
+    event, _ = identify_log(log, make("direct"), MODEL)
+    _check_accuracy(log, event, 0.01, 0.5, 0.5, 0.005)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_ideal_logs_exact_model_momentum_settled_on_rectangular_impacts(seed):
+    scen = random_scenario(np.random.default_rng(seed), profiles=("rectangular",))
+    log = simulate(scen, np.random.default_rng(0))
+    event, _ = identify_log(log, make("momentum"), MODEL)
+    _check_accuracy(log, event, 0.01, 0.5, 0.5, 0.005)
+
+
+@pytest.fixture(scope="module")
+def realistic_rectangular():
+    runs = []
+    for seed in range(6):
+        scen = random_scenario(np.random.default_rng(seed), sensors="realistic", profiles=("rectangular",))
+        runs.append(simulate(scen, np.random.default_rng(100 + seed)))
+    return runs
+
+
+@pytest.mark.parametrize("name", ["momentum", "kalman"])
+def test_realistic_logs_identified_within_4_percent_2_degrees_2_cm(name, realistic_rectangular):
+    for log in realistic_rectangular:
+        event, _ = identify_log(log, make(name), MODEL)
+        _check_accuracy(log, event, 0.04, 0.0, 2.0, 0.02)
+
+
+@pytest.mark.parametrize("sensors", ["ideal", "realistic"])
+@pytest.mark.parametrize("name", ["direct", "momentum", "kalman", "energy", "base-wrench"])
+def test_collision_free_logs_give_no_detection(sensors, name):
+    thresholds = None
+    if sensors == "realistic" and name == "direct":
+        # unfiltered direct is too noisy for thresholds from 0.25 s at rest: calibrate on other free runs
+        free = [make(name).reset(MODEL, 1e-3).run(simulated(s, None, sensors)) for s in (23, 24, 25)]
+        thresholds = calibrate_thresholds(free, DetectorConfig())
+    for seed in (20, 21, 22):
+        log = simulated(seed, None, sensors)
+        event, _ = identify_log(log, make(name), MODEL, thresholds=thresholds)
+        assert not event.detected and event.status == "none", (seed, event)
+
+
+def test_link2_impact_is_isolated_not_claimed_identified():
+    for seed in (4, 5):
+        log = simulated(seed, 2)
+        event, _ = identify_log(log, make("momentum"), MODEL)
+        assert event.link == 2 and event.status == "isolated" and event.force is None
+
+
+@pytest.mark.parametrize("link", [1, 2])
+@pytest.mark.parametrize("sensors", ["ideal", "realistic"])
+def test_base_wrench_identifies_links_1_and_2(link, sensors):
+    for seed in range(3):
+        scen = random_scenario(np.random.default_rng(seed), sensors=sensors, link=link, profiles=("rectangular",))
+        log = simulate(scen, np.random.default_rng(100 + seed))
+        event, _ = identify_log(log, make("base-wrench"), MODEL)
+        assert event.status == "identified" and event.link == link, event
+        mag, angle, d = _truth_in_window(log, event)
+        assert abs(event.magnitude - mag) <= 0.01 * mag and abs(event.angle_deg - angle) <= 0.5
+        assert abs(event.d_c - d) <= 0.03
+
+
+def test_stage_refuses_mismatched_inputs():
+    with pytest.raises(ValueError, match="does not match"):
+        analyze(np.zeros((10, 3)), np.zeros((9, 3)), MODEL.lengths, 1e-3, np.ones(3))
+    with pytest.raises(ValueError, match="non-finite"):
+        analyze(np.full((10, 3), np.nan), np.zeros((10, 3)), MODEL.lengths, 1e-3, np.ones(3))
+
+
+# ------------------------------------------------------------------------------------- CLI
+def run_cli(*args):
+    proc = subprocess.run([sys.executable, "-m", "impactid.cli", *args], capture_output=True, text=True)
+    return proc.returncode, proc.stdout, proc.stderr
+
+
+def test_identify_json_has_the_documented_fields(tmp_path):
+    path = tmp_path / "run.csv"
+    simulated(3).save(path)
+    code, out, err = run_cli("identify", str(path), "--json", "--estimator", "direct")
+    assert code == 0, err
+    data = json.loads(out)
+    for key in ("detected", "t_detect", "link", "status", "reason", "force", "magnitude", "angle_deg", "d_c", "thresholds"):
+        assert key in data
+    assert data["detected"] and data["link"] == 3 and data["status"] == "identified" and len(data["force"]) == 3
+    code, out, _ = run_cli("identify", str(path))
+    assert code == 0 and "collision detected" in out and "link 3" in out
+
+
+@pytest.mark.parametrize(
+    "extra,needle",
+    [
+        (["--estimator", "nope"], "unknown estimator 'nope'"),
+        (["--estimator", "no_such_mod:Thing"], "cannot import 'no_such_mod'"),
+        (["--calibrate", "100"], "--calibrate"),
+        (["--robot", "ur5"], "unknown robot 'ur5'"),
+        (["--thresholds", "1,x"], "--thresholds"),
+        (["--model", "/nonexistent.json"], "no such file"),
+    ],
+)
+def test_identify_bad_input_one_line_exit_2(tmp_path, extra, needle):
+    path = tmp_path / "run.csv"
+    simulated(3).save(path)
+    code, out, err = run_cli("identify", str(path), *extra)
+    assert code == 2 and needle in err and len(err.strip().splitlines()) == 1 and "Traceback" not in err
+
+
+def test_identify_bad_log_exit_2(tmp_path):
+    path = tmp_path / "bad.csv"
+    text = simulated(3).to_csv_bytes().decode().splitlines()
+    text[10] = text[10].replace(text[10].split(",")[1], "nan", 1)
+    path.write_text("\n".join(text) + "\n")
+    code, out, err = run_cli("identify", str(path))
+    assert code == 2 and "non-finite" in err and len(err.strip().splitlines()) == 1
