@@ -12,6 +12,8 @@ from typing import TYPE_CHECKING, Callable, NoReturn, Sequence
 
 import numpy as np
 
+from impactid.comparison.report import ResultsError
+from impactid.comparison.scenarios import ConfigError
 from impactid.estimators.registry import EstimatorLoadError
 from impactid.log import LogError
 
@@ -86,7 +88,7 @@ def cmd_speed(args: argparse.Namespace) -> int:
     names = args.estimator or list(available())
     for name in names:
         get_class(name)  # fail early, in one line, on an unknown id
-    results = measure_speed(names, repeats=args.repeats)
+    results = measure_speed([(name, name, {}) for name in names], repeats=args.repeats)
     if args.json:
         print(json.dumps(results, indent=2, sort_keys=True))
         return 0
@@ -161,6 +163,56 @@ def cmd_identify(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_bench(args: argparse.Namespace) -> int:
+    """Run every estimator over the scenario sets and write results, Table 3 and the report."""
+    from impactid.comparison.report import build_results, write_outputs
+    from impactid.comparison.runner import default_workers, run_benchmark
+    from impactid.comparison.scenarios import PRESET_NAMES, load_config, preset
+    from impactid.comparison.speed import measure_speed
+    from impactid.estimators import get_class
+
+    if args.config and args.preset:
+        raise CliError("give --config or --preset, not both")
+    if args.workers is not None and args.workers < 1:
+        raise CliError(f"--workers must be at least 1, got {args.workers}")
+    sets = load_config(args.config) if args.config else tuple(preset(n) for n in (args.preset or PRESET_NAMES))
+    for s in sets:
+        for spec in s.estimators:
+            cls = get_class(spec.id)  # unknown ids and bad plugins fail here, before any work
+            unknown = sorted(set(spec.kwargs) - set(cls._param_names()))
+            if unknown:
+                raise CliError(f"set {s.name!r}, estimator {spec.label!r}: unknown parameter {unknown[0]!r}")
+    workers = args.workers or default_workers()
+    raw = run_benchmark(sets, seed=args.seed, quick=args.quick, workers=workers)
+    specs: dict[str, tuple[str, str, dict[str, object]]] = {}
+    for s in sets:
+        for spec in s.estimators:
+            specs.setdefault(spec.label, (spec.label, spec.id, spec.kwargs))
+    speed = measure_speed(list(specs.values()), repeats=1 if args.quick else 3, stream_samples=500 if args.quick else 3000)
+    results = build_results(raw, seed=args.seed, quick=args.quick, workers=workers, speed=speed)
+    out = Path(args.out)
+    write_outputs(results, out)
+    for name, sc in results["scenarios"].items():
+        print(f"{name}: {sc['runs']['impact']} impact runs, {sc['runs']['free']} collision-free")
+        for label, m in sc["estimators"].items():
+            f = m["force_error_n"]
+            force = "" if f["n"] == 0 else f", |F| {f['mean']:+.2f} ± {f['ci95']:.2f} N"
+            iso = "" if m["isolation_accuracy"] is None else f", isolation {100 * m['isolation_accuracy']:.0f} %"
+            print(f"  {label:<14} detection {100 * (m['detection_rate'] or 0):.0f} %, false alarms "
+                  f"{100 * (m['false_alarm_rate'] or 0):.0f} %{iso}{force}")
+    print(f"wrote {out}/results.json, table3.md, report.md, report.html ({results['timing']['wall_s']:.0f} s)")
+    return 0
+
+
+def cmd_report(args: argparse.Namespace) -> int:
+    """Re-render the report of a benchmark folder from its results.json."""
+    from impactid.comparison.report import render
+
+    render(Path(args.folder))
+    print(f"rendered {args.folder}/table3.md, report.md, report.html from results.json")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of the ``impactid`` command."""
     parser = _Parser(prog="impactid", description=__doc__.splitlines()[0])
@@ -186,6 +238,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=cmd_identify)
 
+    p = sub.add_parser("bench", help="compare every estimator over the scenario sets; write Table 3 and a report")
+    p.add_argument("--config", help="benchmark TOML file with [[set]] tables")
+    p.add_argument("--preset", action="append", help="built-in set: paper, realistic or links12 (repeatable; default all)")
+    p.add_argument("--quick", action="store_true", help="a small set of runs (about a minute)")
+    p.add_argument("--seed", type=int, default=0, help="benchmark seed (default 0)")
+    p.add_argument("--workers", type=int, help="worker processes (default: all cores)")
+    p.add_argument("--out", default="reports/bench", help="output folder (default reports/bench)")
+    p.set_defaults(func=cmd_bench)
+
+    p = sub.add_parser("report", help="re-render a benchmark folder's report from its results.json")
+    p.add_argument("folder", help="folder written by impactid bench")
+    p.set_defaults(func=cmd_report)
+
     p = sub.add_parser("estimators", help="list the registered estimators with their needs and method")
     p.set_defaults(func=cmd_estimators)
 
@@ -204,7 +269,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     func: Callable[[argparse.Namespace], int] = args.func
     try:
         return func(args)
-    except (CliError, LogError, EstimatorLoadError, ValueError, KeyError, OSError) as exc:
+    except (CliError, LogError, EstimatorLoadError, ConfigError, ResultsError, ValueError, KeyError, OSError) as exc:
         message = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         print(f"impactid: error: {message}", file=sys.stderr)
         return EXIT_BAD_INPUT

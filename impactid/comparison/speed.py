@@ -59,13 +59,15 @@ def reference_momentum(model: Planar3Model, log: Log, gain: float = 100.0) -> np
     return signal.lfilter([(1 - a) / dt], [1.0, -a], dy, axis=0)
 
 
-def measure_speed(names: list[str], repeats: int = 3, stream_samples: int = 3000) -> dict[str, dict[str, float]]:
-    """Timing figures per estimator id (see the module docstring).
+def measure_speed(
+    specs: list[tuple[str, str, dict[str, object]]], repeats: int = 3, stream_samples: int = 3000
+) -> dict[str, dict[str, float]]:
+    """Timing figures per estimator (see the module docstring).
 
     Parameters
     ----------
-    names : list of str
-        Estimator ids or ``module:Class`` strings.
+    specs : list of (label, id, params)
+        Estimators to time: a label for the results, an id or ``module:Class``, hyperparameters.
     repeats : int
         Timings per figure; the best is kept.
     stream_samples : int
@@ -75,8 +77,8 @@ def measure_speed(names: list[str], repeats: int = 3, stream_samples: int = 3000
     model = Planar3Model.from_params(RobotParams())
     samples = [log.sample(k) for k in range(min(stream_samples, log.n_samples))]
     results: dict[str, dict[str, float]] = {}
-    for name in names:
-        est = make(name).reset(model, log.dt)
+    for label, name, params in specs:
+        est = make(name, **params).reset(model, log.dt)
         est.run(log)  # warm-up (compilation, caches)
 
         def stream() -> None:
@@ -90,8 +92,8 @@ def measure_speed(names: list[str], repeats: int = 3, stream_samples: int = 3000
             "batch_us_per_sample": 1e6 * _best(lambda: est.run(log), repeats) / log.n_samples,
             "n_samples": float(log.n_samples),
         }
-        reference = {"direct": reference_direct, "momentum": reference_momentum}.get(name)
+        reference = {"direct": reference_direct, "momentum": reference_momentum}.get(name) if not params else None
         if reference is not None:
             row["reference_us_per_sample"] = 1e6 * _best(lambda: reference(model, log), repeats) / log.n_samples
-        results[name] = row
+        results[label] = row
     return results

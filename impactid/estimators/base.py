@@ -209,13 +209,33 @@ class Estimator:
         system = self.residual_system()
         if system is None:
             return 0.0
-        dt = self.dt_
-        omega = 1e-3 / dt  # well below every bandwidth here
-        a, b, c, d = (np.atleast_2d(np.asarray(m, dtype=float)) for m in (system.A, system.B, system.C, system.D))
-        z = np.exp(1j * omega * dt)
-        resp = c @ np.linalg.solve(z * np.eye(a.shape[0]) - a, b) + d if a.size else d.astype(complex)
-        diag = np.diag(resp)
+        omega = 1e-3 / self.dt_  # well below every bandwidth here
+        diag = np.diagonal(frequency_response(system, self.dt_, np.array([omega]))[0])
         return float(np.mean(-np.angle(diag) / omega))
+
+
+def frequency_response(system: Any, dt: float, omega: np.ndarray) -> np.ndarray:
+    """Frequency response C (zI - A)^-1 B + D of a discrete state-space system at z = exp(j omega dt).
+
+    Parameters
+    ----------
+    system : control.StateSpace
+        Discrete-time system with sample period ``dt``.
+    dt : float
+        Sample period in s.
+    omega : numpy.ndarray, shape (F,)
+        Angular frequencies in rad/s.
+
+    Returns
+    -------
+    numpy.ndarray of complex, shape (F, n_outputs, n_inputs)
+    """
+    a, b, c, d = (np.atleast_2d(np.asarray(m, dtype=float)) for m in (system.A, system.B, system.C, system.D))
+    out = np.empty((len(omega), d.shape[0], d.shape[1]), dtype=complex)
+    for i, w in enumerate(np.asarray(omega, dtype=float)):
+        z = np.exp(1j * w * dt)
+        out[i] = c @ np.linalg.solve(z * np.eye(a.shape[0]) - a, b) + d if a.size else d
+    return out
 
 
 def discrete_lowpass_tf(gain: float, dt: float) -> tuple[np.ndarray, np.ndarray]:

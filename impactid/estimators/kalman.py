@@ -126,6 +126,7 @@ class KalmanEstimator(Estimator):
         m, c, _, g = dynamics_terms(self._theta, self._grav, sample.q, sample.qd)
         if not self._started:
             kf.x = np.concatenate([sample.qd, np.zeros(n)])
+            kf.P = self._steady_covariance(np.asarray(sample.q, dtype=float))
             self._started = True
         else:
             m_inv_prev, u_prev = self._prev  # type: ignore[misc]
@@ -158,6 +159,17 @@ class KalmanEstimator(Estimator):
         q, qd, qdd = x[0::3], x[1::3], x[2::3]
         m, c, _, g = dynamics_terms(self._theta, self._grav, q, qd)
         return m @ qdd + c + g - np.asarray(sample.tau_m, dtype=float)
+
+    def _steady_covariance(self, q: np.ndarray) -> np.ndarray:
+        """Posterior covariance of the steady-state filter at pose ``q``: the filter starts as if it had
+        been running (a large initial tau_ext variance books the first velocity noise as torque: measured
+        up to 10 N m at start-up on the realistic preset)."""
+        import scipy.linalg
+
+        f, h, qn, r = self._lti_matrices(q)
+        p_pred = scipy.linalg.solve_discrete_are(f.T, h.T, qn, r)
+        gain = p_pred @ h.T @ np.linalg.inv(h @ p_pred @ h.T + r)
+        return (np.eye(f.shape[0]) - gain @ h) @ p_pred
 
     def steady_state_gain(self, q: np.ndarray | None = None) -> np.ndarray:
         """Steady-state filter-form Kalman gain (filterpy's K, not python-control's predictor gain).

@@ -249,16 +249,19 @@ def analyze(
     torques, force_channels = _split(residual, kind, n)
     seg = slice(found.start, found.stop)
     ratio = np.abs(residual[seg]) / thresholds
-    exceeded = np.flatnonzero(ratio[:, :n].max(axis=0) > 1.0)
-    if exceeded.size == 0:
-        # only a force channel crossed: the point is on link 1 near the joint, or the torques are too small
-        link = 1
-    else:
-        link = int(exceeded[-1]) + 1
     score = ratio.max(axis=1)
     rows = found.start + np.flatnonzero(score >= config.window_fraction * score.max())
     window = (int(rows[0]), int(rows[-1]) + 1)
     common["window"] = window
+    # The paper's rule, on the settled part of the event: the last joint whose median residual over the
+    # window exceeds its threshold.  (The maximum over the whole event would let an estimator's transient
+    # cross-coupling between joints, e.g. a Kalman filter's at the contact's onset, decide the link.)
+    settled = np.median(np.abs(torques[rows]), axis=0) / thresholds[:n]
+    exceeded = np.flatnonzero(settled > 1.0)
+    if exceeded.size == 0:
+        # only a force channel is settled above threshold: a contact near joint 1, or torques too small
+        exceeded = np.flatnonzero(ratio[:, :n].max(axis=0) > 1.0)
+    link = int(exceeded[-1]) + 1 if exceeded.size else 1
     lag = int(round(max(delay_s, 0.0) / dt))
     qw, tw = q[np.maximum(rows - lag, 0)], torques[rows]
     lengths_arr = np.asarray(lengths, dtype=float)
