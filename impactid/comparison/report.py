@@ -120,6 +120,7 @@ def build_results(raw: dict[str, Any], seed: int, quick: bool, workers: int, spe
             examples[s.name] = example
     return {
         "impactid_version": impactid.__version__,
+        "order": {"sets": [s.name for s in raw["sets"]], "estimators": list(estimators)},
         "seed": seed,
         "quick": quick,
         "paper_bands": PAPER_BANDS,
@@ -132,6 +133,16 @@ def build_results(raw: dict[str, Any], seed: int, quick: bool, workers: int, spe
 
 
 # ------------------------------------------------------------------------------------ rendering
+def set_names(results: dict[str, Any]) -> list[str]:
+    """Scenario sets in benchmark order (results.json stores keys sorted)."""
+    return [n for n in results["order"]["sets"] if n in results["scenarios"]]
+
+
+def labels_of(results: dict[str, Any], table: dict[str, Any]) -> list[str]:
+    """The estimator labels present in ``table``, in benchmark order."""
+    return [label for label in results["order"]["estimators"] if label in table]
+
+
 def _paper_comparison(results: dict[str, Any]) -> list[str]:
     if "paper" not in results["scenarios"]:
         return []
@@ -139,7 +150,9 @@ def _paper_comparison(results: dict[str, Any]) -> list[str]:
         "| estimator | " + " | ".join(f"{k} (paper {PAPER_BANDS[k]['ci95']:g})" for k in ERROR_METRICS) + " |",
         "|---|" + "---|" * len(ERROR_METRICS),
     ]
-    for label, m in results["scenarios"]["paper"]["estimators"].items():
+    table = results["scenarios"]["paper"]["estimators"]
+    for label in labels_of(results, table):
+        m = table[label]
         if results["estimators"][label]["output"] == "scalar":
             continue
         cells = []
@@ -167,7 +180,8 @@ def _summary_table(results: dict[str, Any], name: str) -> list[str]:
     def bnd(m: dict[str, Any], digits: int) -> str:
         return "—" if m["n"] == 0 else f"{m['mean']:+.{digits}f} ± {m['ci95']:.{digits}f}"
 
-    for label, m in sc["estimators"].items():
+    for label in labels_of(results, sc["estimators"]):
+        m = sc["estimators"][label]
         delay = m["detection_delay_ms"]
         d = "—" if delay["median"] is None else f"{delay['median']:.1f} / {delay['p95']:.1f}"
         lines.append(
@@ -193,7 +207,8 @@ def _sections(results: dict[str, Any], figure_paths: dict[str, str]) -> list[tup
     paper = _paper_comparison(results)
     if paper:
         blocks += [("h2", "Against the paper's bands (paper set: |mean| + 1.96σ)"), ("table", paper)]
-    for name, sc in results["scenarios"].items():
+    for name in set_names(results):
+        sc = results["scenarios"][name]
         runs = sc["runs"]
         blocks += [
             ("h2", f"Scenario set `{name}`"),
@@ -270,20 +285,25 @@ def _html(blocks: list[tuple[str, Any]], folder: Path) -> str:
 
 def _draw_figures(results: dict[str, Any], folder: Path) -> dict[str, str]:
     paths: dict[str, str] = {}
-    for name, sc in results["scenarios"].items():
+    for name in set_names(results):
+        sc = results["scenarios"][name]
         example = results["examples"].get(name)
+        if example is not None:
+            example = {**example, "estimators": {k: example["estimators"][k] for k in labels_of(results, example["estimators"])}}
+        records = {k: sc["records"][k] for k in labels_of(results, sc["records"])}
         if example is not None:
             figures.arm_snapshot(example, folder / "figures" / f"snapshot_{name}.png", f"{name}: impact on link {example['impact']['link']}")
             paths[f"snapshot_{name}"] = f"figures/snapshot_{name}.png"
             figures.residual_traces(example, folder / "figures" / f"residuals_{name}.png", f"{name}: residuals")
             paths[f"residuals_{name}"] = f"figures/residuals_{name}.png"
         if sc["impacts"]:
-            figures.error_distributions(sc["records"], folder / "figures" / f"errors_{name}.png", f"{name}: errors (estimate − truth)")
+            figures.error_distributions(records, folder / "figures" / f"errors_{name}.png", f"{name}: errors (estimate − truth)")
             paths[f"errors_{name}"] = f"figures/errors_{name}.png"
-            figures.delay_vs_force(sc["records"], sc["impacts"], folder / "figures" / f"delay_{name}.png", f"{name}: detection delay")
+            figures.delay_vs_force(records, sc["impacts"], folder / "figures" / f"delay_{name}.png", f"{name}: detection delay")
             paths[f"delay_{name}"] = f"figures/delay_{name}.png"
     if results.get("frequency_response"):
-        figures.frequency_responses(results["frequency_response"], folder / "figures" / "frequency_response.png")
+        responses = {k: results["frequency_response"][k] for k in labels_of(results, results["frequency_response"])}
+        figures.frequency_responses(responses, folder / "figures" / "frequency_response.png")
         paths["frequency"] = "figures/frequency_response.png"
     return paths
 
@@ -317,8 +337,9 @@ def write_outputs(results: dict[str, Any], out: Path) -> None:
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.tmp-", dir=out.parent))
     try:
-        (tmp / "results.json").write_text(dumps(results))
-        _render_into(results, tmp)
+        text = dumps(results)
+        (tmp / "results.json").write_text(text)
+        _render_into(json.loads(text), tmp)  # render what is stored, exactly as `impactid report` will
         _swap_in(tmp, out)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
@@ -334,7 +355,7 @@ def load_results(folder: Path) -> dict[str, Any]:
         data = json.loads(path.read_text())
     except json.JSONDecodeError as exc:
         raise ResultsError(f"{path}: not valid JSON ({exc.msg} at line {exc.lineno})") from None
-    for key in ("scenarios", "estimators", "examples", "timing", "quick", "seed"):
+    for key in ("scenarios", "estimators", "examples", "timing", "quick", "seed", "order"):
         if key not in data:
             raise ResultsError(f"{path}: missing {key!r}; not an impactid results file")
     return data

@@ -115,16 +115,19 @@ def _score(spec_label: str, est_output: str, residual: np.ndarray, log: Log, eve
         return rec
     rec["isolated_correctly"] = event.link == imp.link
     if event.window is not None:
+        # the estimate describes the contact `lag` samples before the residual window (the estimator's
+        # declared delay); latency itself is scored as the detection delay
         a, b = event.window
-        truth = log.tau_ext[a:b, :imp.link]
-        rec["tau_ext_error_nm"] = np.median(residual[a:b, :imp.link] - truth, axis=0).tolist()
+        ta, tb = max(a - event.lag, 0), max(b - event.lag, 1)
+        rec["tau_ext_error_nm"] = (np.median(residual[a:b, :imp.link], axis=0)
+                                   - np.median(log.tau_ext[ta:tb, :imp.link], axis=0)).tolist()
         if event.status == "identified" and event.link == imp.link and event.force is not None:
-            f_true = np.median(log.force[a:b], axis=0)
+            f_true = np.median(log.force[ta:tb], axis=0)
             mag_true = float(np.linalg.norm(f_true))
             rec["force_error_n"] = event.magnitude - mag_true
             rec["angle_error_deg"] = _wrap_deg(event.angle_deg - math.degrees(math.atan2(f_true[2], f_true[0])))
             if event.d_c is not None:
-                rec["d_c_error_m"] = event.d_c - float(np.median(log.contact_d[a:b]))
+                rec["d_c_error_m"] = event.d_c - float(np.median(log.contact_d[ta:tb]))
             rec["true_magnitude"] = mag_true
     return rec
 

@@ -64,7 +64,7 @@ def _method(info: dict[str, Any]) -> str:
 
 def columns(results: dict[str, Any]) -> list[tuple[str, str | None, str | None]]:
     """(column title, estimator label or None, note) for every column of the table."""
-    labels = list(results["estimators"])
+    labels = [label for label in results["order"]["estimators"] if label in results["estimators"]]
     cols = []
     used = set()
     for title, label, note in LITERATURE:
@@ -83,7 +83,7 @@ def columns(results: dict[str, Any]) -> list[tuple[str, str | None, str | None]]
 def render(results: dict[str, Any]) -> str:
     """Table 3 as Markdown."""
     cols = columns(results)
-    sets = list(results["scenarios"])
+    sets = [n for n in results["order"]["sets"] if n in results["scenarios"]]
     header = "| | " + " | ".join(c[0] for c in cols) + " |"
     rule = "|---|" + "---|" * len(cols)
     rows: list[list[str]] = []
@@ -92,7 +92,9 @@ def render(results: dict[str, Any]) -> str:
         cells = []
         for title, label, note in cols:
             if label is None:
-                cells.append(note or "not implemented")
+                cells.append((note or "not implemented") if name == "Method" else "not implemented")
+            elif name == "Method" and note:
+                cells.append(f"{cell(title, label)}; {note}")
             else:
                 cells.append(cell(title, label))
         rows.append([name] + cells)

@@ -116,7 +116,10 @@ class Event:
     thresholds : numpy.ndarray, shape (m,)
         Detection thresholds per residual channel.
     window : tuple of int or None
-        Samples [start, stop) the identification used.
+        Samples [start, stop) of the residual the identification used.
+    lag : int
+        Samples by which the residual lags the contact (from the estimator's declared delay): the
+        estimate describes the contact over ``window`` shifted back by ``lag``.
     prior : str or None
         The prior used, if any.
     n_events : int
@@ -133,6 +136,7 @@ class Event:
     d_c_on_link: bool | None
     thresholds: np.ndarray
     window: tuple[int, int] | None = None
+    lag: int = 0
     event: tuple[int, int] | None = None
     prior: str | None = None
     n_events: int = 0
@@ -169,6 +173,7 @@ class Event:
         }
         if dt is not None and self.window is not None:
             out["window_s"] = [self.window[0] * dt, self.window[1] * dt]
+            out["describes_s"] = [(self.window[0] - self.lag) * dt, (self.window[1] - self.lag) * dt]
         return out
 
 
@@ -263,6 +268,7 @@ def analyze(
         exceeded = np.flatnonzero(ratio[:, :n].max(axis=0) > 1.0)
     link = int(exceeded[-1]) + 1 if exceeded.size else 1
     lag = int(round(max(delay_s, 0.0) / dt))
+    common["lag"] = lag
     qw, tw = q[np.maximum(rows - lag, 0)], torques[rows]
     lengths_arr = np.asarray(lengths, dtype=float)
     length = float(lengths_arr[link - 1])
