@@ -12,6 +12,7 @@ from typing import TYPE_CHECKING, Callable, NoReturn, Sequence
 
 import numpy as np
 
+from impactid.calibration import CalibrationError
 from impactid.comparison.report import ResultsError
 from impactid.comparison.scenarios import ConfigError
 from impactid.estimators.registry import EstimatorLoadError
@@ -39,16 +40,19 @@ def _seeded_streams(seed: int, n: int) -> list[np.random.Generator]:
 
 def cmd_simulate(args: argparse.Namespace) -> int:
     """Simulate one scenario run and write its log."""
-    from impactid.plant import random_scenario, simulate
+    from impactid.plant import excitation_scenario, random_scenario, simulate
 
     out = Path(args.out)
     if out.suffix.lower() not in (".csv", ".npz"):
         raise CliError(f"--out {out}: unknown log format {out.suffix!r} (use .csv or .npz)")
     links = {"paper": 3, "link1": 1, "link2": 2, "free": None}
-    if args.scenario not in links:
-        raise CliError(f"unknown scenario {args.scenario!r}; known: {', '.join(links)}")
+    if args.scenario not in links and args.scenario != "excitation":
+        raise CliError(f"unknown scenario {args.scenario!r}; known: {', '.join(links)}, excitation")
     scenario_rng, noise_rng = _seeded_streams(args.seed, 2)
-    scenario = random_scenario(scenario_rng, link=links[args.scenario], sensors=args.sensors, name=args.scenario)
+    if args.scenario == "excitation":
+        scenario = excitation_scenario(scenario_rng, sensors=args.sensors)
+    else:
+        scenario = random_scenario(scenario_rng, link=links[args.scenario], sensors=args.sensors, name=args.scenario)
     log = simulate(scenario, noise_rng)
     log.meta["seed"] = args.seed
     log.save(out)
@@ -59,6 +63,30 @@ def cmd_simulate(args: argparse.Namespace) -> int:
             f"angle {imp.angle_deg:.1f} deg, {imp.profile} from t={imp.t_start:.3f} s for {imp.duration * 1e3:.0f} ms"
         )
     print(summary)
+    return 0
+
+
+def cmd_calibrate(args: argparse.Namespace) -> int:
+    """Identify the dynamic parameters from collision-free logs and write a model file."""
+    import json
+
+    from impactid.calibration import calibrate
+    from impactid.log import Log, atomic_write_bytes
+
+    out = Path(args.out)
+    if out.suffix.lower() != ".json":
+        raise CliError(f"--out {out}: the model file must end in .json")
+    logs = [Log.load(p) for p in args.logs]
+    nominal = _load_model(args.model)
+    result = calibrate(logs, nominal, window_s=args.window, friction=not args.no_friction)
+    doc = {"model": result.model.to_dict(), "calibration": {**result.to_dict(), "logs": [str(p) for p in args.logs]}}
+    atomic_write_bytes(out, (json.dumps(doc, indent=2) + "\n").encode())
+    print(f"calibrated from {result.n_samples} collision-free samples in {result.n_windows} windows of {args.window:g} s")
+    print(f"  fit residual {result.fit_rms_nm:.4g} N m rms, condition number {result.condition_number:.3g}")
+    for name, value, err in zip(result.names, result.values, result.std_errors):
+        print(f"  {name:>4} = {value:12.6g} ± {err:.2g}")
+    print(f"  lengths from the fit: l1 = {result.model.lengths[0]:.5f} m, l2 = {result.model.lengths[1]:.5f} m")
+    print(f"wrote {out}")
     return 0
 
 
@@ -183,7 +211,8 @@ def cmd_bench(args: argparse.Namespace) -> int:
             if unknown:
                 raise CliError(f"set {s.name!r}, estimator {spec.label!r}: unknown parameter {unknown[0]!r}")
     workers = args.workers or default_workers()
-    raw = run_benchmark(sets, seed=args.seed, quick=args.quick, workers=workers)
+    override = _load_model(args.model) if args.model else None
+    raw = run_benchmark(sets, seed=args.seed, quick=args.quick, workers=workers, nominal_override=override)
     specs: dict[str, tuple[str, str, dict[str, object]]] = {}
     for s in sets:
         for spec in s.estimators:
@@ -219,7 +248,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
     p = sub.add_parser("simulate", help="simulate one scenario run and write its log (CSV or NPZ)")
-    p.add_argument("--scenario", default="paper", help="paper (impact on link 3), link1, link2 or free")
+    p.add_argument("--scenario", default="paper", help="paper (impact on link 3), link1, link2, free, or excitation (10 s for calibrate)")
     p.add_argument("--sensors", default="ideal", choices=["ideal", "realistic"], help="sensor preset")
     p.add_argument("--seed", type=int, default=0, help="seed of the scenario draw and the sensor noise")
     p.add_argument("--out", default="run.csv", help="output log, .csv or .npz (default: run.csv)")
@@ -245,11 +274,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, help="benchmark seed (default 0)")
     p.add_argument("--workers", type=int, help="worker processes (default: all cores)")
     p.add_argument("--out", default="reports/bench", help="output folder (default reports/bench)")
+    p.add_argument("--model", help="model JSON (impactid calibrate) to use instead of the perturbed Table 2 model")
     p.set_defaults(func=cmd_bench)
 
     p = sub.add_parser("report", help="re-render a benchmark folder's report from its results.json")
     p.add_argument("folder", help="folder written by impactid bench")
     p.set_defaults(func=cmd_report)
+
+    p = sub.add_parser("calibrate", help="identify the dynamic parameters from collision-free logs")
+    p.add_argument("logs", nargs="+", help="collision-free logs (.csv or .npz; for logs with truth, contact-free parts)")
+    p.add_argument("--out", default="model.json", help="model file to write (default model.json)")
+    p.add_argument("--model", help="nominal model JSON giving l3 and the total mass (default Table 2)")
+    p.add_argument("--window", type=float, default=0.05, help="summing window of the fit, s (default 0.05)")
+    p.add_argument("--no-friction", action="store_true", help="do not identify joint friction")
+    p.set_defaults(func=cmd_calibrate)
 
     p = sub.add_parser("estimators", help="list the registered estimators with their needs and method")
     p.set_defaults(func=cmd_estimators)
@@ -269,7 +307,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     func: Callable[[argparse.Namespace], int] = args.func
     try:
         return func(args)
-    except (CliError, LogError, EstimatorLoadError, ConfigError, ResultsError, ValueError, KeyError, OSError) as exc:
+    except (CliError, LogError, EstimatorLoadError, ConfigError, ResultsError, CalibrationError, ValueError, KeyError, OSError) as exc:
         message = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         print(f"impactid: error: {message}", file=sys.stderr)
         return EXIT_BAD_INPUT

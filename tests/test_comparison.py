@@ -198,3 +198,18 @@ def test_custom_config_runs_with_labels_and_params(tmp_path):
     results = json.loads((out / "results.json").read_text())
     assert set(results["scenarios"]["tiny"]["estimators"]) == {"direct", "momentum K=80"}
     assert results["estimators"]["momentum K=80"]["params"] == {"gain": 80.0}
+
+
+def test_calibrated_direct_is_five_times_better_than_the_papers_bands(quick_runs):
+    from impactid.comparison.metrics import paper_band_score
+    from impactid.comparison.report import PAPER_BANDS
+
+    results = json.loads((quick_runs[0] / "results.json").read_text())
+    paper = results["scenarios"]["paper"]
+    m = paper["estimators"]["direct · calibrated"]
+    for key, band_ in PAPER_BANDS.items():
+        score = paper_band_score(m[key])
+        assert score is not None and score <= band_["ci95"] / 5, (key, score)
+    floor = paper["free_motion_floor_nm"]
+    assert np.linalg.norm(floor["calibrated"]["median"]) < np.linalg.norm(floor["nominal"]["median"]) / 5
+    assert "Self-calibrated model" in (quick_runs[0] / "report.md").read_text()

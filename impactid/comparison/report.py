@@ -43,15 +43,17 @@ class ResultsError(ValueError):
 
 def _estimator_info(s: ScenarioSet) -> dict[str, dict[str, Any]]:
     out = {}
-    for spec in s.estimators:
+    for spec, variant, label in s.labels():
         cls = get_class(spec.id)
-        out[spec.label] = {
+        out[label] = {
             "id": spec.id,
             "params": {k: (list(v) if isinstance(v, tuple) else v) for k, v in spec.params},
             "output": cls.output,
             "method": cls.method,
             "needs": sorted(cls.needs),
             "uses": sorted(cls.uses),
+            "model": variant,
+            "variant_of": spec.label,
         }
     return out
 
@@ -62,7 +64,7 @@ def _frequency_responses(infos: dict[str, dict[str, Any]]) -> dict[str, Any]:
     hz = np.logspace(-1, np.log10(0.45 / dt), 120)
     out = {}
     for label, info in infos.items():
-        if info["output"] == "scalar":
+        if info["output"] == "scalar" or info["model"] != "nominal":
             continue
         est = make(info["id"], **{k: tuple(v) if isinstance(v, list) else v for k, v in info["params"].items()})
         system = est.reset(model, dt).residual_system()
@@ -95,14 +97,15 @@ def build_results(raw: dict[str, Any], seed: int, quick: bool, workers: int, spe
         free_runs = [r for r in runs if r["kind"] == "free"]
         per_label: dict[str, Any] = {}
         records: dict[str, list[dict[str, Any]]] = {}
-        for spec in s.estimators:
-            imp_recs = [next(x for x in r["records"] if x["label"] == spec.label) for r in impact_runs]
-            free_recs = [next(x for x in r["records"] if x["label"] == spec.label) for r in free_runs]
-            per_label[spec.label] = estimator_metrics(imp_recs, free_recs, infos[spec.label]["output"])
-            records[spec.label] = imp_recs
+        for _, _, label in s.labels():
+            imp_recs = [next(x for x in r["records"] if x["label"] == label) for r in impact_runs]
+            free_recs = [next(x for x in r["records"] if x["label"] == label) for r in free_runs]
+            per_label[label] = estimator_metrics(imp_recs, free_recs, infos[label]["output"])
+            records[label] = imp_recs
         cost[s.name] = {
-            spec.label: float(np.median([r["cost"][spec.label] for r in runs])) for spec in s.estimators
+            label: float(np.median([r["cost"][label] for r in runs])) for _, _, label in s.labels()
         }
+        floors = {v: [r["floor_nm"][v] for r in free_runs] for v in s.models} if free_runs else {}
         scenarios[s.name] = {
             "description": s.description,
             "sensors": s.sensors,
@@ -111,6 +114,11 @@ def build_results(raw: dict[str, Any], seed: int, quick: bool, workers: int, spe
             "runs": {"impact": len(impact_runs), "free": len(free_runs),
                      "calibration": sum(r["kind"] == "calibration" for r in runs)},
             "thresholds": raw["thresholds"][s.name],
+            "models": list(s.models),
+            "free_motion_floor_nm": {
+                v: {"median": np.median(f, axis=0).tolist(), "max": np.max(f, axis=0).tolist()} for v, f in floors.items()
+            },
+            "calibration": raw["calibrated"].get(s.name),
             "estimators": per_label,
             "impacts": [r["impact"] for r in impact_runs],
             "records": records,
@@ -165,6 +173,30 @@ def _paper_comparison(results: dict[str, Any]) -> list[str]:
                 cells.append(f"{score:.3g} ({factor:.1f}× better)" if factor >= 1 else f"{score:.3g} ({1 / factor:.1f}× worse)")
         lines.append(f"| {label} | " + " | ".join(cells) + " |")
     return lines
+
+
+def _calibration_table(results: dict[str, Any]) -> list[str]:
+    rows = []
+    for name in set_names(results):
+        sc = results["scenarios"][name]
+        cal, floor = sc.get("calibration"), sc.get("free_motion_floor_nm", {})
+        if not cal or "calibrated" not in floor or "nominal" not in floor:
+            continue
+        nominal, calibrated = np.asarray(floor["nominal"]["median"]), np.asarray(floor["calibrated"]["median"])
+        ratio = float(np.linalg.norm(nominal) / max(np.linalg.norm(calibrated), 1e-12))
+        fit = cal["fit"]
+        lengths = cal["model"]["lengths"]
+        rows.append(
+            f"| {name} | {fit['condition_number']:.3g} | {fit['fit_rms_nm']:.3g} | {lengths[0]:.5f}, {lengths[1]:.5f} | "
+            f"{', '.join(f'{x:.3f}' for x in nominal)} | {', '.join(f'{x:.3f}' for x in calibrated)} | {ratio:.1f}× |"
+        )
+    if not rows:
+        return []
+    return [
+        "| set | condition number | fit residual [N·m] | l1, l2 from the fit [m] | free-motion floor, nominal [N·m] | "
+        "free-motion floor, calibrated [N·m] | drop |",
+        "|---|---|---|---|---|---|---|",
+    ] + rows
 
 
 def _summary_table(results: dict[str, Any], name: str) -> list[str]:
@@ -224,6 +256,16 @@ def _sections(results: dict[str, Any], figure_paths: dict[str, str]) -> list[tup
         ):
             if key in figure_paths:
                 blocks.append(("img", (figure_paths[key], caption)))
+    calib = _calibration_table(results)
+    if calib:
+        blocks += [
+            ("h2", "Self-calibrated model"),
+            ("p", "Each set's model is identified from one 10 s collision-free excitation run of its plant and "
+                  "sensors (impactid calibrate: windowed momentum increments, no q̈). The free-motion floor is the "
+                  "RMS torque error per joint over 0.2 s windows on the collision-free runs (white noise averages "
+                  "out; model error and unmodelled friction do not)."),
+            ("table", calib),
+        ]
     if "frequency" in figure_paths:
         blocks += [("h2", "Residual dynamics"),
                    ("img", (figure_paths["frequency"], "Frequency responses τ_ext → τ̂ of the linear estimators (joint 1)."))]
@@ -322,6 +364,9 @@ def dumps(results: dict[str, Any]) -> str:
 
 
 def _swap_in(tmp: Path, out: Path) -> None:
+    umask = os.umask(0)
+    os.umask(umask)
+    os.chmod(tmp, 0o777 & ~umask)  # mkdtemp makes it private; the output folder is an ordinary one
     old = None
     if out.exists():
         old = Path(tempfile.mkdtemp(prefix=f".{out.name}.old-", dir=out.parent))

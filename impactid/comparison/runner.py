@@ -3,12 +3,15 @@
 The work is a list of :class:`Task` values, each a pure function of its own seed (the scenario, the
 sensor noise and the model error are drawn from it), mapped in order by an executor: the results are
 the same bytes whatever the number of workers, and the map could be handed to any engine that runs a
-picklable function over a list.  Two phases: collision-free calibration runs set each estimator's
-thresholds, then the impact and collision-free evaluation runs are scored against the truth.
+picklable function over a list.  Three phases: for a set with a calibrated-model variant, one
+collision-free excitation run of its plant identifies the model; collision-free calibration runs set
+each estimator's thresholds; then the impact and collision-free evaluation runs are scored against
+the truth.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 import sys
@@ -19,15 +22,16 @@ from typing import Any, Callable, Iterable, Sequence
 
 import numpy as np
 
+from impactid.calibration import calibrate, free_motion_floor
 from impactid.comparison.scenarios import EstimatorSpec, ScenarioSet
 from impactid.estimators import make
 from impactid.identification import DetectorConfig, StageConfig, analyze
 from impactid.log import Log
 from impactid.model.planar3 import Planar3Model
-from impactid.plant import random_scenario, simulate
+from impactid.plant import excitation_scenario, random_scenario, simulate
 from impactid.robot import RobotParams
 
-KINDS = ("calibration", "free", "impact")
+KINDS = ("calibration", "free", "impact", "excitation")
 EXAMPLE_WINDOW_S = (-0.15, 0.35)
 """Span of the stored example traces around the impact start, s."""
 EXAMPLE_STEP = 2
@@ -52,8 +56,10 @@ class Task:
         Benchmark seed.
     thresholds : tuple or None
         Per-estimator thresholds (label, channels) for evaluation runs.
-    model_source : str
-        ``"nominal"``: the estimators get Table 2 perturbed by the set's model errors.
+    calibrated : Planar3Model or None
+        The set's calibrated model (from its excitation run), for the calibrated variant.
+    nominal_override : Planar3Model or None
+        A model to use instead of the perturbed Table 2 (``impactid bench --model``).
     """
 
     set_index: int
@@ -62,7 +68,8 @@ class Task:
     index: int
     seed: int
     thresholds: tuple[tuple[str, tuple[float, ...]], ...] | None = None
-    model_source: str = "nominal"
+    calibrated: Planar3Model | None = None
+    nominal_override: Planar3Model | None = None
 
     def generators(self) -> tuple[np.random.Generator, np.random.Generator, np.random.Generator]:
         """Independent streams for the scenario, the sensor noise and the model error."""
@@ -78,12 +85,36 @@ def _scenario_and_model(task: Task):
         scenario_rng, link=link, sensors=s.sensors, force_range=s.force_range_n, profiles=s.profiles,
         contact_time=s.contact_time_s, name=s.name,
     )
+    if task.nominal_override is not None:
+        return scenario, noise_rng, task.nominal_override
     if s.length_error_m == 0 and s.mass_error_kg == 0:
         params, source = RobotParams(), "exact"
     else:
         params = RobotParams().perturbed(model_rng, s.length_error_m, s.mass_error_kg)
         source = "nominal ±model error"
     return scenario, noise_rng, Planar3Model.from_params(params, source=source)
+
+
+def _models(task: Task, nominal: Planar3Model) -> dict[str, Planar3Model]:
+    """The model of each variant of the task's set.  The calibrated one keeps what calibration cannot
+    identify (l3, the total mass) from the run's nominal model."""
+    out = {"nominal": nominal}
+    if "calibrated" in task.scenario_set.models:
+        if task.calibrated is None:
+            raise ValueError(f"set {task.scenario_set.name!r} has a calibrated variant but no calibrated model")
+        cal = task.calibrated
+        out["calibrated"] = dataclasses.replace(
+            cal, lengths=(cal.lengths[0], cal.lengths[1], nominal.lengths[2]), total_mass=nominal.total_mass
+        )
+    return out
+
+
+def run_excitation(task: Task) -> dict[str, Any]:
+    """Simulate the set's excitation run and calibrate a model from it (picklable, pure)."""
+    scenario_rng, noise_rng, _ = task.generators()
+    log = simulate(excitation_scenario(scenario_rng, sensors=task.scenario_set.sensors), noise_rng)
+    result = calibrate([log], Planar3Model.from_params(RobotParams(), source="nominal"))
+    return {"set": task.scenario_set.name, "model": result.model, "fit": result.to_dict()}
 
 
 def _wrap_deg(x: float) -> float:
@@ -132,7 +163,7 @@ def _score(spec_label: str, est_output: str, residual: np.ndarray, log: Log, eve
     return rec
 
 
-def _example(log: Log, scenario, results: list[tuple[EstimatorSpec, np.ndarray, Any, np.ndarray]]) -> dict[str, Any]:
+def _example(log: Log, scenario, results: list[tuple[str, np.ndarray, Any, np.ndarray]]) -> dict[str, Any]:
     """Downsampled traces around the impact, for the report's figures (the report never simulates)."""
     imp = scenario.impacts[0]
     t0 = max(0.0, imp.t_start + EXAMPLE_WINDOW_S[0])
@@ -148,8 +179,8 @@ def _example(log: Log, scenario, results: list[tuple[EstimatorSpec, np.ndarray, 
         "lengths": list(scenario.robot.lengths),
         "estimators": {},
     }
-    for spec, residual, event, thresholds in results:
-        out["estimators"][spec.label] = {
+    for label, residual, event, thresholds in results:
+        out["estimators"][label] = {
             "residual": residual[rows].tolist(),
             "thresholds": thresholds.tolist(),
             "force": None if event.force is None else event.force.tolist(),
@@ -170,7 +201,8 @@ def run_task(task: Task) -> dict[str, Any]:
         ``peaks`` (calibration: max |r| per channel per estimator) or ``records`` (evaluation), plus
         ``cost_us_per_sample`` per estimator (timing) and, for the first impact run, ``example``.
     """
-    scenario, noise_rng, model = _scenario_and_model(task)
+    scenario, noise_rng, nominal = _scenario_and_model(task)
+    models = _models(task, nominal)
     log = simulate(scenario, noise_rng)
     measured = log.without_truth()
     out: dict[str, Any] = {"set": task.scenario_set.name, "kind": task.kind, "index": task.index, "cost": {}}
@@ -181,21 +213,24 @@ def run_task(task: Task) -> dict[str, Any]:
         out["records"] = []
         if scenario.impacts:
             out["impact"] = scenario.impacts[0].to_dict()
+        else:
+            out["floor_nm"] = {v: free_motion_floor(m, log).tolist() for v, m in models.items()}
     examples = []
-    for spec in task.scenario_set.estimators:
+    for spec, variant, label in task.scenario_set.labels():
+        model = models[variant]
         est = make(spec.id, **spec.kwargs)
         est.reset(model, log.dt)
         t0 = time.perf_counter()
         residual = est.run(measured)
-        out["cost"][spec.label] = 1e6 * (time.perf_counter() - t0) / log.n_samples
+        out["cost"][label] = 1e6 * (time.perf_counter() - t0) / log.n_samples
         if task.kind == "calibration":
-            out["peaks"][spec.label] = np.abs(residual).max(axis=0).tolist()
+            out["peaks"][label] = np.abs(residual).max(axis=0).tolist()
             continue
-        thr = np.asarray(thresholds[spec.label])
+        thr = np.asarray(thresholds[label])
         event = analyze(residual, log.q, model.lengths, log.dt, thr, kind=est.output, config=StageConfig(),
                         delay_s=est.residual_delay())
-        out["records"].append(_score(spec.label, est.output, residual, log, event, scenario))
-        examples.append((spec, residual, event, thr))
+        out["records"].append(_score(label, est.output, residual, log, event, scenario))
+        examples.append((label, residual, event, thr))
     if task.kind == "impact" and task.index == 0:
         out["example"] = _example(log, scenario, examples)
     return out
@@ -234,32 +269,43 @@ def default_workers() -> int:
 
 
 def run_benchmark(
-    sets: Iterable[ScenarioSet], seed: int, quick: bool, workers: int, detector: DetectorConfig | None = None
+    sets: Iterable[ScenarioSet], seed: int, quick: bool, workers: int, detector: DetectorConfig | None = None,
+    nominal_override: Planar3Model | None = None,
 ) -> dict[str, Any]:
     """Run the benchmark and return the raw per-run results (see :mod:`impactid.comparison.metrics`).
+
+    Parameters
+    ----------
+    nominal_override : Planar3Model or None
+        Use this model instead of the perturbed Table 2 for the nominal variant (``bench --model``).
 
     Returns
     -------
     dict
-        ``{"sets": [...], "thresholds": {set: {label: [...]}}, "runs": {set: [run dicts]}, "wall_s": float}``
+        ``{"sets", "thresholds": {set: {label: [...]}}, "runs": {set: [run dicts]},
+        "calibrated": {set: fit report}, "wall_s"}``
     """
     detector = detector or DetectorConfig()
     sets = tuple(sets)
     t_start = time.perf_counter()
+    excitation = [Task(i, s, "excitation", 0, seed) for i, s in enumerate(sets) if "calibrated" in s.models]
+    fitted = {r["set"]: r for r in map_tasks(run_excitation, excitation, workers, "excitation")}
+    cal_model = {name: r["model"] for name, r in fitted.items()}
     calibration = [
-        Task(i, s, "calibration", k, seed) for i, s in enumerate(sets) for k in range(s.counts(quick)[2])
+        Task(i, s, "calibration", k, seed, calibrated=cal_model.get(s.name), nominal_override=nominal_override)
+        for i, s in enumerate(sets) for k in range(s.counts(quick)[2])
     ]
     cal_results = map_tasks(run_task, calibration, workers, "calibration")
     thresholds: dict[str, dict[str, list[float]]] = {}
     for s in sets:
         peaks = [r["peaks"] for r in cal_results if r["set"] == s.name]
         per_label = {}
-        for spec in s.estimators:
+        for _, _, label in s.labels():
             if peaks:
-                peak = np.max([p[spec.label] for p in peaks], axis=0)
-                per_label[spec.label] = np.maximum(detector.floor, detector.margin * peak).tolist()
+                peak = np.max([p[label] for p in peaks], axis=0)
+                per_label[label] = np.maximum(detector.floor, detector.margin * peak).tolist()
             else:
-                per_label[spec.label] = None
+                per_label[label] = None
         thresholds[s.name] = per_label
     evaluation = []
     for i, s in enumerate(sets):
@@ -268,10 +314,15 @@ def run_benchmark(
         if missing:
             raise ValueError(f"set {s.name!r} has no calibration runs to set thresholds")
         thr = tuple((label, tuple(v)) for label, v in thresholds[s.name].items())
-        evaluation += [Task(i, s, "impact", k, seed, thr) for k in range(n_impact)]
-        evaluation += [Task(i, s, "free", k, seed, thr) for k in range(n_free)]
+        common = dict(calibrated=cal_model.get(s.name), nominal_override=nominal_override)
+        evaluation += [Task(i, s, "impact", k, seed, thr, **common) for k in range(n_impact)]
+        evaluation += [Task(i, s, "free", k, seed, thr, **common) for k in range(n_free)]
     eval_results = map_tasks(run_task, evaluation, workers, "evaluation")
     runs: dict[str, list[dict[str, Any]]] = {s.name: [] for s in sets}
     for r in cal_results + eval_results:
         runs[r["set"]].append(r)
-    return {"sets": sets, "thresholds": thresholds, "runs": runs, "wall_s": time.perf_counter() - t_start}
+    calibrated = {
+        name: {"model": r["model"].to_dict(), "fit": r["fit"]} for name, r in fitted.items()
+    }
+    return {"sets": sets, "thresholds": thresholds, "runs": runs, "calibrated": calibrated,
+            "wall_s": time.perf_counter() - t_start}

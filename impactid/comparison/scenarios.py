@@ -16,6 +16,7 @@ A benchmark file holds one or more ``[[set]]`` tables::
     profiles = ["rectangular", "half-sine", "ramp"]
     length_error_m = 0.002            # model error of the estimators' model (0 for the exact model)
     mass_error_kg = 0.01
+    models = ["nominal", "calibrated"]   # calibrated: identified from a 10 s excitation run of this set's plant
     estimators = ["direct", "momentum", { id = "direct", label = "direct 30 Hz", params = { cutoff_hz = 30.0 } }]
 
 Unknown keys are errors that name the key; so are unknown sensors, profiles and links.
@@ -33,6 +34,11 @@ from impactid.plant.impacts import PROFILES
 from impactid.plant.sensors import SENSOR_PRESETS
 
 PRESET_NAMES = ("paper", "realistic", "links12")
+MODEL_VARIANTS = ("nominal", "calibrated")
+"""What model the estimators get: the nominal one (Table 2 off by the set's model errors) and/or the one
+calibrated from a collision-free excitation run of the set's plant and sensors."""
+CALIBRATED_SUFFIX = " · calibrated"
+"""Appended to an estimator's label for its calibrated-model variant."""
 """Built-in scenario sets, in the order the default benchmark runs them."""
 
 
@@ -81,7 +87,16 @@ class ScenarioSet:
     profiles: tuple[str, ...] = PROFILES
     length_error_m: float = 0.002
     mass_error_kg: float = 0.01
+    models: tuple[str, ...] = ("nominal",)
     estimators: tuple[EstimatorSpec, ...] = field(default_factory=tuple)
+
+    def labels(self) -> list[tuple[EstimatorSpec, str, str]]:
+        """(spec, model variant, label) of every column this set produces."""
+        out = []
+        for spec in self.estimators:
+            for variant in self.models:
+                out.append((spec, variant, spec.label if variant == "nominal" else spec.label + CALIBRATED_SUFFIX))
+        return out
 
     def counts(self, quick: bool) -> tuple[int, int, int]:
         """(impact, free, calibration) run counts."""
@@ -182,6 +197,11 @@ def parse_set(data: dict[str, Any], where: str) -> ScenarioSet:
             if not (isinstance(data[key], (int, float)) and data[key] >= 0):
                 raise _fail(where, f"{key!r} must be a non-negative number")
             kw[key] = float(data[key])
+    if "models" in data:
+        models = data["models"]
+        if not (isinstance(models, list) and models and all(m in MODEL_VARIANTS for m in models)) or len(set(models)) != len(models):
+            raise _fail(where, f"'models' must be a list of distinct variants from {', '.join(MODEL_VARIANTS)}")
+        kw["models"] = tuple(models)
     kw["estimators"] = _estimators(data.get("estimators"), where)
     return ScenarioSet(**kw)
 

@@ -75,9 +75,17 @@ def columns(results: dict[str, Any]) -> list[tuple[str, str | None, str | None]]
         if label:
             used.add(label)
     for label in labels:
-        if label not in used:
+        if label not in used and results["estimators"][label].get("model", "nominal") == "nominal":
             cols.append((label, label, None))
     return cols
+
+
+def _calibrated(results: dict[str, Any], label: str) -> str | None:
+    """The label of ``label``'s calibrated-model variant, if the benchmark ran one."""
+    for other, info in results["estimators"].items():
+        if info.get("variant_of") == label and info.get("model") == "calibrated":
+            return other
+    return None
 
 
 def render(results: dict[str, Any]) -> str:
@@ -101,10 +109,13 @@ def render(results: dict[str, Any]) -> str:
 
     def per_set(label: str, fn) -> str:
         parts = []
+        cal = _calibrated(results, label)
         for s in sets:
-            m = results["scenarios"][s]["estimators"].get(label)
-            if m is not None:
-                parts.append(f"{s}: {fn(m)}")
+            table = results["scenarios"][s]["estimators"]
+            if label in table:
+                parts.append(f"{s}: {fn(table[label])}")
+            if cal is not None and cal in table:
+                parts.append(f"{s}, calibrated model: {fn(table[cal])}")
         return "<br>".join(parts) or "—"
 
     def mark(i: int):
@@ -163,7 +174,9 @@ def render(results: dict[str, Any]) -> str:
     lines = [header, rule] + ["| " + " | ".join(r) + " |" for r in rows]
     notes = [
         "",
-        "Cells marked with the paper's entry then show the measured figure of this benchmark. Rates: detection = "
+        "Cells marked with the paper's entry then show the measured figure of this benchmark; \"calibrated model\" "
+        "lines are the same estimator with the model identified from a collision-free excitation run (impactid "
+        "calibrate), the others use Table 2 off by the set's model errors. Rates: detection = "
         "impact runs detected after the impact began; isolation = detected runs with the right link; identification = "
         "impact runs with force and point identified on the right link. Errors are estimate − truth over the "
         "identification window, as in the paper (mean ± 1.96σ). Cost figures depend on the machine.",

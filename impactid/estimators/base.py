@@ -236,9 +236,3 @@ def frequency_response(system: Any, dt: float, omega: np.ndarray) -> np.ndarray:
         z = np.exp(1j * w * dt)
         out[i] = c @ np.linalg.solve(z * np.eye(a.shape[0]) - a, b) + d if a.size else d
     return out
-
-
-def discrete_lowpass_tf(gain: float, dt: float) -> tuple[np.ndarray, np.ndarray]:
-    """Numerator and denominator (in z) of the trapezoidal (Tustin) discretization of K / (s + K)."""
-    a = gain * dt / 2.0
-    return np.array([a, a]) / (1 + a), np.array([1.0, -(1 - a) / (1 + a)])

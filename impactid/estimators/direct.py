@@ -49,6 +49,7 @@ class DirectEstimator(Estimator):
     def _reset_state(self) -> None:
         self.sos_ = self._sos()
         self._theta = self.model_.theta_array
+        self._fric = self.model_.friction_array
         self._grav = float(self.model_.gravity)
         n = self.model_.n_joints
         self._qd_prev: np.ndarray | None = None
@@ -62,7 +63,7 @@ class DirectEstimator(Estimator):
         else:
             qdd = (sample.qd - self._qd_prev) / self.dt_
         self._qd_prev = np.array(sample.qd, dtype=float)
-        r = direct_residual(self._theta, self._grav, sample.q, sample.qd, qdd, sample.tau_m)
+        r = direct_residual(self._theta, self._fric, self._grav, sample.q, sample.qd, qdd, sample.tau_m)
         if self._filter_state is not None:
             r = sos_step(self.sos_, self._filter_state, r)
         return r

@@ -1,15 +1,16 @@
 """``energy``: the scalar energy observer (detection only).
 
-The total energy E = T + V of the arm obeys E_dot = q_dot^T (tau_m + tau_ext), so
+The total energy E = T + V of the arm obeys E_dot = q_dot^T (tau_m - tau_f + tau_ext), with tau_f the
+joint friction the model knows (none for the nominal model), so
 
-    sigma(t) = k [ E(t) - E(0) - int_0^t (q_dot^T tau_m + sigma) ds ]
+    sigma(t) = k [ E(t) - E(0) - int_0^t (q_dot^T (tau_m - tau_f) + sigma) ds ]
 
 obeys sigma_dot = k (q_dot^T tau_ext - sigma): a low-pass of the power the contact injects.  One
 scalar cannot say which link was hit, nor the force; and it is blind whenever q_dot^T tau_ext = 0
 (the arm at rest, or a force doing no work).
 
 Discretization: with the motor torque held over each period, int q_dot^T tau_m dt over one period is
-exactly tau_m[k-1]^T (q[k] - q[k-1]); the residual is the zero-order-hold discretization of
+exactly tau_m[k-1]^T (q[k] - q[k-1]) (the friction is taken at the period's start the same way); the residual is the zero-order-hold discretization of
 k / (s + k): sigma[k] = e^(-k dt) sigma[k-1] + (1 - e^(-k dt)) / dt * dY[k].
 """
 
@@ -48,12 +49,13 @@ class EnergyObserver(Estimator):
         self._pole = float(np.exp(-self.gain * self.dt_))
         self._input_gain = (1.0 - self._pole) / self.dt_
         self._theta = self.model_.theta_array
+        self._fric = self.model_.friction_array
         self._grav = float(self.model_.gravity)
         self._prev: tuple[float, np.ndarray, np.ndarray] | None = None
         self._sigma = 0.0
 
     def _energy(self, q: np.ndarray, qd: np.ndarray) -> float:
-        m, _, _, _ = dynamics_terms(self._theta, self._grav, q, qd)
+        m, _, _, _ = dynamics_terms(self._theta, self._fric, self._grav, q, qd)
         return 0.5 * float(qd @ m @ qd) + float(self.model_.potential_energy(q))
 
     def _update(self, sample: Sample) -> np.ndarray:
@@ -62,14 +64,16 @@ class EnergyObserver(Estimator):
             e_prev, q_prev, tau_prev = self._prev
             dy = energy - e_prev - float(tau_prev @ (sample.q - q_prev))
             self._sigma = self._pole * self._sigma + self._input_gain * dy
-        self._prev = (energy, np.array(sample.q, dtype=float), np.array(sample.tau_m, dtype=float))
+        held = np.asarray(sample.tau_m, dtype=float) - self.model_.friction_torque(sample.qd)
+        self._prev = (energy, np.array(sample.q, dtype=float), held)
         return np.array([self._sigma])
 
     def _run(self, log: Log) -> np.ndarray:
         model = self.model_
         energy = model.kinetic_energy(log.q, log.qd) + model.potential_energy(log.q)
         dy = np.zeros(log.n_samples)
-        dy[1:] = np.diff(energy) - np.einsum("ni,ni->n", log.tau_m[:-1], np.diff(log.q, axis=0))
+        held = log.tau_m - model.friction_torque(log.qd)
+        dy[1:] = np.diff(energy) - np.einsum("ni,ni->n", held[:-1], np.diff(log.q, axis=0))
         return signal.lfilter([self._input_gain], [1.0, -self._pole], dy)[:, None]
 
     def residual_system(self) -> Any:

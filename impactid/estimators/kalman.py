@@ -96,6 +96,7 @@ class KalmanEstimator(Estimator):
                 raise ValueError(f"kalman: {name} must be positive, got {value!r}")
         n, dt = self.model_.n_joints, self.dt_
         self._theta = self.model_.theta_array
+        self._fric = self.model_.friction_array
         self._grav = float(self.model_.gravity)
         self._started = False
         if self.design == "disturbance":
@@ -123,7 +124,7 @@ class KalmanEstimator(Estimator):
 
     def _update_disturbance(self, sample: Sample) -> np.ndarray:
         kf, n, dt = self.kf_, self.model_.n_joints, self.dt_
-        m, c, _, g = dynamics_terms(self._theta, self._grav, sample.q, sample.qd)
+        m, c, _, g = dynamics_terms(self._theta, self._fric, self._grav, sample.q, sample.qd)
         if not self._started:
             kf.x = np.concatenate([sample.qd, np.zeros(n)])
             kf.P = self._steady_covariance(np.asarray(sample.q, dtype=float))
@@ -157,7 +158,7 @@ class KalmanEstimator(Estimator):
             kf.update(z)
         x = np.asarray(kf.x, dtype=float).reshape(3 * n)
         q, qd, qdd = x[0::3], x[1::3], x[2::3]
-        m, c, _, g = dynamics_terms(self._theta, self._grav, q, qd)
+        m, c, _, g = dynamics_terms(self._theta, self._fric, self._grav, q, qd)
         return m @ qdd + c + g - np.asarray(sample.tau_m, dtype=float)
 
     def _steady_covariance(self, q: np.ndarray) -> np.ndarray:

@@ -85,6 +85,7 @@ class MomentumObserver(Estimator):
             self._pole = (1.0 - a) / (1.0 + a)
             self._input_gain = k / (1.0 + a)
         self._theta = self.model_.theta_array
+        self._fric = self.model_.friction_array
         self._grav = float(self.model_.gravity)
         self._prev: tuple[np.ndarray, ...] | None = None
         self._r = np.zeros(n)
@@ -95,11 +96,11 @@ class MomentumObserver(Estimator):
         dt = self.dt_
         if self.discretization == "semi-implicit":
             return momentum_step(
-                self._theta, self._grav, sample.q, sample.qd, sample.tau_m, self._state,
+                self._theta, self._fric, self._grav, sample.q, sample.qd, sample.tau_m, self._state,
                 self._pole, self._input_gain, dt,
             )
         else:
-            p, w = momentum_and_input(self._theta, self._grav, sample.q, sample.qd)
+            p, w = momentum_and_input(self._theta, self._fric, self._grav, sample.q, sample.qd)
             if self._prev is not None:
                 p_prev, w_prev, tau_prev = self._prev
                 dy = p - p_prev - dt * tau_prev - 0.5 * dt * (w_prev + w)
@@ -114,11 +115,11 @@ class MomentumObserver(Estimator):
         dy = np.zeros(log.q.shape)
         if self.discretization == "semi-implicit":
             m = model.mass_matrix(log.q[:-1])
-            held = model.coriolis(log.q[:-1], log.qd[:-1]) + model.gravity_torque(log.q[:-1]) - log.tau_m[:-1]
+            held = model.bias_torque(log.q[:-1], log.qd[:-1]) - log.tau_m[:-1]
             dy[1:] = np.einsum("nij,nj->ni", m, np.diff(log.qd, axis=0)) + dt * held
         else:
             p = model.momentum(log.q, log.qd)
-            w = model.coriolis_transpose(log.q, log.qd) - model.gravity_torque(log.q)
+            w = model.coriolis_transpose(log.q, log.qd) - model.gravity_torque(log.q) - model.friction_torque(log.qd)
             dy[1:] = np.diff(p, axis=0) - dt * log.tau_m[:-1] - 0.5 * dt * (w[1:] + w[:-1])
         return dy
 

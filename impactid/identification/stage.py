@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 
 from impactid.identification import solve
-from impactid.identification.detect import DetectorConfig, Detection, calibrate_thresholds, detect
+from impactid.identification.detect import DetectorConfig, Detection, detect
 
 STATUSES = ("identified", "isolated", "unidentifiable", "detected", "none")
 """``identified``: force and point found; ``isolated``: link found, force underdetermined;
@@ -186,11 +186,6 @@ def _split(residual: np.ndarray, kind: str, n: int) -> tuple[np.ndarray, np.ndar
     if kind == "joint_torque_and_force":
         return residual[:, :n], residual[:, n:n + 2]
     return residual, None
-
-
-def free_thresholds(free_residuals: list[np.ndarray] | np.ndarray, config: StageConfig) -> np.ndarray:
-    """Per-channel thresholds from collision-free residuals (see :func:`detect.calibrate_thresholds`)."""
-    return calibrate_thresholds(free_residuals, config.detector)
 
 
 def analyze(

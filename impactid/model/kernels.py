@@ -2,8 +2,10 @@
 
 numpy on arrays of three entries costs tens of microseconds per control tick; these numba
 functions evaluate the same formulas as :class:`impactid.model.planar3.Planar3Model` on one sample
-in about a microsecond.  ``theta`` is the model's lumped-parameter vector (9,), ``grav`` the gravity
-magnitude.  The tests hold them equal to the vectorized model.
+in about a microsecond.  ``theta`` is the model's lumped-parameter vector (9,), ``fric`` its friction
+(7,: viscous, Coulomb, smoothing; see ``Planar3Model.friction_array``), ``grav`` the gravity magnitude.
+The returned "g" includes the model's friction: it enters every balance exactly where gravity does.
+The tests hold the kernels equal to the vectorized model.
 """
 
 from __future__ import annotations
@@ -15,8 +17,8 @@ from numba import njit
 
 
 @njit(cache=True)
-def dynamics_terms(theta: np.ndarray, grav: float, q: np.ndarray, qd: np.ndarray) -> tuple:
-    """M (3, 3), C q_dot (3,), C^T q_dot (3,) and g (3,) at one sample."""
+def dynamics_terms(theta: np.ndarray, fric: np.ndarray, grav: float, q: np.ndarray, qd: np.ndarray) -> tuple:
+    """M (3, 3), C q_dot (3,), C^T q_dot (3,) and g + friction (3,) at one sample."""
     a1, a2, a3, b12, b13, b23, g1, g2, g3 = (
         theta[0], theta[1], theta[2], theta[3], theta[4], theta[5], theta[6], theta[7], theta[8]
     )
@@ -62,15 +64,17 @@ def dynamics_terms(theta: np.ndarray, grav: float, q: np.ndarray, qd: np.ndarray
     g[2] = grav * g3 * c123
     g[1] = grav * g2 * c12 + g[2]
     g[0] = grav * g1 * c1 + g[1]
+    for i in range(3):
+        g[i] += fric[i] * qd[i] + fric[3 + i] * math.tanh(qd[i] / fric[6])
     return m, c, ct, g
 
 
 @njit(cache=True)
 def direct_residual(
-    theta: np.ndarray, grav: float, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, tau: np.ndarray
+    theta: np.ndarray, fric: np.ndarray, grav: float, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, tau: np.ndarray
 ) -> np.ndarray:
-    """Eq. (3) at one sample: M q_ddot + C q_dot + g - tau_m, shape (3,)."""
-    m, c, _, g = dynamics_terms(theta, grav, q, qd)
+    """Eq. (3) at one sample: M q_ddot + C q_dot + g + friction - tau_m, shape (3,)."""
+    m, c, _, g = dynamics_terms(theta, fric, grav, q, qd)
     out = np.empty(3)
     for i in range(3):
         out[i] = m[i, 0] * qdd[0] + m[i, 1] * qdd[1] + m[i, 2] * qdd[2] + c[i] + g[i] - tau[i]
@@ -78,9 +82,9 @@ def direct_residual(
 
 
 @njit(cache=True)
-def momentum_and_input(theta: np.ndarray, grav: float, q: np.ndarray, qd: np.ndarray) -> tuple:
-    """Generalized momentum p = M q_dot and the state-dependent input w = C^T q_dot - g, each (3,)."""
-    m, _, ct, g = dynamics_terms(theta, grav, q, qd)
+def momentum_and_input(theta: np.ndarray, fric: np.ndarray, grav: float, q: np.ndarray, qd: np.ndarray) -> tuple:
+    """Generalized momentum p = M q_dot and the state-dependent input w = C^T q_dot - g - friction, each (3,)."""
+    m, _, ct, g = dynamics_terms(theta, fric, grav, q, qd)
     p = np.empty(3)
     w = np.empty(3)
     for i in range(3):
@@ -114,6 +118,7 @@ def sos_step(sos: np.ndarray, state: np.ndarray, x: np.ndarray) -> np.ndarray:
 @njit(cache=True)
 def momentum_step(
     theta: np.ndarray,
+    fric: np.ndarray,
     grav: float,
     q: np.ndarray,
     qd: np.ndarray,
@@ -126,9 +131,9 @@ def momentum_step(
     """One step of the semi-implicit momentum observer (see ``impactid.estimators.momentum``).
 
     ``state`` (shape (20,), updated in place) holds M[k-1] (9), q_dot[k-1] (3), the held term
-    C q_dot + g - tau_m at k-1 (3), r[k-1] (3), a started flag and a spare.  Returns r[k] (3,).
+    C q_dot + g + friction - tau_m at k-1 (3), r[k-1] (3), a started flag and a spare.  Returns r[k] (3,).
     """
-    m, c, _, g = dynamics_terms(theta, grav, q, qd)
+    m, c, _, g = dynamics_terms(theta, fric, grav, q, qd)
     r = np.empty(3)
     started = state[18] > 0.5
     for i in range(3):

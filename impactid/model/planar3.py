@@ -89,6 +89,11 @@ class Planar3Model:
     total_mass : float or None
         Mass of the whole arm in kg.  Joint torques do not depend on it (it is not among the lumped
         parameters); the base-wrench pipeline needs it for the arm's linear-momentum balance.
+    friction_viscous, friction_coulomb : tuple of 3 float
+        Joint friction the model knows, tau_f = fv q_dot + fc tanh(q_dot / friction_smoothing), in
+        N m s/rad and N m (zero for the nominal model; identified by calibration).
+    friction_smoothing : float
+        Velocity scale of the Coulomb term's tanh, rad/s.
     """
 
     lengths: tuple[float, float, float]
@@ -96,16 +101,23 @@ class Planar3Model:
     gravity: float = GRAVITY
     source: str = "nominal"
     total_mass: float | None = None
+    friction_viscous: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    friction_coulomb: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    friction_smoothing: float = 0.01
 
     def __post_init__(self) -> None:
         lengths = tuple(float(x) for x in self.lengths)
         theta = tuple(float(x) for x in self.theta)
-        if len(lengths) != 3 or len(theta) != 9:
-            raise ValueError("Planar3Model needs 3 lengths and 9 lumped parameters")
-        if not all(np.isfinite(lengths + theta)):
-            raise ValueError("Planar3Model parameters must be finite")
+        fv = tuple(float(x) for x in self.friction_viscous)
+        fc = tuple(float(x) for x in self.friction_coulomb)
+        if len(lengths) != 3 or len(theta) != 9 or len(fv) != 3 or len(fc) != 3:
+            raise ValueError("Planar3Model needs 3 lengths, 9 lumped parameters and 3 + 3 friction coefficients")
+        if not all(np.isfinite(lengths + theta + fv + fc)) or not self.friction_smoothing > 0:
+            raise ValueError("Planar3Model parameters must be finite (and friction_smoothing positive)")
         object.__setattr__(self, "lengths", lengths)
         object.__setattr__(self, "theta", theta)
+        object.__setattr__(self, "friction_viscous", fv)
+        object.__setattr__(self, "friction_coulomb", fc)
 
     @property
     def n_joints(self) -> int:
@@ -126,6 +138,23 @@ class Planar3Model:
     def theta_array(self) -> np.ndarray:
         """``theta`` as an array of shape (9,)."""
         return np.asarray(self.theta)
+
+    @property
+    def friction_array(self) -> np.ndarray:
+        """Friction as one array (7,): viscous (3), Coulomb (3), smoothing — for the compiled kernels."""
+        return np.array([*self.friction_viscous, *self.friction_coulomb, self.friction_smoothing])
+
+    @property
+    def has_friction(self) -> bool:
+        """Whether the model knows any joint friction."""
+        return any(self.friction_viscous) or any(self.friction_coulomb)
+
+    def friction_torque(self, qd: np.ndarray) -> np.ndarray:
+        """Joint friction the model knows, fv q_dot + fc tanh(q_dot / smoothing); shape like ``qd``, N m."""
+        qd = np.asarray(qd, dtype=float)
+        return np.asarray(self.friction_viscous) * qd + np.asarray(self.friction_coulomb) * np.tanh(
+            qd / self.friction_smoothing
+        )
 
     # ------------------------------------------------------------------ dynamics
     def mass_matrix(self, q: np.ndarray) -> np.ndarray:
@@ -192,13 +221,19 @@ class Planar3Model:
         return out
 
     def inverse_dynamics(self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> np.ndarray:
-        """M(q) q_ddot + C(q, q_dot) q_dot + g(q); shape like ``q``, N m."""
+        """M(q) q_ddot + C(q, q_dot) q_dot + g(q) + the model's friction; shape like ``q``, N m."""
         qdd = np.asarray(qdd, dtype=float)
         return (
             np.einsum("...jk,...k->...j", self.mass_matrix(q), qdd)
-            + self.coriolis(q, qd)
-            + self.gravity_torque(q)
+            + self.bias_torque(q, qd)
         )
+
+    def bias_torque(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
+        """C(q, q_dot) q_dot + g(q) + friction: everything but the inertial term; shape like ``q``, N m."""
+        out = self.coriolis(q, qd) + self.gravity_torque(q)
+        if self.has_friction:
+            out = out + self.friction_torque(qd)
+        return out
 
     def momentum(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
         """Generalized momentum p = M(q) q_dot; shape like ``q``, in N m s."""
@@ -310,12 +345,17 @@ class Planar3Model:
             "gravity": self.gravity,
             "source": self.source,
             "total_mass": self.total_mass,
+            "friction": {
+                "viscous": list(self.friction_viscous),
+                "coulomb": list(self.friction_coulomb),
+                "smoothing": self.friction_smoothing,
+            },
         }
 
     @classmethod
     def from_dict(cls, data: dict[str, object]) -> "Planar3Model":
         """Inverse of :meth:`to_dict`; unknown or missing keys are errors naming the key."""
-        allowed = {"robot", "lengths", "theta", "gravity", "source", "total_mass"}
+        allowed = {"robot", "lengths", "theta", "gravity", "source", "total_mass", "friction"}
         unknown = sorted(set(data) - allowed)
         if unknown:
             raise ValueError(f"unknown model key {unknown[0]!r}")
@@ -337,7 +377,26 @@ class Planar3Model:
             gravity=float(data.get("gravity", GRAVITY)),  # type: ignore[arg-type]
             source=str(data.get("source", "file")),
             total_mass=None if data.get("total_mass") is None else float(data["total_mass"]),  # type: ignore[arg-type]
+            **_friction_from(data.get("friction")),
         )
+
+
+def _friction_from(data: object) -> dict[str, object]:
+    if data is None:
+        return {}
+    if not isinstance(data, dict):
+        raise ValueError("model 'friction' must be a table with viscous, coulomb and smoothing")
+    unknown = sorted(set(data) - {"viscous", "coulomb", "smoothing"})
+    if unknown:
+        raise ValueError(f"unknown friction key {unknown[0]!r}")
+    out: dict[str, object] = {}
+    if "viscous" in data:
+        out["friction_viscous"] = tuple(data["viscous"])
+    if "coulomb" in data:
+        out["friction_coulomb"] = tuple(data["coulomb"])
+    if "smoothing" in data:
+        out["friction_smoothing"] = float(data["smoothing"])
+    return out
 
 
 def _check_link(link: int) -> None:

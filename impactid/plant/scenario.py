@@ -8,7 +8,7 @@ import numpy as np
 
 from impactid.plant.impacts import PROFILES, Impact
 from impactid.plant.sensors import FRICTION_PRESETS, SENSOR_PRESETS, Friction, SensorModel
-from impactid.plant.trajectory import Move, TrapezoidalTrajectory
+from impactid.plant.trajectory import Move, SinusoidTrajectory, TrapezoidalTrajectory
 from impactid.robot import RobotParams
 
 
@@ -18,7 +18,7 @@ class Scenario:
 
     Parameters
     ----------
-    trajectory : TrapezoidalTrajectory
+    trajectory : TrapezoidalTrajectory or SinusoidTrajectory
         Reference motion the controller tracks.
     impacts : tuple of Impact
         Contacts during the run (they must not overlap in time).
@@ -38,7 +38,7 @@ class Scenario:
         Label for reports.
     """
 
-    trajectory: TrapezoidalTrajectory
+    trajectory: TrapezoidalTrajectory | SinusoidTrajectory
     impacts: tuple[Impact, ...] = ()
     robot: RobotParams = field(default_factory=RobotParams)
     sensors: SensorModel = field(default_factory=SensorModel)
@@ -78,13 +78,7 @@ class Scenario:
             "robot": self.robot.to_dict(),
             "sensors": self.sensors.to_dict(),
             "friction": self.friction.to_dict(),
-            "trajectory": {
-                "start": list(self.trajectory.start),
-                "delay": self.trajectory.delay,
-                "moves": [
-                    {"goal": list(m.goal), "duration": m.duration, "dwell": m.dwell} for m in self.trajectory.moves
-                ],
-            },
+            "trajectory": self.trajectory.to_dict(),
             "impacts": [imp.to_dict() for imp in self.impacts],
         }
 
@@ -167,3 +161,31 @@ def random_scenario(
     return Scenario(
         trajectory=trajectory, impacts=impacts, sensors=sensor_model, friction=friction, name=name
     )
+
+
+def excitation_scenario(rng: np.random.Generator, *, sensors: str = "ideal", duration: float = 10.0) -> Scenario:
+    """A collision-free run that excites every dynamic parameter, for calibration.
+
+    Five harmonics of 0.1 Hz with random phases, amplitudes chosen so that q1 stays within about
+    +-0.6 rad of its centre, q2 within [0.6, 1.8] rad (away from the q2 = 0 singularity) and q3 within
+    about +-0.9 rad; faded in and out over 1 s so it starts and ends at rest.
+
+    Parameters
+    ----------
+    rng : numpy.random.Generator
+        Source of the phases (the only randomness).
+    sensors : str
+        Sensor preset.
+    duration : float
+        Length of the run, s.
+    """
+    sensor_model, friction = sensor_preset(sensors)
+    freqs = tuple(0.1 * k for k in range(1, 6))
+    weights = np.array([1.0, 0.8, 0.6, 0.45, 0.35])
+    reach = np.array([0.7, 0.6, 1.0]) / weights.sum()
+    amplitudes = tuple(tuple(float(r * w) for w in weights) for r in reach)
+    phases = tuple(tuple(float(p) for p in rng.uniform(0, 2 * np.pi, len(freqs))) for _ in range(3))
+    trajectory = SinusoidTrajectory(
+        start=(0.3, 1.2, 0.0), amplitudes=amplitudes, frequencies_hz=freqs, phases=phases, duration=duration
+    )
+    return Scenario(trajectory=trajectory, sensors=sensor_model, friction=friction, name="excitation")

@@ -139,10 +139,6 @@ class BulletArm:
         )
 
 
-def _controller_terms(model: Planar3Model, q: np.ndarray, qd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    return model.mass_matrix(q), model.coriolis(q, qd) + model.gravity_torque(q)
-
-
 def simulate(scenario: Scenario, rng: np.random.Generator) -> Log:
     """Run ``scenario`` in PyBullet and return its log (measurements and truth).
 
@@ -189,9 +185,8 @@ def simulate(scenario: Scenario, rng: np.random.Generator) -> Log:
             q_list, qd_list = arm.state()
             q_k, qd_k = np.array(q_list), np.array(qd_list)
             q_true[k], qd_true[k] = q_k, qd_k
-            m, h = _controller_terms(controller_model, q_k, qd_k)
             v = qdd_ref[k] + scenario.kp * (q_ref[k] - q_k) + scenario.kd * (qd_ref[k] - qd_k)
-            tau = m @ v + h
+            tau = controller_model.mass_matrix(q_k) @ v + controller_model.bias_torque(q_k, qd_k)
             tau_m[k] = tau
             applied = tau - scenario.friction.torque(qd_k) if scenario.friction.active else tau
             link = int(contact_link[k])

@@ -126,3 +126,84 @@ class TrapezoidalTrajectory:
     def end_time(self) -> float:
         """Time at which the last move and its dwell end, in s."""
         return self.delay + sum(m.duration + m.dwell for m in self.moves)
+
+    def to_dict(self) -> dict[str, object]:
+        """Plain-data form."""
+        return {
+            "kind": "trapezoidal", "start": list(self.start), "delay": self.delay, "ramp": self.ramp, "hold": self.hold,
+            "moves": [{"goal": list(m.goal), "duration": m.duration, "dwell": m.dwell} for m in self.moves],
+        }
+
+
+def _smoothstep(u: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Quintic 0 -> 1 on u in [0, 1] with zero first and second derivatives at both ends, and its derivatives."""
+    u = np.clip(u, 0.0, 1.0)
+    return 10 * u**3 - 15 * u**4 + 6 * u**5, 30 * u**2 - 60 * u**3 + 30 * u**4, 60 * u - 180 * u**2 + 120 * u**3
+
+
+@dataclass(frozen=True)
+class SinusoidTrajectory:
+    """An exciting trajectory for calibration: a sum of sinusoids about ``start``, faded in and out.
+
+    q_i(t) = start_i + s(t) sum_k A_ik (sin(w_k t + p_ik) - sin p_ik), with s a quintic window that
+    rises over ``fade`` seconds and falls over the last ``fade`` seconds, so the motion starts and ends
+    at rest at ``start``.  Amplitudes, frequencies and phases are explicit, so the trajectory is exact
+    and reproducible.
+
+    Parameters
+    ----------
+    start : tuple of float
+        Centre pose, rad.
+    amplitudes : tuple of tuple of float
+        A_ik, rad: one row per joint, one entry per frequency.
+    frequencies_hz : tuple of float
+        w_k / (2 pi), Hz.
+    phases : tuple of tuple of float
+        p_ik, rad.
+    duration : float
+        Length of the motion, s.
+    fade : float
+        Length of the fade-in and fade-out, s.
+    """
+
+    start: tuple[float, ...]
+    amplitudes: tuple[tuple[float, ...], ...]
+    frequencies_hz: tuple[float, ...]
+    phases: tuple[tuple[float, ...], ...]
+    duration: float = 10.0
+    fade: float = 1.0
+
+    @property
+    def end_time(self) -> float:
+        """End of the motion, s."""
+        return self.duration
+
+    def evaluate(self, t: np.ndarray | float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Reference q, q_dot, q_ddot at times ``t`` (each (N, n))."""
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        amp = np.asarray(self.amplitudes, dtype=float)  # (n, K)
+        w = 2 * np.pi * np.asarray(self.frequencies_hz, dtype=float)  # (K,)
+        ph = np.asarray(self.phases, dtype=float)  # (n, K)
+        arg = t[:, None, None] * w[None, None, :] + ph[None]
+        h = np.sum(amp * (np.sin(arg) - np.sin(ph)), axis=-1)
+        hd = np.sum(amp * w * np.cos(arg), axis=-1)
+        hdd = np.sum(-amp * w**2 * np.sin(arg), axis=-1)
+        up, up_d, up_dd = _smoothstep(t / self.fade)
+        down, down_d, down_dd = _smoothstep((self.duration - t) / self.fade)
+        s = up * down
+        sd = (up_d * down - up * down_d) / self.fade
+        sdd = (up_dd * down - 2 * up_d * down_d + up * down_dd) / self.fade**2
+        inside = (t >= 0) & (t <= self.duration)
+        s, sd, sdd = (np.where(inside, x, 0.0) for x in (s, sd, sdd))
+        q = np.asarray(self.start) + s[:, None] * h
+        qd = sd[:, None] * h + s[:, None] * hd
+        qdd = sdd[:, None] * h + 2 * sd[:, None] * hd + s[:, None] * hdd
+        return q, qd, qdd
+
+    def to_dict(self) -> dict[str, object]:
+        """Plain-data form."""
+        return {
+            "kind": "sinusoids", "start": list(self.start), "amplitudes": [list(a) for a in self.amplitudes],
+            "frequencies_hz": list(self.frequencies_hz), "phases": [list(p) for p in self.phases],
+            "duration": self.duration, "fade": self.fade,
+        }

@@ -1,0 +1,139 @@
+import dataclasses
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from impactid.calibration import CalibrationError, calibrate, free_motion_floor
+from impactid.estimators import available, make
+from impactid.model import Planar3Model, lumped_parameters
+from impactid.model.regressor import PARAMETER_NAMES, increment_regressor, regressor
+from impactid.plant import Scenario, TrapezoidalTrajectory, excitation_scenario, simulate
+from impactid.robot import RobotParams
+
+from conftest import simulated
+
+TRUE = RobotParams()
+
+
+@pytest.fixture(scope="module")
+def excitation():
+    """10 s collision-free excitation runs of the plant, ideal and realistic."""
+    return {s: simulate(excitation_scenario(np.random.default_rng(0), sensors=s), np.random.default_rng(1))
+            for s in ("ideal", "realistic")}
+
+
+@pytest.fixture(scope="module")
+def nominal():
+    return Planar3Model.from_params(TRUE.perturbed(np.random.default_rng(3)))
+
+
+def test_regressor_equals_the_analytic_model_at_random_states():
+    rng = np.random.default_rng(0)
+    base = Planar3Model.from_params(TRUE.perturbed(rng))
+    model = dataclasses.replace(base, friction_viscous=(0.2, 0.1, 0.05), friction_coulomb=(0.3, 0.2, 0.1))
+    q, qd, qdd = rng.uniform(-3, 3, (200, 3)), rng.uniform(-3, 3, (200, 3)), rng.uniform(-20, 20, (200, 3))
+    phi = np.concatenate([model.theta_array, model.friction_viscous, model.friction_coulomb])
+    tau = model.inverse_dynamics(q, qd, qdd)
+    np.testing.assert_allclose(regressor(q, qd, qdd) @ phi, tau, rtol=1e-12, atol=1e-12 * np.abs(tau).max())
+    np.testing.assert_allclose(regressor(q, qd, qdd, friction=False) @ base.theta_array, base.inverse_dynamics(q, qd, qdd),
+                               rtol=1e-12, atol=1e-12 * np.abs(tau).max())
+    assert regressor(q[0], qd[0], qdd[0]).shape == (3, len(PARAMETER_NAMES))
+
+
+def test_increment_rows_are_exact_on_the_plant(excitation):
+    log = excitation["ideal"]
+    rows = increment_regressor(log.q, log.qd, log.dt)
+    phi = np.concatenate([lumped_parameters(TRUE), np.zeros(6)])
+    np.testing.assert_allclose(rows @ phi, log.dt * log.tau_m[:-1], atol=1e-9)
+
+
+def test_ten_seconds_of_ideal_data_give_the_true_parameters(excitation, nominal):
+    result = calibrate([excitation["ideal"]], nominal)
+    true = lumped_parameters(TRUE)
+    np.testing.assert_allclose(result.model.theta_array, true, rtol=1e-6)
+    np.testing.assert_allclose(result.model.lengths[:2], TRUE.lengths[:2], rtol=1e-9)
+    assert result.model.lengths[2] == nominal.lengths[2] and result.model.source == "calibrated"
+    assert result.total_mass_kg == pytest.approx(23.0, rel=1e-9)
+    assert np.abs(result.model.friction_viscous).max() < 1e-9 and result.condition_number < 100
+
+
+def test_realistic_calibration_drops_the_free_motion_floor_five_times(excitation, nominal):
+    """The floor pooled over eight held-out collision-free runs drops >= 5x (each run >= 3x: one run's
+    nominal error happens to be small, measured 4.9x, the others 7-26x)."""
+    result = calibrate([excitation["realistic"]], nominal)
+    assert result.model.friction_coulomb == pytest.approx((0.3, 0.2, 0.1), abs=0.03)
+    before, after = [], []
+    for seed in range(30, 38):
+        held_out = simulated(seed, None, "realistic")
+        before.append(free_motion_floor(nominal, held_out))
+        after.append(free_motion_floor(result.model, held_out))
+    before, after = np.array(before), np.array(after)
+    pooled = np.sqrt((before**2).sum() / (after**2).sum())
+    per_run = np.linalg.norm(before, axis=1) / np.linalg.norm(after, axis=1)
+    assert pooled >= 5.0 and per_run.min() >= 3.0, (pooled, per_run)
+
+
+def test_calibrated_model_is_accepted_by_every_estimator(excitation, nominal):
+    model = calibrate([excitation["realistic"]], nominal).model
+    log = simulated(1, 3, "realistic")
+    for name in available():
+        est = make(name).reset(model, log.dt)
+        batch = est.run(log)
+        stream = np.array([est.update(s) for s in log.slice(0, 400).samples()])
+        np.testing.assert_allclose(batch[:400], stream, atol=1e-9, err_msg=name)
+    assert Planar3Model.from_dict(json.loads(json.dumps(model.to_dict()))) == model
+
+
+@pytest.mark.parametrize("case", ["too short", "under-excited", "at rest"])
+def test_too_little_or_unexciting_data_is_refused(case, excitation, nominal):
+    if case == "too short":
+        logs, needle = [excitation["realistic"].slice(0, 300)], "too little collision-free data"
+    elif case == "under-excited":
+        logs, needle = [simulated(31, None, "realistic")], "cannot determine"
+    else:
+        hold = Scenario(trajectory=TrapezoidalTrajectory(start=(0.3, 1.0, -0.4), moves=(), delay=3.0))
+        logs, needle = [simulate(hold, np.random.default_rng(0))], "does not excite"
+    with pytest.raises(CalibrationError, match=needle) as info:
+        calibrate(logs, nominal)
+    assert "\n" not in str(info.value)
+
+
+def test_contact_stretches_are_left_out(nominal):
+    log = simulated(2)  # an impact on link 3: its samples must not bias the fit
+    scen = excitation_scenario(np.random.default_rng(4))
+    exc = simulate(scen, np.random.default_rng(5))
+    result = calibrate([exc, log], nominal)
+    np.testing.assert_allclose(result.model.theta_array, lumped_parameters(TRUE), rtol=1e-6)
+
+
+def run_cli(*args):
+    proc = subprocess.run([sys.executable, "-m", "impactid.cli", *args], capture_output=True, text=True)
+    return proc.returncode, proc.stdout, proc.stderr
+
+
+def test_calibrate_cli_writes_a_model_identify_uses(tmp_path):
+    exc, model, run = tmp_path / "exc.csv", tmp_path / "model.json", tmp_path / "run.csv"
+    assert run_cli("simulate", "--scenario", "excitation", "--sensors", "realistic", "--seed", "2", "--out", str(exc))[0] == 0
+    code, out, err = run_cli("calibrate", str(exc), "--out", str(model))
+    assert code == 0, err
+    assert "condition number" in out and "l1 =" in out
+    doc = json.loads(model.read_text())
+    assert set(doc) == {"model", "calibration"} and doc["model"]["source"] == "calibrated"
+    assert doc["calibration"]["condition_number"] < 100
+    simulated(3, 3, "realistic").save(run)
+    code, out, err = run_cli("identify", str(run), "--model", str(model), "--json")
+    assert code == 0, err and json.loads(out)["status"] == "identified"
+
+
+def test_calibrate_cli_refuses_bad_data_and_writes_nothing(tmp_path):
+    short = tmp_path / "short.csv"
+    simulated(31, None, "ideal").slice(0, 300).save(short)
+    out = tmp_path / "model.json"
+    code, _, err = run_cli("calibrate", str(short), "--out", str(out))
+    assert code == 2 and "too little collision-free data" in err and len(err.strip().splitlines()) == 1
+    assert not out.exists()
+    code, _, err = run_cli("calibrate", str(short), "--out", str(tmp_path / "model.txt"))
+    assert code == 2 and "must end in .json" in err
