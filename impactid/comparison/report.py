@@ -151,6 +151,11 @@ def labels_of(results: dict[str, Any], table: dict[str, Any]) -> list[str]:
     return [label for label in results["order"]["estimators"] if label in table]
 
 
+def _times(factor: float) -> str:
+    """A ratio for a table: one decimal, or "≥ 1000×" past what is meaningful (exact-model cases)."""
+    return "≥ 1000×" if factor >= 1000 else f"{factor:.1f}×"
+
+
 def _paper_comparison(results: dict[str, Any]) -> list[str]:
     if "paper" not in results["scenarios"]:
         return []
@@ -170,7 +175,7 @@ def _paper_comparison(results: dict[str, Any]) -> list[str]:
                 cells.append("—")
             else:
                 factor = PAPER_BANDS[key]["ci95"] / score if score > 0 else float("inf")
-                cells.append(f"{score:.3g} ({factor:.1f}× better)" if factor >= 1 else f"{score:.3g} ({1 / factor:.1f}× worse)")
+                cells.append(f"{score:.3g} ({_times(factor)} better)" if factor >= 1 else f"{score:.3g} ({_times(1 / factor)} worse)")
         lines.append(f"| {label} | " + " | ".join(cells) + " |")
     return lines
 
@@ -183,12 +188,12 @@ def _calibration_table(results: dict[str, Any]) -> list[str]:
         if not cal or "calibrated" not in floor or "nominal" not in floor:
             continue
         nominal, calibrated = np.asarray(floor["nominal"]["median"]), np.asarray(floor["calibrated"]["median"])
-        ratio = float(np.linalg.norm(nominal) / max(np.linalg.norm(calibrated), 1e-12))
+        ratio = float(np.linalg.norm(nominal) / max(np.linalg.norm(calibrated), 1e-300))
         fit = cal["fit"]
         lengths = cal["model"]["lengths"]
         rows.append(
             f"| {name} | {fit['condition_number']:.3g} | {fit['fit_rms_nm']:.3g} | {lengths[0]:.5f}, {lengths[1]:.5f} | "
-            f"{', '.join(f'{x:.3f}' for x in nominal)} | {', '.join(f'{x:.3f}' for x in calibrated)} | {ratio:.1f}× |"
+            f"{', '.join(f'{x:.3f}' for x in nominal)} | {', '.join(f'{x:.3f}' for x in calibrated)} | {_times(ratio)} |"
         )
     if not rows:
         return []
