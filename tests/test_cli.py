@@ -37,3 +37,15 @@ def test_bad_arguments_give_one_line_and_exit_2(args, needle, tmp_path):
     code, out, err = run_cli(*args)
     assert code == 2 and needle in err and len(err.strip().splitlines()) == 1 and "Traceback" not in err
     assert not list(tmp_path.iterdir())
+
+
+@pytest.mark.parametrize("case", ["missing column", "unknown column", "nan", "inf", "text", "ragged", "backwards", "skip", "empty", "header only", "partial truth"])
+def test_every_bad_log_is_refused_by_the_cli_with_one_line_and_exit_2(case, tmp_path):
+    from test_log import BAD, _csv
+
+    mutate, message = BAD[case]
+    path = tmp_path / "bad.csv"
+    path.write_text(mutate(_csv()))
+    code, out, err = run_cli("identify", str(path))
+    assert code == 2 and message in err and len(err.strip().splitlines()) == 1 and "Traceback" not in err
+    assert out == ""
