@@ -149,19 +149,16 @@ class Estimator:
         return out
 
     def _raise_non_finite(self, sample: Sample) -> None:
-        for name in SIGNALS:
-            value = getattr(sample, name, None)
-            if value is not None and not np.all(np.isfinite(value)):
-                raise ValueError(f"{self.id}: non-finite input {name!r} at t={sample.t!r}; call reset() to restart")
+        self._check_sample(sample, hint="; call reset() to restart")
         raise ValueError(f"{self.id}: the residual became non-finite at t={sample.t!r}")
 
-    def _check_sample(self, sample: Sample) -> None:
-        """Raise before any state changes if the sample is not finite (for estimators whose state a NaN
-        would poison)."""
+    def _check_sample(self, sample: Sample, hint: str = "") -> None:
+        """Raise a ValueError naming the first non-finite input of ``sample`` (call it before any state
+        changes in estimators whose state a NaN would poison)."""
         for name in SIGNALS:
             value = getattr(sample, name, None)
             if value is not None and not np.all(np.isfinite(value)):
-                raise ValueError(f"{self.id}: non-finite input {name!r} at t={sample.t!r}")
+                raise ValueError(f"{self.id}: non-finite input {name!r} at t={sample.t!r}{hint}")
 
     def _update(self, sample: Sample) -> np.ndarray:
         raise NotImplementedError

@@ -161,16 +161,21 @@ class KalmanEstimator(Estimator):
         m, c, _, g = dynamics_terms(self._theta, self._fric, self._grav, q, qd)
         return m @ qdd + c + g - np.asarray(sample.tau_m, dtype=float)
 
+    def _steady_state(self, q: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+        """Steady-state filter-form gain K and posterior covariance at pose ``q`` (one DARE solve)."""
+        import scipy.linalg
+
+        self._require_reset()
+        f, h, qn, r = self._lti_matrices(q)
+        p_pred = scipy.linalg.solve_discrete_are(f.T, h.T, qn, r)
+        gain = p_pred @ h.T @ np.linalg.inv(h @ p_pred @ h.T + r)
+        return gain, (np.eye(f.shape[0]) - gain @ h) @ p_pred
+
     def _steady_covariance(self, q: np.ndarray) -> np.ndarray:
         """Posterior covariance of the steady-state filter at pose ``q``: the filter starts as if it had
         been running (a large initial tau_ext variance books the first velocity noise as torque: measured
         up to 10 N m at start-up on the realistic preset)."""
-        import scipy.linalg
-
-        f, h, qn, r = self._lti_matrices(q)
-        p_pred = scipy.linalg.solve_discrete_are(f.T, h.T, qn, r)
-        gain = p_pred @ h.T @ np.linalg.inv(h @ p_pred @ h.T + r)
-        return (np.eye(f.shape[0]) - gain @ h) @ p_pred
+        return self._steady_state(q)[1]
 
     def steady_state_gain(self, q: np.ndarray | None = None) -> np.ndarray:
         """Steady-state filter-form Kalman gain (filterpy's K, not python-control's predictor gain).
@@ -178,13 +183,7 @@ class KalmanEstimator(Estimator):
         For the disturbance design the system is time-varying; the gain is computed for the inertia at
         pose ``q`` (default: the arm stretched horizontally).
         """
-        import scipy.linalg
-
-        self._require_reset()
-        f, h, qn, r = self._lti_matrices(q)
-        p_pred = scipy.linalg.solve_discrete_are(f.T, h.T, qn, r)
-        s = h @ p_pred @ h.T + r
-        return p_pred @ h.T @ np.linalg.inv(s)
+        return self._steady_state(q)[0]
 
     def _lti_matrices(self, q: np.ndarray | None) -> tuple[np.ndarray, ...]:
         n, dt = self.model_.n_joints, self.dt_
