@@ -13,10 +13,10 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from impactid._jit import jit
 
 
-@njit(cache=True)
+@jit
 def dynamics_terms(theta: np.ndarray, fric: np.ndarray, grav: float, q: np.ndarray, qd: np.ndarray) -> tuple:
     """M (3, 3), C q_dot (3,), C^T q_dot (3,) and g + friction (3,) at one sample."""
     a1, a2, a3, b12, b13, b23, g1, g2, g3 = (
@@ -69,7 +69,7 @@ def dynamics_terms(theta: np.ndarray, fric: np.ndarray, grav: float, q: np.ndarr
     return m, c, ct, g
 
 
-@njit(cache=True)
+@jit
 def direct_residual(
     theta: np.ndarray, fric: np.ndarray, grav: float, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, tau: np.ndarray
 ) -> np.ndarray:
@@ -81,7 +81,7 @@ def direct_residual(
     return out
 
 
-@njit(cache=True)
+@jit
 def momentum_and_input(theta: np.ndarray, fric: np.ndarray, grav: float, q: np.ndarray, qd: np.ndarray) -> tuple:
     """Generalized momentum p = M q_dot and the state-dependent input w = C^T q_dot - g - friction, each (3,)."""
     m, _, ct, g = dynamics_terms(theta, fric, grav, q, qd)
@@ -93,7 +93,7 @@ def momentum_and_input(theta: np.ndarray, fric: np.ndarray, grav: float, q: np.n
     return p, w
 
 
-@njit(cache=True)
+@jit
 def sos_step(sos: np.ndarray, state: np.ndarray, x: np.ndarray) -> np.ndarray:
     """One sample of a second-order-sections filter (direct form II transposed, as scipy's sosfilt).
 
@@ -115,7 +115,7 @@ def sos_step(sos: np.ndarray, state: np.ndarray, x: np.ndarray) -> np.ndarray:
     return y
 
 
-@njit(cache=True)
+@jit
 def momentum_step(
     theta: np.ndarray,
     fric: np.ndarray,
