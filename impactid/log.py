@@ -1,13 +1,24 @@
 """Logs: measurements, optional ground truth and metadata; strict CSV and NPZ input/output.
 
-CSV layout (header row, SI units, full double precision)::
+CSV layout (header row, SI units, full double precision), for a robot with n joints::
 
-    t, q1..qn, qd1..qdn, [qdd1..qddn], tau_m1..tau_mn, [base_fx, base_fz, base_my],
-    [tau_ext1..tau_extn, fx, fy, fz, contact_link, contact_d]
+    t, q1..qn, qd1..qdn, [qdd1..qddn], tau_m1..tau_mn, [base wrench],
+    [tau_ext1..tau_extn, fx, fy, fz, contact_link, contact_d | contact_px, contact_py, contact_pz]
 
-Real robot logs come in this layout, so loading is strict: a missing or unknown column, a NaN or inf,
-a ragged row, time that does not increase uniformly, or an empty file is refused with a
+The base wrench is ``base_fx, base_fz, base_my`` for the planar arm or ``base_fx, base_fy, base_fz,
+base_mx, base_my, base_mz`` for a 6-axis sensor.  The truth locates the contact by ``contact_d`` (the
+planar arm: m along the link from its joint) or by its world point ``contact_p*`` (m).  A first line
+``# impactid {json}`` may carry metadata (the robot, its URDF hash, the scenario).
+
+Loading is strict: a missing or unknown column, a NaN or inf, a ragged row, a token that is not a
+decimal number, time that does not increase, a gap in time, or an empty file is refused with a
 :class:`LogError` whose one-line message names the problem.
+
+Time is the log's own clock.  Real controllers sample with jitter (the UR10 logs in shared/data step
+10 and 12 ms): every step within ``[MIN_STEP_RATIO, MAX_STEP_RATIO]`` times the median step is
+accepted; a longer step is a gap and an error.  Steps within ``UNIFORM_TOLERANCE`` of the median
+(floating-point rounding of epoch timestamps) count as uniform; a log with more jitter is resampled
+onto a uniform grid on its own clock by :meth:`Log.resampled`, which records that it did.
 """
 
 from __future__ import annotations
@@ -23,11 +34,24 @@ from typing import Any, Iterator
 
 import numpy as np
 
-TIME_STEP_TOLERANCE = 1e-6
-"""Relative tolerance on the spacing of the time column (uniform sampling is required)."""
+from impactid.csvtable import META_PREFIX, TableError, check_regular_file, read_table
 
-BASE_WRENCH_COLUMNS = ("base_fx", "base_fz", "base_my")
+UNIFORM_TOLERANCE = 1e-3
+"""Largest relative deviation of a time step from the median that still counts as uniform sampling."""
+MIN_STEP_RATIO = 0.4
+"""Shortest accepted time step, as a fraction of the median step."""
+MAX_STEP_RATIO = 1.6
+"""Longest accepted time step, as a multiple of the median step (a longer one is a gap)."""
+MAX_NPZ_BYTES = 8 * 1024**3
+"""Largest uncompressed NPZ content accepted."""
+MAX_NPZ_RATIO = 50
+"""Largest uncompressed / compressed size ratio of an NPZ archive (a larger one is refused unread)."""
+
+PLANAR_WRENCH_COLUMNS = ("base_fx", "base_fz", "base_my")
+SPATIAL_WRENCH_COLUMNS = ("base_fx", "base_fy", "base_fz", "base_mx", "base_my", "base_mz")
 FORCE_COLUMNS = ("fx", "fy", "fz")
+POINT_COLUMNS = ("contact_px", "contact_py", "contact_pz")
+ARRAYS = ("t", "q", "qd", "tau_m", "qdd", "base_wrench", "tau_ext", "force", "contact_link", "contact_d", "contact_point")
 
 
 class LogError(ValueError):
@@ -45,15 +69,15 @@ class Sample:
     Attributes
     ----------
     t : float
-        Time in s.
+        Time in s (the log's clock).
     q, qd : numpy.ndarray, shape (n,)
         Joint positions (rad) and velocities (rad/s).
     qdd : numpy.ndarray, shape (n,) or None
         Joint accelerations (rad/s^2), when measured.
     tau_m : numpy.ndarray, shape (n,)
-        Motor torques in N m.
-    base_wrench : numpy.ndarray, shape (3,) or None
-        Planar base wrench (Fx, Fz in N, My in N m), when a base sensor exists.
+        Motor (or joint-torque-sensor) torques, N m.
+    base_wrench : numpy.ndarray, shape (3,) or (6,), or None
+        Base force/torque sensor reading, when there is one (see :class:`Log`).
     """
 
     t: float
@@ -64,33 +88,46 @@ class Sample:
     base_wrench: np.ndarray | None = None
 
 
+def base_force(wrench: np.ndarray) -> np.ndarray:
+    """World force (..., 3) in N from a base wrench of 3 (planar: Fx, Fz, My) or 6 (F, M) components."""
+    wrench = np.asarray(wrench, dtype=float)
+    if wrench.shape[-1] == 3:
+        out = np.zeros(wrench.shape[:-1] + (3,))
+        out[..., 0] = wrench[..., 0]
+        out[..., 2] = wrench[..., 1]
+        return out
+    return wrench[..., :3]
+
+
 @dataclass
 class Log:
-    """A run of the arm: uniformly sampled measurements plus optional truth.
+    """A run of a robot: measurements plus optional truth.
 
     Attributes
     ----------
     t : numpy.ndarray, shape (N,)
-        Sample times in s, uniformly spaced and increasing.
+        Sample times in s on the log's own clock, increasing (jitter within tolerance, see module docstring).
     q, qd : numpy.ndarray, shape (N, n)
         Measured joint positions (rad) and velocities (rad/s).
     tau_m : numpy.ndarray, shape (N, n)
-        Measured motor torques in N m.
+        Measured motor torques in N m (or link-side torques for joint-torque sensors).
     qdd : numpy.ndarray, shape (N, n) or None
         Measured joint accelerations (rad/s^2), if the robot measures them.
-    base_wrench : numpy.ndarray, shape (N, 3) or None
-        Planar wrench measured by a base force/torque sensor: the force (Fx, Fz) in N and the moment
-        My in N m that the arm exerts on its base, about the base origin, in the world frame.
+    base_wrench : numpy.ndarray, shape (N, 3) or (N, 6), or None
+        Wrench the arm exerts on its base, at the base origin, world frame: planar (Fx, Fz in N, My in
+        N m) or spatial (Fx, Fy, Fz in N, Mx, My, Mz in N m).
     tau_ext : numpy.ndarray, shape (N, n) or None
-        Truth: external joint torque J_c^T F in N m.
+        Truth: external joint torque in N m.
     force : numpy.ndarray, shape (N, 3) or None
         Truth: external force (Fx, Fy, Fz) in N, world frame.
     contact_link : numpy.ndarray of int, shape (N,) or None
         Truth: link in contact (1-based), 0 when there is none.
     contact_d : numpy.ndarray, shape (N,) or None
-        Truth: distance of the contact point from the link's upstream joint in m (0 when none).
+        Truth (planar arm): distance of the contact point from the link's joint, m (0 when none).
+    contact_point : numpy.ndarray, shape (N, 3) or None
+        Truth: world position of the contact point, m (0 when none).
     meta : dict
-        JSON-serializable metadata (scenario, sensors, seed, ...).
+        JSON-serializable metadata (robot, scenario, sensors, seed, ...).
     """
 
     t: np.ndarray
@@ -103,33 +140,44 @@ class Log:
     force: np.ndarray | None = None
     contact_link: np.ndarray | None = None
     contact_d: np.ndarray | None = None
+    contact_point: np.ndarray | None = None
     meta: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        self.t = np.asarray(self.t, dtype=float)
-        if self.t.ndim != 1 or self.t.size == 0:
-            raise LogError("log is empty (no samples)")
+        self.t = _as1d(self.t, "t", None)
         n_samples = self.t.size
+        if n_samples == 0:
+            raise LogError("log is empty (no samples)")
         self.q = _as2d(self.q, "q", n_samples, None)
         n = self.q.shape[1]
+        if n == 0:
+            raise LogError("log has no joints")
         self.qd = _as2d(self.qd, "qd", n_samples, n)
         self.tau_m = _as2d(self.tau_m, "tau_m", n_samples, n)
         if self.qdd is not None:
             self.qdd = _as2d(self.qdd, "qdd", n_samples, n)
         if self.base_wrench is not None:
-            self.base_wrench = _as2d(self.base_wrench, "base_wrench", n_samples, 3)
-        truth = [self.tau_ext, self.force, self.contact_link, self.contact_d]
-        if any(x is not None for x in truth) and not all(x is not None for x in truth):
-            raise LogError("truth is partial: tau_ext, force, contact_link and contact_d go together")
+            self.base_wrench = _as2d(self.base_wrench, "base_wrench", n_samples, None)
+            if self.base_wrench.shape[1] not in (3, 6):
+                raise LogError(f"base_wrench has {self.base_wrench.shape[1]} columns; expected 3 (planar) or 6")
+        truth = [self.tau_ext, self.force, self.contact_link]
+        located = self.contact_d is not None or self.contact_point is not None
+        if (any(x is not None for x in truth) or located) and not (all(x is not None for x in truth) and located):
+            raise LogError("truth is partial: tau_ext, force, contact_link and contact_d (or contact_p*) go together")
         if self.tau_ext is not None:
             self.tau_ext = _as2d(self.tau_ext, "tau_ext", n_samples, n)
             self.force = _as2d(self.force, "force", n_samples, 3)
-            self.contact_d = _as1d(self.contact_d, "contact_d", n_samples)
+            if self.contact_d is not None:
+                self.contact_d = _as1d(self.contact_d, "contact_d", n_samples)
+            if self.contact_point is not None:
+                self.contact_point = _as2d(self.contact_point, "contact_point", n_samples, 3)
             link = _as1d(self.contact_link, "contact_link", n_samples)
             if np.any(link != np.round(link)) or np.any((link < 0) | (link > n)):
                 raise LogError(f"contact_link must be integers in 0..{n}")
             self.contact_link = link.astype(np.int64)
-        _check_time(self.t)
+        if not isinstance(self.meta, dict):
+            raise LogError("log metadata must be a JSON object")
+        self._clock = _check_time(self.t)
 
     # ------------------------------------------------------------------ views
     @property
@@ -144,15 +192,33 @@ class Log:
 
     @property
     def dt(self) -> float:
-        """Sample period in s (the median spacing; a single-sample log reports meta['dt'] or 1 ms)."""
+        """Sample period in s: the mean of the steps near the median one (so the rounding of epoch
+        timestamps averages out); a single-sample log reports meta['dt'] or 1 ms."""
         if self.t.size < 2:
-            return float(self.meta.get("dt", 1e-3))
-        return float(np.median(np.diff(self.t)))
+            value = self.meta.get("dt", 1e-3)
+            return float(value) if isinstance(value, (int, float)) and value > 0 else 1e-3
+        return self._clock[0]
+
+    @property
+    def jitter(self) -> float:
+        """Largest relative deviation of a time step from the median step (0 for a uniform clock)."""
+        return self._clock[1]
+
+    @property
+    def uniform(self) -> bool:
+        """Whether the clock is uniform within :data:`UNIFORM_TOLERANCE`."""
+        return self.jitter <= UNIFORM_TOLERANCE
 
     @property
     def has_truth(self) -> bool:
         """Whether the log carries ground truth."""
         return self.tau_ext is not None
+
+    @property
+    def robot(self) -> str | None:
+        """Robot named in the metadata, if any."""
+        value = self.meta.get("robot")
+        return value if isinstance(value, str) else None
 
     @property
     def measured(self) -> frozenset[str]:
@@ -164,6 +230,10 @@ class Log:
             names.add("base_wrench")
         return frozenset(names)
 
+    def base_force(self) -> np.ndarray | None:
+        """The base sensor's force in 3-D world coordinates (N, 3), N (None without a base sensor)."""
+        return None if self.base_wrench is None else base_force(self.base_wrench)
+
     def samples(self) -> Iterator[Sample]:
         """Iterate over the samples, as a streaming estimator sees them."""
         for k in range(self.n_samples):
@@ -172,30 +242,64 @@ class Log:
     def sample(self, k: int) -> Sample:
         """Sample ``k`` (views into the log's arrays)."""
         return Sample(
-            t=float(self.t[k]),
-            q=self.q[k],
-            qd=self.qd[k],
-            qdd=None if self.qdd is None else self.qdd[k],
-            tau_m=self.tau_m[k],
-            base_wrench=None if self.base_wrench is None else self.base_wrench[k],
+            t=float(self.t[k]), q=self.q[k], qd=self.qd[k], qdd=None if self.qdd is None else self.qdd[k],
+            tau_m=self.tau_m[k], base_wrench=None if self.base_wrench is None else self.base_wrench[k],
         )
+
+    def _arrays(self) -> dict[str, np.ndarray | None]:
+        return {name: getattr(self, name) for name in ARRAYS}
 
     def slice(self, start: int, stop: int) -> "Log":
         """Samples ``start:stop`` as a new log (copies)."""
-        def cut(x: np.ndarray | None) -> np.ndarray | None:
-            return None if x is None else np.array(x[start:stop])
-
-        return Log(
-            t=cut(self.t), q=cut(self.q), qd=cut(self.qd), tau_m=cut(self.tau_m), qdd=cut(self.qdd),
-            base_wrench=cut(self.base_wrench), tau_ext=cut(self.tau_ext), force=cut(self.force),
-            contact_link=cut(self.contact_link), contact_d=cut(self.contact_d), meta=dict(self.meta),
-        )
+        cut = {k: None if v is None else np.array(v[start:stop]) for k, v in self._arrays().items()}
+        return Log(**cut, meta=dict(self.meta))  # type: ignore[arg-type]
 
     def without_truth(self) -> "Log":
         """The same measurements with the truth removed (what an estimator may see)."""
+        return Log(t=self.t, q=self.q, qd=self.qd, tau_m=self.tau_m, qdd=self.qdd, base_wrench=self.base_wrench,
+                   meta=dict(self.meta))
+
+    def readonly(self) -> "Log":
+        """The measurements as read-only views (an estimator that writes into them gets an error)."""
+        def view(x: np.ndarray | None) -> np.ndarray | None:
+            if x is None:
+                return None
+            v = x.view()
+            v.flags.writeable = False
+            return v
+
+        return Log(t=view(self.t), q=view(self.q), qd=view(self.qd), tau_m=view(self.tau_m), qdd=view(self.qdd),
+                   base_wrench=view(self.base_wrench), meta=dict(self.meta))
+
+    def resampled(self) -> "Log":
+        """The log on a uniform grid t0 + k dt (dt the median step, same clock), linear interpolation.
+
+        A uniform log is returned unchanged.  Otherwise every signal is interpolated linearly onto the
+        grid (the contact link and the contact location take the nearest sample) and
+        ``meta["resampled"]`` records the original jitter and sample count.
+        """
+        if self.uniform:
+            return self
+        dt = self.dt
+        t0 = float(self.t[0])
+        count = int(np.floor((float(self.t[-1]) - t0) / dt + 1e-9)) + 1
+        grid = t0 + dt * np.arange(count)
+
+        def lerp(x: np.ndarray | None) -> np.ndarray | None:
+            if x is None:
+                return None
+            return np.column_stack([np.interp(grid, self.t, x[:, j]) for j in range(x.shape[1])])
+
+        nearest = np.clip(np.searchsorted(self.t, grid - 0.5 * dt), 0, self.n_samples - 1)
+        meta = dict(self.meta)
+        meta["resampled"] = {"from_samples": self.n_samples, "jitter": round(self.jitter, 6), "dt": dt,
+                             "method": "linear interpolation onto t0 + k dt"}
         return Log(
-            t=self.t, q=self.q, qd=self.qd, tau_m=self.tau_m, qdd=self.qdd,
-            base_wrench=self.base_wrench, meta=dict(self.meta),
+            t=grid, q=lerp(self.q), qd=lerp(self.qd), tau_m=lerp(self.tau_m), qdd=lerp(self.qdd),
+            base_wrench=lerp(self.base_wrench), tau_ext=lerp(self.tau_ext), force=lerp(self.force),
+            contact_link=None if self.contact_link is None else self.contact_link[nearest],
+            contact_d=None if self.contact_d is None else self.contact_d[nearest],
+            contact_point=None if self.contact_point is None else self.contact_point[nearest], meta=meta,
         )
 
     # --------------------------------------------------------------- columns
@@ -208,16 +312,21 @@ class Log:
                 for i, name in enumerate(_names(prefix, n)):
                     cols[name] = arr[:, i]
         if self.base_wrench is not None:
-            for i, name in enumerate(BASE_WRENCH_COLUMNS):
+            names = PLANAR_WRENCH_COLUMNS if self.base_wrench.shape[1] == 3 else SPATIAL_WRENCH_COLUMNS
+            for i, name in enumerate(names):
                 cols[name] = self.base_wrench[:, i]
         if self.tau_ext is not None:
-            assert self.force is not None and self.contact_link is not None and self.contact_d is not None
+            assert self.force is not None and self.contact_link is not None
             for i, name in enumerate(_names("tau_ext", n)):
                 cols[name] = self.tau_ext[:, i]
             for i, name in enumerate(FORCE_COLUMNS):
                 cols[name] = self.force[:, i]
             cols["contact_link"] = self.contact_link
-            cols["contact_d"] = self.contact_d
+            if self.contact_d is not None:
+                cols["contact_d"] = self.contact_d
+            if self.contact_point is not None:
+                for i, name in enumerate(POINT_COLUMNS):
+                    cols[name] = self.contact_point[:, i]
         return cols
 
     # -------------------------------------------------------------------- I/O
@@ -234,27 +343,24 @@ class Log:
         atomic_write_bytes(path, data)
 
     def to_csv_bytes(self) -> bytes:
-        """CSV text (header + rows, 17 significant digits) as bytes."""
+        """CSV text (metadata line, header, rows with the shortest exact repr) as bytes."""
         cols = self.columns()
         names = list(cols)
         buf = io.StringIO()
+        if self.meta:
+            buf.write(META_PREFIX + json.dumps(self.meta, sort_keys=True, allow_nan=False) + "\n")
         buf.write(",".join(names) + "\n")
         int_cols = {"contact_link"}
         rows = zip(*(cols[name].tolist() for name in names))
         for row in rows:
             buf.write(
-                ",".join(str(int(v)) if name in int_cols else repr(float(v)) for name, v in zip(names, row))
-                + "\n"
+                ",".join(str(int(v)) if name in int_cols else repr(float(v)) for name, v in zip(names, row)) + "\n"
             )
         return buf.getvalue().encode()
 
     def to_npz_bytes(self) -> bytes:
         """NPZ archive bytes, deterministic (fixed timestamps), loadable with ``numpy.load``."""
-        arrays: dict[str, np.ndarray] = {"t": self.t, "q": self.q, "qd": self.qd, "tau_m": self.tau_m}
-        for name in ("qdd", "base_wrench", "tau_ext", "force", "contact_link", "contact_d"):
-            value = getattr(self, name)
-            if value is not None:
-                arrays[name] = value
+        arrays = {k: v for k, v in self._arrays().items() if v is not None}
         arrays["meta"] = np.frombuffer(json.dumps(self.meta, sort_keys=True).encode(), dtype=np.uint8)
         buf = io.BytesIO()
         with zipfile.ZipFile(buf, "w", compression=zipfile.ZIP_STORED) as zf:
@@ -269,120 +375,151 @@ class Log:
     def load(cls, path: str | os.PathLike[str]) -> "Log":
         """Load a ``.csv`` or ``.npz`` log, strictly (see the module docstring)."""
         path = Path(path)
-        if not path.is_file():
-            raise LogError(f"{path}: no such file")
         suffix = path.suffix.lower()
+        if suffix not in (".csv", ".npz"):
+            raise LogError(f"{path}: unknown log format {path.suffix!r} (use .csv or .npz)")
         try:
+            check_regular_file(path)
             if suffix == ".csv":
-                return cls.from_csv_text(path.read_text(), source=str(path))
-            if suffix == ".npz":
-                return cls._from_npz(path)
-        except LogError as exc:
+                return cls._from_table(read_table(path), str(path))
+            return cls._from_npz(path)
+        except (LogError, TableError) as exc:
             msg = str(exc)
             raise LogError(msg if msg.startswith(str(path)) else f"{path}: {msg}") from None
-        raise LogError(f"{path}: unknown log format {path.suffix!r} (use .csv or .npz)")
-
-    @classmethod
-    def _from_npz(cls, path: Path) -> "Log":
-        try:
-            with np.load(path, allow_pickle=False) as z:
-                data = {k: z[k] for k in z.files}
-        except (OSError, ValueError, zipfile.BadZipFile) as exc:
-            raise LogError(f"not a readable NPZ archive ({exc})") from None
-        for key in ("t", "q", "qd", "tau_m"):
-            if key not in data:
-                raise LogError(f"missing array {key!r}")
-        meta = json.loads(bytes(data.pop("meta")).decode()) if "meta" in data else {}
-        known = {"t", "q", "qd", "tau_m", "qdd", "base_wrench", "tau_ext", "force", "contact_link", "contact_d"}
-        unknown = sorted(set(data) - known)
-        if unknown:
-            raise LogError(f"unknown array {unknown[0]!r}")
-        return cls(meta=meta, **data)
 
     @classmethod
     def from_csv_text(cls, text: str, source: str = "<csv>") -> "Log":
-        """Parse CSV text strictly; see the module docstring for the layout."""
-        lines = text.splitlines()
-        while lines and not lines[-1].strip():
-            lines.pop()
-        if not lines:
-            raise LogError(f"{source}: empty file")
-        header = [h.strip() for h in lines[0].split(",")]
-        if len(lines) < 2:
-            raise LogError(f"{source}: log is empty (a header and no samples)")
-        dup = sorted({h for h in header if header.count(h) > 1})
+        """Parse CSV text strictly (through a temporary file; for tests and small inputs)."""
+        with tempfile.TemporaryDirectory() as tmp:
+            path = Path(tmp) / "log.csv"
+            path.write_text(text)
+            try:
+                return cls._from_table(read_table(path, source=source), source)
+            except TableError as exc:
+                raise LogError(str(exc)) from None
+
+    @classmethod
+    def _from_table(cls, table: Any, source: str) -> "Log":
+        header = table.names
+        counts: dict[str, int] = {}
+        for h in header:
+            counts[h] = counts.get(h, 0) + 1
+        dup = sorted(h for h, c in counts.items() if c > 1)
         if dup:
             raise LogError(f"{source}: duplicate column {dup[0]!r}")
-        n = sum(1 for h in header if h.startswith("q") and h[1:].isdigit())
+        n = sum(1 for h in header if h.startswith("q") and h[1:].isdigit() and h[1:].isascii())
         if n == 0:
-            raise LogError(f"{source}: missing column 'q1'")
+            raise LogError(f"{source}: missing column 'q1' (the header is: {','.join(header)[:80]})")
         expected = ["t", *_names("q", n), *_names("qd", n)]
-        if "qdd1" in header:
+        present = set(header)
+        if "qdd1" in present:
             expected += _names("qdd", n)
         expected += _names("tau_m", n)
-        if any(h in header for h in BASE_WRENCH_COLUMNS):
-            expected += list(BASE_WRENCH_COLUMNS)
-        truth_names = [*_names("tau_ext", n), *FORCE_COLUMNS, "contact_link", "contact_d"]
-        if any(h in header for h in truth_names):
-            expected += truth_names
+        if any(h in present for h in SPATIAL_WRENCH_COLUMNS):
+            spatial = any(h in present for h in ("base_fy", "base_mx", "base_mz"))
+            expected += list(SPATIAL_WRENCH_COLUMNS if spatial else PLANAR_WRENCH_COLUMNS)
+        truth = [*_names("tau_ext", n), *FORCE_COLUMNS, "contact_link"]
+        if any(h in present for h in truth + ["contact_d", *POINT_COLUMNS]):
+            expected += truth
+            expected += list(POINT_COLUMNS) if any(h in present for h in POINT_COLUMNS) else ["contact_d"]
+        allowed = set(expected)
         for name in header:
-            if name not in expected:
+            if name not in allowed:
                 raise LogError(f"{source}: unknown column {name!r}")
         for name in expected:
-            if name not in header:
+            if name not in present:
                 raise LogError(f"{source}: missing column {name!r}")
         if header != expected:
             raise LogError(f"{source}: columns out of order; expected {','.join(expected)}")
-        width = len(header)
-        values = np.empty((len(lines) - 1, width))
-        for i, line in enumerate(lines[1:]):
-            parts = line.split(",")
-            if len(parts) != width:
-                raise LogError(
-                    f"{source}: line {i + 2} has {len(parts)} values, the header has {width} (ragged row)"
-                )
-            try:
-                values[i] = [float(p) for p in parts]
-            except ValueError:
-                bad = next(j for j, p in enumerate(parts) if not _is_float(p))
-                raise LogError(
-                    f"{source}: line {i + 2}, column {header[bad]!r}: {parts[bad].strip()!r} is not a number"
-                ) from None
-        finite = np.isfinite(values)
-        if not finite.all():
-            row, col = np.argwhere(~finite)[0]
-            raise LogError(
-                f"{source}: line {row + 2}, column {header[col]!r}: non-finite value {values[row, col]!r}"
-            )
+        values = table.values
         col = {name: values[:, j] for j, name in enumerate(header)}
 
-        def block(prefix: str) -> np.ndarray:
-            return np.column_stack([col[name] for name in _names(prefix, n)])
+        def block(names: list[str] | tuple[str, ...]) -> np.ndarray:
+            return values[:, [header.index(c) for c in names]]
 
+        wrench = None
+        if "base_fx" in col:
+            wrench = block(SPATIAL_WRENCH_COLUMNS if "base_fy" in col else PLANAR_WRENCH_COLUMNS)
+        meta = dict(table.meta)
+        meta.setdefault("source", source)
         try:
             return cls(
-                t=col["t"], q=block("q"), qd=block("qd"), tau_m=block("tau_m"),
-                qdd=block("qdd") if "qdd1" in col else None,
-                base_wrench=np.column_stack([col[c] for c in BASE_WRENCH_COLUMNS]) if "base_fx" in col else None,
-                tau_ext=block("tau_ext") if "tau_ext1" in col else None,
-                force=np.column_stack([col[c] for c in FORCE_COLUMNS]) if "fx" in col else None,
+                t=col["t"], q=block(_names("q", n)), qd=block(_names("qd", n)), tau_m=block(_names("tau_m", n)),
+                qdd=block(_names("qdd", n)) if "qdd1" in col else None, base_wrench=wrench,
+                tau_ext=block(_names("tau_ext", n)) if "tau_ext1" in col else None,
+                force=block(FORCE_COLUMNS) if "fx" in col else None,
                 contact_link=col.get("contact_link"), contact_d=col.get("contact_d"),
-                meta={"source": source},
+                contact_point=block(POINT_COLUMNS) if "contact_px" in col else None, meta=meta,
             )
         except LogError as exc:
             raise LogError(f"{source}: {exc}") from None
 
+    @classmethod
+    def _from_npz(cls, path: Path) -> "Log":
+        data = read_npz(path)
+        for key in ("t", "q", "qd", "tau_m"):
+            if key not in data:
+                raise LogError(f"missing array {key!r}")
+        meta: dict[str, Any] = {}
+        if "meta" in data:
+            raw = data.pop("meta")
+            if raw.dtype != np.uint8 or raw.ndim != 1:
+                raise LogError("array 'meta' must be JSON text as uint8 bytes")
+            try:
+                meta = json.loads(bytes(raw).decode())
+            except (UnicodeDecodeError, json.JSONDecodeError, RecursionError):
+                raise LogError("array 'meta' is not valid JSON") from None
+            if not isinstance(meta, dict):
+                raise LogError("array 'meta' must be a JSON object")
+        unknown = sorted(set(data) - set(ARRAYS))
+        if unknown:
+            raise LogError(f"unknown array {unknown[0]!r}")
+        return cls(meta=meta, **data)
 
-def _is_float(text: str) -> bool:
+
+def read_npz(path: Path) -> dict[str, np.ndarray]:
+    """The arrays of an NPZ archive, each checked before it is read: numeric dtype (no objects, no
+    structured types), a header consistent with the member's size, and limits on the total size and
+    on the compression ratio (so a small file cannot claim gigabytes)."""
+    size = path.stat().st_size
     try:
-        float(text)
-    except ValueError:
-        return False
-    return True
+        zf = zipfile.ZipFile(path)
+    except (zipfile.BadZipFile, OSError) as exc:
+        raise LogError(f"not an NPZ archive ({exc})") from None
+    out: dict[str, np.ndarray] = {}
+    with zf:
+        infos = zf.infolist()
+        total = sum(info.file_size for info in infos)
+        if total > MAX_NPZ_BYTES or total > max(64 * 1024**2, MAX_NPZ_RATIO * size):
+            raise LogError(f"the archive claims {total} bytes uncompressed from {size} on disk; refused unread")
+        for info in infos:
+            name = info.filename
+            if not name.endswith(".npy") or "/" in name:
+                raise LogError(f"member {name!r} is not a .npy array")
+            key = name[:-4]
+            try:
+                with zf.open(info) as member:
+                    version = np.lib.format.read_magic(member)
+                    reader = np.lib.format.read_array_header_1_0 if version == (1, 0) else np.lib.format.read_array_header_2_0
+                    shape, _, dtype = reader(member)
+                    if dtype.hasobject or dtype.fields is not None or dtype.kind not in "fiub":
+                        raise LogError(f"array {key!r} has dtype {dtype}; numbers only")
+                    if len(shape) > 2 or int(np.prod(shape, dtype=np.int64)) * dtype.itemsize > info.file_size:
+                        raise LogError(f"array {key!r} claims shape {shape}, more than its {info.file_size} bytes")
+                with zf.open(info) as member:
+                    arr = np.lib.format.read_array(member, allow_pickle=False)
+            except LogError:
+                raise
+            except (ValueError, OSError, EOFError, zipfile.BadZipFile) as exc:
+                raise LogError(f"array {key!r} is unreadable ({exc})") from None
+            if key in out:
+                raise LogError(f"array {key!r} appears twice")
+            out[key] = arr
+    return out
 
 
 def _as2d(x: Any, name: str, n_samples: int, width: int | None) -> np.ndarray:
-    arr = np.asarray(x, dtype=float)
+    arr = _numeric(x, name)
     if arr.ndim != 2 or arr.shape[0] != n_samples or (width is not None and arr.shape[1] != width):
         want = f"({n_samples}, {width if width is not None else 'n'})"
         raise LogError(f"{name} has shape {arr.shape}, expected {want}")
@@ -390,41 +527,58 @@ def _as2d(x: Any, name: str, n_samples: int, width: int | None) -> np.ndarray:
     return arr
 
 
-def _as1d(x: Any, name: str, n_samples: int) -> np.ndarray:
-    arr = np.asarray(x, dtype=float)
-    if arr.shape != (n_samples,):
-        raise LogError(f"{name} has shape {arr.shape}, expected ({n_samples},)")
+def _as1d(x: Any, name: str, n_samples: int | None) -> np.ndarray:
+    arr = _numeric(x, name)
+    if arr.ndim != 1 or (n_samples is not None and arr.shape != (n_samples,)):
+        raise LogError(f"{name} has shape {arr.shape}, expected ({n_samples if n_samples is not None else 'N'},)")
     _check_finite(arr, name)
     return arr
 
 
+def _numeric(x: Any, name: str) -> np.ndarray:
+    try:
+        arr = np.asarray(x, dtype=float)
+    except (TypeError, ValueError):
+        raise LogError(f"{name} is not numeric") from None
+    return arr
+
+
 def _check_finite(arr: np.ndarray, name: str) -> None:
-    if not np.all(np.isfinite(arr)):
-        idx = np.argwhere(~np.isfinite(arr))[0]
+    finite = np.isfinite(arr)
+    if not finite.all():
+        idx = np.argwhere(~finite)[0]
         raise LogError(f"{name} has a non-finite value at sample {int(idx[0])}")
 
 
-def _check_time(t: np.ndarray) -> None:
+def _check_time(t: np.ndarray) -> tuple[float, float]:
+    """Check the clock; return (period, jitter) (see :attr:`Log.dt` and :attr:`Log.jitter`)."""
     if t.size < 2:
-        return
+        return 1e-3, 0.0
     steps = np.diff(t)
     bad = np.flatnonzero(steps <= 0)
     if bad.size:
         k = int(bad[0]) + 1
-        raise LogError(f"time does not increase at sample {k} (t={t[k]!r} after {t[k - 1]!r})")
+        raise LogError(f"time does not increase at sample {k} (t={float(t[k])!r} after {float(t[k - 1])!r})")
     dt = float(np.median(steps))
-    off = np.flatnonzero(np.abs(steps - dt) > TIME_STEP_TOLERANCE * dt + 1e-12)
+    ratio = steps / dt
+    off = np.flatnonzero((ratio > MAX_STEP_RATIO) | (ratio < MIN_STEP_RATIO))
     if off.size:
         k = int(off[0]) + 1
+        kind = "a gap" if ratio[k - 1] > MAX_STEP_RATIO else "a step too short"
         raise LogError(
-            f"time is not uniformly sampled at sample {k} (step {steps[k - 1]!r} s, expected {dt!r} s)"
+            f"time has {kind} at sample {k} (step {float(steps[k - 1]):.6g} s, median {dt:.6g} s; steps within "
+            f"{MIN_STEP_RATIO:g}-{MAX_STEP_RATIO:g} x the median are accepted)"
         )
+    jitter = float(np.max(np.abs(ratio - 1.0))) if t.size >= 3 else 0.0
+    regular = steps[np.abs(ratio - 1.0) <= 0.05]
+    return float(regular.mean()) if regular.size else dt, jitter
 
 
 def atomic_write_bytes(path: str | os.PathLike[str], data: bytes) -> None:
     """Write ``data`` to ``path`` through a temporary file in the same folder, then rename.
 
-    A reader never sees a half-written file, and a failure leaves nothing behind.
+    A reader never sees a half-written file, and a failure leaves nothing behind.  The file gets the
+    permissions an ordinary new file would (0666 minus the umask), not mkstemp's private 0600.
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -432,8 +586,15 @@ def atomic_write_bytes(path: str | os.PathLike[str], data: bytes) -> None:
     try:
         with os.fdopen(fd, "wb") as fh:
             fh.write(data)
+        os.chmod(tmp, 0o666 & ~_umask())
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):
             os.unlink(tmp)
         raise
+
+
+def _umask() -> int:
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask

@@ -9,8 +9,13 @@ give each its own pytest id::
     def test_conformance(check):
         check(MyEstimator())
 
-The checks run on logs of a small numpy plant of the analytic model (:func:`synthetic_log`), which
-advances by semi-implicit Euler like the PyBullet plant: fast, and independent of the simulator.
+The checks run on logs of a small numpy plant of the estimator's own model class
+(:func:`synthetic_log`), which advances by semi-implicit Euler like the PyBullet plant: fast, and
+independent of the simulator.  What the suite assumes of the plant's integrator: q_dot[k+1] = q_dot[k] +
+dt q_ddot[k], q[k+1] = q[k] + dt q_dot[k+1], with the motor torque held over each period; an observer
+discretized some other way (forward Euler on the momentum, say) sees the integrator's own error and can
+fail :func:`check_free_motion_near_zero` (its message says so).  Each check runs on the paper's planar
+arm and, with ``robot="iiwa"``, on a 7-DoF URDF robot.
 """
 
 from __future__ import annotations
@@ -24,19 +29,52 @@ import numpy as np
 
 from impactid.estimators.base import OUTPUTS, SIGNALS, Estimator
 from impactid.log import Log, Sample
-from impactid.model.planar3 import Planar3Model
-from impactid.plant.base_sensor import base_wrench
+from impactid.model.base import RobotModel
+from impactid.plant.base_sensor import base_wrench as planar_base_wrench
 from impactid.plant.trajectory import Move, TrapezoidalTrajectory
 from impactid.robot import RobotParams
 
 DT = 1e-3
+ROBOTS = ("planar3", "iiwa")
+"""Robots the conformance suite runs on."""
 FREE_MOTION_TOLERANCE_NM = 0.05
 """Largest joint-torque residual allowed on collision-free motion with the exact model, N m (after 0.3 s)."""
 FREE_MOTION_TOLERANCE_W = 0.25
 """The same for a scalar power residual, in W: semi-implicit Euler does not conserve energy exactly, and an
 energy observer sees that drift (0.08 W on the check's motion)."""
 CONSTANT_TORQUE = np.array([4.0, -3.0, 2.0])
-"""External torque of the constant-torque check, N m."""
+"""External torque of the constant-torque check on the planar arm, N m (n-DoF: see :func:`constant_torque`)."""
+
+
+def constant_torque(n: int) -> np.ndarray:
+    """The constant external torque of the check for ``n`` joints, N m."""
+    if n == 3:
+        return CONSTANT_TORQUE.copy()
+    return np.array([4.0, -3.0, 2.0, -2.0, 1.0, -1.0, 0.5, -0.5][:n] + [0.5] * max(0, n - 8))
+
+
+@functools.lru_cache(maxsize=4)
+def robot_model(robot: str = "planar3") -> RobotModel:
+    """The exact model of ``robot`` (the checks' plant and the estimators' model at once)."""
+    from impactid.robots import get_robot
+
+    return get_robot(robot).model("exact")
+
+
+def _trajectory(model: RobotModel) -> TrapezoidalTrajectory:
+    if model.planar:
+        return TrapezoidalTrajectory(
+            start=(0.1, 1.2, -0.6),
+            moves=(Move(goal=(0.7, 0.6, 0.4), duration=1.2, dwell=0.2), Move(goal=(0.2, 1.4, -0.3), duration=1.0)),
+            delay=0.2,
+        )
+    from impactid.robots import get_robot
+
+    home = get_robot(model.robot).home_pose()
+    offset = np.resize([0.4, -0.3, 0.35, 0.3, -0.4, 0.3, 0.3], home.size)
+    return TrapezoidalTrajectory(
+        start=tuple(home), moves=(Move(goal=tuple(home + offset), duration=1.2, dwell=0.2),
+                                  Move(goal=tuple(home - 0.5 * offset), duration=1.0)), delay=0.2)
 
 
 def synthetic_log(
@@ -45,45 +83,47 @@ def synthetic_log(
     t_contact: float = 0.5,
     duration: float = 3.0,
     dt: float = DT,
+    model: RobotModel | None = None,
 ) -> Log:
-    """A log of the analytic model under computed-torque control, integrated semi-implicitly.
+    """A log of a model under computed-torque control, integrated semi-implicitly (no simulator).
 
     Parameters
     ----------
     params : RobotParams or None
-        Physical parameters of plant and controller (default: Table 2).
-    tau_ext : numpy.ndarray of shape (3,) or None
+        Planar arm: physical parameters of plant and controller (default: Table 2).
+    tau_ext : numpy.ndarray of shape (n,) or None
         Constant external joint torque (a pure couple: no external force) applied from
         ``t_contact`` on, N m.
     t_contact, duration, dt : float
         Contact start, run length and sample period, s.
+    model : RobotModel or None
+        Any model (default: the planar arm of ``params``); it is both plant and controller.
 
     Returns
     -------
     Log
         Ideal measurements (q, q_dot, q_ddot, tau_m, base force) and the truth.
     """
-    params = params or RobotParams()
-    model = Planar3Model.from_params(params)
-    traj = TrapezoidalTrajectory(
-        start=(0.1, 1.2, -0.6),
-        moves=(Move(goal=(0.7, 0.6, 0.4), duration=1.2, dwell=0.2), Move(goal=(0.2, 1.4, -0.3), duration=1.0)),
-        delay=0.2,
-    )
+    if model is None:
+        from impactid.model.planar3 import Planar3Model
+
+        params = params or RobotParams()
+        model = Planar3Model.from_params(params)
+    n = model.n_joints
+    traj = _trajectory(model)
     n_samples = int(round(duration / dt))
     t = np.arange(n_samples) * dt
     q_ref, qd_ref, qdd_ref = traj.evaluate(t)
-    ext = np.zeros((n_samples, 3))
+    ext = np.zeros((n_samples, n))
     if tau_ext is not None:
         ext[t >= t_contact] = np.asarray(tau_ext, dtype=float)
-    q = np.empty((n_samples, 3))
-    qd = np.empty((n_samples, 3))
-    qdd = np.empty((n_samples, 3))
-    tau = np.empty((n_samples, 3))
+    q = np.empty((n_samples, n))
+    qd = np.empty((n_samples, n))
+    qdd = np.empty((n_samples, n))
+    tau = np.empty((n_samples, n))
     qk, qdk = q_ref[0].copy(), qd_ref[0].copy()
     for k in range(n_samples):
-        m = model.mass_matrix(qk)
-        h = model.coriolis(qk, qdk) + model.gravity_torque(qk)
+        m, h = model.mass_and_bias(qk, qdk)
         tau[k] = m @ (qdd_ref[k] + 400.0 * (q_ref[k] - qk) + 40.0 * (qd_ref[k] - qdk)) + h
         q[k], qd[k] = qk, qdk
         qdd[k] = np.linalg.solve(m, tau[k] + ext[k] - h)
@@ -91,25 +131,27 @@ def synthetic_log(
         qk = qk + dt * qdk
     on = np.any(ext != 0, axis=1)
     no_force = np.zeros((n_samples, 3))
-    wrench = base_wrench(params, q, qd, qdd, no_force, no_force)
+    if model.planar:
+        wrench = planar_base_wrench(params or RobotParams(), q, qd, qdd, no_force, no_force)
+    else:
+        wrench = model.base_wrench(q, qd, qdd)  # type: ignore[attr-defined]
+    truth = {"contact_d": np.zeros(n_samples)} if model.planar else {"contact_point": np.zeros((n_samples, 3))}
     return Log(
         t=t, q=q, qd=qd, qdd=qdd, tau_m=tau, base_wrench=wrench, tau_ext=ext, force=no_force,
-        contact_link=np.where(on, 3, 0), contact_d=np.zeros(n_samples), meta={"dt": dt, "synthetic": True},
+        contact_link=np.where(on, n, 0), meta={"dt": dt, "synthetic": True, "robot": model.robot}, **truth,
     )
 
 
-@functools.lru_cache(maxsize=2)
-def _log(kind: str) -> Log:
+@functools.lru_cache(maxsize=4)
+def _log(kind: str, robot: str = "planar3") -> Log:
     """The checks' logs: ``"free"`` motion or a ``"constant"`` external torque (deterministic, cached)."""
-    return synthetic_log(tau_ext=CONSTANT_TORQUE if kind == "constant" else None)
+    model = robot_model(robot)
+    return synthetic_log(tau_ext=constant_torque(model.n_joints) if kind == "constant" else None,
+                         model=None if model.planar else model)
 
 
-def _model() -> Planar3Model:
-    return Planar3Model.from_params(RobotParams(), source="exact")
-
-
-def _fresh(estimator: Estimator) -> Estimator:
-    return estimator.clone().reset(_model(), DT)
+def _fresh(estimator: Estimator, robot: str = "planar3") -> Estimator:
+    return estimator.clone().reset(robot_model(robot), DT)
 
 
 def _stream(estimator: Estimator, log: Log) -> np.ndarray:
@@ -117,7 +159,7 @@ def _stream(estimator: Estimator, log: Log) -> np.ndarray:
 
 
 # ---------------------------------------------------------------------------------- the checks
-def check_declarations(estimator: Estimator) -> None:
+def check_declarations(estimator: Estimator, robot: str = "planar3") -> None:
     """id, needs, method and output are declared and valid."""
     cls = type(estimator)
     assert isinstance(cls.id, str) and cls.id, "no id declared"
@@ -127,7 +169,7 @@ def check_declarations(estimator: Estimator) -> None:
     assert cls.output in OUTPUTS, f"output {cls.output!r} not in {OUTPUTS}"
 
 
-def check_params_stored_and_clone(estimator: Estimator) -> None:
+def check_params_stored_and_clone(estimator: Estimator, robot: str = "planar3") -> None:
     """Hyperparameters are explicit keywords stored unchanged; clone round-trips; no work in __init__."""
     sig = inspect.signature(type(estimator).__init__)
     for name, par in sig.parameters.items():
@@ -149,11 +191,12 @@ def check_params_stored_and_clone(estimator: Estimator) -> None:
     assert not hasattr(twin, "model_"), "clone must not carry reset state"
 
 
-def check_shapes_and_dtypes(estimator: Estimator) -> None:
+def check_shapes_and_dtypes(estimator: Estimator, robot: str = "planar3") -> None:
     """run gives (N, n_outputs) float64, update (n_outputs,) float64."""
-    est = _fresh(estimator)
-    log = _log("free").slice(0, 200)
-    expected = {"scalar": 1, "joint_torque": 3, "joint_torque_and_force": 5}[est.output]
+    est = _fresh(estimator, robot)
+    log = _log("free", robot).slice(0, 200)
+    n = log.n_joints
+    expected = {"scalar": 1, "joint_torque": n, "joint_torque_and_force": n + 3}[est.output]
     assert est.n_outputs == expected, f"n_outputs {est.n_outputs} for output {est.output!r}"
     out = est.run(log)
     assert out.shape == (200, expected) and out.dtype == np.float64, f"run gave {out.shape} {out.dtype}"
@@ -161,40 +204,40 @@ def check_shapes_and_dtypes(estimator: Estimator) -> None:
     assert one.shape == (expected,) and one.dtype == np.float64, f"update gave {one.shape} {one.dtype}"
 
 
-def check_determinism(estimator: Estimator) -> None:
+def check_determinism(estimator: Estimator, robot: str = "planar3") -> None:
     """Two runs, and two clones, give identical bytes."""
-    log = _log("constant")
-    a = _fresh(estimator).run(log)
-    est = _fresh(estimator)
+    log = _log("constant", robot)
+    a = _fresh(estimator, robot).run(log)
+    est = _fresh(estimator, robot)
     b, c = est.run(log), est.run(log)
     assert a.tobytes() == b.tobytes() == c.tobytes(), "same input, different output"
 
 
-def check_reset_resets(estimator: Estimator) -> None:
+def check_reset_resets(estimator: Estimator, robot: str = "planar3") -> None:
     """After streaming part of a log, reset gives the same output as a fresh estimator."""
-    log = _log("constant").slice(0, 800)
-    est = _fresh(estimator)
+    log = _log("constant", robot).slice(0, 800)
+    est = _fresh(estimator, robot)
     for s in log.slice(300, 700).samples():
         est.update(s)
-    est.reset(_model(), DT)
+    est.reset(robot_model(robot), DT)
     again = _stream(est, log)
-    fresh = _stream(_fresh(estimator), log)
+    fresh = _stream(_fresh(estimator, robot), log)
     assert np.array_equal(again, fresh), "reset did not restore the initial state"
 
 
-def check_causality(estimator: Estimator) -> None:
+def check_causality(estimator: Estimator, robot: str = "planar3") -> None:
     """The future does not change the past: the residual of a log's first part is the same alone."""
-    log = _log("constant")
-    full = _fresh(estimator).run(log)
-    head = _fresh(estimator).run(log.slice(0, 1200))
+    log = _log("constant", robot)
+    full = _fresh(estimator, robot).run(log)
+    head = _fresh(estimator, robot).run(log.slice(0, 1200))
     assert np.allclose(full[:1200], head, rtol=0, atol=1e-9), "output depends on later samples"
 
 
-def check_inputs_not_mutated(estimator: Estimator) -> None:
+def check_inputs_not_mutated(estimator: Estimator, robot: str = "planar3") -> None:
     """Neither run nor update writes into the log's arrays."""
-    log = _log("constant").slice(0, 600)
+    log = _log("constant", robot).slice(0, 600)
     before = copy.deepcopy(log.columns())
-    est = _fresh(estimator)
+    est = _fresh(estimator, robot)
     est.run(log)
     for s in log.samples():
         est.update(s)
@@ -203,37 +246,40 @@ def check_inputs_not_mutated(estimator: Estimator) -> None:
     assert not changed, f"inputs mutated: {changed}"
 
 
-def check_streaming_equals_batch(estimator: Estimator) -> None:
+def check_streaming_equals_batch(estimator: Estimator, robot: str = "planar3") -> None:
     """run over a log equals update sample by sample, within 1e-9."""
-    log = _log("constant").slice(0, 1500)
-    batch = _fresh(estimator).run(log)
-    stream = _stream(_fresh(estimator), log)
+    log = _log("constant", robot).slice(0, 1500)
+    batch = _fresh(estimator, robot).run(log)
+    stream = _stream(_fresh(estimator, robot), log)
     err = np.abs(batch - stream).max()
     assert err <= 1e-9, f"streaming differs from batch by {err:.3g}"
 
 
-def check_free_motion_near_zero(estimator: Estimator) -> None:
+def check_free_motion_near_zero(estimator: Estimator, robot: str = "planar3") -> None:
     """On collision-free motion with the exact model the residual stays near zero (after 0.3 s)."""
-    log = _log("free")
-    out = _fresh(estimator).run(log)[int(0.3 / DT):]
+    log = _log("free", robot)
+    out = _fresh(estimator, robot).run(log)[int(0.3 / DT):]
     worst = np.abs(out).max()
     limit = FREE_MOTION_TOLERANCE_W if estimator.output == "scalar" else FREE_MOTION_TOLERANCE_NM
-    assert worst < limit, f"free-motion residual reaches {worst:.3g} (limit {limit})"
+    assert worst < limit, (
+        f"free-motion residual reaches {worst:.3g} (limit {limit}); check the sign convention (tau_ext, positive "
+        "pushing each joint forward) and the discretization: the plant integrates semi-implicitly (q_dot first, "
+        "then q), so forward Euler on the momentum leaves a bias of about K dt |p_dot| / 2")
 
 
-def check_constant_torque_tracked(estimator: Estimator) -> None:
+def check_constant_torque_tracked(estimator: Estimator, robot: str = "planar3") -> None:
     """A constant external torque is tracked without bias after settling (the last 1.5 s).
 
     For a scalar (power) residual the truth is q_dot^T tau_ext; force channels must stay at the
     external force (zero: the check applies a pure couple).
     """
-    log = _log("constant")
-    out = _fresh(estimator).run(log)
+    log = _log("constant", robot)
+    out = _fresh(estimator, robot).run(log)
     window = slice(int(1.5 / DT), None)
     if estimator.output == "scalar":
         truth = np.einsum("ni,ni->n", log.qd, log.tau_ext)[:, None]
     elif estimator.output == "joint_torque_and_force":
-        truth = np.hstack([log.tau_ext, log.force[:, [0, 2]]])
+        truth = np.hstack([log.tau_ext, log.force])
     else:
         truth = log.tau_ext
     bias = np.abs(np.mean(out[window] - truth[window], axis=0))
@@ -241,15 +287,16 @@ def check_constant_torque_tracked(estimator: Estimator) -> None:
     assert np.all(bias <= limit), f"bias {np.round(bias, 4).tolist()} exceeds {np.round(limit, 4).tolist()}"
 
 
-def check_nan_input_is_refused(estimator: Estimator) -> None:
+def check_nan_input_is_refused(estimator: Estimator, robot: str = "planar3") -> None:
     """A NaN in a sample gives a clear ValueError naming the input."""
-    est = _fresh(estimator)
-    log = _log("free")
+    est = _fresh(estimator, robot)
+    log = _log("free", robot)
     for s in log.slice(0, 5).samples():
         est.update(s)
     s = log.sample(5)
-    bad = Sample(t=s.t, q=s.q, qd=np.array([s.qd[0], np.nan, s.qd[2]]), qdd=s.qdd, tau_m=s.tau_m,
-                 base_wrench=s.base_wrench)
+    qd = np.array(s.qd, dtype=float)
+    qd[1] = np.nan
+    bad = Sample(t=s.t, q=s.q, qd=qd, qdd=s.qdd, tau_m=s.tau_m, base_wrench=s.base_wrench)
     try:
         est.update(bad)
     except ValueError as exc:
@@ -274,8 +321,8 @@ CHECKS: tuple[Callable[[Estimator], None], ...] = (
 """Every conformance check, in order."""
 
 
-def check_estimator(estimator: Estimator) -> None:
-    """Run every check of :data:`CHECKS` on ``estimator``.
+def check_estimator(estimator: Estimator, robot: str = "planar3") -> None:
+    """Run every check of :data:`CHECKS` on ``estimator`` (on ``robot``: one of :data:`ROBOTS`).
 
     Raises
     ------
@@ -285,7 +332,7 @@ def check_estimator(estimator: Estimator) -> None:
     failures = []
     for check in CHECKS:
         try:
-            check(estimator)
+            check(estimator, robot)
         except AssertionError as exc:
             failures.append(f"{check.__name__}: {exc}")
         except Exception as exc:  # noqa: BLE001 - a crash is a failed check too

@@ -20,6 +20,15 @@ def simulated(seed: int, link: int | None = 3, sensors: str = "ideal") -> Log:
     return simulate(random_scenario(scenario_rng, link=link, sensors=sensors), noise_rng)
 
 
+@functools.lru_cache(maxsize=None)
+def simulated_robot(robot: str, link: int | None, seed: int = 0, sensors: str = "ideal",
+                    force_range: tuple[float, float] = (50.0, 300.0)) -> Log:
+    """A seeded run of an n-DoF robot with one impact on ``link`` (cached)."""
+    scenario_rng, noise_rng = (np.random.default_rng(s) for s in np.random.SeedSequence([seed, link or 0]).spawn(2))
+    scenario = random_scenario(scenario_rng, link=link, sensors=sensors, robot=robot, force_range=force_range)
+    return simulate(scenario, noise_rng)
+
+
 @pytest.fixture(scope="session")
 def exact_model() -> Planar3Model:
     """The model with the plant's exact parameters (Table 2)."""

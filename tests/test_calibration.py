@@ -1,4 +1,3 @@
-import dataclasses
 import json
 import subprocess
 import sys
@@ -8,7 +7,7 @@ import pytest
 
 from impactid.calibration import CalibrationError, calibrate, free_motion_floor
 from impactid.estimators import available, make
-from impactid.model import Planar3Model, lumped_parameters
+from impactid.model import JointFriction, Planar3Model, lumped_parameters
 from impactid.model.regressor import PARAMETER_NAMES, increment_regressor, regressor
 from impactid.plant import Scenario, TrapezoidalTrajectory, excitation_scenario, simulate
 from impactid.robot import RobotParams
@@ -33,9 +32,9 @@ def nominal():
 def test_regressor_equals_the_analytic_model_at_random_states():
     rng = np.random.default_rng(0)
     base = Planar3Model.from_params(TRUE.perturbed(rng))
-    model = dataclasses.replace(base, friction_viscous=(0.2, 0.1, 0.05), friction_coulomb=(0.3, 0.2, 0.1))
+    model = base.with_friction(JointFriction(viscous=(0.2, 0.1, 0.05), coulomb=(0.3, 0.2, 0.1)))
     q, qd, qdd = rng.uniform(-3, 3, (200, 3)), rng.uniform(-3, 3, (200, 3)), rng.uniform(-20, 20, (200, 3))
-    phi = np.concatenate([model.theta_array, model.friction_viscous, model.friction_coulomb])
+    phi = np.concatenate([model.theta_array, model.friction.viscous, model.friction.coulomb])
     tau = model.inverse_dynamics(q, qd, qdd)
     np.testing.assert_allclose(regressor(q, qd, qdd) @ phi, tau, rtol=1e-12, atol=1e-12 * np.abs(tau).max())
     np.testing.assert_allclose(regressor(q, qd, qdd, friction=False) @ base.theta_array, base.inverse_dynamics(q, qd, qdd),
@@ -57,14 +56,14 @@ def test_ten_seconds_of_ideal_data_give_the_true_parameters(excitation, nominal)
     np.testing.assert_allclose(result.model.lengths[:2], TRUE.lengths[:2], rtol=1e-9)
     assert result.model.lengths[2] == nominal.lengths[2] and result.model.source == "calibrated"
     assert result.total_mass_kg == pytest.approx(23.0, rel=1e-9)
-    assert np.abs(result.model.friction_viscous).max() < 1e-9 and result.condition_number < 100
+    assert np.abs(result.model.friction.viscous).max() < 1e-9 and result.condition_number < 100
 
 
 def test_realistic_calibration_drops_the_free_motion_floor_five_times(excitation, nominal):
     """The floor pooled over eight held-out collision-free runs drops >= 5x (each run >= 3x: one run's
     nominal error happens to be small, measured 4.9x, the others 7-26x)."""
     result = calibrate([excitation["realistic"]], nominal)
-    assert result.model.friction_coulomb == pytest.approx((0.3, 0.2, 0.1), abs=0.03)
+    assert result.model.friction.coulomb == pytest.approx((0.3, 0.2, 0.1), abs=0.03)
     before, after = [], []
     for seed in range(30, 38):
         held_out = simulated(seed, None, "realistic")
@@ -110,7 +109,7 @@ def test_contact_stretches_are_left_out(nominal):
 
 
 def run_cli(*args):
-    proc = subprocess.run([sys.executable, "-m", "impactid.cli", *args], capture_output=True, text=True)
+    proc = subprocess.run([sys.executable, "-m", "impactid", *args], capture_output=True, text=True)
     return proc.returncode, proc.stdout, proc.stderr
 
 
@@ -125,7 +124,8 @@ def test_calibrate_cli_writes_a_model_identify_uses(tmp_path):
     assert doc["calibration"]["condition_number"] < 100
     simulated(3, 3, "realistic").save(run)
     code, out, err = run_cli("identify", str(run), "--model", str(model), "--json")
-    assert code == 0, err and json.loads(out)["status"] == "identified"
+    assert code == 0, err
+    assert json.loads(out)["status"] == "identified"
 
 
 def test_calibrate_cli_refuses_bad_data_and_writes_nothing(tmp_path):

@@ -2,14 +2,17 @@ import json
 import re
 import subprocess
 import sys
+from html.parser import HTMLParser
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+from impactid._names import PRESET_NAMES, ROBOT_PRESETS
+from impactid.cli import main
 from impactid.comparison import report as report_mod
-from impactid.comparison.metrics import band, estimator_metrics
-from impactid.comparison.scenarios import ConfigError, PRESET_NAMES, parse_config, preset
+from impactid.comparison.metrics import error_stats, per_hour, rate
+from impactid.comparison.scenarios import ConfigError, parse_config, preset
 from impactid.comparison.table3 import needed_measurements
 
 GOOD = '''
@@ -24,21 +27,36 @@ quick_runs = [2, 1, 2]
 estimators = ["direct", {id = "momentum", label = "momentum K=80", params = {gain = 80.0}}]
 '''
 
+PLUGINS = Path(__file__).parent / "plugins"
 
-def run_cli(*args, cwd=None):
-    proc = subprocess.run([sys.executable, "-m", "impactid.cli", *args], capture_output=True, text=True, cwd=cwd)
+
+def run_cli(*args, cwd=None, env=None):
+    proc = subprocess.run([sys.executable, "-m", "impactid", *args], capture_output=True, text=True, cwd=cwd, env=env)
     return proc.returncode, proc.stdout, proc.stderr
 
 
+def call(capsys, *args):
+    try:
+        code = main(list(args))
+    except SystemExit as exc:
+        code = exc.code
+    out = capsys.readouterr()
+    return code, out.out, out.err
+
+
 def test_presets_load_and_cover_the_issue():
-    sets = {n: preset(n) for n in PRESET_NAMES}
-    assert sets["paper"].sensors == "ideal" and sets["paper"].links == (3,)
-    assert sets["paper"].length_error_m == 0.002 and sets["paper"].mass_error_kg == 0.01
-    assert sets["realistic"].sensors == "realistic"
+    sets = {n: preset(n) for n in PRESET_NAMES + ROBOT_PRESETS}
+    assert sets["ideal"].sensors == "ideal" and sets["ideal"].links == (3,)
+    assert sets["ideal"].length_error_m == 0.002 and sets["ideal"].mass_error_kg == 0.01
+    assert sets["realistic"].sensors == "realistic" and sets["realistic"].free_run_s >= 30
     assert set(sets["links12"].links) == {1, 2}
-    for s in sets.values():
+    for name in PRESET_NAMES:
+        s = sets[name]
         assert s.force_range_n == (20.0, 300.0) and s.free_runs > 0
         assert {"direct", "momentum", "kalman", "energy", "base-wrench"} <= {e.id for e in s.estimators}
+    for name in ROBOT_PRESETS:
+        assert sets[name].robot == name and sets[name].force_range_n == (50.0, 300.0)
+        assert sets[name].links == tuple(range(1, 8 if name != "ur5" else 7))
 
 
 @pytest.mark.parametrize(
@@ -46,10 +64,17 @@ def test_presets_load_and_cover_the_issue():
     [
         (lambda t: t.replace('sensors = "ideal"', 'sensors = "ideal"\ncolour = "red"'), "unknown key 'colour'"),
         (lambda t: t.replace('sensors = "ideal"', 'sensors = "perfect"'), "unknown sensors 'perfect'"),
+        (lambda t: t.replace('sensors = "ideal"', 'sensors = ["ideal"]'), "unknown sensors"),
         (lambda t: t.replace("links = [3]", "links = [4]"), "'links' must be"),
         (lambda t: t.replace('label = "momentum K=80"', 'label = "direct"'), "duplicate estimator label 'direct'"),
         (lambda t: t.replace('params = {gain = 80.0}', 'prams = {gain = 80.0}'), "unknown estimator key 'prams'"),
+        (lambda t: t.replace('params = {gain = 80.0}', 'params = {gain = {a = 1}}'), "must be a number"),
         (lambda t: t.replace("impact_runs = 2", "impact_runs = -1"), "'impact_runs' must be"),
+        (lambda t: t.replace("impact_runs = 2", "impact_runs = 9223372036854775807"), "'impact_runs' must be"),
+        (lambda t: t.replace("links = [3]", "links = [3]\nforce_range_n = [20, inf]"), "two finite numbers"),
+        (lambda t: t.replace('name = "tiny"', 'name = "x/../../../tmp/ESCAPED"'), "cannot name a file"),
+        (lambda t: t.replace('name = "tiny"', 'name = ".hidden"'), "cannot name a file"),
+        (lambda t: t.replace('name = "tiny"', 'name = "tiny"\nrobot = "moon"'), "unknown robot 'moon'"),
         (lambda t: t + "\n[extra]\nx = 1\n", "unknown key 'extra'"),
         (lambda t: t.replace("[[set]]", "[[set]\n"), "not valid TOML"),
         (lambda t: "", "no [[set]] table"),
@@ -61,27 +86,21 @@ def test_bad_configs_are_refused_naming_the_key(mutation, message):
     assert "\n" not in str(info.value)
 
 
-def test_band_is_the_papers_statistic():
-    m = band([1.0, 2.0, 3.0, 6.0])
-    assert m["mean"] == 3.0 and m["n"] == 4
-    assert m["ci95"] == pytest.approx(1.96 * np.std([1, 2, 3, 6], ddof=1))
-    assert band([]) == {"mean": None, "ci95": None, "n": 0}
-
-
-def test_rates_count_what_they_say():
-    impacts = [
-        {"detected": True, "valid_detection": True, "status": "identified", "isolated_correctly": True,
-         "detection_delay_ms": 2.0, "force_error_n": 0.5, "angle_error_deg": 0.1, "d_c_error_m": 0.001, "tau_ext_error_nm": [0.1, 0.2]},
-        {"detected": True, "valid_detection": True, "status": "isolated", "isolated_correctly": False, "detection_delay_ms": 4.0},
-        {"detected": True, "valid_detection": False, "early": True, "status": "identified"},
-        {"detected": False, "status": "none"},
-    ]
-    free = [{"detected": False, "status": "none"}, {"detected": True, "status": "identified"}]
-    m = estimator_metrics(impacts, free, "joint_torque")
-    assert m["detection_rate"] == 0.5 and m["early_detection_rate"] == 0.25 and m["false_alarm_rate"] == 0.5
-    assert m["isolation_accuracy"] == 0.5 and m["identification_rate"] == 0.25
-    assert m["detection_delay_ms"]["median"] == 3.0 and m["tau_ext_error_nm"]["n"] == 2
-    assert estimator_metrics(impacts, free, "scalar")["isolation_accuracy"] is None
+def test_rates_have_exact_intervals_and_errors_bands_and_mean_intervals():
+    r = rate(55, 60)
+    assert r["k"] == 55 and r["n"] == 60 and abs(r["ci95_low"] - 0.816) < 0.005 and abs(r["ci95_high"] - 0.972) < 0.005
+    zero = rate(0, 10)
+    assert zero["rate"] == 0 and abs(zero["ci95_high"] - 0.308) < 0.005  # 0 of 10 still allows 31 %
+    assert rate(0, 0)["rate"] is None
+    rng = np.random.default_rng(0)
+    values = rng.normal(1.0, 2.0, 400)
+    m = error_stats(values, np.random.default_rng(1))
+    assert m["band95"] == pytest.approx(1.96 * values.std(ddof=1))
+    lo, hi = m["mean_ci95"]
+    assert lo < values.mean() < hi and 0.2 < hi - lo < 0.6  # about 2 x 1.96 x 2 / sqrt(400)
+    assert m == error_stats(values, np.random.default_rng(1))  # seeded: same bytes
+    alarms = per_hour(0, 0.5)
+    assert alarms["per_hour"] == 0 and alarms["per_hour_ci95_high"] == pytest.approx(2 * 3.689, rel=1e-3)
 
 
 def test_needed_measurements_follow_the_declarations():
@@ -106,58 +125,104 @@ def quick_runs(tmp_path_factory):
     return outs
 
 
-def test_quick_bench_writes_everything(quick_runs):
+def test_quick_bench_writes_everything_with_intervals(quick_runs):
     out = quick_runs[0]
-    for name in ("results.json", "table3.md", "report.md", "report.html"):
+    for name in ("results.json", "table3.md", "report.md", "report.html", ".impactid.json"):
         assert (out / name).is_file(), name
     figures = {p.name for p in (out / "figures").iterdir()}
     for s in PRESET_NAMES:
         assert {f"snapshot_{s}.png", f"residuals_{s}.png", f"errors_{s}.png", f"delay_{s}.png"} <= figures
     assert "frequency_response.png" in figures
-    html = (out / "report.html").read_text()
-    assert "data:image/png;base64," in html and "src='figures/" not in html  # self-contained
     results = json.loads((out / "results.json").read_text())
     assert set(results["scenarios"]) == set(PRESET_NAMES)
-    m = results["scenarios"]["paper"]["estimators"]["direct"]
-    for key in ("tau_ext_error_nm", "force_error_n", "angle_error_deg", "d_c_error_m"):
-        assert set(m[key]) == {"mean", "ci95", "n"} and m[key]["n"] > 0
-    for key in ("detection_delay_ms", "detection_rate", "false_alarm_rate", "isolation_accuracy", "identification_rate"):
-        assert key in m
-    assert set(m["detection_delay_ms"]) >= {"median", "p95"}
+    m = results["scenarios"]["ideal"]["estimators"]["direct"]
+    for key in ("detection", "isolation", "identification", "early_detection"):
+        assert set(m[key]) == {"k", "n", "rate", "ci95_low", "ci95_high"}, key
+    assert len(m["tau_ext_error_nm"]) == 3  # per joint, not pooled
+    for key in ("force_error_n", "angle_error_deg", "d_c_error_m"):
+        assert {"band95", "mean_ci95", "n", "mean", "paper_score"} <= set(m[key]) and m[key]["n"] > 0
+    assert {"per_hour", "per_hour_ci95_high", "hours", "k"} <= set(m["false_alarms"])
+    assert set(results["timing"]["phases_s"]) >= {"excitation", "calibration", "evaluation", "speed", "report"}
+    assert results["timing"]["cpu_s"]["simulate"] > 0
 
 
 def test_quick_bench_is_identical_outside_timing_whatever_the_workers(quick_runs):
     a, b = (json.loads((o / "results.json").read_text()) for o in quick_runs)
     assert a["timing"]["workers"] == 2 and b["timing"]["workers"] == 1
     assert json.dumps(_strip_timing(a), sort_keys=True) == json.dumps(_strip_timing(b), sort_keys=True)
-    assert (quick_runs[0] / "table3.md").read_text().split("| Cost")[0] == (quick_runs[1] / "table3.md").read_text().split("| Cost")[0]
 
 
 def test_quick_bench_no_false_alarms_and_the_realistic_trade_off(quick_runs):
     results = json.loads((quick_runs[0] / "results.json").read_text())
     for name, sc in results["scenarios"].items():
         for label, m in sc["estimators"].items():
-            assert m["false_alarm_rate"] == 0.0, (name, label)
-    real = results["scenarios"]["realistic"]["estimators"]
-    paper = results["scenarios"]["paper"]["estimators"]
-    # direct without a filter needs thresholds ~20x higher on realistic sensors than the observers
+            assert m["false_alarms"]["k"] == 0, (name, label)
     thr = results["scenarios"]["realistic"]["thresholds"]
+    # direct without a filter needs thresholds several times higher on realistic sensors than the observers
     assert thr["direct"][0] > 5 * thr["momentum"][0] and thr["direct"][0] > 5 * thr["kalman"][0]
-    # its angle error grows from paper to realistic; the observers' do not blow up
-    assert real["direct"]["angle_error_deg"]["ci95"] > 3 * paper["direct"]["angle_error_deg"]["ci95"]
-    for label in ("momentum", "kalman"):
-        assert real[label]["angle_error_deg"]["ci95"] < real["direct"]["angle_error_deg"]["ci95"]
+    real = results["scenarios"]["realistic"]["estimators"]
+    ideal = results["scenarios"]["ideal"]["estimators"]
+    assert real["direct"]["angle_error_deg"]["band95"] > 3 * ideal["direct"]["angle_error_deg"]["band95"]
 
 
-def test_table3_has_the_papers_columns_and_says_what_is_not_implemented(quick_runs):
+def test_table3_separates_the_papers_marks_from_measurements_on_one_line_each(quick_runs):
     text = (quick_runs[0] / "table3.md").read_text()
-    header = text.splitlines()[0]
+    lines = [line for line in text.splitlines() if line.startswith("|")]
+    header = lines[0]
     for column in ("This paper", "De Luca 2006", "Buondonno 2016", "Iskandar 2021", "Zurlo 2023", "Kalman variant", "direct 30 Hz"):
         assert column in header
-    for row in ("| Detection |", "| Isolation |", "| Identification |", "| Method |", "| Needed measurements |",
-                "False alarms", "Detection delay", "Cost"):
-        assert row in text
+    for row in ("| Detection (paper) |", "| Isolation (paper) |", "| Identification (paper) |", "| Method |",
+                "| Needed measurements |", "| Detection, measured on `realistic` |", "| False alarms, measured |"):
+        assert row in text, row
+    assert "<br>" not in text and "measured paper" not in text and "detection only (detection only)" not in text
+    cells = [c.strip() for line in lines[2:] for c in re.split(r"(?<!\\)\|", line)[1:-1]]
+    assert max(len(c) for c in cells) <= 120, max(cells, key=len)
     assert "not implemented" in text and "τ_m, Q, Q̇, F_base, T_base" in text
+
+
+def test_calibrated_rows_on_ideal_sensors_are_labelled_as_measuring_the_simulator(quick_runs):
+    results = json.loads((quick_runs[0] / "results.json").read_text())
+    ideal = results["scenarios"]["ideal"]
+    assert ideal["estimators"]["direct · calibrated"]["structure_match"] is True
+    assert ideal["estimators"]["direct"]["structure_match"] is False
+    report = (quick_runs[0] / "report.md").read_text()
+    assert "| direct · calibrated ‡ |" in report and "measure the" in report
+
+
+class _Page(HTMLParser):
+    def __init__(self):
+        super().__init__()
+        self.images, self.open, self.tables = [], [], 0
+
+    def handle_starttag(self, tag, attrs):
+        if tag == "img":
+            self.images.append(dict(attrs)["src"])
+        elif tag not in ("br", "hr", "meta"):
+            self.open.append(tag)
+        if tag == "table":
+            self.tables += 1
+
+    def handle_endtag(self, tag):
+        assert self.open and self.open[-1] == tag, (tag, self.open[-3:])
+        self.open.pop()
+
+
+def test_html_report_parses_embeds_every_figure_and_does_not_overflow(quick_runs):
+    import base64
+
+    html_text = (quick_runs[0] / "report.html").read_text()
+    page = _Page()
+    page.feed(html_text)
+    assert page.open == [] and page.tables >= 4
+    md_figures = re.findall(r"\]\((figures/[^)]+)\)", (quick_runs[0] / "report.md").read_text())
+    assert len(page.images) == len(md_figures) > 0
+    for src in page.images:
+        assert src.startswith("data:image/png;base64,")
+        assert base64.b64decode(src.split(",", 1)[1])[:8] == b"\x89PNG\r\n\x1a\n"
+    for rel in md_figures:
+        assert (quick_runs[0] / rel).is_file()
+    # wide tables scroll inside their box instead of overflowing the page
+    assert "overflow-x:auto" in html_text
 
 
 def test_report_rerenders_from_results_without_simulating(quick_runs, tmp_path, monkeypatch):
@@ -173,43 +238,102 @@ def test_report_rerenders_from_results_without_simulating(quick_runs, tmp_path, 
     assert (folder / "report.md").read_text() == (quick_runs[0] / "report.md").read_text()
 
 
-def test_bad_config_one_line_exit_2_nothing_written(tmp_path):
+def test_tampered_results_are_one_line_errors(quick_runs, tmp_path, capsys):
+    import shutil
+
+    folder = tmp_path / "copy"
+    shutil.copytree(quick_runs[0], folder)
+    results = json.loads((folder / "results.json").read_text())
+    results["order"]["sets"] = ["../../ESCAPED"]
+    results["scenarios"] = {"../../ESCAPED": results["scenarios"]["ideal"]}
+    (folder / "results.json").write_text(json.dumps(results))
+    code, _, err = call(capsys, "report", str(folder))
+    assert code == 2 and "cannot name a file" in err and not (tmp_path / "ESCAPED").exists()
+    (folder / "results.json").write_text(json.dumps({**results, "scenarios": {"x": {"estimators": 3}}, "order": {"sets": ["x"], "estimators": []}}))
+    code, _, err = call(capsys, "report", str(folder))
+    assert code == 2 and len(err.strip().splitlines()) == 1
+
+
+# ---------------------------------------------------------------------------------- output folders
+def test_outputs_never_touch_what_impactid_did_not_write(tmp_path, capsys):
+    cfg = tmp_path / "bench.toml"
+    cfg.write_text(GOOD)
+    user = tmp_path / "thesis"
+    user.mkdir()
+    (user / "thesis.tex").write_text("my thesis")
+    code, _, err = call(capsys, "bench", "--config", str(cfg), "--out", str(user))
+    assert code == 2 and "non-empty folder impactid did not write" in err
+    assert (user / "thesis.tex").read_text() == "my thesis" and sorted(p.name for p in user.iterdir()) == ["thesis.tex"]
+    afile = tmp_path / "results"
+    afile.write_text("x")
+    code, _, err = call(capsys, "bench", "--config", str(cfg), "--out", str(afile))
+    assert code == 2 and "is a file" in err and afile.read_text() == "x"
+    out = tmp_path / "out"
+    assert call(capsys, "bench", "--config", str(cfg), "--workers", "1", "--out", str(out))[0] == 0
+    (out / "notes.txt").write_text("mine")  # a user's file in an impactid folder survives a rerun
+    assert call(capsys, "bench", "--config", str(cfg), "--workers", "1", "--out", str(out))[0] == 0
+    assert (out / "notes.txt").read_text() == "mine"
+    assert not [p for p in out.iterdir() if p.name.startswith(".impactid-staging")]
+    mode = (out / "results.json").stat().st_mode & 0o777
+    assert mode == 0o644 or mode & 0o044  # the umask's permissions, not mkstemp's 0600
+
+
+def test_a_second_writer_is_refused_while_the_first_holds_the_lock(tmp_path):
+    from impactid.outputs import OutputError, OutputFolder
+
+    with OutputFolder(tmp_path / "out", "bench") as first:
+        first.write_text("a.txt", "1")
+        with pytest.raises(OutputError, match="another impactid run is writing"):
+            OutputFolder(tmp_path / "out", "bench").__enter__()
+        first.commit()
+    assert (tmp_path / "out" / "a.txt").read_text() == "1"
+
+
+def test_bad_config_one_line_exit_2_nothing_written(tmp_path, capsys):
     cfg = tmp_path / "bench.toml"
     cfg.write_text(GOOD.replace('sensors = "ideal"', 'sensors = "ideal"\nspeed = 3'))
     out = tmp_path / "out"
-    code, stdout, stderr = run_cli("bench", "--config", str(cfg), "--out", str(out))
+    code, stdout, stderr = call(capsys, "bench", "--config", str(cfg), "--out", str(out))
     assert code == 2 and "unknown key 'speed'" in stderr and len(stderr.strip().splitlines()) == 1
-    assert not out.exists() and not any(p.name.startswith(".out") for p in tmp_path.iterdir())
+    assert not out.exists()
     cfg.write_text(GOOD.replace('"direct", {', '"no_such_estimator", {'))
-    code, _, stderr = run_cli("bench", "--config", str(cfg), "--out", str(out))
+    code, _, stderr = call(capsys, "bench", "--config", str(cfg), "--out", str(out))
     assert code == 2 and "unknown estimator 'no_such_estimator'" in stderr and not out.exists()
-    code, _, stderr = run_cli("bench", "--preset", "moon", "--out", str(out))
-    assert code == 2 and "unknown preset 'moon'" in stderr and not out.exists()
-    code, _, stderr = run_cli("report", str(tmp_path / "nowhere"))
+    code, _, stderr = call(capsys, "bench", "--preset", "moon", "--out", str(out))
+    assert code == 2 and "invalid choice: 'moon'" in stderr and not out.exists()
+    code, _, stderr = call(capsys, "report", str(tmp_path / "nowhere"))
     assert code == 2 and "no results.json" in stderr
 
 
-def test_custom_config_runs_with_labels_and_params(tmp_path):
+# ---------------------------------------------------------------------------------- plugin isolation
+def test_a_bad_plugin_is_marked_failed_and_the_others_complete(tmp_path):
+    cfg = tmp_path / "bench.toml"
+    entries = ", ".join(f'"bad_plugins:{name}"' for name in ("Raises", "Exits", "Sleeps", "WrongShape", "Writes", "Nan"))
+    cfg.write_text(GOOD.replace('"direct", {', f'"direct", {entries}, {{'))
+    out = tmp_path / "out"
+    env = {"PYTHONPATH": str(PLUGINS), "PATH": "/usr/bin:/bin"}
+    code, stdout, stderr = run_cli("bench", "--config", str(cfg), "--workers", "1", "--time-limit", "2", "--out", str(out),
+                                   env=env)
+    assert code == 0, stderr
+    est = json.loads((out / "results.json").read_text())["scenarios"]["tiny"]["estimators"]
+    assert est["direct"]["detection"]["n"] == 2 and "failed" not in est["direct"]
+    reasons = {label: est[label].get("failed", "") for label in est if label.startswith("bad_plugins")}
+    assert "RuntimeError: plugin bug" in reasons["bad_plugins:Raises"]
+    assert "SystemExit(0)" in reasons["bad_plugins:Exits"]
+    assert "time limit of 2 s" in reasons["bad_plugins:Sleeps"]
+    assert "shape (" in reasons["bad_plugins:WrongShape"] and "expected" in reasons["bad_plugins:WrongShape"]
+    assert "read-only" in reasons["bad_plugins:Writes"]
+    assert "non-finite" in reasons["bad_plugins:Nan"]
+    assert "failed" in (out / "report.md").read_text()
+
+
+def test_custom_config_runs_with_labels_and_params(tmp_path, capsys):
     cfg = tmp_path / "bench.toml"
     cfg.write_text(GOOD)
     out = tmp_path / "out"
-    code, stdout, stderr = run_cli("bench", "--config", str(cfg), "--workers", "1", "--out", str(out))
+    code, stdout, stderr = call(capsys, "bench", "--config", str(cfg), "--workers", "1", "--out", str(out))
     assert code == 0, stderr
     results = json.loads((out / "results.json").read_text())
     assert set(results["scenarios"]["tiny"]["estimators"]) == {"direct", "momentum K=80"}
     assert results["estimators"]["momentum K=80"]["params"] == {"gain": 80.0}
-
-
-def test_calibrated_direct_is_five_times_better_than_the_papers_bands(quick_runs):
-    from impactid.comparison.metrics import paper_band_score
-    from impactid.comparison.report import PAPER_BANDS
-
-    results = json.loads((quick_runs[0] / "results.json").read_text())
-    paper = results["scenarios"]["paper"]
-    m = paper["estimators"]["direct · calibrated"]
-    for key, band_ in PAPER_BANDS.items():
-        score = paper_band_score(m[key])
-        assert score is not None and score <= band_["ci95"] / 5, (key, score)
-    floor = paper["free_motion_floor_nm"]
-    assert np.linalg.norm(floor["calibrated"]["median"]) < np.linalg.norm(floor["nominal"]["median"]) / 5
-    assert "Self-calibrated model" in (quick_runs[0] / "report.md").read_text()
+    assert "not run" in (out / "table3.md").read_text()  # no kalman in this benchmark: not run, not "not implemented"

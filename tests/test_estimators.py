@@ -6,22 +6,43 @@ import numpy as np
 import pytest
 from scipy import signal
 
-from impactid.estimators import Estimator, EstimatorLoadError, available, get_class, make
+from impactid.estimators import Estimator, EstimatorLoadError, available, get_class, make, refresh
 from impactid.estimators.direct import DirectEstimator
 from impactid.model import Planar3Model
 from impactid.plant import Impact, Scenario, TrapezoidalTrajectory, random_scenario, simulate
 from impactid.robot import RobotParams
-from impactid.testing import CHECKS, check_estimator, synthetic_log
+from impactid.testing import CHECKS, ROBOTS, check_estimator, robot_model, synthetic_log
 
-from conftest import simulated
+from conftest import simulated, simulated_robot
 
 EXAMPLE_SRC = Path(__file__).resolve().parents[1] / "examples" / "impactid_lowpass_direct" / "src"
 
 
+@pytest.fixture(autouse=True)
+def _fresh_registry():
+    """Plugins come and go with sys.path in these tests: forget cached entry points around each."""
+    refresh()
+    yield
+    refresh()
+
+
+@pytest.mark.parametrize("robot", ROBOTS)
 @pytest.mark.parametrize("name", available())
 @pytest.mark.parametrize("check", CHECKS, ids=lambda c: c.__name__)
-def test_conformance_of_every_registered_estimator(name, check):
-    check(make(name))
+def test_conformance_of_every_registered_estimator(name, check, robot):
+    check(make(name), robot)
+
+
+@pytest.mark.parametrize("design", ["disturbance", "kinematic"])
+@pytest.mark.parametrize("robot,sensors", [("planar3", "ideal"), ("planar3", "realistic"), ("iiwa", "realistic")])
+def test_compiled_kalman_equals_filterpy(design, robot, sensors):
+    """The numba kernel (any number of joints) and filterpy, the reference, agree to 1e-9 N m."""
+    log = (simulated(3, 3, sensors) if robot == "planar3" else simulated_robot(robot, 6, 1, sensors)).slice(0, 1500)
+    model = robot_model(robot)
+    fast = make("kalman", design=design).reset(model, log.dt).run(log)
+    ref = make("kalman", design=design, engine="filterpy").reset(model, log.dt).run(log)
+    assert np.abs(fast - ref).max() <= 1e-9
+    assert np.abs(ref).max() > 0.1  # not a vacuous comparison
 
 
 class OffsetDirect(DirectEstimator):
@@ -92,7 +113,7 @@ def test_plugin_by_entry_point_is_listed_conforms_and_runs(tmp_path, monkeypatch
     r = est.run(log)
     assert np.abs(r).max() > 1.0
     env = {"PYTHONPATH": f"{tmp_path}:{EXAMPLE_SRC}", "PATH": "/usr/bin:/bin"}
-    out = subprocess.run([sys.executable, "-m", "impactid.cli", "estimators"], capture_output=True, text=True, env=env)
+    out = subprocess.run([sys.executable, "-m", "impactid", "estimators"], capture_output=True, text=True, env=env)
     assert out.returncode == 0 and "lowpass-direct" in out.stdout and "example plugin" in out.stdout
 
 
@@ -247,7 +268,7 @@ def test_momentum_residual_system_reproduces_the_observer(params, exact):
 def test_residual_systems_of_the_other_estimators(exact):
     import control
 
-    for name, params in (("kalman", {}), ("energy", {}), ("direct", {}), ("direct", {"cutoff_hz": 20.0})):
+    for name, params in (("kalman", {}), ("energy", {}), ("direct", {}), ("direct", {"cutoff_hz": 20.0}), ("base-wrench", {})):
         est = make(name, **params).reset(exact, 1e-3)
         sys_ = est.residual_system()
         gain = np.atleast_2d(control.dcgain(sys_))
@@ -281,6 +302,8 @@ def test_estimators_refuse_logs_without_their_signals(exact):
         NeedsBase().reset(exact, log.dt).run(bare)
     with pytest.raises(ValueError, match="sampled at"):
         make("momentum").reset(exact, 2e-3).run(log)
+    with pytest.raises(ValueError, match="the log has 7 joints, the model \\(planar3\\) has 3"):
+        make("momentum").reset(exact, 1e-3).run(simulated_robot("iiwa", 6))
     with pytest.raises(RuntimeError, match="call reset"):
         make("momentum").run(log)
 

@@ -9,7 +9,8 @@ from hypothesis import strategies as st
 
 from impactid.estimators import make
 from impactid.identification import DetectorConfig, Prior, StageConfig, analyze, calibrate_thresholds, detect, identify_log
-from impactid.identification import solve
+from impactid.identification import planar as solve
+from impactid.identification.stage import no_event
 from impactid.model import Planar3Model
 from impactid.plant import random_scenario, simulate
 from impactid.robot import RobotParams
@@ -21,6 +22,12 @@ LENGTHS = np.asarray(MODEL.lengths)
 
 angles = st.floats(-np.pi, np.pi, allow_nan=False)
 forces = st.floats(5.0, 400.0)
+
+
+def _first(residual, q, thresholds, **kw):
+    """The stage's first event on a 1 kHz residual (or the 'none' event)."""
+    events = analyze(residual, q, MODEL, np.arange(len(q)) * 1e-3, thresholds, **kw)
+    return events[0] if events else no_event(np.asarray(thresholds))
 
 
 def _synthetic_residual(q, link, d, force, n=400, start=100, stop=300):
@@ -39,7 +46,7 @@ def test_eq9_inverts_synthetic_link3_residuals_exactly(q1, q2, q3, d, mag, angle
     phi3 = q.sum()
     normal_share = abs(-np.sin(phi3) * f[0] + np.cos(phi3) * f[1]) / mag
     residual, qs = _synthetic_residual(q, 3, d, f)
-    event = analyze(residual, qs, MODEL.lengths, 1e-3, np.full(3, 0.5))
+    event = _first(residual, qs, np.full(3, 0.5))
     tau = residual[150]
     if np.abs(tau).max() <= 0.5:
         assert not event.detected and event.status == "none"
@@ -74,9 +81,9 @@ def test_known_point_prior_inverts_eq4(q1, q2, q3, link, frac, mag, angle):
 def test_link1_with_one_prior_is_refused_as_rank_deficient():
     q = np.array([0.3, 1.0, -0.4])
     residual, qs = _synthetic_residual(q, 1, 0.5, (30.0, 80.0))
-    event = analyze(residual, qs, MODEL.lengths, 1e-3, np.full(3, 0.5), prior=Prior(d=0.5))
+    event = _first(residual, qs, np.full(3, 0.5), prior=Prior(d=0.5))
     assert event.link == 1 and event.status == "unidentifiable" and "rank-deficient" in event.reason
-    both = analyze(residual, qs, MODEL.lengths, 1e-3, np.full(3, 0.5), prior=Prior(d=0.5, angle_deg=np.degrees(np.arctan2(80, 30))))
+    both = _first(residual, qs, np.full(3, 0.5), prior=Prior(d=0.5, angle_deg=np.degrees(np.arctan2(80, 30))))
     assert both.status == "identified" and abs(both.magnitude - np.hypot(30, 80)) < 1e-9
 
 
@@ -85,19 +92,19 @@ def test_link2_needs_a_prior_and_says_which_it_used():
     phi2 = q[0] + q[1]
     normal = np.array([-np.sin(phi2), np.cos(phi2)])
     residual, qs = _synthetic_residual(q, 2, 0.25, 90.0 * normal)
-    plain = analyze(residual, qs, MODEL.lengths, 1e-3, np.full(3, 0.5))
+    plain = _first(residual, qs, np.full(3, 0.5))
     assert plain.link == 2 and plain.status == "isolated" and plain.force is None and "underdetermined" in plain.reason
-    with_normal = analyze(residual, qs, MODEL.lengths, 1e-3, np.full(3, 0.5), prior=Prior(normal=True))
+    with_normal = _first(residual, qs, np.full(3, 0.5), prior=Prior(normal=True))
     assert with_normal.status == "identified" and with_normal.prior == "force normal to the link"
     assert abs(with_normal.magnitude - 90.0) < 1e-9 and abs(with_normal.d_c - 0.25) < 1e-12
-    with_point = analyze(residual, qs, MODEL.lengths, 1e-3, np.full(3, 0.5), prior=Prior(d=0.25))
+    with_point = _first(residual, qs, np.full(3, 0.5), prior=Prior(d=0.25))
     assert with_point.status == "identified" and abs(with_point.magnitude - 90.0) < 1e-9
 
 
 def test_contact_point_outside_the_link_is_flagged():
     q = np.array([0.3, 1.0, -0.4])
     residual, qs = _synthetic_residual(q, 3, 0.55, (0.0, 100.0))
-    event = analyze(residual, qs, MODEL.lengths, 1e-3, np.full(3, 0.5))
+    event = _first(residual, qs, np.full(3, 0.5))
     assert event.status == "identified" and event.d_c_on_link is False and "outside link 3" in event.reason
 
 
@@ -106,10 +113,13 @@ def test_single_noisy_sample_is_not_a_collision():
     r = np.zeros((500, 3))
     r[200] = [10.0, 0, 0]
     cfg = DetectorConfig()
-    assert detect(r, np.ones(3), 1e-3, cfg) is None
+    assert detect(r, np.ones(3), 1e-3, cfg) == []
     r[300:310] = [0, 5.0, 0]
     found = detect(r, np.ones(3), 1e-3, cfg)
-    assert found is not None and found.start == 300 and found.n_events == 1
+    assert len(found) == 1 and found[0].start == 300
+    r[380:400] = [0, 0, 3.0]
+    found = detect(r, np.ones(3), 1e-3, cfg)
+    assert [f.start for f in found] == [300, 380]
 
 
 def test_thresholds_have_margin_and_floor():
@@ -137,7 +147,7 @@ def _check_accuracy(log, event, rel, abs_n, deg, metres):
 @pytest.mark.parametrize("seed", range(6))
 def test_ideal_logs_exact_model_direct_identifies_every_profile(seed):
     log = simulated(seed)
-    event, _ = identify_log(log, make("direct"), MODEL)
+    event = identify_log(log, make("direct"), MODEL).first
     _check_accuracy(log, event, 0.01, 0.5, 0.5, 0.005)
 
 
@@ -145,7 +155,7 @@ def test_ideal_logs_exact_model_direct_identifies_every_profile(seed):
 def test_ideal_logs_exact_model_momentum_settled_on_rectangular_impacts(seed):
     scen = random_scenario(np.random.default_rng(seed), profiles=("rectangular",))
     log = simulate(scen, np.random.default_rng(0))
-    event, _ = identify_log(log, make("momentum"), MODEL)
+    event = identify_log(log, make("momentum"), MODEL).first
     _check_accuracy(log, event, 0.01, 0.5, 0.5, 0.005)
 
 
@@ -161,7 +171,7 @@ def realistic_rectangular():
 @pytest.mark.parametrize("name", ["momentum", "kalman"])
 def test_realistic_logs_identified_within_4_percent_2_degrees_2_cm(name, realistic_rectangular):
     for log in realistic_rectangular:
-        event, _ = identify_log(log, make(name), MODEL)
+        event = identify_log(log, make(name), MODEL).first
         _check_accuracy(log, event, 0.04, 0.0, 2.0, 0.02)
 
 
@@ -175,14 +185,14 @@ def test_collision_free_logs_give_no_detection(sensors, name):
         thresholds = calibrate_thresholds(free, DetectorConfig())
     for seed in (20, 21, 22):
         log = simulated(seed, None, sensors)
-        event, _ = identify_log(log, make(name), MODEL, thresholds=thresholds)
-        assert not event.detected and event.status == "none", (seed, event)
+        result = identify_log(log, make(name), MODEL, thresholds=thresholds)
+        assert result.events == [] and result.first.status == "none", (seed, result.events)
 
 
 def test_link2_impact_is_isolated_not_claimed_identified():
     for seed in (4, 5):
         log = simulated(seed, 2)
-        event, _ = identify_log(log, make("momentum"), MODEL)
+        event = identify_log(log, make("momentum"), MODEL).first
         assert event.link == 2 and event.status == "isolated" and event.force is None
 
 
@@ -192,7 +202,7 @@ def test_base_wrench_identifies_links_1_and_2(link, sensors):
     for seed in range(3):
         scen = random_scenario(np.random.default_rng(seed), sensors=sensors, link=link, profiles=("rectangular",))
         log = simulate(scen, np.random.default_rng(100 + seed))
-        event, _ = identify_log(log, make("base-wrench"), MODEL)
+        event = identify_log(log, make("base-wrench"), MODEL).first
         assert event.status == "identified" and event.link == link, event
         mag, angle, d = _truth_in_window(log, event)
         assert abs(event.magnitude - mag) <= 0.01 * mag and abs(event.angle_deg - angle) <= 0.5
@@ -200,15 +210,16 @@ def test_base_wrench_identifies_links_1_and_2(link, sensors):
 
 
 def test_stage_refuses_mismatched_inputs():
+    t = np.arange(10) * 1e-3
     with pytest.raises(ValueError, match="does not match"):
-        analyze(np.zeros((10, 3)), np.zeros((9, 3)), MODEL.lengths, 1e-3, np.ones(3))
+        analyze(np.zeros((10, 3)), np.zeros((9, 3)), MODEL, t, np.ones(3))
     with pytest.raises(ValueError, match="non-finite"):
-        analyze(np.full((10, 3), np.nan), np.zeros((10, 3)), MODEL.lengths, 1e-3, np.ones(3))
+        analyze(np.full((10, 3), np.nan), np.zeros((10, 3)), MODEL, t, np.ones(3))
 
 
 # ------------------------------------------------------------------------------------- CLI
 def run_cli(*args):
-    proc = subprocess.run([sys.executable, "-m", "impactid.cli", *args], capture_output=True, text=True)
+    proc = subprocess.run([sys.executable, "-m", "impactid", *args], capture_output=True, text=True)
     return proc.returncode, proc.stdout, proc.stderr
 
 
@@ -218,11 +229,14 @@ def test_identify_json_has_the_documented_fields(tmp_path):
     code, out, err = run_cli("identify", str(path), "--json", "--estimator", "direct")
     assert code == 0, err
     data = json.loads(out)
-    for key in ("detected", "t_detect", "link", "status", "reason", "force", "magnitude", "angle_deg", "d_c", "thresholds"):
-        assert key in data
+    for key in ("detected", "t_detect", "link", "status", "reason", "force", "magnitude", "angle_deg", "d_c", "thresholds",
+                "method", "point", "n_events", "window_s", "describes_s", "events", "robot", "estimator"):
+        assert key in data, key
     assert data["detected"] and data["link"] == 3 and data["status"] == "identified" and len(data["force"]) == 3
+    assert data["n_events"] == len([e for e in data["events"] if e["status"] != "glitch"]) == 1
+    assert data["events"][0]["t_detect"] == data["t_detect"]
     code, out, _ = run_cli("identify", str(path))
-    assert code == 0 and "collision detected" in out and "link 3" in out
+    assert code == 0 and "1 collision event(s)" in out and "link 3" in out
 
 
 @pytest.mark.parametrize(
@@ -230,8 +244,10 @@ def test_identify_json_has_the_documented_fields(tmp_path):
     [
         (["--estimator", "nope"], "unknown estimator 'nope'"),
         (["--estimator", "no_such_mod:Thing"], "cannot import 'no_such_mod'"),
-        (["--calibrate", "100"], "--calibrate"),
-        (["--robot", "ur5"], "unknown robot 'ur5'"),
+        (["--threshold-window", "100"], "threshold window"),
+        (["--threshold-window", "inf"], "--threshold-window must be a positive finite number"),
+        (["--robot", "moon"], "unknown robot 'moon'"),
+        (["--robot", "ur5"], "recorded on 'planar3', not on --robot 'ur5'"),
         (["--thresholds", "1,x"], "--thresholds"),
         (["--model", "/nonexistent.json"], "no such file"),
     ],
@@ -246,7 +262,9 @@ def test_identify_bad_input_one_line_exit_2(tmp_path, extra, needle):
 def test_identify_bad_log_exit_2(tmp_path):
     path = tmp_path / "bad.csv"
     text = simulated(3).to_csv_bytes().decode().splitlines()
-    text[10] = text[10].replace(text[10].split(",")[1], "nan", 1)
+    parts = text[10].split(",")
+    parts[1] = "nan"
+    text[10] = ",".join(parts)
     path.write_text("\n".join(text) + "\n")
     code, out, err = run_cli("identify", str(path))
     assert code == 2 and "non-finite" in err and len(err.strip().splitlines()) == 1

@@ -1,7 +1,9 @@
 """The report's figures, drawn from the stored results only (never by simulating).
 
-Each function takes the results dictionary (or a part of it) and a path, writes one PNG and returns
-the path.  matplotlib runs on the non-interactive Agg backend.
+Every estimator keeps one colour and line style across every figure (:func:`styles`: a 20-colour
+palette by benchmark order; the calibrated variant of an estimator keeps its colour, dashed).  Traces
+that would crowd are small multiples, one estimator per panel; legends sit outside the data; force
+arrows are kept inside their axes.  matplotlib runs on the non-interactive Agg backend.
 """
 
 from __future__ import annotations
@@ -15,113 +17,181 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-COLORS = plt.rcParams["axes.prop_cycle"].by_key()["color"]
 DPI = 110
+CALIBRATED_SUFFIX = " · calibrated"
 
 
-def _color(i: int) -> str:
-    return COLORS[i % len(COLORS)]
+def styles(labels: list[str]) -> dict[str, dict[str, Any]]:
+    """One colour and line style per estimator label, the same in every figure."""
+    palette = list(plt.get_cmap("tab20").colors)
+    palette = palette[0::2] + palette[1::2]  # the ten strong colours first
+    bases: list[str] = []
+    for label in labels:
+        base = label.split(CALIBRATED_SUFFIX)[0]
+        if base not in bases:
+            bases.append(base)
+    out = {}
+    for label in labels:
+        base = label.split(CALIBRATED_SUFFIX)[0]
+        color = palette[bases.index(base) % len(palette)]
+        calibrated = label.endswith(CALIBRATED_SUFFIX)
+        out[label] = {"color": color, "ls": "--" if calibrated else "-", "marker": "s" if calibrated else "o"}
+    return out
 
 
 def _save(fig: Any, path: Path) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=DPI, metadata={"Software": None})
+    fig.savefig(path, dpi=DPI, metadata={"Software": None}, bbox_inches="tight")
     plt.close(fig)
     return path
 
 
 def _joints(q: np.ndarray, lengths: list[float]) -> np.ndarray:
     phi = np.cumsum(q)
-    pts = np.zeros((4, 2))
+    pts = np.zeros((len(lengths) + 1, 2))
     pts[1:, 0] = np.cumsum(np.asarray(lengths) * np.cos(phi))
     pts[1:, 1] = np.cumsum(np.asarray(lengths) * np.sin(phi))
     return pts
 
 
-def arm_snapshot(example: dict[str, Any], path: Path, title: str) -> Path:
-    """The paper's Fig. 3: the arm at the impact's peak, the true force and every estimate."""
+def _arrow(ax: Any, tip: np.ndarray, vec: np.ndarray, **kw: Any) -> None:
+    ax.annotate("", xy=tip, xytext=tip - vec, arrowprops=dict(arrowstyle="-|>", **kw), zorder=4)
+
+
+def arm_snapshot(example: dict[str, Any], path: Path, title: str, style: dict[str, dict[str, Any]]) -> Path:
+    """The paper's Fig. 3 (planar arm): the arm at the impact's peak, the true force and every estimate."""
     q = np.asarray(example["q_at_peak"])
     lengths = example["lengths"]
     pts = _joints(q, lengths)
     imp = example["impact"]
-    link, d = imp["link"], imp["d"]
-    phi = np.cumsum(q)[link - 1]
-    contact = pts[link - 1] + d * np.array([np.cos(phi), np.sin(phi)])
-    scale = 0.4 / max(imp["magnitude"], 1.0)  # m per N: the true force draws 0.4 m long
-    fig, ax = plt.subplots(figsize=(6.5, 5.5))
-    ax.plot(pts[:, 0], pts[:, 1], "-", color="0.45", lw=9, solid_capstyle="round", zorder=1)
-    ax.plot(pts[:3, 0], pts[:3, 1], "o", color="0.2", ms=8, zorder=2)
-    ax.plot(*pts[3], "s", color="0.2", ms=9, zorder=2)
+    contact = np.asarray(example["point_at_peak"])[[0, 2]]
+    scale = 0.35 / max(imp["magnitude"], 1.0)  # m per N: the true force draws 0.35 m long
+    fig, ax = plt.subplots(figsize=(7.5, 5.5))
+    ax.plot(pts[:, 0], pts[:, 1], "-", color="0.55", lw=9, solid_capstyle="round", zorder=1)
+    ax.plot(pts[:-1, 0], pts[:-1, 1], "o", color="0.2", ms=8, zorder=2)
     f_true = np.asarray(example["force_at_peak"])[[0, 2]]
-    ax.annotate("", xy=contact, xytext=contact - scale * f_true,
-                arrowprops=dict(arrowstyle="-|>", color="tab:red", lw=2.5), zorder=3)
-    handles = [plt.Line2D([], [], color="tab:red", lw=2.5, label=f"true |F| = {np.linalg.norm(f_true):.1f} N")]
-    for i, (label, est) in enumerate(example["estimators"].items()):
+    _arrow(ax, contact, scale * f_true, color="k", lw=2.5)
+    handles = [plt.Line2D([], [], color="k", lw=2.5, label=f"true |F| = {np.linalg.norm(f_true):.1f} N")]
+    extent = [pts, (contact - scale * f_true)[None]]
+    for label, est in example["estimators"].items():
         if est["force"] is None or est["d_c"] is None or est["link"] is None:
             continue
         f = np.asarray(est["force"])[[0, 2]]
         phi_e = np.cumsum(q)[est["link"] - 1]
         point = pts[est["link"] - 1] + est["d_c"] * np.array([np.cos(phi_e), np.sin(phi_e)])
-        color = _color(i + 1)
-        ax.annotate("", xy=point, xytext=point - scale * f,
-                    arrowprops=dict(arrowstyle="-|>", color=color, lw=1.5, ls="--"), zorder=4)
-        handles.append(plt.Line2D([], [], color=color, ls="--", label=f"{label}: |F| = {np.linalg.norm(f):.1f} N, d = {est['d_c']:.3f} m"))
+        st = style.get(label, {"color": "C0", "ls": "--"})
+        _arrow(ax, point, scale * f, color=st["color"], lw=1.4, ls=st["ls"])
+        extent.append((point - scale * f)[None])
+        handles.append(plt.Line2D([], [], color=st["color"], ls=st["ls"],
+                                  label=f"{label}: |F| = {np.linalg.norm(f):.1f} N, d = {est['d_c']:.3f} m"))
+    box = np.vstack(extent)
+    pad = 0.1
+    ax.set_xlim(box[:, 0].min() - pad, box[:, 0].max() + pad)
+    ax.set_ylim(box[:, 1].min() - pad, box[:, 1].max() + pad)
     ax.set_aspect("equal")
     ax.set_xlabel("x [m]")
     ax.set_ylabel("z [m]")
     ax.grid(alpha=0.3)
     ax.set_title(title)
-    ax.legend(handles=handles, fontsize=7, loc="best")
-    fig.tight_layout()
+    ax.legend(handles=handles, fontsize=7, loc="upper left", bbox_to_anchor=(1.02, 1.0), borderaxespad=0)
     return _save(fig, path)
 
 
-def residual_traces(example: dict[str, Any], path: Path, title: str) -> Path:
-    """Residual of every estimator with its thresholds, against the true tau_ext, per joint."""
+def arm_snapshot_3d(example: dict[str, Any], path: Path, title: str, style: dict[str, dict[str, Any]]) -> Path:
+    """An n-DoF arm at the impact's peak in 3-D: the joints, the true point and force, each estimate."""
+    joints = np.asarray(example["joints_at_peak"])
+    point = np.asarray(example["point_at_peak"])
+    force = np.asarray(example["force_at_peak"])
+    scale = 0.25 / max(np.linalg.norm(force), 1.0)
+    fig = plt.figure(figsize=(8, 6))
+    ax = fig.add_subplot(projection="3d")
+    chain = np.vstack([np.zeros(3), joints])
+    ax.plot(chain[:, 0], chain[:, 1], chain[:, 2], "-o", color="0.5", lw=4, ms=4)
+    tail = point - scale * force
+    ax.quiver(*tail, *(scale * force), color="k", lw=2.5, arrow_length_ratio=0.2)
+    handles = [plt.Line2D([], [], color="k", lw=2.5, label=f"true: link {example['impact']['link']}, "
+                                                           f"|F| = {np.linalg.norm(force):.1f} N")]
+    for label, est in example["estimators"].items():
+        if est.get("point") is None or est.get("force") is None:
+            continue
+        p, f = np.asarray(est["point"]), np.asarray(est["force"])
+        st = style.get(label, {"color": "C0", "ls": "--"})
+        ax.quiver(*(p - scale * f), *(scale * f), color=st["color"], lw=1.4, linestyle=st["ls"], arrow_length_ratio=0.2)
+        ax.scatter(*p, color=st["color"], s=12)
+        err = np.linalg.norm(p - point) * 100
+        handles.append(plt.Line2D([], [], color=st["color"], ls=st["ls"],
+                                  label=f"{label}: link {est['link']}, |F| = {np.linalg.norm(f):.1f} N, {err:.1f} cm off"))
+    pts = np.vstack([chain, tail[None], point[None]])
+    center, span = pts.mean(axis=0), max(np.ptp(pts, axis=0).max(), 0.3) / 2 + 0.05
+    for set_lim, c in zip((ax.set_xlim, ax.set_ylim, ax.set_zlim), center):
+        set_lim(c - span, c + span)
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_zlabel("z [m]")
+    ax.set_title(title)
+    fig.legend(handles=handles, fontsize=7, loc="center left", bbox_to_anchor=(0.92, 0.5))
+    return _save(fig, path)
+
+
+def residual_traces(example: dict[str, Any], path: Path, title: str, style: dict[str, dict[str, Any]]) -> Path:
+    """Small multiples: one row per estimator, one column per joint (or the power residual), each panel
+    with the true external torque and the estimator's thresholds."""
     t = np.asarray(example["t"])
     truth = np.asarray(example["tau_ext"])
-    scalar = {k: v for k, v in example["estimators"].items() if len(v["thresholds"]) == 1}
-    joint = {k: v for k, v in example["estimators"].items() if len(v["thresholds"]) != 1}
-    n_rows = 3 + (1 if scalar else 0)
-    fig, axes = plt.subplots(n_rows, 1, figsize=(8, 2.2 * n_rows), sharex=True)
-    for j in range(3):
-        ax = axes[j]
-        ax.plot(t, truth[:, j], color="k", lw=2.2, label="true τ_ext")
-        for i, (label, est) in enumerate(joint.items()):
-            r = np.asarray(est["residual"])
-            ax.plot(t, r[:, j], color=_color(i + 1), lw=1, label=label)
-            thr = est["thresholds"][j]
-            ax.axhline(thr, color=_color(i + 1), lw=0.6, ls=":")
-            ax.axhline(-thr, color=_color(i + 1), lw=0.6, ls=":")
-        ax.set_ylabel(f"joint {j + 1} [N·m]")
-        ax.grid(alpha=0.3)
-    axes[0].legend(fontsize=7, ncol=3, loc="upper left")
-    if scalar:
-        ax = axes[3]
-        for i, (label, est) in enumerate(scalar.items()):
-            ax.plot(t, np.asarray(est["residual"])[:, 0], color=_color(len(joint) + i + 1), label=label)
-            ax.axhline(est["thresholds"][0], color=_color(len(joint) + i + 1), lw=0.6, ls=":")
-            ax.axhline(-est["thresholds"][0], color=_color(len(joint) + i + 1), lw=0.6, ls=":")
-        ax.set_ylabel("power [W]")
-        ax.legend(fontsize=7)
-        ax.grid(alpha=0.3)
+    n = truth.shape[1]
+    ests = example["estimators"]
+    rows = [label for label in ests if not label.endswith(CALIBRATED_SUFFIX)] or list(ests)
+    cols = min(n, 7)
+    fig, axes = plt.subplots(len(rows), cols, figsize=(2.4 * cols + 1, 1.45 * len(rows) + 1), sharex=True, squeeze=False)
     imp = example["impact"]
-    for ax in axes:
-        ax.axvspan(imp["t_start"], imp["t_start"] + imp["duration"], color="tab:red", alpha=0.07)
-    axes[-1].set_xlabel("t [s]")
-    axes[0].set_title(title + " (dotted: detection thresholds)")
+    for i, label in enumerate(rows):
+        est = ests[label]
+        r = np.asarray(est["residual"])
+        st = style.get(label, {"color": "C0", "ls": "-"})
+        for j in range(cols):
+            ax = axes[i, j]
+            ax.axvspan(imp["t_start"], imp["t_start"] + imp["duration"], color="0.85", alpha=0.6, lw=0)
+            if r.shape[1] == 1:
+                if j == 0:
+                    ax.plot(t, r[:, 0], color=st["color"], lw=1)
+                    thr = est["thresholds"][0]
+                    ax.axhline(thr, color=st["color"], lw=0.7, ls=":")
+                    ax.axhline(-thr, color=st["color"], lw=0.7, ls=":")
+                    ax.set_ylabel(f"{label}\n[W]", fontsize=7)
+                else:
+                    ax.set_visible(False)
+                continue
+            ax.plot(t, truth[:, j], color="k", lw=1.6)
+            ax.plot(t, r[:, j], color=st["color"], lw=1, ls=st["ls"])
+            thr = est["thresholds"][j]
+            ax.axhline(thr, color=st["color"], lw=0.7, ls=":")
+            ax.axhline(-thr, color=st["color"], lw=0.7, ls=":")
+            ax.grid(alpha=0.3)
+            ax.tick_params(labelsize=6)
+            if i == 0:
+                ax.set_title(f"joint {j + 1} [N·m]", fontsize=8)
+            if j == 0:
+                ax.set_ylabel(label, fontsize=7)
+    for ax in axes[-1]:
+        ax.set_xlabel("t [s]", fontsize=7)
+    fig.suptitle(title + " (black: true τ_ext; dotted: thresholds; shaded: contact)", fontsize=9)
     fig.tight_layout()
     return _save(fig, path)
 
 
-def error_distributions(records: dict[str, list[dict[str, Any]]], path: Path, title: str) -> Path:
-    """Box plots of the force, angle and contact-point errors per estimator."""
-    keys = (("force_error_n", "|F| error [N]"), ("angle_error_deg", "α error [°]"), ("d_c_error_m", "d_c error [m]"),
-            ("tau_ext_error_nm", "τ_ext error [N·m]"))
-    fig, axes = plt.subplots(1, len(keys), figsize=(13, 3.8))
+def error_distributions(records: dict[str, list[dict[str, Any]]], path: Path, title: str,
+                        style: dict[str, dict[str, Any]], planar: bool = True) -> Path:
+    """Box plots of the identification errors per estimator."""
+    if planar:
+        keys = (("force_error_n", "|F| error [N]"), ("angle_error_deg", "α error [°]"),
+                ("d_c_error_m", "d_c error [m]"), ("tau_ext_error_nm", "τ_ext error [N·m]"))
+    else:
+        keys = (("force_error_pct", "|F| error [%]"), ("direction_error_deg", "direction error [°]"),
+                ("point_error_m", "point error [m]"), ("tau_ext_error_nm", "τ_ext error [N·m]"))
+    fig, axes = plt.subplots(1, len(keys), figsize=(14, 4.0))
     labels = list(records)
     for ax, (key, name) in zip(axes, keys):
-        data, names = [], []
+        data, names, colors = [], [], []
         for label in labels:
             values = []
             for r in records[label]:
@@ -133,9 +203,13 @@ def error_distributions(records: dict[str, list[dict[str, Any]]], path: Path, ti
             if values:
                 data.append(values)
                 names.append(label)
+                colors.append(style.get(label, {"color": "C0"})["color"])
         if data:
-            ax.boxplot(data, showfliers=True, flierprops=dict(ms=3))
-            ax.set_xticks(range(1, len(names) + 1), names, rotation=35, ha="right", fontsize=8)
+            parts = ax.boxplot(data, showfliers=True, flierprops=dict(ms=3), patch_artist=True)
+            for patch, color in zip(parts["boxes"], colors):
+                patch.set_facecolor(color)
+                patch.set_alpha(0.55)
+            ax.set_xticks(range(1, len(names) + 1), names, rotation=40, ha="right", fontsize=7)
         ax.axhline(0, color="k", lw=0.6)
         ax.set_title(name, fontsize=9)
         ax.grid(alpha=0.3)
@@ -144,42 +218,78 @@ def error_distributions(records: dict[str, list[dict[str, Any]]], path: Path, ti
     return _save(fig, path)
 
 
-def delay_vs_force(records: dict[str, list[dict[str, Any]]], impacts: list[dict[str, Any]], path: Path, title: str) -> Path:
+def delay_vs_force(records: dict[str, list[dict[str, Any]]], impacts: list[dict[str, Any]], path: Path, title: str,
+                   style: dict[str, dict[str, Any]]) -> Path:
     """Detection delay against the impact's peak force, per estimator."""
-    fig, ax = plt.subplots(figsize=(7, 4.2))
-    for i, (label, recs) in enumerate(records.items()):
+    fig, ax = plt.subplots(figsize=(8, 4.4))
+    for label, recs in records.items():
         xs, ys = [], []
         for rec, imp in zip(recs, impacts):
             if rec.get("detection_delay_ms") is not None:
                 xs.append(imp["magnitude"])
                 ys.append(rec["detection_delay_ms"])
         if xs:
-            ax.scatter(xs, ys, s=14, color=_color(i + 1), label=label, alpha=0.8)
+            st = style.get(label, {"color": "C0", "marker": "o"})
+            ax.scatter(xs, ys, s=14, color=st["color"], marker=st["marker"], label=label, alpha=0.8)
     ax.set_xlabel("peak force of the impact [N]")
     ax.set_ylabel("detection delay [ms]")
     ax.set_yscale("symlog", linthresh=1.0)
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.02, 1.0), borderaxespad=0)
     ax.set_title(title)
+    return _save(fig, path)
+
+
+def error_vs_link(metrics: dict[str, dict[str, Any]], path: Path, title: str, style: dict[str, dict[str, Any]]) -> Path:
+    """Per link: isolation rate among observable contacts, and the median point error where claimed."""
+    fig, (ax_i, ax_p) = plt.subplots(1, 2, figsize=(12, 4.2))
+    labels = [k for k, m in metrics.items() if m.get("per_link")]
+    width = 0.8 / max(len(labels), 1)
+    for i, label in enumerate(labels):
+        per = metrics[label]["per_link"]
+        links = sorted(int(k) for k in per)
+        st = style.get(label, {"color": "C0"})
+        iso = [per[str(k)]["isolation_observable"]["rate"] or 0.0 for k in links]
+        err = [100 * (per[str(k)]["point_error_m"]["median"] or np.nan) if per[str(k)]["point_error_m"]["n"] else np.nan
+               for k in links]
+        x = np.asarray(links) + (i - (len(labels) - 1) / 2) * width
+        ax_i.bar(x, iso, width=width, color=st["color"], label=label)
+        ax_p.bar(x, err, width=width, color=st["color"])
+    ax_i.set_ylim(0, 1.05)
+    ax_i.set_xlabel("link")
+    ax_i.set_ylabel("isolation (observable contacts)")
+    ax_p.set_xlabel("link")
+    ax_p.set_ylabel("point error median where claimed [cm]")
+    for ax in (ax_i, ax_p):
+        ax.grid(alpha=0.3, axis="y")
+    fig.legend(fontsize=7, loc="center left", bbox_to_anchor=(1.0, 0.5))
+    fig.suptitle(title)
     fig.tight_layout()
     return _save(fig, path)
 
 
-def frequency_responses(responses: dict[str, Any], path: Path) -> Path:
-    """|tau_hat / tau_ext| of every linear estimator (joint 1), from the stored frequency responses."""
-    fig, (ax_m, ax_p) = plt.subplots(2, 1, figsize=(7.5, 5.5), sharex=True)
-    for i, (label, resp) in enumerate(responses.items()):
+def frequency_responses(responses: dict[str, Any], path: Path, style: dict[str, dict[str, Any]]) -> Path:
+    """|tau_hat / tau_ext| and phase of every linear estimator (joint 1), one panel pair per estimator so
+    that equal responses (the momentum observer and the base-wrench pipeline share theirs) stay visible."""
+    labels = list(responses)
+    fig, axes = plt.subplots(2, len(labels), figsize=(2.9 * len(labels) + 0.5, 5.2), sharex=True, sharey="row",
+                             squeeze=False)
+    for i, label in enumerate(labels):
+        resp = responses[label]
         hz = np.asarray(resp["frequency_hz"])
-        ax_m.semilogx(hz, resp["magnitude_db"][0], color=_color(i + 1), label=label)
-        ax_p.semilogx(hz, resp["phase_deg"][0], color=_color(i + 1))
-    ax_m.axhline(-3, color="k", lw=0.6, ls=":")
-    ax_m.set_ylabel("|τ̂ / τ_ext| [dB], joint 1")
-    ax_m.set_ylim(-40, 5)
-    ax_p.set_ylabel("phase [°]")
-    ax_p.set_xlabel("frequency [Hz]")
-    for ax in (ax_m, ax_p):
-        ax.grid(alpha=0.3, which="both")
-    ax_m.legend(fontsize=8)
-    ax_m.set_title("Residual dynamics τ_ext → τ̂ (python-control)")
+        st = style.get(label, {"color": "C0", "ls": "-"})
+        ax_m, ax_p = axes[0, i], axes[1, i]
+        ax_m.semilogx(hz, resp["magnitude_db"][0], color=st["color"], ls=st["ls"], lw=1.6)
+        ax_p.semilogx(hz, resp["phase_deg"][0], color=st["color"], ls=st["ls"], lw=1.6)
+        ax_m.axhline(-3, color="k", lw=0.6, ls=":")
+        ax_m.set_title(label, fontsize=8)
+        ax_m.set_ylim(-40, 5)
+        ax_p.set_xlabel("frequency [Hz]", fontsize=7)
+        for ax in (ax_m, ax_p):
+            ax.grid(alpha=0.3, which="both")
+            ax.tick_params(labelsize=6)
+    axes[0, 0].set_ylabel("|τ̂ / τ_ext| [dB], joint 1", fontsize=8)
+    axes[1, 0].set_ylabel("phase [°]", fontsize=8)
+    fig.suptitle("Residual dynamics τ_ext → τ̂ (dotted: −3 dB)", fontsize=9)
     fig.tight_layout()
     return _save(fig, path)

@@ -1,70 +1,179 @@
-"""Metrics of the comparison: the paper's statistics per scenario set and estimator.
+"""Metrics of the comparison, with the uncertainty a reader needs to trust them.
 
-Errors are estimate - truth.  For each error the paper's statistics: the signed mean and the 95 %
-half-width 1.96 sigma of the error distribution, as ``{"mean", "ci95", "n"}`` (n = 0: no value; mean
-and ci95 are then null).  Rates are fractions in [0, 1], null when undefined (no runs to count).
+* A **rate** is ``{"k", "n", "rate", "ci95_low", "ci95_high"}``: k successes of n trials and the exact
+  (Clopper-Pearson) 95 % interval (``scipy.stats.binomtest``).  n = 0 gives a null rate.
+* An **error** is ``{"n", "mean", "std", "band95", "mean_ci95", "paper_score"}``: estimate - truth, its
+  mean and sample standard deviation, the spread band 1.96 sigma the paper reports (``band95``: where
+  95 % of the errors fall if they are normal, not a confidence interval), a seeded 95 % bootstrap interval
+  of the mean (``scipy.stats.bootstrap``, percentile, 2000 resamples), and |mean| + band95, the figure
+  compared like for like with the paper's bands.
+* **False alarms** are events per hour of collision-free motion with the exact Poisson 95 % interval;
+  with none seen in T hours the upper bound is 3.0 / T.
+* A **delay** or a point error has its median, p95 and a bootstrap interval of the median.
+
+The paper's tau_ext error pools joints; here it is per joint (one error per joint, each with its own n).
 """
 
 from __future__ import annotations
 
+import math
+import zlib
 from typing import Any
 
 import numpy as np
 
-ERROR_METRICS = ("tau_ext_error_nm", "force_error_n", "angle_error_deg", "d_c_error_m")
-"""Signed errors reported with mean and 95 % half-width."""
+PLANAR_ERRORS = ("force_error_n", "angle_error_deg", "d_c_error_m")
+SPATIAL_ERRORS = ("force_error_pct", "direction_error_deg", "point_error_m")
+ERROR_METRICS = ("tau_ext_error_nm",) + PLANAR_ERRORS + SPATIAL_ERRORS
+"""Signed errors reported with their band and the interval of their mean."""
+BOOTSTRAP_RESAMPLES = 2000
 
 
-def band(values: list[float]) -> dict[str, Any]:
-    """Mean and 1.96 sigma (sample standard deviation) of ``values``."""
+def _rng(seed: int, *names: str) -> np.random.Generator:
+    return np.random.default_rng([seed] + [zlib.crc32(n.encode()) for n in names])
+
+
+def rate(k: int, n: int) -> dict[str, Any]:
+    """k of n with the exact (Clopper-Pearson) 95 % interval."""
+    from scipy.stats import binomtest
+
+    if n == 0:
+        return {"k": 0, "n": 0, "rate": None, "ci95_low": None, "ci95_high": None}
+    ci = binomtest(int(k), int(n)).proportion_ci(confidence_level=0.95, method="exact")
+    return {"k": int(k), "n": int(n), "rate": k / n, "ci95_low": float(ci.low), "ci95_high": float(ci.high)}
+
+
+def per_hour(k: int, hours: float) -> dict[str, Any]:
+    """k events in ``hours`` of collision-free motion: rate per hour with the exact Poisson 95 % interval."""
+    from scipy.stats import chi2
+
+    if hours <= 0:
+        return {"k": int(k), "hours": 0.0, "per_hour": None, "per_hour_ci95_low": None, "per_hour_ci95_high": None}
+    low = 0.0 if k == 0 else float(chi2.ppf(0.025, 2 * k) / 2)
+    high = float(chi2.ppf(0.975, 2 * k + 2) / 2)
+    return {"k": int(k), "hours": float(hours), "per_hour": k / hours, "per_hour_ci95_low": low / hours,
+            "per_hour_ci95_high": high / hours}
+
+
+def _bootstrap(values: np.ndarray, statistic: Any, rng: np.random.Generator) -> list[float]:
+    if values.size < 2 or float(np.ptp(values)) == 0.0:
+        v = float(statistic(values))
+        return [v, v]
+    from scipy.stats import bootstrap
+
+    res = bootstrap((values,), statistic, n_resamples=BOOTSTRAP_RESAMPLES, method="percentile", vectorized=True,
+                    random_state=rng, confidence_level=0.95)
+    return [float(res.confidence_interval.low), float(res.confidence_interval.high)]
+
+
+def error_stats(values: list[float] | np.ndarray, rng: np.random.Generator) -> dict[str, Any]:
+    """Mean, std, band95 = 1.96 sigma, the bootstrap interval of the mean, |mean| + band95."""
     arr = np.asarray(values, dtype=float)
+    arr = arr[np.isfinite(arr)]
     if arr.size == 0:
-        return {"mean": None, "ci95": None, "n": 0}
-    ci = float(1.96 * arr.std(ddof=1)) if arr.size > 1 else 0.0
-    return {"mean": float(arr.mean()), "ci95": ci, "n": int(arr.size)}
+        return {"n": 0, "mean": None, "std": None, "band95": None, "mean_ci95": None, "paper_score": None,
+                "paper_score_ci95": None}
+    std = float(arr.std(ddof=1)) if arr.size > 1 else 0.0
+    mean = float(arr.mean())
+    return {"n": int(arr.size), "mean": mean, "std": std, "band95": 1.96 * std,
+            "mean_ci95": _bootstrap(arr, lambda x, axis=-1: np.mean(x, axis=axis), rng),
+            "paper_score": abs(mean) + 1.96 * std,
+            "paper_score_ci95": (_bootstrap(arr, _paper_score, rng) if arr.size > 1
+                                 else [abs(mean), abs(mean)])}
 
 
-def _rate(numerator: int, denominator: int) -> float | None:
-    return None if denominator == 0 else numerator / denominator
+def _paper_score(x: np.ndarray, axis: int = -1) -> np.ndarray:
+    return np.abs(np.mean(x, axis=axis)) + 1.96 * np.std(x, axis=axis, ddof=1)
 
 
-def estimator_metrics(impact_records: list[dict[str, Any]], free_records: list[dict[str, Any]], output: str) -> dict[str, Any]:
-    """Metrics of one estimator over one set's impact and collision-free runs."""
+def spread_stats(values: list[float] | np.ndarray, rng: np.random.Generator) -> dict[str, Any]:
+    """Median, p95 and the bootstrap interval of the median (delays, point errors)."""
+    arr = np.asarray(values, dtype=float)
+    arr = arr[np.isfinite(arr)]
+    if arr.size == 0:
+        return {"n": 0, "median": None, "p95": None, "median_ci95": None}
+    return {"n": int(arr.size), "median": float(np.median(arr)), "p95": float(np.percentile(arr, 95)),
+            "median_ci95": _bootstrap(arr, lambda x, axis=-1: np.median(x, axis=axis), rng)}
+
+
+def estimator_metrics(
+    impact_records: list[dict[str, Any]], free_records: list[dict[str, Any]], output: str, free_hours: float,
+    n_joints: int, planar: bool, seed: int = 0, name: str = "",
+) -> dict[str, Any]:
+    """Metrics of one estimator over one set's impact and collision-free runs (see the module docstring)."""
+    rng = _rng(seed, name)
     valid = [r for r in impact_records if r.get("valid_detection")]
-    errors: dict[str, list[float]] = {k: [] for k in ERROR_METRICS}
-    for r in valid:
-        errors["tau_ext_error_nm"].extend(r.get("tau_ext_error_nm", []))
-        for key in ERROR_METRICS[1:]:
-            if key in r:
-                errors[key].append(r[key])
-    delays = [r["detection_delay_ms"] for r in valid]
+    isolates = output != "scalar"
+    out: dict[str, Any] = {
+        "detection": rate(len(valid), len(impact_records)),
+        "early_detection": rate(sum(bool(r.get("early")) for r in impact_records), len(impact_records)),
+        "detection_delay_ms": spread_stats([r["detection_delay_ms"] for r in valid], rng),
+        "impact_runs": len(impact_records),
+        "free_runs": len(free_records),
+    }
+    alarms = sum(int(r.get("false_alarms", 0)) for r in free_records)
+    out["false_alarms"] = {**per_hour(alarms, free_hours),
+                           "runs": rate(sum(bool(r.get("detected")) for r in free_records), len(free_records))}
     statuses: dict[str, int] = {}
     for r in impact_records:
-        statuses[r["status"]] = statuses.get(r["status"], 0) + 1
-    isolates = output != "scalar"
-    out: dict[str, Any] = {k: band(v) for k, v in errors.items()}
-    out.update(
-        {
-            "detection_delay_ms": {
-                "median": float(np.median(delays)) if delays else None,
-                "p95": float(np.percentile(delays, 95)) if delays else None,
-                "n": len(delays),
-            },
-            "detection_rate": _rate(len(valid), len(impact_records)),
-            "false_alarm_rate": _rate(sum(r["detected"] for r in free_records), len(free_records)),
-            "early_detection_rate": _rate(sum(bool(r.get("early")) for r in impact_records), len(impact_records)),
-            "isolation_accuracy": _rate(sum(bool(r.get("isolated_correctly")) for r in valid), len(valid)) if isolates else None,
-            "identification_rate": _rate(sum("force_error_n" in r for r in impact_records), len(impact_records)) if isolates else None,
-            "status_counts": dict(sorted(statuses.items())),
-            "impact_runs": len(impact_records),
-            "free_runs": len(free_records),
+        statuses[r.get("status", "none")] = statuses.get(r.get("status", "none"), 0) + 1
+    out["status_counts"] = dict(sorted(statuses.items()))
+    if not isolates:
+        out.update({"isolation": None, "isolation_observable": None, "identification": None})
+        return out
+    out["isolation"] = rate(sum(bool(r.get("isolated_correctly")) for r in valid), len(valid))
+    observable = [r for r in valid if r.get("link_observable", True)]
+    out["isolation_observable"] = rate(sum(bool(r.get("isolated_correctly")) for r in observable), len(observable))
+    out["unobservable_contacts"] = len(valid) - len(observable)
+    key = "force_error_n" if planar else "force_error_pct"
+    out["identification"] = rate(sum(key in r for r in impact_records), len(impact_records))
+    joints = []
+    for j in range(n_joints):
+        values = [r["tau_ext_error_nm"][j] for r in valid if len(r.get("tau_ext_error_nm", [])) > j]
+        joints.append(error_stats(values, rng))
+    out["tau_ext_error_nm"] = joints
+    for metric in (PLANAR_ERRORS if planar else SPATIAL_ERRORS):
+        values = [r[metric] for r in valid if r.get(metric) is not None]
+        positive = metric in ("point_error_m", "direction_error_deg")  # distances and angles: median / p95
+        out[metric] = spread_stats(values, rng) if positive else error_stats(values, rng)
+    if planar:
+        return out
+    out["force_error_abs_pct"] = spread_stats([abs(r["force_error_pct"]) for r in valid if "force_error_pct" in r], rng)
+    per_link: dict[str, Any] = {}
+    links = sorted({int(r["impact_link"]) for r in impact_records if "impact_link" in r})
+    for link in links:
+        recs = [r for r in impact_records if r.get("impact_link") == link]
+        val = [r for r in recs if r.get("valid_detection")]
+        obs = [r for r in val if r.get("link_observable", True)]
+        claimed = [r for r in val if r.get("point_error_m") is not None]
+        per_link[str(link)] = {
+            "impacts": len(recs),
+            "detection": rate(len(val), len(recs)),
+            "isolation_observable": rate(sum(bool(r.get("isolated_correctly")) for r in obs), len(obs)),
+            "unobservable": len(val) - len(obs),
+            "claimed": rate(len(claimed), len(val)),
+            "point_error_m": spread_stats([r["point_error_m"] for r in claimed], rng),
+            "force_error_abs_pct": spread_stats([abs(r["force_error_pct"]) for r in claimed], rng),
+            "direction_error_deg": spread_stats([r["direction_error_deg"] for r in claimed], rng),
+            "statuses": _counts([r.get("status", "none") for r in recs]),
         }
-    )
+    out["per_link"] = per_link
     return out
 
 
-def paper_band_score(metric: dict[str, Any]) -> float | None:
-    """|mean| + ci95, the figure compared with the paper's bands."""
-    if metric.get("n", 0) == 0 or metric["mean"] is None:
+def _counts(values: list[str]) -> dict[str, int]:
+    out: dict[str, int] = {}
+    for v in values:
+        out[v] = out.get(v, 0) + 1
+    return dict(sorted(out.items()))
+
+
+def paper_band_score(metric: dict[str, Any] | list[dict[str, Any]] | None) -> float | None:
+    """|mean| + 1.96 sigma, the figure compared with the paper's bands (the worst joint for tau_ext)."""
+    if metric is None:
         return None
-    return abs(metric["mean"]) + metric["ci95"]
+    if isinstance(metric, list):
+        scores = [m.get("paper_score") for m in metric if m.get("paper_score") is not None]
+        return max(scores) if scores else None
+    score = metric.get("paper_score")
+    return None if score is None or not math.isfinite(score) else float(score)

@@ -1,8 +1,10 @@
 """The benchmark's outputs: results.json, table3.md, report.md, a self-contained report.html, figures.
 
 :func:`build_results` turns the runner's raw runs into the results document; :func:`write_outputs`
-writes every file into a temporary folder and swaps it in whole, so a failure leaves nothing
-half-written; :func:`render` re-renders the report of a stored ``results.json`` without simulating.
+stages every file in an :class:`~impactid.outputs.OutputFolder` (nothing half-written, nothing of the
+user's touched); :func:`render` re-renders the report of a stored ``results.json`` without simulating.
+Markdown is the single source: the HTML is made from it by the Markdown library (tables extension),
+with the figures embedded, so the two never differ.
 """
 
 from __future__ import annotations
@@ -10,38 +12,43 @@ from __future__ import annotations
 import base64
 import html
 import json
-import os
 import re
-import shutil
-import tempfile
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 import impactid
-from impactid.comparison import figures, table3
-from impactid.comparison.metrics import ERROR_METRICS, estimator_metrics, paper_band_score
+from impactid.comparison import table3
+from impactid.comparison.metrics import estimator_metrics, paper_band_score
 from impactid.comparison.scenarios import ScenarioSet
-from impactid.estimators import get_class, make
 from impactid.estimators.base import frequency_response
-from impactid.model.planar3 import Planar3Model
-from impactid.robot import RobotParams
+from impactid.outputs import OutputError, OutputFolder, check_name
 
 PAPER_BANDS = {
-    "tau_ext_error_nm": {"mean": 0.137, "ci95": 0.22},
-    "force_error_n": {"mean": 0.07, "ci95": 1.08},
-    "angle_error_deg": {"mean": 0.24, "ci95": 1.0},
-    "d_c_error_m": {"mean": 0.042, "ci95": 0.19},
+    "tau_ext_error_nm": {"mean": 0.137, "band95": 0.22},
+    "force_error_n": {"mean": 0.07, "band95": 1.08},
+    "angle_error_deg": {"mean": 0.24, "band95": 1.0},
+    "d_c_error_m": {"mean": 0.042, "band95": 0.19},
 }
-"""The paper's reported errors (Section 3: mean and 95 % half-width)."""
+"""The paper's reported errors (Section 3: mean and the 1.96 sigma band); like for like, each is compared
+as |mean| + band95 with ours."""
 
 
 class ResultsError(ValueError):
     """A results folder that cannot be rendered (one-line message)."""
 
 
+def paper_score(key: str) -> float:
+    """|mean| + 1.96 sigma of the paper's reported error ``key``."""
+    band = PAPER_BANDS[key]
+    return abs(band["mean"]) + band["band95"]
+
+
+# ------------------------------------------------------------------------------------- building
 def _estimator_info(s: ScenarioSet) -> dict[str, dict[str, Any]]:
+    from impactid.estimators import get_class
+
     out = {}
     for spec, variant, label in s.labels():
         cls = get_class(spec.id)
@@ -59,6 +66,10 @@ def _estimator_info(s: ScenarioSet) -> dict[str, dict[str, Any]]:
 
 
 def _frequency_responses(infos: dict[str, dict[str, Any]]) -> dict[str, Any]:
+    from impactid.estimators import make
+    from impactid.model.planar3 import Planar3Model
+    from impactid.robot import RobotParams
+
     model = Planar3Model.from_params(RobotParams())
     dt = 1e-3
     hz = np.logspace(-1, np.log10(0.45 / dt), 120)
@@ -66,11 +77,14 @@ def _frequency_responses(infos: dict[str, dict[str, Any]]) -> dict[str, Any]:
     for label, info in infos.items():
         if info["output"] == "scalar" or info["model"] != "nominal":
             continue
-        est = make(info["id"], **{k: tuple(v) if isinstance(v, list) else v for k, v in info["params"].items()})
-        system = est.reset(model, dt).residual_system()
-        if system is None:
+        try:
+            est = make(info["id"], **{k: tuple(v) if isinstance(v, list) else v for k, v in info["params"].items()})
+            matrices = est.reset(model, dt).residual_matrices()
+        except Exception:  # noqa: BLE001 - a plugin that cannot describe itself is left out of the figure
             continue
-        resp = frequency_response(system, dt, 2 * np.pi * hz)
+        if matrices is None:
+            continue
+        resp = frequency_response(matrices, dt, 2 * np.pi * hz)
         diag = np.stack([resp[:, j, j] for j in range(min(resp.shape[1], resp.shape[2]))])
         out[label] = {
             "frequency_hz": hz.round(6).tolist(),
@@ -80,12 +94,32 @@ def _frequency_responses(infos: dict[str, dict[str, Any]]) -> dict[str, Any]:
     return out
 
 
+def structure_match(s: ScenarioSet, variant: str) -> bool:
+    """Whether the estimators' model has exactly the plant's structure (then errors measure the simulator).
+
+    True for the calibrated variant when every effect of the plant is in the model class (rigid body,
+    viscous and tanh-Coulomb friction), and for an exact nominal model on a plant without unmodelled
+    effects.
+    """
+    from impactid.plant.scenario import sensor_preset
+    from impactid.robots import get_robot
+
+    _, friction = sensor_preset(s.sensors, get_robot(s.robot))
+    in_class = getattr(friction, "in_model_class", True)
+    if variant == "calibrated":
+        return bool(in_class)
+    return bool(s.exact_model and not friction.active)
+
+
 def build_results(raw: dict[str, Any], seed: int, quick: bool, workers: int, speed: dict[str, Any]) -> dict[str, Any]:
     """The results document from the runner's output (timing-dependent figures under ``timing``)."""
+    from impactid.robots import get_robot
+
     scenarios: dict[str, Any] = {}
     estimators: dict[str, Any] = {}
     examples: dict[str, Any] = {}
     cost: dict[str, dict[str, float]] = {}
+    phase_cpu: dict[str, float] = {"simulate": 0.0, "estimate": 0.0, "stage": 0.0}
     for s in raw["sets"]:
         runs = raw["runs"][s.name]
         infos = _estimator_info(s)
@@ -93,30 +127,46 @@ def build_results(raw: dict[str, Any], seed: int, quick: bool, workers: int, spe
             if label in estimators and estimators[label] != info:
                 raise ValueError(f"estimator label {label!r} means different estimators in different sets")
             estimators[label] = info
+        for r in runs:
+            for k, v in r.get("phase_s", {}).items():
+                phase_cpu[k] = phase_cpu.get(k, 0.0) + v
         impact_runs = [r for r in runs if r["kind"] == "impact"]
         free_runs = [r for r in runs if r["kind"] == "free"]
+        free_hours = sum(r["duration_s"] for r in free_runs) / 3600.0
+        n_joints = get_robot(s.robot).n_joints
         per_label: dict[str, Any] = {}
         records: dict[str, list[dict[str, Any]]] = {}
-        for _, _, label in s.labels():
+        for _, variant, label in s.labels():
+            failures = [r["failed"][label] for r in runs if label in r.get("failed", {})]
+            if failures:
+                per_label[label] = {"failed": f"{len(failures)} of {len(runs)} runs: {failures[0]}"}
+                records[label] = []
+                continue
             imp_recs = [next(x for x in r["records"] if x["label"] == label) for r in impact_runs]
             free_recs = [next(x for x in r["records"] if x["label"] == label) for r in free_runs]
-            per_label[label] = estimator_metrics(imp_recs, free_recs, infos[label]["output"])
+            per_label[label] = estimator_metrics(imp_recs, free_recs, infos[label]["output"], free_hours, n_joints,
+                                                 s.planar, seed=seed, name=f"{s.name}/{label}")
+            per_label[label]["structure_match"] = structure_match(s, variant)
             records[label] = imp_recs
-        cost[s.name] = {
-            label: float(np.median([r["cost"][label] for r in runs])) for _, _, label in s.labels()
-        }
-        floors = {v: [r["floor_nm"][v] for r in free_runs] for v in s.models} if free_runs else {}
+        cost[s.name] = {label: float(np.median([r["cost"][label] for r in runs if label in r["cost"]]))
+                        for _, _, label in s.labels() if any(label in r["cost"] for r in runs)}
+        floors = {v: [r["floor_nm"][v] for r in free_runs if v in r.get("floor_nm", {})] for v in s.models}
         scenarios[s.name] = {
             "description": s.description,
+            "robot": s.robot,
+            "planar": s.planar,
             "sensors": s.sensors,
             "links": list(s.links),
-            "model_error": {"length_m": s.length_error_m, "mass_kg": s.mass_error_kg},
+            "model_error": ({"length_m": s.length_error_m, "mass_kg": s.mass_error_kg} if s.planar else
+                            {"mass_rel": s.mass_error_rel, "com_m": s.com_error_m, "inertia_rel": s.inertia_error_rel}),
             "runs": {"impact": len(impact_runs), "free": len(free_runs),
                      "calibration": sum(r["kind"] == "calibration" for r in runs)},
+            "free_motion_hours": free_hours,
             "thresholds": raw["thresholds"][s.name],
             "models": list(s.models),
+            "structure_match": {v: structure_match(s, v) for v in s.models},
             "free_motion_floor_nm": {
-                v: {"median": np.median(f, axis=0).tolist(), "max": np.max(f, axis=0).tolist()} for v, f in floors.items()
+                v: {"median": np.median(f, axis=0).tolist(), "max": np.max(f, axis=0).tolist()} for v, f in floors.items() if f
             },
             "calibration": raw["calibrated"].get(s.name),
             "estimators": per_label,
@@ -136,7 +186,10 @@ def build_results(raw: dict[str, Any], seed: int, quick: bool, workers: int, spe
         "estimators": estimators,
         "examples": examples,
         "frequency_response": _frequency_responses(estimators),
-        "timing": {"wall_s": raw["wall_s"], "workers": workers, "cost_us_per_sample": cost, "speed": speed},
+        "failed_tasks": raw.get("failed_tasks", 0),
+        "timing": {"wall_s": raw["wall_s"], "workers": workers, "executor": raw.get("executor", {}),
+                   "phases_s": dict(raw["phases_s"]), "cpu_s": phase_cpu, "cost_us_per_sample": cost,
+                   "speed": speed},
     }
 
 
@@ -151,32 +204,123 @@ def labels_of(results: dict[str, Any], table: dict[str, Any]) -> list[str]:
     return [label for label in results["order"]["estimators"] if label in table]
 
 
-def _times(factor: float) -> str:
-    """A ratio for a table: one decimal, or "≥ 1000×" past what is meaningful (exact-model cases)."""
-    return "≥ 1000×" if factor >= 1000 else f"{factor:.1f}×"
+def md(text: Any) -> str:
+    """Text safe inside a Markdown table cell (HTML escaped, pipes escaped)."""
+    return html.escape(str(text), quote=False).replace("|", "\\|").replace("\n", " ")
 
 
-def _paper_comparison(results: dict[str, Any]) -> list[str]:
-    if "paper" not in results["scenarios"]:
+def fmt_rate(m: dict[str, Any] | None, short: bool = False) -> str:
+    """``k/n (lo-hi %)`` of a rate."""
+    if not m or not m.get("n"):
+        return "—"
+    if short:
+        return f"{m['k']}/{m['n']}"
+    return f"{m['k']}/{m['n']} ({100 * m['ci95_low']:.0f}–{100 * m['ci95_high']:.0f} %)"
+
+
+def fmt_error(m: dict[str, Any] | None, digits: int) -> str:
+    """``mean ± band95 [mean CI]`` of an error."""
+    if not m or not m.get("n"):
+        return "—"
+    lo, hi = m["mean_ci95"]
+    return f"{m['mean']:+.{digits}f} ± {m['band95']:.{digits}f} [{lo:+.{digits}f}, {hi:+.{digits}f}]"
+
+
+def fmt_alarms(m: dict[str, Any] | None) -> str:
+    """False alarms: count, rate and the upper 95 % bound per hour."""
+    if not m or m.get("per_hour") is None:
+        return "—"
+    return f"{m['k']} in {60 * m['hours']:.0f} min (≤ {m['per_hour_ci95_high']:.3g}/h)"
+
+
+def fmt_spread(m: dict[str, Any] | None, scale: float, digits: int, unit: str = "") -> str:
+    """``median / p95`` of a spread statistic."""
+    if not m or not m.get("n"):
+        return "—"
+    return f"{scale * m['median']:.{digits}f} / {scale * m['p95']:.{digits}f}{unit}"
+
+
+def _paper_table(results: dict[str, Any], name: str) -> list[str]:
+    """Like for like: |mean| + 1.96 sigma of ours beside the paper's, their ratio with its interval."""
+    sc = results["scenarios"][name]
+    if not sc.get("planar"):
         return []
-    lines = [
-        "| estimator | " + " | ".join(f"{k} (paper {PAPER_BANDS[k]['ci95']:g})" for k in ERROR_METRICS) + " |",
-        "|---|" + "---|" * len(ERROR_METRICS),
-    ]
-    table = results["scenarios"]["paper"]["estimators"]
-    for label in labels_of(results, table):
-        m = table[label]
-        if results["estimators"][label]["output"] == "scalar":
+    keys = (("tau_ext_error_nm", "τ_ext [N·m] (worst joint)", 3), ("force_error_n", "\\|F\\| [N]", 2),
+            ("angle_error_deg", "α [°]", 2), ("d_c_error_m", "d_c [m]", 4))
+    head = "| estimator | " + " | ".join(k[1] for k in keys) + " |"
+    lines = [head, "|---|" + "---|" * len(keys)]
+    lines.append("| paper (ideal sensors) | " + " | ".join(f"{paper_score(k):.{d}f}" for k, _, d in keys) + " |")
+    for label in labels_of(results, sc["estimators"]):
+        m = sc["estimators"][label]
+        if m.get("failed") or results["estimators"][label]["output"] == "scalar":
             continue
         cells = []
-        for key in ERROR_METRICS:
-            score = paper_band_score(m[key])
-            if score is None:
+        for key, _, digits in keys:
+            metric = m.get(key)
+            if isinstance(metric, list):
+                scores = [(j, x) for j, x in enumerate(metric) if x.get("paper_score") is not None]
+                if not scores:
+                    cells.append("—")
+                    continue
+                j, metric = max(scores, key=lambda jx: jx[1]["paper_score"])
+            if not metric or metric.get("paper_score") is None:
                 cells.append("—")
-            else:
-                factor = PAPER_BANDS[key]["ci95"] / score if score > 0 else float("inf")
-                cells.append(f"{score:.3g} ({_times(factor)} better)" if factor >= 1 else f"{score:.3g} ({_times(1 / factor)} worse)")
-        lines.append(f"| {label} | " + " | ".join(cells) + " |")
+                continue
+            score, (lo, hi) = metric["paper_score"], metric["paper_score_ci95"]
+            ref = paper_score(key)
+            cells.append(f"{score:.{digits}f} [{lo:.{digits}f}, {hi:.{digits}f}] = {score / ref:.2g}× [{lo / ref:.2g}, {hi / ref:.2g}]")
+        mark = " ‡" if m.get("structure_match") else ""
+        lines.append(f"| {md(label)}{mark} | " + " | ".join(cells) + " |")
+    return lines
+
+
+def _summary_table(results: dict[str, Any], name: str) -> list[str]:
+    sc = results["scenarios"][name]
+    planar = sc.get("planar", True)
+    if planar:
+        head = ("| estimator | detection | false alarms | isolation | identification | delay median / p95 [ms] | "
+                "\\|F\\| error [N] | α error [°] | d_c error [m] |")
+    else:
+        head = ("| estimator | detection | false alarms | isolation (observable) | point claimed | point error median / p95 [cm] | "
+                "\\|F\\| error median / p95 [%] | direction error median / p95 [°] | delay median / p95 [ms] |")
+    lines = [head, "|---" * (head.replace("\\|", "").count("|") - 1) + "|"]
+    for label in labels_of(results, sc["estimators"]):
+        m = sc["estimators"][label]
+        mark = " ‡" if m.get("structure_match") else ""
+        if m.get("failed"):
+            lines.append(f"| {md(label)} | failed: {md(m['failed'])} |" + " |" * (head.count("|") - 3))
+            continue
+        delay = fmt_spread(m["detection_delay_ms"], 1.0, 1)
+        if planar:
+            lines.append(
+                f"| {md(label)}{mark} | {fmt_rate(m['detection'])} | {fmt_alarms(m['false_alarms'])} | "
+                f"{fmt_rate(m['isolation'])} | {fmt_rate(m['identification'])} | {delay} | "
+                f"{fmt_error(m.get('force_error_n'), 2)} | {fmt_error(m.get('angle_error_deg'), 2)} | "
+                f"{fmt_error(m.get('d_c_error_m'), 4)} |")
+        else:
+            lines.append(
+                f"| {md(label)}{mark} | {fmt_rate(m['detection'])} | {fmt_alarms(m['false_alarms'])} | "
+                f"{fmt_rate(m.get('isolation_observable'))} | {fmt_rate(m.get('identification'))} | "
+                f"{fmt_spread(m.get('point_error_m'), 100.0, 2)} | {fmt_spread(m.get('force_error_abs_pct'), 1.0, 1)} | "
+                f"{fmt_spread(m.get('direction_error_deg'), 1.0, 1)} | {delay} |")
+    return lines
+
+
+def _per_link_table(results: dict[str, Any], name: str) -> list[str]:
+    sc = results["scenarios"][name]
+    if sc.get("planar", True):
+        return []
+    lines = ["| estimator | link | impacts | isolation (observable) | unobservable | point claimed | point error median / p95 [cm] | "
+             "\\|F\\| error median [%] | statuses |", "|---|---|---|---|---|---|---|---|---|"]
+    for label in labels_of(results, sc["estimators"]):
+        m = sc["estimators"][label]
+        for link, row in (m.get("per_link") or {}).items():
+            statuses = ", ".join(f"{k} {v}" for k, v in row["statuses"].items())
+            force = row["force_error_abs_pct"]
+            force_text = "—" if not force["n"] else f"{force['median']:.1f}"
+            lines.append(f"| {md(label)} | {link} | {row['impacts']} | {fmt_rate(row['isolation_observable'])} | "
+                         f"{row['unobservable']} | {fmt_rate(row['claimed'])} | {fmt_spread(row['point_error_m'], 100.0, 2)} | "
+                         f"{force_text} | {md(statuses)} |")
     return lines
 
 
@@ -184,183 +328,171 @@ def _calibration_table(results: dict[str, Any]) -> list[str]:
     rows = []
     for name in set_names(results):
         sc = results["scenarios"][name]
-        cal, floor = sc.get("calibration"), sc.get("free_motion_floor_nm", {})
-        if not cal or "calibrated" not in floor or "nominal" not in floor:
+        cal = sc.get("calibration")
+        floors = sc.get("free_motion_floor_nm", {})
+        if not cal:
             continue
-        nominal, calibrated = np.asarray(floor["nominal"]["median"]), np.asarray(floor["calibrated"]["median"])
-        ratio = float(np.linalg.norm(nominal) / max(np.linalg.norm(calibrated), 1e-300))
+        if "error" in cal:
+            rows.append(f"| {md(name)} | calibration refused: {md(cal['error'])} | | | | |")
+            continue
         fit = cal["fit"]
-        lengths = cal["model"]["lengths"]
-        rows.append(
-            f"| {name} | {fit['condition_number']:.3g} | {fit['fit_rms_nm']:.3g} | {lengths[0]:.5f}, {lengths[1]:.5f} | "
-            f"{', '.join(f'{x:.3f}' for x in nominal)} | {', '.join(f'{x:.3f}' for x in calibrated)} | {_times(ratio)} |"
-        )
+        nominal = floors.get("nominal", {}).get("median")
+        calibrated = floors.get("calibrated", {}).get("median")
+        if nominal is None or calibrated is None:
+            continue
+        ratio = float(np.sqrt(np.mean(np.square(nominal))) / max(np.sqrt(np.mean(np.square(calibrated))), 1e-300))
+        drop = "≥ 1000×" if ratio >= 1000 else f"{ratio:.1f}×"
+        rows.append(f"| {md(name)} | {fit['condition_number']:.3g} | {fit['fit_rms_nm']:.3g} | "
+                    f"{', '.join(f'{x:.3f}' for x in nominal)} | {', '.join(f'{x:.3f}' for x in calibrated)} | {drop} |")
     if not rows:
         return []
-    return [
-        "| set | condition number | fit residual [N·m] | l1, l2 from the fit [m] | free-motion floor, nominal [N·m] | "
-        "free-motion floor, calibrated [N·m] | drop |",
-        "|---|---|---|---|---|---|---|",
-    ] + rows
+    return ["| set | condition number | fit residual [N·m] | free-motion floor, nominal [N·m] | "
+            "free-motion floor, calibrated [N·m] | drop |", "|---|---|---|---|---|---|"] + rows
 
 
-def _summary_table(results: dict[str, Any], name: str) -> list[str]:
-    sc = results["scenarios"][name]
-    lines = [
-        "| estimator | detection | false alarms | isolation | identification | delay median / p95 [ms] | \\|F\\| error [N] | α error [°] | d_c error [m] |",
-        "|---|---|---|---|---|---|---|---|---|",
-    ]
-
-    def pct(x: float | None) -> str:
-        return "—" if x is None else f"{100 * x:.0f} %"
-
-    def bnd(m: dict[str, Any], digits: int) -> str:
-        return "—" if m["n"] == 0 else f"{m['mean']:+.{digits}f} ± {m['ci95']:.{digits}f}"
-
-    for label in labels_of(results, sc["estimators"]):
-        m = sc["estimators"][label]
-        delay = m["detection_delay_ms"]
-        d = "—" if delay["median"] is None else f"{delay['median']:.1f} / {delay['p95']:.1f}"
-        lines.append(
-            f"| {label} | {pct(m['detection_rate'])} | {pct(m['false_alarm_rate'])} | {pct(m['isolation_accuracy'])} | "
-            f"{pct(m['identification_rate'])} | {d} | {bnd(m['force_error_n'], 2)} | {bnd(m['angle_error_deg'], 2)} | "
-            f"{bnd(m['d_c_error_m'], 4)} |"
-        )
-    return lines
+def _failures(results: dict[str, Any]) -> list[str]:
+    out = []
+    for name in set_names(results):
+        for label, m in results["scenarios"][name]["estimators"].items():
+            if m.get("failed"):
+                out.append(f"- `{md(name)}` / {md(label)}: failed — {md(m['failed'])}")
+    if results.get("failed_tasks"):
+        out.append(f"- {results['failed_tasks']} run(s) failed twice (worker lost) and are missing from the counts.")
+    return out
 
 
-def _sections(results: dict[str, Any], figure_paths: dict[str, str]) -> list[tuple[str, Any]]:
-    """The report as (kind, content) blocks, rendered to Markdown and HTML alike."""
+def _timing_line(results: dict[str, Any]) -> str:
+    t = results["timing"]
+    phases = ", ".join(f"{k} {v:.1f} s" for k, v in t.get("phases_s", {}).items() if k != "report")
+    return (f"run on {md(t.get('executor', {}).get('kind', str(t['workers']) + ' workers'))} (wall time by phase: {phases}; "
+            "results.json has the total)")
+
+
+def sections(results: dict[str, Any], figure_paths: dict[str, tuple[str, str]]) -> str:
+    """The report as Markdown."""
     mode = "quick" if results["quick"] else "full"
-    blocks: list[tuple[str, Any]] = [
-        ("h1", "impactid benchmark report"),
-        ("p", f"impactid {results['impactid_version']}, seed {results['seed']}, {mode} run, "
-              f"{results['timing']['workers']} worker(s), {results['timing']['wall_s']:.0f} s wall time. Every "
-              "estimator saw the same simulated logs; the identification stage is shared. Errors are estimate − "
-              "truth as mean ± 1.96σ (the paper's 95 % band)."),
-        ("h2", "Table 3, generated"),
-        ("table", table3.render(results).strip().splitlines()),
+    out = [
+        "# impactid benchmark report", "",
+        f"impactid {md(results['impactid_version'])}, seed {results['seed']}, {mode} run, {_timing_line(results)}. "
+        "Every estimator saw the same simulated logs; the identification stage is shared. Errors are estimate − "
+        "truth: mean ± band95 (1.96σ, the paper's 95 % band of the errors) and, in brackets, the 95 % bootstrap "
+        "interval of the mean. Rates are k/n with the exact 95 % interval. ‡ marks a model with exactly the plant's "
+        "structure (calibrated on a plant whose every effect is in the model class): those rows measure the "
+        "simulator, not the method, and are not headlined.", "",
+        "## Table 3, generated", "",
     ]
-    paper = _paper_comparison(results)
-    if paper:
-        blocks += [("h2", "Against the paper's bands (paper set: |mean| + 1.96σ)"), ("table", paper)]
+    out += table3.render(results).strip().splitlines() + [""]
+    failures = _failures(results)
+    if failures:
+        out += ["## Failures", ""] + failures + [""]
     for name in set_names(results):
         sc = results["scenarios"][name]
         runs = sc["runs"]
-        blocks += [
-            ("h2", f"Scenario set `{name}`"),
-            ("p", f"{sc['description']}. {runs['impact']} impact runs, {runs['free']} collision-free runs, "
-                  f"{runs['calibration']} calibration runs (thresholds)."),
-            ("table", _summary_table(results, name)),
+        out += [
+            f"## Scenario set `{md(name)}` ({md(sc['robot'])})", "",
+            f"{md(sc['description'])}. {runs['impact']} impact runs; {runs['free']} collision-free runs "
+            f"({60 * sc['free_motion_hours']:.1f} min of motion, so zero false alarms bound the rate below "
+            f"{3.0 / max(sc['free_motion_hours'], 1e-9):.3g}/h at 95 %); {runs['calibration']} calibration runs (thresholds).", "",
         ]
-        for key, caption in (
-            (f"snapshot_{name}", "The arm at the impact's peak with the true force (red) and each estimate (dashed), as the paper's Fig. 3."),
-            (f"residuals_{name}", "Residuals of the first impact run against the true external torque, with thresholds."),
-            (f"errors_{name}", "Error distributions over the impact runs."),
-            (f"delay_{name}", "Detection delay against the impact's peak force."),
-        ):
+        out += _summary_table(results, name) + [""]
+        paper = _paper_table(results, name)
+        if paper:
+            out += ["Like for like with the paper (|mean| + 1.96σ, ours [95 % bootstrap interval] and the ratio to the "
+                    "paper's ideal-sensor figure):", ""] + paper + [""]
+        per_link = _per_link_table(results, name)
+        if per_link:
+            out += ["Per link (points are claimed only where the line of action or the particle filter determines "
+                    "them; the other contacts carry a status and its reason):", ""] + per_link + [""]
+        for key in (f"snapshot_{name}", f"residuals_{name}", f"errors_{name}", f"delay_{name}", f"links_{name}"):
             if key in figure_paths:
-                blocks.append(("img", (figure_paths[key], caption)))
+                path, caption = figure_paths[key]
+                out += [f"![{md(caption)}]({path})", "", f"*{md(caption)}*", ""]
     calib = _calibration_table(results)
     if calib:
-        blocks += [
-            ("h2", "Self-calibrated model"),
-            ("p", "Each set's model is identified from one 10 s collision-free excitation run of its plant and "
-                  "sensors (impactid calibrate: windowed momentum increments, no q̈). The free-motion floor is the "
-                  "RMS torque error per joint over 0.2 s windows on the collision-free runs (white noise averages "
-                  "out; model error and unmodelled friction do not)."),
-            ("table", calib),
-        ]
+        out += ["## Self-calibrated model", "",
+                "Each set's model is identified from one 10 s collision-free excitation run of its plant and sensors "
+                "(impactid calibrate: windowed momentum increments, no q̈, base parameters). The free-motion floor is the "
+                "RMS torque error per joint over 0.2 s windows on the collision-free runs (white noise averages out; "
+                "model error and unmodelled friction do not).", ""] + calib + [""]
     if "frequency" in figure_paths:
-        blocks += [("h2", "Residual dynamics"),
-                   ("img", (figure_paths["frequency"], "Frequency responses τ_ext → τ̂ of the linear estimators (joint 1)."))]
-    return blocks
+        path, caption = figure_paths["frequency"]
+        out += ["## Residual dynamics", "", f"![{md(caption)}]({path})", "", f"*{md(caption)}*", ""]
+    return "\n".join(out) + "\n"
 
 
-def _markdown(blocks: list[tuple[str, Any]]) -> str:
-    out = []
-    for kind, content in blocks:
-        if kind == "h1":
-            out.append(f"# {content}\n")
-        elif kind == "h2":
-            out.append(f"## {content}\n")
-        elif kind == "p":
-            out.append(f"{content}\n")
-        elif kind == "table":
-            out.append("\n".join(content) + "\n")
-        elif kind == "img":
-            path, caption = content
-            out.append(f"![{caption}]({path})\n\n*{caption}*\n")
-    return "\n".join(out)
+def html_page(markdown_text: str, folder: Path) -> str:
+    """The self-contained HTML report: the Markdown rendered by Python-Markdown, figures embedded."""
+    import markdown
 
+    body = markdown.markdown(markdown_text, extensions=["tables"], output_format="html")
 
-def _inline_md(text: str) -> str:
-    text = html.escape(text, quote=False).replace("\\|", "|")
-    text = re.sub(r"`([^`]+)`", r"<code>\1</code>", text)
-    return text.replace("&lt;br&gt;", "<br>")
+    def embed(match: re.Match[str]) -> str:
+        src = match.group(1)
+        path = (folder / src).resolve()
+        if not path.is_relative_to(folder.resolve()) or not path.is_file():
+            raise ResultsError(f"the report refers to a missing figure {src!r}")
+        return f'src="data:image/png;base64,{base64.b64encode(path.read_bytes()).decode()}"'
 
-
-def _html(blocks: list[tuple[str, Any]], folder: Path) -> str:
-    body = []
-    for kind, content in blocks:
-        if kind in ("h1", "h2"):
-            body.append(f"<{kind}>{_inline_md(content)}</{kind}>")
-        elif kind == "p":
-            body.append(f"<p>{_inline_md(content)}</p>")
-        elif kind == "table":
-            rows = [r for r in content if r.startswith("|") and not re.fullmatch(r"\|(-+\|)+", r.replace("---", "-"))]
-            notes = [r for r in content if not r.startswith("|") and r.strip()]
-            cells = [re.split(r"(?<!\\)\|", r.strip())[1:-1] for r in rows]
-            head = "".join(f"<th>{_inline_md(c.strip())}</th>" for c in cells[0])
-            trs = "".join("<tr>" + "".join(f"<td>{_inline_md(c.strip())}</td>" for c in row) + "</tr>" for row in cells[1:])
-            body.append(f"<table><thead><tr>{head}</tr></thead><tbody>{trs}</tbody></table>")
-            body.extend(f"<p class='note'>{_inline_md(n)}</p>" for n in notes)
-        elif kind == "img":
-            path, caption = content
-            data = base64.b64encode((folder / path).read_bytes()).decode()
-            body.append(f"<figure><img src='data:image/png;base64,{data}' alt='{html.escape(caption)}'>"
-                        f"<figcaption>{html.escape(caption)}</figcaption></figure>")
+    body = re.sub(r'src="(figures/[^"]+\.png)"', embed, body)
     style = (
-        "body{font-family:system-ui,sans-serif;max-width:1200px;margin:2em auto;padding:0 1em;color:#222}"
-        "table{border-collapse:collapse;font-size:13px;margin:1em 0}td,th{border:1px solid #ccc;padding:4px 6px;"
-        "vertical-align:top}th{background:#f3f3f3}img{max-width:100%}figcaption{font-size:13px;color:#555}"
-        ".note{font-size:12px;color:#555}code{background:#f3f3f3;padding:0 3px}"
+        "body{font-family:system-ui,sans-serif;max-width:1320px;margin:2em auto;padding:0 1em;color:#222}"
+        "table{border-collapse:collapse;font-size:12.5px;margin:1em 0;display:block;overflow-x:auto}"
+        "td,th{border:1px solid #ccc;padding:3px 6px;vertical-align:top;white-space:nowrap}th{background:#f3f3f3}"
+        "img{max-width:100%}em{font-size:13px;color:#555}code{background:#f3f3f3;padding:0 3px}"
     )
-    return ("<!DOCTYPE html><html><head><meta charset='utf-8'><title>impactid benchmark report</title>"
-            f"<style>{style}</style></head><body>" + "\n".join(body) + "</body></html>\n")
+    return ("<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'><title>impactid benchmark report</title>"
+            f"<style>{style}</style></head><body>\n{body}\n</body></html>\n")
 
 
-def _draw_figures(results: dict[str, Any], folder: Path) -> dict[str, str]:
-    paths: dict[str, str] = {}
+def _draw_figures(results: dict[str, Any], folder: OutputFolder | Path) -> dict[str, tuple[str, str]]:
+    from impactid.comparison import figures
+
+    def target(relative: str) -> Path:
+        return folder.path(relative) if isinstance(folder, OutputFolder) else Path(folder) / relative
+
+    styles = figures.styles(results["order"]["estimators"])
+    paths: dict[str, tuple[str, str]] = {}
     for name in set_names(results):
+        try:
+            check_name(name, "set name")
+        except OutputError as exc:
+            raise ResultsError(f"results.json: {exc}") from None
         sc = results["scenarios"][name]
         example = results["examples"].get(name)
+        keep = [k for k in labels_of(results, sc["estimators"]) if not sc["estimators"][k].get("failed")]
+        records = {k: sc["records"][k] for k in keep if k in sc["records"]}
         if example is not None:
-            example = {**example, "estimators": {k: example["estimators"][k] for k in labels_of(results, example["estimators"])}}
-        records = {k: sc["records"][k] for k in labels_of(results, sc["records"])}
-        if example is not None:
-            figures.arm_snapshot(example, folder / "figures" / f"snapshot_{name}.png", f"{name}: impact on link {example['impact']['link']}")
-            paths[f"snapshot_{name}"] = f"figures/snapshot_{name}.png"
-            figures.residual_traces(example, folder / "figures" / f"residuals_{name}.png", f"{name}: residuals")
-            paths[f"residuals_{name}"] = f"figures/residuals_{name}.png"
-        if sc["impacts"]:
-            figures.error_distributions(records, folder / "figures" / f"errors_{name}.png", f"{name}: errors (estimate − truth)")
-            paths[f"errors_{name}"] = f"figures/errors_{name}.png"
-            figures.delay_vs_force(records, sc["impacts"], folder / "figures" / f"delay_{name}.png", f"{name}: detection delay")
-            paths[f"delay_{name}"] = f"figures/delay_{name}.png"
+            example = {**example, "estimators": {k: example["estimators"][k] for k in keep if k in example["estimators"]}}
+            rel = f"figures/snapshot_{name}.png"
+            if sc.get("planar", True):
+                figures.arm_snapshot(example, target(rel), f"{name}: impact on link {example['impact']['link']}", styles)
+                caption = "The arm at the impact's peak with the true force (black) and each estimate, as the paper's Fig. 3."
+            else:
+                figures.arm_snapshot_3d(example, target(rel), f"{name}: impact on link {example['impact']['link']}", styles)
+                caption = "The arm at the impact's peak (3-D): the true point and force (black) and each estimate."
+            paths[f"snapshot_{name}"] = (rel, caption)
+            rel = f"figures/residuals_{name}.png"
+            figures.residual_traces(example, target(rel), f"{name}: residuals of the first impact run", styles)
+            paths[f"residuals_{name}"] = (rel, "Residual of each estimator (one row each) against the true external torque "
+                                               "(black), with its thresholds (dotted); the impact is shaded.")
+        if sc["impacts"] and records:
+            rel = f"figures/errors_{name}.png"
+            figures.error_distributions(records, target(rel), f"{name}: errors (estimate − truth)", styles,
+                                        planar=sc.get("planar", True))
+            paths[f"errors_{name}"] = (rel, "Error distributions over the impact runs.")
+            rel = f"figures/delay_{name}.png"
+            figures.delay_vs_force(records, sc["impacts"], target(rel), f"{name}: detection delay", styles)
+            paths[f"delay_{name}"] = (rel, "Detection delay against the impact's peak force.")
+            if not sc.get("planar", True):
+                rel = f"figures/links_{name}.png"
+                figures.error_vs_link({k: sc["estimators"][k] for k in keep}, target(rel), f"{name}: per link", styles)
+                paths[f"links_{name}"] = (rel, "Isolation rate (observable contacts) and point error per link.")
     if results.get("frequency_response"):
         responses = {k: results["frequency_response"][k] for k in labels_of(results, results["frequency_response"])}
-        figures.frequency_responses(responses, folder / "figures" / "frequency_response.png")
-        paths["frequency"] = "figures/frequency_response.png"
+        rel = "figures/frequency_response.png"
+        figures.frequency_responses(responses, target(rel), styles)
+        paths["frequency"] = (rel, "Frequency responses τ_ext → τ̂ of the linear estimators (joint 1), one panel each.")
     return paths
-
-
-def _render_into(results: dict[str, Any], folder: Path) -> None:
-    paths = _draw_figures(results, folder)
-    blocks = _sections(results, paths)
-    (folder / "table3.md").write_text(table3.render(results))
-    (folder / "report.md").write_text(_markdown(blocks))
-    (folder / "report.html").write_text(_html(blocks, folder))
 
 
 def dumps(results: dict[str, Any]) -> str:
@@ -368,32 +500,25 @@ def dumps(results: dict[str, Any]) -> str:
     return json.dumps(results, indent=1, sort_keys=True, allow_nan=False) + "\n"
 
 
-def _swap_in(tmp: Path, out: Path) -> None:
-    umask = os.umask(0)
-    os.umask(umask)
-    os.chmod(tmp, 0o777 & ~umask)  # mkdtemp makes it private; the output folder is an ordinary one
-    old = None
-    if out.exists():
-        old = Path(tempfile.mkdtemp(prefix=f".{out.name}.old-", dir=out.parent))
-        os.rename(out, old / out.name)
-    os.rename(tmp, out)
-    if old is not None:
-        shutil.rmtree(old)
-
-
-def write_outputs(results: dict[str, Any], out: Path) -> None:
-    """Write results.json, table3.md, report.md, report.html and figures/ to ``out`` (all or nothing)."""
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.tmp-", dir=out.parent))
+def render_into(results: dict[str, Any], folder: OutputFolder) -> None:
+    """Stage table3.md, report.md, report.html and the figures of ``results`` into ``folder``."""
     try:
-        text = dumps(results)
-        (tmp / "results.json").write_text(text)
-        _render_into(json.loads(text), tmp)  # render what is stored, exactly as `impactid report` will
-        _swap_in(tmp, out)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
+        paths = _draw_figures(results, folder)
+        text = sections(results, paths)
+        folder.write_text("table3.md", table3.render(results))
+        folder.write_text("report.md", text)
+        assert folder.staging is not None
+        folder.write_text("report.html", html_page(text, folder.staging))
+    except (KeyError, TypeError, IndexError, AttributeError, ZeroDivisionError) as exc:
+        raise ResultsError(f"results.json is not a complete impactid results file ({type(exc).__name__}: {exc})") from None
+
+
+def write_outputs(results: dict[str, Any], folder: OutputFolder) -> None:
+    """Stage results.json, table3.md, report.md, report.html and figures/ (rendered from the stored text,
+    exactly as ``impactid report`` will)."""
+    text = dumps(results)
+    render_into(json.loads(text), folder)
+    folder.write_text("results.json", text)
 
 
 def load_results(folder: Path) -> dict[str, Any]:
@@ -401,10 +526,18 @@ def load_results(folder: Path) -> dict[str, Any]:
     path = Path(folder) / "results.json"
     if not path.is_file():
         raise ResultsError(f"{folder}: no results.json (run impactid bench first)")
+    if path.stat().st_size > 500_000_000:
+        raise ResultsError(f"{path}: too large for a results file")
     try:
         data = json.loads(path.read_text())
+    except UnicodeDecodeError:
+        raise ResultsError(f"{path}: not UTF-8 text") from None
     except json.JSONDecodeError as exc:
         raise ResultsError(f"{path}: not valid JSON ({exc.msg} at line {exc.lineno})") from None
+    except RecursionError:
+        raise ResultsError(f"{path}: nested too deeply to be a results file") from None
+    if not isinstance(data, dict):
+        raise ResultsError(f"{path}: not an impactid results file")
     for key in ("scenarios", "estimators", "examples", "timing", "quick", "seed", "order"):
         if key not in data:
             raise ResultsError(f"{path}: missing {key!r}; not an impactid results file")
@@ -413,13 +546,18 @@ def load_results(folder: Path) -> dict[str, Any]:
 
 def render(folder: Path) -> None:
     """Re-render table3.md, report.md, report.html and the figures of ``folder`` from its results.json."""
+    from impactid.outputs import owned_files
+
     folder = Path(folder)
     results = load_results(folder)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{folder.name}.render-", dir=folder.parent))
-    try:
-        shutil.copy2(folder / "results.json", tmp / "results.json")
-        _render_into(results, tmp)
-        _swap_in(tmp, folder)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
+    if owned_files(folder) is None:
+        raise ResultsError(f"{folder}: has results.json but no impactid manifest; copy results.json into an empty "
+                           "folder and render there")
+    with OutputFolder(folder, "bench") as out:
+        render_into(results, out)
+        out.write_text("results.json", (folder / "results.json").read_text())
+        out.commit()
+
+
+__all__ = ["PAPER_BANDS", "ResultsError", "build_results", "dumps", "load_results", "paper_band_score", "render",
+           "render_into", "sections", "write_outputs"]

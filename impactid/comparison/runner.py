@@ -1,41 +1,39 @@
 """The benchmark runner: every scenario of every set through every estimator and the shared stage.
 
 The work is a list of :class:`Task` values, each a pure function of its own seed (the scenario, the
-sensor noise and the model error are drawn from it), mapped in order by an executor: the results are
-the same bytes whatever the number of workers, and the map could be handed to any engine that runs a
-picklable function over a list.  Three phases: for a set with a calibrated-model variant, one
-collision-free excitation run of its plant identifies the model; collision-free calibration runs set
-each estimator's thresholds; then the impact and collision-free evaluation runs are scored against
-the truth.
+sensor noise and the model error are drawn from it), mapped in order by an
+:class:`~impactid.comparison.executors.Executor`: the results are the same bytes whatever runs them.
+Three phases: for a set with a calibrated-model variant, one collision-free excitation run of its
+plant identifies the model; collision-free calibration runs set each estimator's thresholds; then the
+impact and collision-free evaluation runs are scored against the truth.
+
+Each estimator runs isolated inside a task: an exception, ``SystemExit``, a residual of the wrong shape
+or with NaN, or a run longer than the time limit marks that estimator ``failed`` for that run, with the
+reason, and the others go on.  Estimators get read-only views of the measurements.
 """
 
 from __future__ import annotations
 
-import dataclasses
+import contextlib
 import math
-import os
-import sys
+import signal
+import threading
 import time
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
-from typing import Any, Callable, Iterable, Sequence
+from typing import Any, Iterator, Sequence
 
 import numpy as np
 
-from impactid.calibration import calibrate, free_motion_floor
-from impactid.comparison.scenarios import EstimatorSpec, ScenarioSet
-from impactid.estimators import make
-from impactid.identification import DetectorConfig, StageConfig, analyze
-from impactid.log import Log
-from impactid.model.planar3 import Planar3Model
-from impactid.plant import excitation_scenario, random_scenario, simulate
-from impactid.robot import RobotParams
+from impactid.comparison.executors import Executor
+from impactid.comparison.scenarios import ScenarioSet
 
 KINDS = ("calibration", "free", "impact", "excitation")
 EXAMPLE_WINDOW_S = (-0.15, 0.35)
 """Span of the stored example traces around the impact start, s."""
 EXAMPLE_STEP = 2
 """Keep every EXAMPLE_STEP-th sample of the example traces."""
+DETECTION_HORIZON_S = 0.5
+"""An impact counts as detected by an event that starts between its start and this long after its end."""
 
 
 @dataclass(frozen=True)
@@ -49,17 +47,19 @@ class Task:
     scenario_set : ScenarioSet
         The set.
     kind : str
-        ``"calibration"``, ``"free"`` or ``"impact"``.
+        ``"excitation"``, ``"calibration"``, ``"free"`` or ``"impact"``.
     index : int
         Run number within its kind.
     seed : int
         Benchmark seed.
     thresholds : tuple or None
         Per-estimator thresholds (label, channels) for evaluation runs.
-    calibrated : Planar3Model or None
+    calibrated : RobotModel or None
         The set's calibrated model (from its excitation run), for the calibrated variant.
-    nominal_override : Planar3Model or None
-        A model to use instead of the perturbed Table 2 (``impactid bench --model``).
+    nominal_override : RobotModel or None
+        A model to use instead of the perturbed nominal one (``impactid bench --model``).
+    time_limit_s : float
+        Longest run of one estimator on one log before it counts as failed, s.
     """
 
     set_index: int
@@ -68,8 +68,9 @@ class Task:
     index: int
     seed: int
     thresholds: tuple[tuple[str, tuple[float, ...]], ...] | None = None
-    calibrated: Planar3Model | None = None
-    nominal_override: Planar3Model | None = None
+    calibrated: Any = None
+    nominal_override: Any = None
+    time_limit_s: float = 120.0
 
     def generators(self) -> tuple[np.random.Generator, np.random.Generator, np.random.Generator]:
         """Independent streams for the scenario, the sensor noise and the model error."""
@@ -77,117 +78,209 @@ class Task:
         return tuple(np.random.default_rng(s) for s in seq.spawn(3))  # type: ignore[return-value]
 
 
-def _scenario_and_model(task: Task):
+def nominal_model(scenario_set: ScenarioSet, model_rng: np.random.Generator) -> Any:
+    """The estimators' model of a run: the robot's nominal model off by the set's model errors."""
+    from impactid.robots import get_robot
+
+    spec = get_robot(scenario_set.robot)
+    if scenario_set.planar:
+        from impactid.model.planar3 import Planar3Model
+        from impactid.robot import RobotParams
+
+        if scenario_set.exact_model:
+            return Planar3Model.from_params(RobotParams(), source="exact")
+        params = RobotParams().perturbed(model_rng, scenario_set.length_error_m, scenario_set.mass_error_kg)
+        return Planar3Model.from_params(params, source="nominal ±model error")
+    if scenario_set.exact_model:
+        return spec.model("exact")
+    return spec.model().perturbed(model_rng, scenario_set.mass_error_rel, scenario_set.com_error_m,
+                                  scenario_set.inertia_error_rel)
+
+
+def _scenario_and_model(task: Task) -> tuple[Any, np.random.Generator, Any]:
+    from impactid.plant import free_scenario, random_scenario
+
     s = task.scenario_set
     scenario_rng, noise_rng, model_rng = task.generators()
-    link = int(scenario_rng.choice(s.links)) if task.kind == "impact" else None
-    scenario = random_scenario(
-        scenario_rng, link=link, sensors=s.sensors, force_range=s.force_range_n, profiles=s.profiles,
-        contact_time=s.contact_time_s, name=s.name,
-    )
+    if task.kind == "free" and s.free_run_s > 0:
+        scenario = free_scenario(scenario_rng, duration=s.free_run_s, sensors=s.sensors, robot=s.robot, name=s.name)
+    else:
+        link = int(scenario_rng.choice(s.links)) if task.kind == "impact" else None
+        scenario = random_scenario(
+            scenario_rng, link=link, sensors=s.sensors, force_range=s.force_range_n, profiles=s.profiles,
+            contact_time=s.contact_time_s, name=s.name, robot=s.robot,
+        )
     if task.nominal_override is not None:
         return scenario, noise_rng, task.nominal_override
-    if s.length_error_m == 0 and s.mass_error_kg == 0:
-        params, source = RobotParams(), "exact"
-    else:
-        params = RobotParams().perturbed(model_rng, s.length_error_m, s.mass_error_kg)
-        source = "nominal ±model error"
-    return scenario, noise_rng, Planar3Model.from_params(params, source=source)
+    return scenario, noise_rng, nominal_model(s, model_rng)
 
 
-def _models(task: Task, nominal: Planar3Model) -> dict[str, Planar3Model]:
+def _models(task: Task, nominal: Any) -> dict[str, Any]:
     """The model of each variant of the task's set.  The calibrated one keeps what calibration cannot
-    identify (l3, the total mass) from the run's nominal model."""
+    identify (the planar arm's l3 and total mass, a URDF robot's mass distribution) from the run's nominal."""
     out = {"nominal": nominal}
-    if "calibrated" in task.scenario_set.models:
-        if task.calibrated is None:
-            raise ValueError(f"set {task.scenario_set.name!r} has a calibrated variant but no calibrated model")
-        cal = task.calibrated
-        out["calibrated"] = dataclasses.replace(
-            cal, lengths=(cal.lengths[0], cal.lengths[1], nominal.lengths[2]), total_mass=nominal.total_mass
-        )
+    if "calibrated" in task.scenario_set.models and task.calibrated is not None:
+        out["calibrated"] = task.calibrated.with_unidentifiable_of(nominal)
     return out
 
 
 def run_excitation(task: Task) -> dict[str, Any]:
     """Simulate the set's excitation run and calibrate a model from it (picklable, pure)."""
+    from impactid.calibration import CalibrationError, calibrate
+    from impactid.plant import excitation_scenario, simulate
+    from impactid.robots import get_robot
+
     scenario_rng, noise_rng, _ = task.generators()
-    log = simulate(excitation_scenario(scenario_rng, sensors=task.scenario_set.sensors), noise_rng)
-    result = calibrate([log], Planar3Model.from_params(RobotParams(), source="nominal"))
-    return {"set": task.scenario_set.name, "model": result.model, "fit": result.to_dict()}
+    s = task.scenario_set
+    log = simulate(excitation_scenario(scenario_rng, sensors=s.sensors, robot=s.robot), noise_rng)
+    try:
+        result = calibrate([log], get_robot(s.robot).model())
+    except CalibrationError as exc:
+        return {"set": s.name, "model": None, "error": str(exc)}
+    return {"set": s.name, "model": result.model, "fit": result.to_dict()}
 
 
+# ---------------------------------------------------------------------------------- isolation
+class _Timeout(Exception):
+    pass
+
+
+@contextlib.contextmanager
+def _deadline(seconds: float) -> Iterator[None]:
+    """Raise _Timeout in the block after ``seconds`` (SIGALRM; only in a process's main thread)."""
+    usable = threading.current_thread() is threading.main_thread() and hasattr(signal, "setitimer")
+    if not usable or not math.isfinite(seconds):
+        yield
+        return
+
+    def ring(signum: int, frame: Any) -> None:
+        raise _Timeout
+
+    previous = signal.signal(signal.SIGALRM, ring)
+    signal.setitimer(signal.ITIMER_REAL, seconds)
+    try:
+        yield
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0.0)
+        signal.signal(signal.SIGALRM, previous)
+
+
+def guarded_run(spec_id: str, params: dict[str, Any], model: Any, log: Any, time_limit_s: float) -> tuple[Any, Any, str | None]:
+    """Make, reset and run one estimator on ``log`` in isolation: (estimator, residual, None) or (None, None, reason)."""
+    from impactid.estimators import make
+
+    try:
+        with _deadline(time_limit_s):
+            est = make(spec_id, **params)
+            est.reset(model, log.dt)
+            residual = est.run(log)
+            delay = est.residual_delay()
+    except _Timeout:
+        return None, None, f"exceeded the time limit of {time_limit_s:g} s on one run"
+    except SystemExit as exc:
+        return None, None, f"raised SystemExit({exc.code!r})"
+    except Exception as exc:  # noqa: BLE001 - a plugin's failure is reported, not fatal
+        text = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
+        return None, None, f"{type(exc).__name__}: {text}"[:300]
+    expected = (log.n_samples, est.n_outputs)
+    if not isinstance(residual, np.ndarray) or residual.shape != expected:
+        shape = getattr(residual, "shape", type(residual).__name__)
+        return None, None, f"returned a residual of shape {shape}, expected {expected}"
+    if not np.all(np.isfinite(residual)):
+        return None, None, "returned non-finite values"
+    if not (isinstance(delay, float) and math.isfinite(delay) and delay >= 0):
+        return None, None, f"declared a residual delay of {delay!r}"
+    return est, np.asarray(residual, dtype=float), None
+
+
+# ---------------------------------------------------------------------------------------- scoring
 def _wrap_deg(x: float) -> float:
     return (x + 180.0) % 360.0 - 180.0
 
 
-def _score(spec_label: str, est_output: str, residual: np.ndarray, log: Log, event, scenario) -> dict[str, Any]:
-    """Compare one event with the truth of its log."""
-    rec: dict[str, Any] = {
-        "label": spec_label,
-        "detected": event.detected,
-        "status": event.status,
-        "link": event.link,
-        "reason": event.reason,
-        "t_detect": event.t_detect,
-        "magnitude": event.magnitude,
-        "angle_deg": event.angle_deg,
-        "d_c": event.d_c,
-    }
-    if not scenario.impacts:
-        return rec
+def _angle_between(a: np.ndarray, b: np.ndarray) -> float:
+    na, nb = np.linalg.norm(a), np.linalg.norm(b)
+    if na == 0 or nb == 0:
+        return float("nan")
+    return float(np.degrees(np.arccos(np.clip(a @ b / (na * nb), -1.0, 1.0))))
+
+
+def _score_impact(label: str, kind: str, residual: np.ndarray, log: Any, events: list[Any], scenario: Any,
+                  thresholds: np.ndarray, planar: bool) -> dict[str, Any]:
+    """Compare the events of one impact run with its truth."""
     imp = scenario.impacts[0]
-    rec["early"] = bool(event.detected and event.t_detect < imp.t_start)
-    valid = event.detected and not rec["early"]
-    rec["valid_detection"] = bool(valid)
-    if valid:
-        rec["detection_delay_ms"] = 1e3 * (event.t_detect - imp.t_start)
-    if est_output == "scalar" or not valid:
+    t_end = imp.t_start + imp.duration + DETECTION_HORIZON_S
+    early = [e for e in events if e.t_detect < imp.t_start]
+    hits = [e for e in events if imp.t_start <= e.t_detect <= t_end]
+    event = hits[0] if hits else None
+    rec: dict[str, Any] = {"label": label, "detected": event is not None, "early": bool(early),
+                           "valid_detection": event is not None, "n_events": len(events), "impact_link": imp.link}
+    n = log.n_joints
+    contact = log.contact_link == imp.link
+    own = float(np.median(np.abs(log.tau_ext[contact, imp.link - 1]))) if contact.any() else 0.0
+    rec["link_observable"] = bool(kind == "scalar" or own > thresholds[min(imp.link, n) - 1])
+    if event is None:
+        rec["status"] = "none"
+        return rec
+    rec.update(status=event.status, link=event.link, reason=event.reason, t_detect=event.t_detect,
+               magnitude=event.magnitude, method=event.method,
+               detection_delay_ms=1e3 * (event.t_detect - imp.t_start))
+    if kind == "scalar" or event.window is None:
         return rec
     rec["isolated_correctly"] = event.link == imp.link
-    if event.window is not None:
-        # the estimate describes the contact `lag` samples before the residual window (the estimator's
-        # declared delay); latency itself is scored as the detection delay
-        a, b = event.window
-        ta, tb = max(a - event.lag, 0), max(b - event.lag, 1)
-        rec["tau_ext_error_nm"] = (np.median(residual[a:b, :imp.link], axis=0)
-                                   - np.median(log.tau_ext[ta:tb, :imp.link], axis=0)).tolist()
-        if event.status == "identified" and event.link == imp.link and event.force is not None:
-            f_true = np.median(log.force[ta:tb], axis=0)
-            mag_true = float(np.linalg.norm(f_true))
-            rec["force_error_n"] = event.magnitude - mag_true
+    a, b = event.window
+    ta, tb = max(a - event.lag, 0), max(b - event.lag, 1)
+    rec["tau_ext_error_nm"] = (np.median(residual[a:b, :imp.link], axis=0)
+                               - np.median(log.tau_ext[ta:tb, :imp.link], axis=0)).tolist()
+    if event.status == "identified" and event.link == imp.link and event.force is not None:
+        f_true = np.median(log.force[ta:tb], axis=0)
+        mag_true = float(np.linalg.norm(f_true))
+        rec["true_magnitude"] = mag_true
+        rec["force_error_n"] = event.magnitude - mag_true
+        rec["force_error_pct"] = 100.0 * (event.magnitude - mag_true) / mag_true
+        if planar:
             rec["angle_error_deg"] = _wrap_deg(event.angle_deg - math.degrees(math.atan2(f_true[2], f_true[0])))
             if event.d_c is not None:
                 rec["d_c_error_m"] = event.d_c - float(np.median(log.contact_d[ta:tb]))
-            rec["true_magnitude"] = mag_true
+        else:
+            rec["direction_error_deg"] = _angle_between(event.force, f_true)
+            if event.point is not None and event.point_sample is not None:
+                rec["point_error_m"] = float(np.linalg.norm(event.point - log.contact_point[event.point_sample]))
+                rec["spread_m"] = event.spread_m
     return rec
 
 
-def _example(log: Log, scenario, results: list[tuple[str, np.ndarray, Any, np.ndarray]]) -> dict[str, Any]:
+def _example(log: Any, scenario: Any, results: list[tuple[str, np.ndarray, Any, np.ndarray]], model: Any) -> dict[str, Any]:
     """Downsampled traces around the impact, for the report's figures (the report never simulates)."""
     imp = scenario.impacts[0]
     t0 = max(0.0, imp.t_start + EXAMPLE_WINDOW_S[0])
     t1 = min(log.t[-1], imp.t_start + imp.duration + EXAMPLE_WINDOW_S[1])
     rows = np.flatnonzero((log.t >= t0) & (log.t <= t1))[::EXAMPLE_STEP]
     k_peak = int(np.argmax(np.linalg.norm(log.force, axis=1)))
+    positions, _ = model.joint_frames(log.q[k_peak])
     out: dict[str, Any] = {
         "t": log.t[rows].round(6).tolist(),
         "tau_ext": log.tau_ext[rows].tolist(),
         "impact": imp.to_dict(),
         "q_at_peak": log.q[k_peak].tolist(),
         "force_at_peak": log.force[k_peak].tolist(),
-        "lengths": list(scenario.robot.lengths),
+        "point_at_peak": (log.contact_point[k_peak].tolist() if log.contact_point is not None
+                          else model.contact_point(log.q[k_peak], imp.link, imp.d).tolist()),
+        "joints_at_peak": positions.tolist(),
         "estimators": {},
     }
+    if model.planar:
+        out["lengths"] = list(model.lengths)
     for label, residual, event, thresholds in results:
         out["estimators"][label] = {
             "residual": residual[rows].tolist(),
             "thresholds": thresholds.tolist(),
-            "force": None if event.force is None else event.force.tolist(),
-            "d_c": event.d_c,
-            "link": event.link,
-            "status": event.status,
-            "t_detect": event.t_detect,
+            "force": None if event is None or event.force is None else event.force.tolist(),
+            "point": None if event is None or event.point is None else event.point.tolist(),
+            "d_c": None if event is None else event.d_c,
+            "link": None if event is None else event.link,
+            "status": "none" if event is None else event.status,
+            "t_detect": None if event is None else event.t_detect,
         }
     return out
 
@@ -199,13 +292,21 @@ def run_task(task: Task) -> dict[str, Any]:
     -------
     dict
         ``peaks`` (calibration: max |r| per channel per estimator) or ``records`` (evaluation), plus
-        ``cost_us_per_sample`` per estimator (timing) and, for the first impact run, ``example``.
+        ``failed`` (label -> reason), timing (``cost``, ``phase_s``) and, for the first impact run,
+        ``example``.
     """
+    from impactid.calibration import free_motion_floor
+    from impactid.identification import StageConfig, analyze
+    from impactid.plant import simulate
+
+    t0 = time.perf_counter()
     scenario, noise_rng, nominal = _scenario_and_model(task)
     models = _models(task, nominal)
     log = simulate(scenario, noise_rng)
-    measured = log.without_truth()
-    out: dict[str, Any] = {"set": task.scenario_set.name, "kind": task.kind, "index": task.index, "cost": {}}
+    t_sim = time.perf_counter() - t0
+    measured = log.without_truth().readonly()
+    out: dict[str, Any] = {"set": task.scenario_set.name, "kind": task.kind, "index": task.index, "cost": {},
+                           "failed": {}, "duration_s": float(log.n_samples * log.dt)}
     thresholds = dict(task.thresholds or ())
     if task.kind == "calibration":
         out["peaks"] = {}
@@ -216,113 +317,134 @@ def run_task(task: Task) -> dict[str, Any]:
         else:
             out["floor_nm"] = {v: free_motion_floor(m, log).tolist() for v, m in models.items()}
     examples = []
+    t_est = t_stage = 0.0
+    config = StageConfig()
     for spec, variant, label in task.scenario_set.labels():
-        model = models[variant]
-        est = make(spec.id, **spec.kwargs)
-        est.reset(model, log.dt)
-        t0 = time.perf_counter()
-        residual = est.run(measured)
-        out["cost"][label] = 1e6 * (time.perf_counter() - t0) / log.n_samples
+        model = models.get(variant)
+        if model is None:
+            out["failed"][label] = "no calibrated model (calibration refused the excitation data)"
+            continue
+        t1 = time.perf_counter()
+        est, residual, reason = guarded_run(spec.id, spec.kwargs, model, measured, task.time_limit_s)
+        cost = time.perf_counter() - t1
+        t_est += cost
+        if reason is not None:
+            out["failed"][label] = reason
+            continue
+        out["cost"][label] = 1e6 * cost / log.n_samples
         if task.kind == "calibration":
             out["peaks"][label] = np.abs(residual).max(axis=0).tolist()
             continue
         thr = np.asarray(thresholds[label])
-        event = analyze(residual, log.q, model.lengths, log.dt, thr, kind=est.output, config=StageConfig(),
-                        delay_s=est.residual_delay())
-        out["records"].append(_score(label, est.output, residual, log, event, scenario))
+        t2 = time.perf_counter()
+        try:
+            events = analyze(residual, log.q, model, log.t, thr, kind=est.output, config=config,
+                             delay_s=est.residual_delay())
+        except ValueError as exc:
+            out["failed"][label] = f"the shared stage refused its residual: {exc}"
+            continue
+        t_stage += time.perf_counter() - t2
+        if scenario.impacts:
+            rec = _score_impact(label, est.output, residual, log, events, scenario, thr, model.planar)
+            event = next((e for e in events if e.t_detect >= scenario.impacts[0].t_start), None)
+        else:
+            rec = {"label": label, "detected": bool(events), "false_alarms": len(events)}
+            event = None
+        out["records"].append(rec)
         examples.append((label, residual, event, thr))
-    if task.kind == "impact" and task.index == 0:
-        out["example"] = _example(log, scenario, examples)
+    if task.kind == "impact" and task.index == 0 and examples:
+        out["example"] = _example(log, scenario, examples, nominal)
+    out["phase_s"] = {"simulate": t_sim, "estimate": t_est, "stage": t_stage}
     return out
 
 
-def _progress(done: int, total: int, label: str) -> None:
-    if not sys.stderr.isatty():
-        return
-    width = 30
-    filled = int(width * done / max(total, 1))
-    sys.stderr.write(f"\r{label:<12} [{'#' * filled}{'.' * (width - filled)}] {done}/{total}")
-    if done == total:
-        sys.stderr.write("\n")
-    sys.stderr.flush()
-
-
-def map_tasks(fn: Callable[[Task], dict[str, Any]], tasks: Sequence[Task], workers: int, label: str) -> list[dict[str, Any]]:
-    """``fn`` over ``tasks`` in order, in ``workers`` processes (inline for 1), with a progress bar."""
-    results: list[dict[str, Any]] = []
-    _progress(0, len(tasks), label)
-    if workers <= 1 or len(tasks) <= 1:
-        for task in tasks:
-            results.append(fn(task))
-            _progress(len(results), len(tasks), label)
-        return results
-    with ProcessPoolExecutor(max_workers=workers) as pool:
-        for result in pool.map(fn, tasks, chunksize=1):
-            results.append(result)
-            _progress(len(results), len(tasks), label)
-    return results
-
-
-def default_workers() -> int:
-    """All cores."""
-    return max(1, os.cpu_count() or 1)
-
-
+# ----------------------------------------------------------------------------------------- driver
 def run_benchmark(
-    sets: Iterable[ScenarioSet], seed: int, quick: bool, workers: int, detector: DetectorConfig | None = None,
-    nominal_override: Planar3Model | None = None,
+    sets: Sequence[ScenarioSet], seed: int, quick: bool, executor: Executor, detector: Any = None,
+    nominal_override: Any = None, thresholds_override: dict[str, dict[str, list[float]]] | None = None,
+    time_limit_s: float = 120.0, progress: bool = True,
 ) -> dict[str, Any]:
     """Run the benchmark and return the raw per-run results (see :mod:`impactid.comparison.metrics`).
 
     Parameters
     ----------
-    nominal_override : Planar3Model or None
-        Use this model instead of the perturbed Table 2 for the nominal variant (``bench --model``).
+    sets : sequence of ScenarioSet
+    seed : int
+    quick : bool
+        Use the sets' quick run counts.
+    executor : Executor
+        Runs the tasks (one for all phases).
+    detector : DetectorConfig or None
+        Threshold margin and floor.
+    nominal_override : RobotModel or None
+        Use this model instead of the perturbed nominal one for the nominal variant (``bench --model``).
+    thresholds_override : dict or None
+        ``{set: {label: thresholds}}`` instead of calibration runs (``bench --thresholds``).
+    time_limit_s : float
+        Per run and estimator.
 
     Returns
     -------
     dict
-        ``{"sets", "thresholds": {set: {label: [...]}}, "runs": {set: [run dicts]},
-        "calibrated": {set: fit report}, "wall_s"}``
+        ``{"sets", "thresholds", "runs", "calibrated", "failed_tasks", "phases_s", "wall_s"}``
     """
+    from impactid.identification import DetectorConfig
+
     detector = detector or DetectorConfig()
     sets = tuple(sets)
     t_start = time.perf_counter()
+    phases: dict[str, float] = {}
+    common = dict(nominal_override=nominal_override, time_limit_s=time_limit_s)
     excitation = [Task(i, s, "excitation", 0, seed) for i, s in enumerate(sets) if "calibrated" in s.models]
-    fitted = {r["set"]: r for r in map_tasks(run_excitation, excitation, workers, "excitation")}
+    t0 = time.perf_counter()
+    fitted = {}
+    for task, r in zip(excitation, executor.map(run_excitation, excitation, "excitation", progress)):
+        fitted[task.scenario_set.name] = r if r is not None else {"set": task.scenario_set.name, "model": None,
+                                                                  "error": "the task failed twice"}
+    phases["excitation"] = time.perf_counter() - t0
     cal_model = {name: r["model"] for name, r in fitted.items()}
     calibration = [
-        Task(i, s, "calibration", k, seed, calibrated=cal_model.get(s.name), nominal_override=nominal_override)
+        Task(i, s, "calibration", k, seed, calibrated=cal_model.get(s.name), **common)
         for i, s in enumerate(sets) for k in range(s.counts(quick)[2])
+        if not (thresholds_override and s.name in thresholds_override)
     ]
-    cal_results = map_tasks(run_task, calibration, workers, "calibration")
-    thresholds: dict[str, dict[str, list[float]]] = {}
+    t0 = time.perf_counter()
+    cal_results = executor.map(run_task, calibration, "calibration", progress)
+    phases["calibration"] = time.perf_counter() - t0
+    failed_tasks = sum(r is None for r in cal_results)
+    cal_results = [r for r in cal_results if r is not None]
+    thresholds: dict[str, dict[str, list[float] | None]] = {}
     for s in sets:
-        peaks = [r["peaks"] for r in cal_results if r["set"] == s.name]
-        per_label = {}
+        if thresholds_override and s.name in thresholds_override:
+            thresholds[s.name] = dict(thresholds_override[s.name])
+            continue
+        per_label: dict[str, list[float] | None] = {}
         for _, _, label in s.labels():
-            if peaks:
-                peak = np.max([p[label] for p in peaks], axis=0)
-                per_label[label] = np.maximum(detector.floor, detector.margin * peak).tolist()
-            else:
-                per_label[label] = None
+            peaks = [r["peaks"][label] for r in cal_results if r["set"] == s.name and label in r["peaks"]]
+            per_label[label] = (np.maximum(detector.floor, detector.margin * np.max(peaks, axis=0)).tolist()
+                                if peaks else None)
         thresholds[s.name] = per_label
     evaluation = []
     for i, s in enumerate(sets):
         n_impact, n_free, _ = s.counts(quick)
-        missing = [label for label, thr in thresholds[s.name].items() if thr is None]
-        if missing:
+        if all(v is None for v in thresholds[s.name].values()):
             raise ValueError(f"set {s.name!r} has no calibration runs to set thresholds")
-        thr = tuple((label, tuple(v)) for label, v in thresholds[s.name].items())
-        common = dict(calibrated=cal_model.get(s.name), nominal_override=nominal_override)
-        evaluation += [Task(i, s, "impact", k, seed, thr, **common) for k in range(n_impact)]
-        evaluation += [Task(i, s, "free", k, seed, thr, **common) for k in range(n_free)]
-    eval_results = map_tasks(run_task, evaluation, workers, "evaluation")
+        thr = tuple((label, tuple(v)) for label, v in thresholds[s.name].items() if v is not None)
+        evaluation += [Task(i, s, "impact", k, seed, thr, calibrated=cal_model.get(s.name), **common)
+                       for k in range(n_impact)]
+        evaluation += [Task(i, s, "free", k, seed, thr, calibrated=cal_model.get(s.name), **common)
+                       for k in range(n_free)]
+    t0 = time.perf_counter()
+    eval_results = executor.map(run_task, evaluation, "evaluation", progress)
+    phases["evaluation"] = time.perf_counter() - t0
+    failed_tasks += sum(r is None for r in eval_results)
+    eval_results = [r for r in eval_results if r is not None]
     runs: dict[str, list[dict[str, Any]]] = {s.name: [] for s in sets}
     for r in cal_results + eval_results:
         runs[r["set"]].append(r)
     calibrated = {
-        name: {"model": r["model"].to_dict(), "fit": r["fit"]} for name, r in fitted.items()
+        name: ({"model": r["model"].to_dict(), "fit": r["fit"]} if r.get("model") is not None else {"error": r["error"]})
+        for name, r in fitted.items()
     }
-    return {"sets": sets, "thresholds": thresholds, "runs": runs, "calibrated": calibrated,
-            "wall_s": time.perf_counter() - t_start}
+    return {"sets": sets, "thresholds": thresholds, "runs": runs, "calibrated": calibrated, "failed_tasks": failed_tasks,
+            "phases_s": phases, "wall_s": time.perf_counter() - t_start}

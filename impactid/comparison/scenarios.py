@@ -3,43 +3,52 @@
 A benchmark file holds one or more ``[[set]]`` tables::
 
     [[set]]
-    name = "paper"
+    name = "ideal"                    # letters, digits, '.', '_', '-' (it names files)
     description = "The paper's set-up: ideal q, q_dot, q_ddot, tau_m; model errors of 2 mm and 10 g"
+    robot = "planar3"                 # planar3 | panda | iiwa | ur5 | ur10 | path/to.urdf
     sensors = "ideal"                 # ideal | realistic
     links = [3]                       # links hit in the impact runs, drawn uniformly
     impact_runs = 60
     free_runs = 10                    # collision-free runs, for false alarms
+    free_run_s = 20.0                 # length of each collision-free run (back-to-back moves)
     calibration_runs = 5              # collision-free runs that set the detection thresholds
     quick_runs = [8, 3, 2]            # impact, free, calibration runs with --quick
     force_range_n = [20.0, 300.0]
     contact_time_s = [0.1, 0.25]
     profiles = ["rectangular", "half-sine", "ramp"]
-    length_error_m = 0.002            # model error of the estimators' model (0 for the exact model)
+    length_error_m = 0.002            # planar3: model error of the estimators' model (0: exact)
     mass_error_kg = 0.01
+    mass_error_rel = 0.05             # n-DoF: relative mass error per link
+    com_error_m = 0.005               # n-DoF: centre-of-mass displacement per link
+    inertia_error_rel = 0.1           # n-DoF: relative error of each link's central inertia
     models = ["nominal", "calibrated"]   # calibrated: identified from a 10 s excitation run of this set's plant
     estimators = ["direct", "momentum", { id = "direct", label = "direct 30 Hz", params = { cutoff_hz = 30.0 } }]
 
-Unknown keys are errors that name the key; so are unknown sensors, profiles and links.
+Unknown keys are errors that name the key; so are unknown robots, sensors, profiles and links, values
+of the wrong type, non-finite numbers and run counts beyond :data:`MAX_RUNS`.
 """
 
 from __future__ import annotations
 
+import math
 import tomllib
 from dataclasses import dataclass, field, fields
 from importlib import resources
 from pathlib import Path
 from typing import Any
 
-from impactid.plant.impacts import PROFILES
-from impactid.plant.sensors import SENSOR_PRESETS
+from impactid._names import PRESET_NAMES, ROBOT_PRESETS, SENSOR_NAMES
+from impactid.outputs import OutputError, check_name
 
-PRESET_NAMES = ("paper", "realistic", "links12")
+PROFILES = ("rectangular", "half-sine", "ramp")
 MODEL_VARIANTS = ("nominal", "calibrated")
-"""What model the estimators get: the nominal one (Table 2 off by the set's model errors) and/or the one
+"""What model the estimators get: the nominal one (off by the set's model errors) and/or the one
 calibrated from a collision-free excitation run of the set's plant and sensors."""
 CALIBRATED_SUFFIX = " · calibrated"
 """Appended to an estimator's label for its calibrated-model variant."""
-"""Built-in scenario sets, in the order the default benchmark runs them."""
+MAX_RUNS = 100_000
+"""Most runs of one kind in a set."""
+MAX_CONFIG_BYTES = 1_000_000
 
 
 class ConfigError(ValueError):
@@ -76,10 +85,12 @@ class ScenarioSet:
 
     name: str
     description: str = ""
+    robot: str = "planar3"
     sensors: str = "ideal"
     links: tuple[int, ...] = (3,)
     impact_runs: int = 60
     free_runs: int = 10
+    free_run_s: float = 0.0
     calibration_runs: int = 5
     quick_runs: tuple[int, int, int] = (8, 3, 2)
     force_range_n: tuple[float, float] = (20.0, 300.0)
@@ -87,6 +98,9 @@ class ScenarioSet:
     profiles: tuple[str, ...] = PROFILES
     length_error_m: float = 0.002
     mass_error_kg: float = 0.01
+    mass_error_rel: float = 0.05
+    com_error_m: float = 0.005
+    inertia_error_rel: float = 0.1
     models: tuple[str, ...] = ("nominal",)
     estimators: tuple[EstimatorSpec, ...] = field(default_factory=tuple)
 
@@ -102,6 +116,18 @@ class ScenarioSet:
         """(impact, free, calibration) run counts."""
         return self.quick_runs if quick else (self.impact_runs, self.free_runs, self.calibration_runs)
 
+    @property
+    def planar(self) -> bool:
+        """Whether the set runs the paper's planar arm."""
+        return self.robot == "planar3"
+
+    @property
+    def exact_model(self) -> bool:
+        """Whether the estimators get the plant's exact model (no model error)."""
+        if self.planar:
+            return self.length_error_m == 0 and self.mass_error_kg == 0
+        return self.mass_error_rel == 0 and self.com_error_m == 0 and self.inertia_error_rel == 0
+
 
 _KEYS = {f.name for f in fields(ScenarioSet)}
 
@@ -110,13 +136,25 @@ def _fail(where: str, message: str) -> ConfigError:
     return ConfigError(f"{where}: {message}")
 
 
-def _pair(value: Any, key: str, where: str, kind: type = float) -> tuple[Any, Any]:
-    if not (isinstance(value, list) and len(value) == 2 and all(isinstance(v, (int, float)) for v in value)):
-        raise _fail(where, f"{key!r} must be a list of two numbers")
-    low, high = kind(value[0]), kind(value[1])
-    if not low <= high:
-        raise _fail(where, f"{key!r} must be [low, high] with low <= high")
+def _number(value: Any) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def _pair(value: Any, key: str, where: str) -> tuple[float, float]:
+    if not (isinstance(value, list) and len(value) == 2 and all(_number(v) for v in value)):
+        raise _fail(where, f"{key!r} must be a list of two finite numbers")
+    low, high = float(value[0]), float(value[1])
+    if not 0 < low <= high:
+        raise _fail(where, f"{key!r} must be [low, high] with 0 < low <= high")
     return low, high
+
+
+def _param_value(value: Any, where: str, key: str) -> Any:
+    if isinstance(value, bool) or _number(value) or isinstance(value, str) or value is None:
+        return value
+    if isinstance(value, list) and value and all(_number(v) for v in value):
+        return tuple(float(v) for v in value)
+    raise _fail(where, f"estimator parameter {key!r} must be a number, a string, a boolean or a list of numbers")
 
 
 def _estimators(value: Any, where: str) -> tuple[EstimatorSpec, ...]:
@@ -128,17 +166,20 @@ def _estimators(value: Any, where: str) -> tuple[EstimatorSpec, ...]:
             specs.append(EstimatorSpec(id=entry, label=entry))
             continue
         if not isinstance(entry, dict):
-            raise _fail(where, f"an estimator entry must be an id or a table, got {entry!r}")
+            raise _fail(where, f"an estimator entry must be an id or a table, got {str(entry)[:40]!r}")
         unknown = sorted(set(entry) - {"id", "label", "params"})
         if unknown:
             raise _fail(where, f"unknown estimator key {unknown[0]!r}")
-        if not isinstance(entry.get("id"), str):
+        if not isinstance(entry.get("id"), str) or not entry["id"]:
             raise _fail(where, "an estimator table needs an 'id'")
+        label = entry.get("label", entry["id"])
+        if not isinstance(label, str) or not label.strip() or len(label) > 60 or CALIBRATED_SUFFIX.strip() in label:
+            raise _fail(where, f"estimator label {str(label)[:40]!r} must be a short text without '·'")
         params = entry.get("params", {})
         if not isinstance(params, dict):
             raise _fail(where, f"'params' of estimator {entry['id']!r} must be a table")
-        frozen = tuple(sorted((k, tuple(v) if isinstance(v, list) else v) for k, v in params.items()))
-        specs.append(EstimatorSpec(id=entry["id"], label=str(entry.get("label", entry["id"])), params=frozen))
+        frozen = tuple(sorted((k, _param_value(v, where, k)) for k, v in params.items()))
+        specs.append(EstimatorSpec(id=entry["id"], label=label, params=frozen))
     labels = [s.label for s in specs]
     dup = sorted({x for x in labels if labels.count(x) > 1})
     if dup:
@@ -146,60 +187,93 @@ def _estimators(value: Any, where: str) -> tuple[EstimatorSpec, ...]:
     return tuple(specs)
 
 
+def _count(data: dict[str, Any], key: str, where: str) -> int:
+    value = data[key]
+    if not (isinstance(value, int) and not isinstance(value, bool) and 0 <= value <= MAX_RUNS):
+        raise _fail(where, f"{key!r} must be an integer in 0..{MAX_RUNS}")
+    return value
+
+
 def parse_set(data: dict[str, Any], where: str) -> ScenarioSet:
     """One ``[[set]]`` table -> ScenarioSet, strictly."""
+    if not isinstance(data, dict):
+        raise _fail(where, "a set must be a table")
     unknown = sorted(set(data) - _KEYS)
     if unknown:
         raise _fail(where, f"unknown key {unknown[0]!r}")
     if not isinstance(data.get("name"), str) or not data["name"]:
         raise _fail(where, "a set needs a 'name'")
+    try:
+        check_name(data["name"], "set name")
+    except OutputError as exc:
+        raise _fail(where, str(exc)) from None
     where = f"{where} (set {data['name']!r})"
     kw: dict[str, Any] = {"name": data["name"]}
     if "description" in data:
-        kw["description"] = str(data["description"])
+        if not isinstance(data["description"], str):
+            raise _fail(where, "'description' must be text")
+        kw["description"] = data["description"][:500]
+    robot = data.get("robot", "planar3")
+    if not isinstance(robot, str):
+        raise _fail(where, "'robot' must be a robot name or a URDF path")
+    from impactid.robots import RobotError, get_robot
+
+    try:
+        spec = get_robot(robot)
+    except RobotError as exc:
+        raise _fail(where, str(exc)) from None
+    kw["robot"] = robot
     if "sensors" in data:
-        if data["sensors"] not in SENSOR_PRESETS:
-            raise _fail(where, f"unknown sensors {data['sensors']!r}; known: {', '.join(SENSOR_PRESETS)}")
+        if not isinstance(data["sensors"], str) or data["sensors"] not in SENSOR_NAMES:
+            raise _fail(where, f"unknown sensors {str(data['sensors'])[:40]!r}; known: {', '.join(SENSOR_NAMES)}")
         kw["sensors"] = data["sensors"]
+    n = spec.n_joints
     if "links" in data:
         links = data["links"]
-        if not (isinstance(links, list) and links and all(x in (1, 2, 3) for x in links)):
-            raise _fail(where, "'links' must be a non-empty list of 1, 2 and 3")
+        if not (isinstance(links, list) and links and all(isinstance(x, int) and not isinstance(x, bool)
+                                                          and 1 <= x <= n for x in links)):
+            raise _fail(where, f"'links' must be a non-empty list of links 1..{n}")
         kw["links"] = tuple(int(x) for x in links)
+    elif not spec.planar:
+        kw["links"] = tuple(range(1, n + 1))
     for key in ("impact_runs", "free_runs", "calibration_runs"):
         if key in data:
-            if not (isinstance(data[key], int) and not isinstance(data[key], bool) and data[key] >= 0):
-                raise _fail(where, f"{key!r} must be a non-negative integer")
-            kw[key] = data[key]
+            kw[key] = _count(data, key, where)
+    if "free_run_s" in data:
+        if not (_number(data["free_run_s"]) and 0 <= data["free_run_s"] <= 3600):
+            raise _fail(where, "'free_run_s' must be a number of seconds in 0..3600 (0: one move)")
+        kw["free_run_s"] = float(data["free_run_s"])
     if "quick_runs" in data:
         q = data["quick_runs"]
-        if not (isinstance(q, list) and len(q) == 3 and all(isinstance(x, int) and x >= 0 for x in q)):
-            raise _fail(where, "'quick_runs' must be three non-negative integers [impact, free, calibration]")
+        if not (isinstance(q, list) and len(q) == 3 and all(isinstance(x, int) and not isinstance(x, bool)
+                                                            and 0 <= x <= MAX_RUNS for x in q)):
+            raise _fail(where, "'quick_runs' must be three integers [impact, free, calibration]")
         kw["quick_runs"] = tuple(q)
     if "force_range_n" in data:
         kw["force_range_n"] = _pair(data["force_range_n"], "force_range_n", where)
-        if kw["force_range_n"][0] <= 0:
-            raise _fail(where, "'force_range_n' must be positive")
+        if kw["force_range_n"][1] > 1e5:
+            raise _fail(where, "'force_range_n' above 100 kN is not a collision")
     if "contact_time_s" in data:
         kw["contact_time_s"] = _pair(data["contact_time_s"], "contact_time_s", where)
-        if kw["contact_time_s"][0] <= 0:
-            raise _fail(where, "'contact_time_s' must be positive")
+        if kw["contact_time_s"][1] > 0.5:
+            raise _fail(where, "'contact_time_s' must stay within 0.5 s (the contact happens during one move)")
     if "profiles" in data:
         profiles = data["profiles"]
-        if not (isinstance(profiles, list) and profiles):
-            raise _fail(where, "'profiles' must be a non-empty list")
+        if not (isinstance(profiles, list) and profiles and all(isinstance(p, str) for p in profiles)):
+            raise _fail(where, "'profiles' must be a non-empty list of names")
         bad = [p for p in profiles if p not in PROFILES]
         if bad:
-            raise _fail(where, f"unknown profile {bad[0]!r}; known: {', '.join(PROFILES)}")
+            raise _fail(where, f"unknown profile {bad[0][:40]!r}; known: {', '.join(PROFILES)}")
         kw["profiles"] = tuple(profiles)
-    for key in ("length_error_m", "mass_error_kg"):
+    for key in ("length_error_m", "mass_error_kg", "mass_error_rel", "com_error_m", "inertia_error_rel"):
         if key in data:
-            if not (isinstance(data[key], (int, float)) and data[key] >= 0):
-                raise _fail(where, f"{key!r} must be a non-negative number")
+            if not (_number(data[key]) and 0 <= data[key] <= 0.5):
+                raise _fail(where, f"{key!r} must be a number in 0..0.5")
             kw[key] = float(data[key])
     if "models" in data:
         models = data["models"]
-        if not (isinstance(models, list) and models and all(m in MODEL_VARIANTS for m in models)) or len(set(models)) != len(models):
+        if not (isinstance(models, list) and models and all(isinstance(m, str) and m in MODEL_VARIANTS for m in models)) \
+                or len(set(models)) != len(models):
             raise _fail(where, f"'models' must be a list of distinct variants from {', '.join(MODEL_VARIANTS)}")
         kw["models"] = tuple(models)
     kw["estimators"] = _estimators(data.get("estimators"), where)
@@ -211,7 +285,9 @@ def parse_config(text: str, source: str) -> tuple[ScenarioSet, ...]:
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{source}: not valid TOML ({exc})") from None
+        raise ConfigError(f"{source}: not valid TOML ({str(exc).splitlines()[0]})") from None
+    except RecursionError:
+        raise ConfigError(f"{source}: nested too deeply to be a benchmark file") from None
     unknown = sorted(set(data) - {"set"})
     if unknown:
         raise ConfigError(f"{source}: unknown key {unknown[0]!r} (a benchmark file holds [[set]] tables)")
@@ -230,14 +306,20 @@ def load_config(path: str | Path) -> tuple[ScenarioSet, ...]:
     """Scenario sets of a benchmark file."""
     path = Path(path)
     if not path.is_file():
-        raise ConfigError(f"{path}: no such file")
-    return parse_config(path.read_text(), str(path))
+        raise ConfigError(f"{path}: no such file" if not path.exists() else f"{path}: not a file")
+    if path.stat().st_size > MAX_CONFIG_BYTES:
+        raise ConfigError(f"{path}: too large for a benchmark file")
+    try:
+        text = path.read_text()
+    except UnicodeDecodeError:
+        raise ConfigError(f"{path}: not UTF-8 text") from None
+    return parse_config(text, str(path))
 
 
 def preset(name: str) -> ScenarioSet:
-    """A built-in scenario set by name (see :data:`PRESET_NAMES`)."""
-    if name not in PRESET_NAMES:
-        raise ConfigError(f"unknown preset {name!r}; known: {', '.join(PRESET_NAMES)}")
+    """A built-in scenario set by name (see :data:`impactid._names.PRESET_NAMES` and ``ROBOT_PRESETS``)."""
+    if name not in PRESET_NAMES + ROBOT_PRESETS:
+        raise ConfigError(f"unknown preset {name!r}; known: {', '.join(PRESET_NAMES + ROBOT_PRESETS)}")
     text = resources.files("impactid.comparison").joinpath("presets", f"{name}.toml").read_text()
     (scenario_set,) = parse_config(text, f"preset {name}")
     return scenario_set

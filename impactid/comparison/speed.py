@@ -1,36 +1,42 @@
-"""Cost of every estimator on a 10 s, 1 kHz log of the 3-DoF arm (benchmark figures, not tests).
+"""Cost of every estimator and of 3-D localization (benchmark figures, not tests).
 
-``update_us`` is one streaming update (the control-rate path), ``batch_us_per_sample`` the cost of
-``run`` divided by the number of samples.  For ``direct`` and ``momentum``, ``reference_us_per_sample``
-is a bare vectorized numpy implementation of the same maths, the yardstick for the batch path.
-Each figure is the best of ``repeats`` timings (the least disturbed by the machine).
+``update_p50_us`` / ``update_p99_us`` / ``update_us`` are the median, 99th percentile and mean of one
+streaming update (the control-rate path), after :meth:`~impactid.estimators.base.Estimator.warmup`;
+``batch_us_per_sample`` is the cost of ``run`` divided by the number of samples.  For ``direct`` and
+``momentum``, ``reference_us_per_sample`` is a bare vectorized implementation of the same maths on the
+same model, the yardstick for the batch path.  Batch figures are the best of ``repeats`` timings.
 """
 
 from __future__ import annotations
 
 import time
-from typing import Callable
+from typing import Any, Callable
 
 import numpy as np
 from scipy import signal
 
 from impactid.estimators import make
 from impactid.log import Log
-from impactid.model.planar3 import Planar3Model
-from impactid.plant import Move, Scenario, TrapezoidalTrajectory, simulate
-from impactid.robot import RobotParams
 
 
-def speed_log(duration: float = 10.0, dt: float = 1e-3) -> Log:
-    """A collision-free 10 s log of back-and-forth trapezoidal moves (ideal sensors)."""
-    moves = (
-        Move(goal=(0.8, 0.6, 0.5), duration=2.0, dwell=0.5),
-        Move(goal=(0.1, 1.6, -0.8), duration=2.0, dwell=0.5),
-        Move(goal=(0.6, 1.0, 0.9), duration=2.0, dwell=0.5),
-        Move(goal=(0.2, 1.2, -0.4), duration=1.5, dwell=0.5),
-    )
-    traj = TrapezoidalTrajectory(start=(0.2, 1.2, -0.4), moves=moves, delay=0.5)
-    return simulate(Scenario(trajectory=traj, duration=duration, dt=dt, name="speed"), np.random.default_rng(0))
+def speed_log(duration: float = 10.0, dt: float = 1e-3, robot: str = "planar3") -> Log:
+    """A collision-free log of back-and-forth trapezoidal moves (ideal sensors), seeded."""
+    from impactid.plant import Move, Scenario, TrapezoidalTrajectory, free_scenario, simulate
+    from impactid.robots import get_robot
+
+    spec = get_robot(robot)
+    if spec.planar:
+        moves = (
+            Move(goal=(0.8, 0.6, 0.5), duration=2.0, dwell=0.5),
+            Move(goal=(0.1, 1.6, -0.8), duration=2.0, dwell=0.5),
+            Move(goal=(0.6, 1.0, 0.9), duration=2.0, dwell=0.5),
+            Move(goal=(0.2, 1.2, -0.4), duration=1.5, dwell=0.5),
+        )
+        traj = TrapezoidalTrajectory(start=(0.2, 1.2, -0.4), moves=moves, delay=0.5)
+        scenario = Scenario(trajectory=traj, duration=duration, dt=dt, name="speed")
+    else:
+        scenario = free_scenario(np.random.default_rng(0), duration=duration, robot=spec, name="speed")
+    return simulate(scenario, np.random.default_rng(0))
 
 
 def _best(fn: Callable[[], object], repeats: int) -> float:
@@ -42,25 +48,24 @@ def _best(fn: Callable[[], object], repeats: int) -> float:
     return best
 
 
-def reference_direct(model: Planar3Model, log: Log) -> np.ndarray:
+def reference_direct(model: Any, log: Log) -> np.ndarray:
     """Bare Eq. (3): M q_ddot + C q_dot + g - tau_m, vectorized."""
     assert log.qdd is not None
     return model.inverse_dynamics(log.q, log.qd, log.qdd) - log.tau_m
 
 
-def reference_momentum(model: Planar3Model, log: Log, gain: float = 100.0) -> np.ndarray:
+def reference_momentum(model: Any, log: Log, gain: float = 100.0) -> np.ndarray:
     """Bare momentum observer (semi-implicit increments, exact first-order filter), vectorized."""
     dt = log.dt
-    m = model.mass_matrix(log.q[:-1])
-    held = model.coriolis(log.q[:-1], log.qd[:-1]) + model.gravity_torque(log.q[:-1]) - log.tau_m[:-1]
     dy = np.zeros(log.q.shape)
-    dy[1:] = np.einsum("nij,nj->ni", m, np.diff(log.qd, axis=0)) + dt * held
+    dy[1:] = dt * (model.inverse_dynamics(log.q[:-1], log.qd[:-1], np.diff(log.qd, axis=0) / dt) - log.tau_m[:-1])
     a = np.exp(-gain * dt)
     return signal.lfilter([(1 - a) / dt], [1.0, -a], dy, axis=0)
 
 
 def measure_speed(
-    specs: list[tuple[str, str, dict[str, object]]], repeats: int = 3, stream_samples: int = 3000
+    specs: list[tuple[str, str, dict[str, Any]]], repeats: int = 3, stream_samples: int = 3000, robot: str = "planar3",
+    duration: float = 10.0, time_limit_s: float = 120.0,
 ) -> dict[str, dict[str, float]]:
     """Timing figures per estimator (see the module docstring).
 
@@ -69,31 +74,122 @@ def measure_speed(
     specs : list of (label, id, params)
         Estimators to time: a label for the results, an id or ``module:Class``, hyperparameters.
     repeats : int
-        Timings per figure; the best is kept.
+        Timings per batch figure; the best is kept.
     stream_samples : int
-        Samples of the log fed to the streaming ``update`` per timing.
+        Samples of the log fed to the streaming ``update`` per repeat (each update timed on its own).
+    robot : str
+        The robot (its exact model is the estimators' model).
+    duration : float
+        Length of the timing log, s.
+    time_limit_s : float
+        An estimator whose timing takes longer is left out.
     """
-    log = speed_log()
-    model = Planar3Model.from_params(RobotParams())
+    from impactid.comparison.runner import _deadline, _Timeout
+
+    from impactid.robots import get_robot
+
+    log = speed_log(duration=duration, robot=robot)
+    model = get_robot(robot).model("exact")
     samples = [log.sample(k) for k in range(min(stream_samples, log.n_samples))]
     results: dict[str, dict[str, float]] = {}
     for label, name, params in specs:
-        est = make(name, **params).reset(model, log.dt)
-        est.run(log)  # warm-up (compilation, caches)
-
-        def stream() -> None:
-            est.reset(model, log.dt)
-            for s in samples:
-                est.update(s)
-
-        stream()
-        row = {
-            "update_us": 1e6 * _best(stream, repeats) / len(samples),
-            "batch_us_per_sample": 1e6 * _best(lambda: est.run(log), repeats) / log.n_samples,
-            "n_samples": float(log.n_samples),
-        }
+        try:
+            with _deadline(time_limit_s):
+                row = _time_one(make(name, **params).reset(model, log.dt), model, log, samples, repeats)
+        except (Exception, SystemExit, _Timeout):  # noqa: BLE001 - an estimator that cannot be timed is left out
+            continue
         reference = {"direct": reference_direct, "momentum": reference_momentum}.get(name) if not params else None
         if reference is not None:
             row["reference_us_per_sample"] = 1e6 * _best(lambda: reference(model, log), repeats) / log.n_samples
         results[label] = row
     return results
+
+
+def _time_one(est: Any, model: Any, log: Log, samples: list[Any], repeats: int) -> dict[str, float]:
+    est.run(log)  # warm-up (compilation, caches)
+    times = np.empty(len(samples) * repeats)
+    clock = time.perf_counter
+    for rep in range(repeats):
+        est.reset(model, log.dt)
+        est.warmup()
+        for i, s in enumerate(samples):
+            t0 = clock()
+            est.update(s)
+            times[rep * len(samples) + i] = clock() - t0
+    return {
+        "update_us": 1e6 * float(times.mean()),
+        "update_p50_us": 1e6 * float(np.percentile(times, 50)),
+        "update_p99_us": 1e6 * float(np.percentile(times, 99)),
+        "batch_us_per_sample": 1e6 * _best(lambda: est.run(log), repeats) / log.n_samples,
+        "n_samples": float(log.n_samples),
+    }
+
+
+def measure_localization(robot: str, repeats: int = 3, seed: int = 0) -> dict[str, float]:
+    """Cost of 3-D localization on one simulated impact of ``robot``: the line of action per event (a
+    link-7/6 contact), one contact-particle-filter tick, and a whole CPF event."""
+    from impactid.estimators import make
+    from impactid.identification import identify_log, spatial
+    from impactid.plant import random_scenario, simulate
+    from impactid.robots import get_robot
+
+    spec = get_robot(robot)
+    model = spec.model("exact")
+    config = spatial.SpatialConfig()
+    n = spec.n_joints
+    out: dict[str, float] = {"particles": float(config.particles)}
+    for link, key in ((n, "line_of_action_ms"), (max(2, n - 2), "cpf_event_ms")):
+        rng = [np.random.default_rng(s) for s in np.random.SeedSequence([seed, link]).spawn(2)]
+        log = simulate(random_scenario(rng[0], link=link, robot=spec, force_range=(100.0, 200.0)), rng[1])
+        res = identify_log(log, make("direct"), model)
+        event = res.first
+        if event.window is None:
+            continue
+        rows = np.arange(*event.window)
+        q_rows, tau_rows = log.q[rows], res.residual[rows]
+        k = event.link or link
+        if key == "line_of_action_ms":
+            weights = 1.0 / (config.sigma * res.thresholds[:n])
+
+            def loa() -> None:
+                lines = spatial.line_of_action(model, max(k, 6), q_rows, tau_rows, config)
+                if isinstance(lines, spatial.Lines):
+                    spatial._entry_on(model, lines, q_rows, tau_rows, weights, config)  # noqa: SLF001
+
+            loa()
+            out[key] = 1e3 * _best(loa, repeats)
+        else:
+            out[key] = 1e3 * _best(lambda: spatial.contact_particle_filter(model, k, q_rows, tau_rows,
+                                                                            res.thresholds[:n], config), repeats)
+            out["cpf_tick_ms"] = _cpf_tick(model, k, q_rows, tau_rows, res.thresholds[:n], config, repeats)
+    return out
+
+
+def _cpf_tick(model: Any, link: int, q_rows: np.ndarray, tau_rows: np.ndarray, scale: np.ndarray, config: Any,
+              repeats: int) -> float:
+    """One tick of the particle filter (move, score every particle, reweight) with config.particles particles, ms."""
+    from impactid.identification import spatial
+
+    surfaces = spatial.link_surfaces(model)
+    links = [k for k in range(link, model.n_joints + 1) if surfaces[k - 1] is not None]
+    cands = [spatial._candidates(model.urdf, k, config.candidates_per_link) for k in links]  # noqa: SLF001
+    rng = np.random.default_rng(0)
+    which = rng.integers(0, len(links), config.particles)
+    index = np.array([rng.integers(0, len(cands[s].points)) for s in which])
+    weights = 1.0 / (config.sigma * np.maximum(scale, 1e-9))
+    logw = np.zeros(config.particles)
+    q, tau = q_rows[len(q_rows) // 2], tau_rows[len(tau_rows) // 2]
+
+    def tick() -> None:
+        nonlocal logw
+        move = rng.random(config.particles) < config.motion_probability
+        neighbours = np.array([cands[s].neighbours[i] for s, i in zip(which[move], index[move])])
+        if neighbours.size:
+            index[move] = neighbours[np.arange(len(neighbours)), rng.integers(1, neighbours.shape[1], len(neighbours))]
+        res, _ = spatial._score_particles(model, q, tau, links, cands, index, which, weights, config.mu, None)  # noqa: SLF001
+        logw = logw - 0.5 * res**2
+        w = np.exp(logw - logw.max())
+        w /= w.sum()
+
+    tick()
+    return 1e3 * _best(tick, max(repeats, 5) * 20)

@@ -1,8 +1,10 @@
-"""The paper's Table 3, generated from the declarations of the estimators and the measured results.
+"""The paper's Table 3, generated: its rows and marks, then one measured figure per cell.
 
-The five systems of the paper's table map to pipelines here; one that is not implemented says so in
-its column instead of being filled with guesses.  The Kalman variant and any other estimator of the
-benchmark (a filtered direct, a plugin) get columns of their own.
+The paper's marks (its own claims about each system) and this benchmark's measurements are separate
+rows, so neither is mistaken for the other.  Measured rows come from the primary scenario set (the
+``realistic`` one when it runs, else the first) and the nominal model; every cell fits on one line, and
+the per-set tables of the report hold the full numbers.  A system that is not implemented says so;
+one whose estimator this benchmark did not run says "not run".
 """
 
 from __future__ import annotations
@@ -12,12 +14,13 @@ from typing import Any
 SIGNAL_NAMES = {"tau_m": "τ_m", "q": "Q", "qd": "Q̇", "qdd": "Q̈", "base_wrench": "F_base, T_base"}
 SIGNAL_ORDER = ("tau_m", "q", "qd", "qdd", "base_wrench")
 
+ISKANDAR_NOTE = "not implemented: needs joint-torque sensors and motor currents together; two contacts are flagged 'ambiguous'"
 LITERATURE = (
     ("This paper", "direct", None),
     ("[8] De Luca 2006", "momentum", None),
     ("[17] Buondonno 2016", "base-wrench", None),
-    ("[13] Iskandar 2021", None, "not implemented: sensing redundancy and multi-contact isolation need a robot with joint torque sensors and several contacts; the planar plant has neither"),
-    ("[15] Zurlo 2023", "energy", "energy observer implemented (detection); contact particle filter isolation not implemented"),
+    ("[13] Iskandar 2021", None, ISKANDAR_NOTE),
+    ("[15] Zurlo 2023", "energy", None),
     ("Kalman variant", "kalman", None),
 )
 """(column, estimator label, note) of the paper's systems and the Kalman variant."""
@@ -32,6 +35,12 @@ PAPER_MARKS = {
 }
 """What the paper's Table 3 marks for each system (Detection, Isolation, Identification)."""
 
+STAGE = {
+    "joint_torque": "Eq. 9 / Eq. 4 (planar); line of action, CPF (3-D)",
+    "joint_torque_and_force": "point from the base force",
+    "scalar": "detection only",
+}
+
 
 def needed_measurements(needs: list[str], uses: list[str]) -> str:
     """Table 3's "Needed measurements" text from an estimator's declarations."""
@@ -43,23 +52,12 @@ def needed_measurements(needs: list[str], uses: list[str]) -> str:
     return text
 
 
-def _fmt_band(metric: dict[str, Any] | None, digits: int) -> str:
-    if not metric or metric.get("n", 0) == 0:
-        return "—"
-    return f"{metric['mean']:+.{digits}f} ± {metric['ci95']:.{digits}f} (n={metric['n']})"
-
-
-def _fmt_rate(value: float | None) -> str:
-    return "—" if value is None else f"{100 * value:.0f} %"
-
-
-def _method(info: dict[str, Any]) -> str:
-    stage = {
-        "joint_torque": "+ isolation and identification by Eq. (9) / pseudo-inversion (Eq. 4)",
-        "joint_torque_and_force": "+ contact point from the base-sensor force",
-        "scalar": "(detection only)",
-    }[info["output"]]
-    return f"{info['method']} {stage}"
+def primary_set(results: dict[str, Any]) -> str | None:
+    """The set Table 3's measured rows come from: ``realistic`` if it ran, else the first."""
+    names = [n for n in results["order"]["sets"] if n in results["scenarios"]]
+    if not names:
+        return None
+    return "realistic" if "realistic" in names else names[0]
 
 
 def columns(results: dict[str, Any]) -> list[tuple[str, str | None, str | None]]:
@@ -69,7 +67,7 @@ def columns(results: dict[str, Any]) -> list[tuple[str, str | None, str | None]]
     used = set()
     for title, label, note in LITERATURE:
         if label is not None and label not in labels:
-            cols.append((title, None, f"not in this benchmark ({label} was not run)"))
+            cols.append((title, None, "not run"))
             continue
         cols.append((title, label, note))
         if label:
@@ -80,105 +78,103 @@ def columns(results: dict[str, Any]) -> list[tuple[str, str | None, str | None]]
     return cols
 
 
-def _calibrated(results: dict[str, Any], label: str) -> str | None:
-    """The label of ``label``'s calibrated-model variant, if the benchmark ran one."""
-    for other, info in results["estimators"].items():
-        if info.get("variant_of") == label and info.get("model") == "calibrated":
-            return other
-    return None
+def _short_method(info: dict[str, Any]) -> str:
+    method = info["method"].split(" (")[0]
+    return f"{method}; {STAGE[info['output']]}"
+
+
+def _rate(m: dict[str, Any] | None) -> str:
+    if not m or not m.get("n"):
+        return "—"
+    return f"{m['k']}/{m['n']} ({100 * m['ci95_low']:.0f}–{100 * m['ci95_high']:.0f} %)"
+
+
+def _score(metric: Any, digits: int, reference: float | None) -> str:
+    if isinstance(metric, list):
+        metric = max((m for m in metric if m.get("paper_score") is not None), key=lambda m: m["paper_score"], default=None)
+    if not metric or metric.get("paper_score") is None:
+        return "—"
+    score = metric["paper_score"]
+    return f"{score:.{digits}f}" + ("" if reference is None else f" ({score / reference:.2g}× paper)")
 
 
 def render(results: dict[str, Any]) -> str:
-    """Table 3 as Markdown."""
+    """Table 3 as Markdown (see the module docstring)."""
+    from impactid.comparison.report import PAPER_BANDS
+
     cols = columns(results)
-    sets = [n for n in results["order"]["sets"] if n in results["scenarios"]]
+    primary = primary_set(results)
+    sc = results["scenarios"].get(primary, {}) if primary else {}
+    metrics = sc.get("estimators", {})
+    planar = sc.get("planar", True)
     header = "| | " + " | ".join(c[0] for c in cols) + " |"
     rule = "|---|" + "---|" * len(cols)
     rows: list[list[str]] = []
 
-    def row(name: str, cell) -> None:
+    def row(name: str, cell: Any) -> None:
         cells = []
         for title, label, note in cols:
             if label is None:
-                cells.append((note or "not implemented") if name == "Method" else "not implemented")
-            elif name == "Method" and note:
-                cells.append(f"{cell(title, label)}; {note}")
+                cells.append((note or "not run") if name == "Method" or note == "not run" else "not implemented")
             else:
-                cells.append(cell(title, label))
+                m = metrics.get(label)
+                if m is not None and m.get("failed") and not name.endswith("(paper)") and name not in ("Method", "Needed measurements"):
+                    cells.append("failed")
+                else:
+                    cells.append(cell(title, label, m))
         rows.append([name] + cells)
 
-    def per_set(label: str, fn) -> str:
-        parts = []
-        cal = _calibrated(results, label)
-        for s in sets:
-            table = results["scenarios"][s]["estimators"]
-            if label in table:
-                parts.append(f"{s}: {fn(table[label])}")
-            if cal is not None and cal in table:
-                parts.append(f"{s}, calibrated model: {fn(table[cal])}")
-        return "<br>".join(parts) or "—"
-
-    def mark(i: int):
-        def cell(title: str, label: str) -> str:
-            info = results["estimators"][label]
-            paper = PAPER_MARKS.get(title, ("", "", ""))[i]
-            if i == 0:
-                measured = per_set(label, lambda m: _fmt_rate(m["detection_rate"]))
-            elif i == 1:
-                if info["output"] == "scalar":
-                    return "no (scalar residual)" + (f"; paper: {paper}" if paper else "")
-                measured = per_set(label, lambda m: _fmt_rate(m["isolation_accuracy"]))
-            else:
-                if info["output"] == "scalar":
-                    return "no" + (f"; paper: {paper}" if paper else "")
-                measured = per_set(label, lambda m: _fmt_rate(m["identification_rate"]))
-            return (f"{paper} — measured " if paper else "measured ") + measured
-        return cell
-
-    row("Detection", mark(0))
-    row("Isolation", mark(1))
-    row("Identification", mark(2))
-    row("Method", lambda title, label: _method(results["estimators"][label]))
-    row("Needed measurements", lambda title, label: needed_measurements(
+    for i, what in enumerate(("Detection", "Isolation", "Identification")):
+        row(f"{what} (paper)", lambda title, label, m, i=i: PAPER_MARKS.get(title, ("", "", ""))[i] or "—")
+    row("Method", lambda title, label, m: _short_method(results["estimators"][label]))
+    row("Needed measurements", lambda title, label, m: needed_measurements(
         results["estimators"][label]["needs"], results["estimators"][label]["uses"]))
-    for key, name, digits in (
-        ("tau_ext_error_nm", "τ_ext error [N·m]", 3),
-        ("force_error_n", "\\|F\\| error [N]", 2),
-        ("angle_error_deg", "α error [°]", 2),
-        ("d_c_error_m", "d_c error [m]", 4),
-    ):
-        row(name + " (mean ± 1.96σ)", lambda title, label, key=key, digits=digits: per_set(
-            label, lambda m: _fmt_band(m.get(key), digits)))
-    row("Detection delay median / p95 [ms]", lambda title, label: per_set(label, lambda m: (
-        "—" if m["detection_delay_ms"]["median"] is None
-        else f"{m['detection_delay_ms']['median']:.1f} / {m['detection_delay_ms']['p95']:.1f}")))
-    row("False alarms (collision-free runs)", lambda title, label: per_set(label, lambda m: _fmt_rate(m["false_alarm_rate"])))
+    where = f"`{primary}`" if primary else "—"
+    row(f"Detection, measured on {where}", lambda t, l, m: "—" if m is None else _rate(m.get("detection")))
+    scalar = {label for label, info in results["estimators"].items() if info["output"] == "scalar"}
+    row(f"Isolation, measured", lambda t, l, m: "no (scalar residual)" if l in scalar else (
+        "—" if m is None else _rate(m.get("isolation") if planar else m.get("isolation_observable"))))
+    row("Identification, measured", lambda t, l, m: "no" if l in scalar else (
+        "—" if m is None else _rate(m.get("identification"))))
+    row("False alarms, measured", lambda t, l, m: "—" if m is None or not m.get("false_alarms") else (
+        f"{m['false_alarms']['k']} (≤ {m['false_alarms']['per_hour_ci95_high']:.3g}/h)"
+        if m["false_alarms"].get("per_hour") is not None else "—"))
+    row("Delay median [ms]", lambda t, l, m: "—" if m is None or not m.get("detection_delay_ms", {}).get("n") else
+        f"{m['detection_delay_ms']['median']:.1f}")
+    if planar:
+        for key, name, digits in (("tau_ext_error_nm", "τ_ext [N·m]", 3), ("force_error_n", "\\|F\\| [N]", 2),
+                                  ("angle_error_deg", "α [°]", 2), ("d_c_error_m", "d_c [m]", 4)):
+            ref = abs(PAPER_BANDS[key]["mean"]) + PAPER_BANDS[key]["band95"]
+            row(f"{name}, \\|mean\\| + 1.96σ", lambda t, l, m, key=key, digits=digits, ref=ref:
+                "—" if m is None or l in scalar else _score(m.get(key), digits, ref))
+    else:
+        row("Point error median [cm]", lambda t, l, m: "—" if m is None or not (m.get("point_error_m") or {}).get("n")
+            else f"{100 * m['point_error_m']['median']:.2f}")
+        row("\\|F\\| error median [%]", lambda t, l, m: "—" if m is None or not (m.get("force_error_abs_pct") or {}).get("n")
+            else f"{m['force_error_abs_pct']['median']:.1f}")
     timing = results.get("timing", {})
-    speed = timing.get("speed", {})
-    cost = timing.get("cost_us_per_sample", {})
+    robot = sc.get("robot", "planar3")
+    speed = timing.get("speed", {}).get(robot, {})
+    cost = timing.get("cost_us_per_sample", {}).get(primary or "", {})
 
-    def cost_cell(title: str, label: str) -> str:
+    def cost_cell(title: str, label: str, m: Any) -> str:
         parts = []
-        values = [cost[s][label] for s in cost if label in cost[s]]
-        if values:
-            parts.append(f"batch {min(values):.2f} µs/sample")
+        if label in cost:
+            parts.append(f"{cost[label]:.2f} µs/sample")
         if label in speed:
-            parts.append(f"streaming {speed[label]['update_us']:.1f} µs/update")
+            parts.append(f"{speed[label]['update_p50_us']:.1f} µs/update")
         return ", ".join(parts) or "—"
 
     row("Cost (this machine)", cost_cell)
-    paper_row = {
-        "This paper": "τ_ext +0.137 ± 0.22 N·m; \\|F\\| +0.07 ± 1.08 N; α +0.24 ± 1°; d_c +0.042 ± 0.19 m",
-    }
-    row("Paper's reported accuracy", lambda title, label: paper_row.get(title, "—"))
     lines = [header, rule] + ["| " + " | ".join(r) + " |" for r in rows]
     notes = [
         "",
-        "Cells marked with the paper's entry then show the measured figure of this benchmark; \"calibrated model\" "
-        "lines are the same estimator with the model identified from a collision-free excitation run (impactid "
-        "calibrate), the others use Table 2 off by the set's model errors. Rates: detection = "
-        "impact runs detected after the impact began; isolation = detected runs with the right link; identification = "
-        "impact runs with force and point identified on the right link. Errors are estimate − truth over the "
-        "identification window, as in the paper (mean ± 1.96σ). Cost figures depend on the machine.",
+        f"The (paper) rows are the paper's own marks. The measured rows are this benchmark's, on scenario set "
+        f"{where} with the nominal model (the per-set tables of the report have every set, the calibrated model, "
+        "and the intervals of every error). Rates: k/n (exact 95 % interval); detection = impact runs detected after the "
+        "impact began; isolation = detected runs with the right link" + ("" if planar else " among the observable contacts")
+        + "; identification = impact runs with force and point identified on the right link. Errors are compared like for "
+        "like with the paper: |mean| + 1.96σ on both sides (the paper's, on ideal sensors: τ_ext 0.357 N·m, |F| 1.15 N, "
+        "α 1.24°, d_c 0.232 m). Cost figures depend on the machine.",
     ]
     return "\n".join(lines + notes) + "\n"

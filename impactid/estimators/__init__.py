@@ -7,10 +7,10 @@
 
 from impactid.estimators.base import OUTPUTS, SIGNALS, Estimator
 from impactid.estimators.registry import (
-    BUILTINS, ENTRY_POINT_GROUP, EstimatorLoadError, available, get_class, make, registered,
+    BUILTINS, ENTRY_POINT_GROUP, EstimatorLoadError, available, get_class, make, refresh, registered,
 )
 
 __all__ = [
     "OUTPUTS", "SIGNALS", "Estimator", "BUILTINS", "ENTRY_POINT_GROUP", "EstimatorLoadError",
-    "available", "get_class", "make", "registered",
+    "available", "get_class", "make", "refresh", "registered",
 ]

@@ -8,10 +8,14 @@ dynamics model and the sample period; :meth:`get_params` and :meth:`clone` round
 Use::
 
     est = make("momentum", gain=60.0)
-    est.reset(model, dt)
+    est.reset(model, dt)                  # any impactid.model.RobotModel: planar3, a URDF robot
     r = est.run(log)                      # (N, n) for the whole log, vectorized
     est.reset(model, dt)
+    est.warmup()                          # compile kernels before the first control tick
     r_k = est.update(log.sample(k))       # (n,) one control tick at a time
+
+Sign convention: the residual estimates the external joint torque tau_ext = J^T F that the contact
+applies to the robot (positive when it pushes the joint in its positive direction), in N m.
 """
 
 from __future__ import annotations
@@ -23,14 +27,14 @@ from typing import Any, ClassVar
 import numpy as np
 
 from impactid.log import Log, Sample
-from impactid.model.planar3 import Planar3Model
+from impactid.model.base import RobotModel
 
 SIGNALS = ("q", "qd", "qdd", "tau_m", "base_wrench")
 """Measured signals an estimator may declare it needs (Table 3's "Needed measurements")."""
 
 OUTPUTS = ("joint_torque", "scalar", "joint_torque_and_force")
 """What a residual is: one external torque per joint (N m); a scalar (detection only); or the joint
-torques followed by the planar external force (Fx, Fz) in N, from a base force/torque sensor."""
+torques followed by the external force (Fx, Fy, Fz) in N, world frame, from a base force/torque sensor."""
 
 
 class Estimator:
@@ -52,7 +56,7 @@ class Estimator:
         One-line description of the method (Table 3's "Method" row).
     output : str
         ``"joint_torque"`` (residual of shape (N, n)), ``"scalar"`` (shape (N, 1)) or
-        ``"joint_torque_and_force"`` (shape (N, n + 2): torques, then Fx, Fz).
+        ``"joint_torque_and_force"`` (shape (N, n + 3): torques, then Fx, Fy, Fz).
     """
 
     id: ClassVar[str] = ""
@@ -64,6 +68,8 @@ class Estimator:
     # ------------------------------------------------------------ parameters
     @classmethod
     def _param_names(cls) -> list[str]:
+        if cls.__init__ is object.__init__:
+            return []  # no hyperparameters
         sig = inspect.signature(cls.__init__)
         names = []
         for name, par in sig.parameters.items():
@@ -101,14 +107,31 @@ class Estimator:
         """Width of the residual: the number of joints, or 1 for a scalar residual."""
         self._require_reset()
         n = self.model_.n_joints
-        return {"scalar": 1, "joint_torque": n, "joint_torque_and_force": n + 2}[self.output]
+        return {"scalar": 1, "joint_torque": n, "joint_torque_and_force": n + 3}[self.output]
 
-    def reset(self, model: Planar3Model, dt: float) -> "Estimator":
+    def reset(self, model: RobotModel, dt: float) -> "Estimator":
         """Forget all history and prepare for a run with ``model`` at sample period ``dt`` (s)."""
         if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):
             raise ValueError(f"{self.id}: sample period must be a positive number of seconds, got {dt!r}")
+        if not isinstance(model, RobotModel):
+            raise TypeError(f"{self.id}: reset needs an impactid.model.RobotModel, got {type(model).__name__}")
         self.model_ = model
         self.dt_ = float(dt)
+        self._delay_cache: float | None = None
+        self._reset_state()
+        return self
+
+    def warmup(self) -> "Estimator":
+        """Run a few updates on a synthetic sample and reset, so the first real control tick does not pay
+        for compilation or first-call caches.  Call it after :meth:`reset`."""
+        self._require_reset()
+        n = self.model_.n_joints
+        zeros = np.zeros(n)
+        sample = Sample(t=0.0, q=zeros, qd=zeros, qdd=zeros if "qdd" in self.needs | self.uses else None,
+                        tau_m=self.model_.gravity_torque(zeros),
+                        base_wrench=np.zeros(6 if not self.model_.planar else 3) if "base_wrench" in self.needs else None)
+        for _ in range(3):
+            self.update(sample)
         self._reset_state()
         return self
 
@@ -126,7 +149,13 @@ class Estimator:
         if missing:
             raise ValueError(f"{self.id}: the log does not measure {', '.join(missing)}")
         self._require_reset()
-        if log.n_samples > 1 and abs(log.dt - self.dt_) > 1e-9 * self.dt_:
+        if log.n_joints != self.model_.n_joints:
+            raise ValueError(f"{self.id}: the log has {log.n_joints} joints, the model ({self.model_.robot}) has "
+                             f"{self.model_.n_joints}")
+        if not log.uniform:
+            raise ValueError(f"{self.id}: the log's clock jitters by {100 * log.jitter:.1f} % of its period; "
+                             "resample it first (Log.resampled())")
+        if log.n_samples > 1 and abs(log.dt - self.dt_) > 1e-6 * self.dt_:
             raise ValueError(f"{self.id}: log sampled at {log.dt!r} s, estimator reset for {self.dt_!r} s")
 
     def update(self, sample: Sample) -> np.ndarray:
@@ -190,33 +219,55 @@ class Estimator:
             out[k] = self._update(log.sample(k))
         return out
 
-    def residual_system(self) -> Any:
-        """Dynamics from the true external torque to the residual as a python-control system, or None.
+    def residual_matrices(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None:
+        """Dynamics from the true external torque to the residual as discrete state-space matrices
+        (A, B, C, D) at the sample period, or None.
 
-        Only for estimators whose residual is a linear (or linearized) function of tau_ext.
+        Only for estimators whose residual is a linear (or linearized) function of tau_ext.  Inputs are
+        the n joint torques (then the 3 force components for a joint-torque-and-force residual).
         """
         return None
 
+    def residual_system(self) -> Any:
+        """:meth:`residual_matrices` as a python-control ``StateSpace`` (discrete, sample period dt), or None."""
+        matrices = self.residual_matrices()
+        if matrices is None:
+            return None
+        import control
+
+        a, b, c, d = matrices
+        return control.ss(a, b, c, d, dt=self.dt_)
+
     def residual_delay(self) -> float:
-        """Low-frequency group delay of the residual behind tau_ext, in s (0 without a residual system).
+        """Low-frequency group delay of the residual behind tau_ext, in s (0 without residual dynamics).
 
         A low-pass residual of a slowly varying torque is that torque delayed by this much (1/K for a
-        first-order observer of gain K), so the shared stage pairs the residual with the pose that long ago.
+        first-order observer of gain K), so the shared stage pairs the residual with the pose that long
+        ago.  Computed once per :meth:`reset`.
         """
-        system = self.residual_system()
-        if system is None:
-            return 0.0
-        omega = 1e-3 / self.dt_  # well below every bandwidth here
-        diag = np.diagonal(frequency_response(system, self.dt_, np.array([omega]))[0])
-        return float(np.mean(-np.angle(diag) / omega))
+        self._require_reset()
+        if self._delay_cache is None:
+            matrices = self.residual_matrices()
+            if matrices is None and type(self).residual_system is not Estimator.residual_system:
+                system = self.residual_system()  # a plugin that gives a python-control system instead
+                matrices = None if system is None else (system.A, system.B, system.C, system.D)
+            if matrices is None:
+                self._delay_cache = 0.0
+            else:
+                omega = 1e-3 / self.dt_  # well below every bandwidth here
+                diag = np.diagonal(frequency_response(matrices, self.dt_, np.array([omega]))[0])
+                self._delay_cache = float(np.mean(-np.angle(diag) / omega))
+        return self._delay_cache
 
 
-def frequency_response(system: Any, dt: float, omega: np.ndarray) -> np.ndarray:
+def frequency_response(
+    matrices: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | Any, dt: float, omega: np.ndarray
+) -> np.ndarray:
     """Frequency response C (zI - A)^-1 B + D of a discrete state-space system at z = exp(j omega dt).
 
     Parameters
     ----------
-    system : control.StateSpace
+    matrices : tuple (A, B, C, D) or control.StateSpace
         Discrete-time system with sample period ``dt``.
     dt : float
         Sample period in s.
@@ -227,9 +278,12 @@ def frequency_response(system: Any, dt: float, omega: np.ndarray) -> np.ndarray:
     -------
     numpy.ndarray of complex, shape (F, n_outputs, n_inputs)
     """
-    a, b, c, d = (np.atleast_2d(np.asarray(m, dtype=float)) for m in (system.A, system.B, system.C, system.D))
-    out = np.empty((len(omega), d.shape[0], d.shape[1]), dtype=complex)
-    for i, w in enumerate(np.asarray(omega, dtype=float)):
-        z = np.exp(1j * w * dt)
-        out[i] = c @ np.linalg.solve(z * np.eye(a.shape[0]) - a, b) + d if a.size else d
-    return out
+    if not isinstance(matrices, tuple):
+        matrices = (matrices.A, matrices.B, matrices.C, matrices.D)
+    a, b, c, d = (np.atleast_2d(np.asarray(m, dtype=float)) for m in matrices)
+    z = np.exp(1j * np.asarray(omega, dtype=float) * dt)
+    if a.size == 0:
+        return np.broadcast_to(d.astype(complex), (len(z),) + d.shape).copy()
+    eye = np.eye(a.shape[0])
+    resolvent = np.linalg.solve(z[:, None, None] * eye - a, np.broadcast_to(b.astype(complex), (len(z),) + b.shape))
+    return np.einsum("ij,fjk->fik", c, resolvent) + d

@@ -2,14 +2,15 @@
 
 from __future__ import annotations
 
-from typing import Any
-
 import numpy as np
 from scipy import signal
 
 from impactid.estimators.base import Estimator
 from impactid.log import Log, Sample
-from impactid.model.kernels import direct_residual, sos_step
+from impactid.model.kernels import sos_step
+
+CHUNK = 65536
+"""Samples per chunk of the batch inverse dynamics."""
 
 
 class DirectEstimator(Estimator):
@@ -42,38 +43,46 @@ class DirectEstimator(Estimator):
         if self.cutoff_hz is None:
             return None
         nyquist = 0.5 / self.dt_
-        if not (0 < self.cutoff_hz < nyquist):
+        if not (isinstance(self.cutoff_hz, (int, float)) and 0 < self.cutoff_hz < nyquist):
             raise ValueError(f"direct: cutoff_hz must be in (0, {nyquist:g}) Hz, got {self.cutoff_hz!r}")
+        if not (isinstance(self.filter_order, int) and 1 <= self.filter_order <= 8):
+            raise ValueError(f"direct: filter_order must be an integer in 1..8, got {self.filter_order!r}")
         return signal.butter(int(self.filter_order), self.cutoff_hz, fs=1.0 / self.dt_, output="sos")
 
     def _reset_state(self) -> None:
         self.sos_ = self._sos()
-        self._theta = self.model_.theta_array
-        self._fric = self.model_.friction_array
-        self._grav = float(self.model_.gravity)
         n = self.model_.n_joints
         self._qd_prev: np.ndarray | None = None
         self._filter_state = None if self.sos_ is None else np.zeros((self.sos_.shape[0], n, 2))
 
     def _update(self, sample: Sample) -> np.ndarray:
+        qd = np.asarray(sample.qd, dtype=float)
         if sample.qdd is not None:
-            qdd = sample.qdd
+            qdd = np.asarray(sample.qdd, dtype=float)
         elif self._qd_prev is None:
-            qdd = np.zeros(3)
+            qdd = np.zeros(qd.shape)
         else:
-            qdd = (sample.qd - self._qd_prev) / self.dt_
-        self._qd_prev = np.array(sample.qd, dtype=float)
-        r = direct_residual(self._theta, self._fric, self._grav, sample.q, sample.qd, qdd, sample.tau_m)
+            qdd = (qd - self._qd_prev) / self.dt_
+        self._qd_prev = qd.copy()
+        r = self.model_.inverse_dynamics(np.asarray(sample.q, dtype=float), qd, qdd) - sample.tau_m
         if self._filter_state is not None:
             r = sos_step(self.sos_, self._filter_state, r)
         return r
 
     def _run(self, log: Log) -> np.ndarray:
-        qdd = log.qdd if log.qdd is not None else self.differentiate(log.qd, self.dt_)
-        r = self.model_.inverse_dynamics(log.q, log.qd, qdd) - log.tau_m
+        out = np.empty(log.q.shape)
+        for start in range(0, log.n_samples, CHUNK):
+            rows = slice(start, min(start + CHUNK, log.n_samples))
+            if log.qdd is not None:
+                qdd = log.qdd[rows]
+            else:
+                qdd = np.zeros(log.qd[rows].shape)
+                lo = max(start, 1)
+                qdd[lo - start:] = (log.qd[lo:rows.stop] - log.qd[lo - 1:rows.stop - 1]) / self.dt_
+            out[rows] = self.model_.inverse_dynamics(log.q[rows], log.qd[rows], qdd) - log.tau_m[rows]
         if self.sos_ is not None:
-            r = signal.sosfilt(self.sos_, r, axis=0)
-        return r
+            out = signal.sosfilt(self.sos_, out, axis=0)
+        return out
 
     @staticmethod
     def differentiate(qd: np.ndarray, dt: float) -> np.ndarray:
@@ -82,14 +91,13 @@ class DirectEstimator(Estimator):
         qdd[1:] = np.diff(qd, axis=0) / dt
         return qdd
 
-    def residual_system(self) -> Any:
-        """tau_ext -> residual: identity without a filter (Eq. 3 is exact), else the low-pass."""
-        import control
-
+    def residual_matrices(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """tau_ext -> residual: identity without a filter (Eq. 3 is exact), else the low-pass per joint."""
         self._require_reset()
         n = self.model_.n_joints
         if self.sos_ is None:
-            return control.ss([], [], [], np.eye(n), dt=self.dt_)
+            return np.zeros((0, 0)), np.zeros((0, n)), np.zeros((n, 0)), np.eye(n)
         b, a = signal.sos2tf(self.sos_)
-        siso = control.tf(b, a, dt=self.dt_)
-        return control.append(*[control.ss(siso)] * n)
+        a1, b1, c1, d1 = signal.tf2ss(b, a)
+        eye = np.eye(n)
+        return np.kron(eye, a1), np.kron(eye, b1), np.kron(eye, c1), np.kron(eye, d1)

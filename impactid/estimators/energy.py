@@ -16,14 +16,11 @@ k / (s + k): sigma[k] = e^(-k dt) sigma[k-1] + (1 - e^(-k dt)) / dt * dY[k].
 
 from __future__ import annotations
 
-from typing import Any
-
 import numpy as np
 from scipy import signal
 
 from impactid.estimators.base import Estimator
 from impactid.log import Log, Sample
-from impactid.model.kernels import dynamics_terms
 
 
 class EnergyObserver(Estimator):
@@ -37,35 +34,34 @@ class EnergyObserver(Estimator):
 
     id = "energy"
     needs = frozenset({"q", "qd", "tau_m"})
-    method = "Energy observer (scalar power residual): detection only"
+    method = "Energy observer (scalar power residual)"
     output = "scalar"
 
     def __init__(self, gain: float = 100.0) -> None:
         self.gain = gain
 
     def _reset_state(self) -> None:
-        if not (np.isfinite(self.gain) and self.gain > 0):
+        if not (isinstance(self.gain, (int, float)) and np.isfinite(self.gain) and self.gain > 0):
             raise ValueError(f"energy: gain must be positive, got {self.gain!r}")
         self._pole = float(np.exp(-self.gain * self.dt_))
         self._input_gain = (1.0 - self._pole) / self.dt_
-        self._theta = self.model_.theta_array
-        self._fric = self.model_.friction_array
-        self._grav = float(self.model_.gravity)
         self._prev: tuple[float, np.ndarray, np.ndarray] | None = None
         self._sigma = 0.0
 
     def _energy(self, q: np.ndarray, qd: np.ndarray) -> float:
-        m, _, _, _ = dynamics_terms(self._theta, self._fric, self._grav, q, qd)
-        return 0.5 * float(qd @ m @ qd) + float(self.model_.potential_energy(q))
+        model = self.model_
+        return float(model.kinetic_energy(q, qd)) + float(model.potential_energy(q))
 
     def _update(self, sample: Sample) -> np.ndarray:
-        energy = self._energy(sample.q, sample.qd)
+        q = np.array(sample.q, dtype=float)
+        qd = np.asarray(sample.qd, dtype=float)
+        energy = self._energy(q, qd)
         if self._prev is not None:
             e_prev, q_prev, tau_prev = self._prev
-            dy = energy - e_prev - float(tau_prev @ (sample.q - q_prev))
+            dy = energy - e_prev - float(tau_prev @ (q - q_prev))
             self._sigma = self._pole * self._sigma + self._input_gain * dy
-        held = np.asarray(sample.tau_m, dtype=float) - self.model_.friction_torque(sample.qd)
-        self._prev = (energy, np.array(sample.q, dtype=float), held)
+        held = np.asarray(sample.tau_m, dtype=float) - self.model_.friction_torque(qd)
+        self._prev = (energy, q, held)
         return np.array([self._sigma])
 
     def _run(self, log: Log) -> np.ndarray:
@@ -76,9 +72,7 @@ class EnergyObserver(Estimator):
         dy[1:] = np.diff(energy) - np.einsum("ni,ni->n", held[:-1], np.diff(log.q, axis=0))
         return signal.lfilter([self._input_gain], [1.0, -self._pole], dy)[:, None]
 
-    def residual_system(self) -> Any:
+    def residual_matrices(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Power q_dot^T tau_ext (W) -> sigma: (1 - e^(-k dt)) / (z - e^(-k dt))."""
-        import control
-
         self._require_reset()
-        return control.ss(control.tf([1.0 - self._pole], [1.0, -self._pole], dt=self.dt_))
+        return (np.array([[self._pole]]), np.array([[1.0]]), np.array([[1.0 - self._pole]]), np.zeros((1, 1)))

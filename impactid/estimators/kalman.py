@@ -1,4 +1,4 @@
-"""``kalman``: Kalman-filtered external-torque estimation, on filterpy.
+"""``kalman``: Kalman-filtered external-torque estimation, compiled (numba) with filterpy as the reference.
 
 Two designs, chosen with the ``design`` hyperparameter:
 
@@ -20,28 +20,130 @@ Two designs, chosen with the ``design`` hyperparameter:
     It needs no model in the filter, but its acceleration lags whenever the acceleration changes
     fast: at every phase change of the trapezoidal profile and at every contact edge.
 
+Engines: ``engine="numba"`` (default) runs one generic compiled filter step (any number of joints,
+Joseph-form update as filterpy's); ``engine="filterpy"`` runs filterpy's ``KalmanFilter``, the
+reference the compiled kernel is tested against (equal to 1e-9 N m).
+
 Why ``disturbance`` is the default (measured by ``tests/test_estimators.py`` and the benchmark):
 on realistic logs of the paper's collision-free trapezoidal moves the kinematic filter's residual
 swings by several N m at the acceleration ramps (its lag times M), about as much as a 20 N contact
 produces, so its thresholds must be high; the disturbance filter stays within the sensor noise.
 
-filterpy keeps no guard against NaN: one NaN poisons its covariance for good, so every sample is
-checked before it reaches the filter.
+A Kalman filter keeps no guard against NaN: one NaN poisons its covariance for good, so every sample
+is checked before it reaches the filter.
 """
 
 from __future__ import annotations
 
-from typing import Any
-
 import numpy as np
-from filterpy.common import Q_discrete_white_noise
-from filterpy.kalman import KalmanFilter
 
+from impactid._jit import jit
 from impactid.estimators.base import Estimator
 from impactid.log import Log, Sample
-from impactid.model.kernels import dynamics_terms
 
 DESIGNS = ("disturbance", "kinematic")
+ENGINES = ("numba", "filterpy")
+
+
+@jit
+def _matmul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    rows, inner = a.shape
+    cols = b.shape[1]
+    out = np.zeros((rows, cols))
+    for i in range(rows):
+        for k in range(inner):
+            aik = a[i, k]
+            if aik != 0.0:
+                for j in range(cols):
+                    out[i, j] += aik * b[k, j]
+    return out
+
+
+@jit
+def _matvec(a: np.ndarray, x: np.ndarray) -> np.ndarray:
+    out = np.zeros(a.shape[0])
+    for i in range(a.shape[0]):
+        acc = 0.0
+        for k in range(a.shape[1]):
+            acc += a[i, k] * x[k]
+        out[i] = acc
+    return out
+
+
+@jit
+def kf_step(x: np.ndarray, p: np.ndarray, f: np.ndarray, bu: np.ndarray, q: np.ndarray, h: np.ndarray,
+            r: np.ndarray, z: np.ndarray) -> tuple:
+    """One predict + update of a linear Kalman filter, as filterpy's ``KalmanFilter`` computes it.
+
+    x (m,), p (m, m), f (m, m), bu = B u (m,), q (m, m), h (l, m), r (l, l), z (l,).  The update uses the
+    Joseph form P = (I - K H) P (I - K H)^T + K R K^T.  Returns (x, p).
+    """
+    xp = _matvec(f, x) + bu
+    pp = _matmul(_matmul(f, p), f.T.copy()) + q
+    pht = _matmul(pp, h.T.copy())
+    s = _matmul(h, pht) + r
+    gain = _matmul(pht, np.linalg.inv(s))
+    y = z - _matvec(h, xp)
+    xn = xp + _matvec(gain, y)
+    ikh = np.eye(x.size) - _matmul(gain, h)
+    pn = _matmul(_matmul(ikh, pp), ikh.T.copy()) + _matmul(_matmul(gain, r), gain.T.copy())
+    return xn, pn
+
+
+@jit
+def _disturbance_matrices(m_prev: np.ndarray, u_prev: np.ndarray, dt: float, torque_noise: float,
+                          q_walk: float) -> tuple:
+    n = m_prev.shape[0]
+    a = dt * np.linalg.inv(m_prev)
+    f = np.eye(2 * n)
+    f[:n, n:] = a
+    bu = np.zeros(2 * n)
+    bu[:n] = _matvec(a, u_prev)
+    g = a * torque_noise
+    q = np.zeros((2 * n, 2 * n))
+    q[:n, :n] = _matmul(g, g.T.copy())
+    for i in range(n):
+        q[n + i, n + i] = q_walk
+    return f, bu, q
+
+
+@jit
+def disturbance_run(m: np.ndarray, u: np.ndarray, z: np.ndarray, p0: np.ndarray, dt: float, torque_noise: float,
+                    q_walk: float, r: np.ndarray) -> np.ndarray:
+    """The disturbance filter over a whole log: m (N, n, n) inertia, u (N, n) = tau_m - bias, z (N, n) = q_dot.
+
+    Starts at x = [z[0], 0] with covariance p0; returns tau_ext estimates (N, n) (zero at sample 0).
+    """
+    count, n = z.shape
+    h = np.zeros((n, 2 * n))
+    for i in range(n):
+        h[i, i] = 1.0
+    x = np.zeros(2 * n)
+    x[:n] = z[0]
+    p = p0.copy()
+    out = np.zeros((count, n))
+    for k in range(1, count):
+        f, bu, q = _disturbance_matrices(m[k - 1], u[k - 1], dt, torque_noise, q_walk)
+        x, p = kf_step(x, p, f, bu, q, h, r, z[k])
+        out[k] = x[n:]
+    return out
+
+
+@jit
+def kinematic_run(meas: np.ndarray, x0: np.ndarray, p0: np.ndarray, f: np.ndarray, q: np.ndarray, h: np.ndarray,
+                  r: np.ndarray) -> np.ndarray:
+    """The constant-acceleration filter over a log: meas (N, 2n) interleaved (q_i, q_dot_i); returns the
+    filtered states (N, 3n) interleaved (q_i, q_dot_i, q_ddot_i)."""
+    count = meas.shape[0]
+    out = np.zeros((count, x0.size))
+    x = x0.copy()
+    p = p0.copy()
+    out[0] = x
+    bu = np.zeros(x0.size)
+    for k in range(1, count):
+        x, p = kf_step(x, p, f, bu, q, h, r, meas[k])
+        out[k] = x
+    return out
 
 
 class KalmanEstimator(Estimator):
@@ -64,11 +166,13 @@ class KalmanEstimator(Estimator):
         faster and lets more noise through.
     jerk_noise : float
         Spectral density of the white jerk, (rad/s^3)^2 s (kinematic design).
+    engine : str
+        ``"numba"`` (compiled) or ``"filterpy"`` (the reference).
     """
 
     id = "kalman"
     needs = frozenset({"q", "qd", "tau_m"})
-    method = "Kalman filter (filterpy) with τ_ext as an augmented random-walk state"
+    method = "Kalman filter with τ_ext as an augmented random-walk state"
     output = "joint_torque"
 
     def __init__(
@@ -79,6 +183,7 @@ class KalmanEstimator(Estimator):
         torque_noise: float = 0.05,
         disturbance_rate: float = 5.0,
         jerk_noise: float = 1e6,
+        engine: str = "numba",
     ) -> None:
         self.design = design
         self.velocity_noise = velocity_noise
@@ -86,36 +191,51 @@ class KalmanEstimator(Estimator):
         self.torque_noise = torque_noise
         self.disturbance_rate = disturbance_rate
         self.jerk_noise = jerk_noise
+        self.engine = engine
 
+    # ------------------------------------------------------------------ state
     def _reset_state(self) -> None:
         if self.design not in DESIGNS:
             raise ValueError(f"kalman: unknown design {self.design!r}; known: {', '.join(DESIGNS)}")
+        if self.engine not in ENGINES:
+            raise ValueError(f"kalman: unknown engine {self.engine!r}; known: {', '.join(ENGINES)}")
         for name in ("velocity_noise", "position_noise", "torque_noise", "disturbance_rate", "jerk_noise"):
             value = getattr(self, name)
-            if not (np.isfinite(value) and value > 0):
+            if not (isinstance(value, (int, float)) and np.isfinite(value) and value > 0):
                 raise ValueError(f"kalman: {name} must be positive, got {value!r}")
         n, dt = self.model_.n_joints, self.dt_
-        self._theta = self.model_.theta_array
-        self._fric = self.model_.friction_array
-        self._grav = float(self.model_.gravity)
+        self._q_walk = self.disturbance_rate**2 * dt
+        if self.design == "disturbance":
+            self._h = np.hstack([np.eye(n), np.zeros((n, n))])
+            self._r = self.velocity_noise**2 * np.eye(n)
+        else:
+            from filterpy.common import Q_discrete_white_noise
+
+            block = np.array([[1.0, dt, 0.5 * dt * dt], [0.0, 1.0, dt], [0.0, 0.0, 1.0]])
+            self._f = np.kron(np.eye(n), block)
+            self._h = np.kron(np.eye(n), np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]]))
+            self._r = np.kron(np.eye(n), np.diag([self.position_noise**2, self.velocity_noise**2]))
+            self._q = np.kron(np.eye(n), Q_discrete_white_noise(dim=3, dt=dt, var=self.jerk_noise * dt))
+            self._p0 = np.kron(np.eye(n), np.diag([self.position_noise**2, self.velocity_noise**2, 1e2]))
         self._started = False
+        self._x = np.zeros(0)
+        self._p = np.zeros((0, 0))
+        self._prev: tuple[np.ndarray, np.ndarray] | None = None
+        self.kf_ = self._filterpy() if self.engine == "filterpy" else None
+
+    def _filterpy(self):  # type: ignore[no-untyped-def]
+        from filterpy.kalman import KalmanFilter
+
+        n = self.model_.n_joints
         if self.design == "disturbance":
             kf = KalmanFilter(dim_x=2 * n, dim_z=n, dim_u=n)
-            kf.H = np.hstack([np.eye(n), np.zeros((n, n))])
-            kf.R = self.velocity_noise**2 * np.eye(n)
-            kf.P = np.diag([self.velocity_noise**2] * n + [1e4] * n)
-            self._q_walk = self.disturbance_rate**2 * dt
         else:
             kf = KalmanFilter(dim_x=3 * n, dim_z=2 * n)
-            block = np.array([[1.0, dt, 0.5 * dt * dt], [0.0, 1.0, dt], [0.0, 0.0, 1.0]])
-            kf.F = np.kron(np.eye(n), block)
-            kf.H = np.kron(np.eye(n), np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]]))
-            kf.R = np.kron(np.eye(n), np.diag([self.position_noise**2, self.velocity_noise**2]))
-            kf.Q = np.kron(np.eye(n), Q_discrete_white_noise(dim=3, dt=dt, var=self.jerk_noise * dt))
-            kf.P = np.kron(np.eye(n), np.diag([self.position_noise**2, self.velocity_noise**2, 1e2]))
-        self.kf_ = kf
-        self._prev: tuple[np.ndarray, np.ndarray] | None = None
+            kf.F, kf.Q, kf.P = self._f.copy(), self._q.copy(), self._p0.copy()
+        kf.H, kf.R = self._h.copy(), self._r.copy()
+        return kf
 
+    # ---------------------------------------------------------------- streaming
     def _update(self, sample: Sample) -> np.ndarray:
         self._check_sample(sample)
         if self.design == "disturbance":
@@ -123,43 +243,88 @@ class KalmanEstimator(Estimator):
         return self._update_kinematic(sample)
 
     def _update_disturbance(self, sample: Sample) -> np.ndarray:
-        kf, n, dt = self.kf_, self.model_.n_joints, self.dt_
-        m, c, _, g = dynamics_terms(self._theta, self._fric, self._grav, sample.q, sample.qd)
+        n, dt = self.model_.n_joints, self.dt_
+        q = np.asarray(sample.q, dtype=float)
+        qd = np.asarray(sample.qd, dtype=float)
+        m, bias = self.model_.mass_and_bias(q, qd)
         if not self._started:
-            kf.x = np.concatenate([sample.qd, np.zeros(n)])
-            kf.P = self._steady_covariance(np.asarray(sample.q, dtype=float))
+            self._x = np.concatenate([qd, np.zeros(n)])
+            self._p = self._steady_covariance(q)
             self._started = True
+            if self.kf_ is not None:
+                self.kf_.x, self.kf_.P = self._x.copy(), self._p.copy()
         else:
-            m_inv_prev, u_prev = self._prev  # type: ignore[misc]
-            kf.F = np.block([[np.eye(n), dt * m_inv_prev], [np.zeros((n, n)), np.eye(n)]])
-            kf.B = np.vstack([dt * m_inv_prev, np.zeros((n, n))])
-            g_tau = dt * m_inv_prev * self.torque_noise
-            q_vel = g_tau @ g_tau.T
-            kf.Q = np.block([[q_vel, np.zeros((n, n))], [np.zeros((n, n)), self._q_walk * np.eye(n)]])
-            kf.predict(u=u_prev)
-            kf.update(np.asarray(sample.qd, dtype=float))
-        m_inv = np.linalg.inv(m)
-        self._prev = (m_inv, np.asarray(sample.tau_m, dtype=float) - c - g)
-        return np.array(kf.x[n:], dtype=float).reshape(n)
+            m_prev, u_prev = self._prev  # type: ignore[misc]
+            if self.kf_ is None:
+                f, bu, qn = _disturbance_matrices(m_prev, u_prev, dt, float(self.torque_noise), self._q_walk)
+                self._x, self._p = kf_step(self._x, self._p, f, bu, qn, self._h, self._r, np.ascontiguousarray(qd))
+            else:
+                kf = self.kf_
+                m_inv = np.linalg.inv(m_prev)
+                kf.F = np.block([[np.eye(n), dt * m_inv], [np.zeros((n, n)), np.eye(n)]])
+                kf.B = np.vstack([dt * m_inv, np.zeros((n, n))])
+                g_tau = dt * m_inv * self.torque_noise
+                kf.Q = np.block([[g_tau @ g_tau.T, np.zeros((n, n))], [np.zeros((n, n)), self._q_walk * np.eye(n)]])
+                kf.predict(u=u_prev)
+                kf.update(qd)
+                self._x = np.asarray(kf.x, dtype=float).reshape(2 * n)
+        self._prev = (np.ascontiguousarray(m), np.asarray(sample.tau_m, dtype=float) - bias)
+        return self._x[n:].copy()
 
     def _update_kinematic(self, sample: Sample) -> np.ndarray:
-        kf, n = self.kf_, self.model_.n_joints
+        n = self.model_.n_joints
         z = np.empty(2 * n)
         z[0::2] = sample.q
         z[1::2] = sample.qd
         if not self._started:
-            x = np.zeros(3 * n)
-            x[0::3] = sample.q
-            x[1::3] = sample.qd
-            kf.x = x
+            self._x = np.zeros(3 * n)
+            self._x[0::3] = sample.q
+            self._x[1::3] = sample.qd
+            self._p = self._p0.copy()
             self._started = True
+            if self.kf_ is not None:
+                self.kf_.x = self._x.copy()
+        elif self.kf_ is None:
+            self._x, self._p = kf_step(self._x, self._p, self._f, np.zeros(3 * n), self._q, self._h, self._r, z)
         else:
-            kf.predict()
-            kf.update(z)
-        x = np.asarray(kf.x, dtype=float).reshape(3 * n)
-        q, qd, qdd = x[0::3], x[1::3], x[2::3]
-        m, c, _, g = dynamics_terms(self._theta, self._fric, self._grav, q, qd)
-        return m @ qdd + c + g - np.asarray(sample.tau_m, dtype=float)
+            self.kf_.predict()
+            self.kf_.update(z)
+            self._x = np.asarray(self.kf_.x, dtype=float).reshape(3 * n)
+        x = self._x
+        return self.model_.inverse_dynamics(x[0::3].copy(), x[1::3].copy(), x[2::3].copy()) - sample.tau_m
+
+    # -------------------------------------------------------------------- batch
+    def _run(self, log: Log) -> np.ndarray:
+        if self.engine == "filterpy":
+            return super()._run(log)
+        n = self.model_.n_joints
+        if self.design == "disturbance":
+            m, bias = self.model_.mass_and_bias(log.q, log.qd)
+            u = log.tau_m - bias
+            p0 = self._steady_covariance(np.asarray(log.q[0], dtype=float))
+            return disturbance_run(np.ascontiguousarray(m), np.ascontiguousarray(u), np.ascontiguousarray(log.qd), p0,
+                                   self.dt_, float(self.torque_noise), self._q_walk, self._r)
+        meas = np.empty((log.n_samples, 2 * n))
+        meas[:, 0::2] = log.q
+        meas[:, 1::2] = log.qd
+        x0 = np.zeros(3 * n)
+        x0[0::3] = log.q[0]
+        x0[1::3] = log.qd[0]
+        states = kinematic_run(meas, x0, self._p0, self._f, self._q, self._h, self._r)
+        q_f, qd_f, qdd_f = (np.ascontiguousarray(states[:, i::3]) for i in range(3))
+        return self.model_.inverse_dynamics(q_f, qd_f, qdd_f) - log.tau_m
+
+    # -------------------------------------------------------------- steady state
+    def _lti_matrices(self, q: np.ndarray | None) -> tuple[np.ndarray, ...]:
+        n, dt = self.model_.n_joints, self.dt_
+        if self.design == "kinematic":
+            return self._f, self._h, self._q, self._r
+        q = np.zeros(n) if q is None else np.asarray(q, dtype=float)
+        m_inv = np.linalg.inv(self.model_.mass_matrix(q))
+        f = np.block([[np.eye(n), dt * m_inv], [np.zeros((n, n)), np.eye(n)]])
+        g_tau = dt * m_inv * self.torque_noise
+        qn = np.block([[g_tau @ g_tau.T, np.zeros((n, n))], [np.zeros((n, n)), self._q_walk * np.eye(n)]])
+        return f, self._h, qn, self._r
 
     def _steady_state(self, q: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
         """Steady-state filter-form gain K and posterior covariance at pose ``q`` (one DARE solve)."""
@@ -175,28 +340,17 @@ class KalmanEstimator(Estimator):
         """Posterior covariance of the steady-state filter at pose ``q``: the filter starts as if it had
         been running (a large initial tau_ext variance books the first velocity noise as torque: measured
         up to 10 N m at start-up on the realistic preset)."""
-        return self._steady_state(q)[1]
+        return np.ascontiguousarray(self._steady_state(q)[1])
 
     def steady_state_gain(self, q: np.ndarray | None = None) -> np.ndarray:
         """Steady-state filter-form Kalman gain (filterpy's K, not python-control's predictor gain).
 
         For the disturbance design the system is time-varying; the gain is computed for the inertia at
-        pose ``q`` (default: the arm stretched horizontally).
+        pose ``q`` (default: all joints at zero).
         """
         return self._steady_state(q)[0]
 
-    def _lti_matrices(self, q: np.ndarray | None) -> tuple[np.ndarray, ...]:
-        n, dt = self.model_.n_joints, self.dt_
-        if self.design == "kinematic":
-            return self.kf_.F, self.kf_.H, self.kf_.Q, self.kf_.R
-        q = np.zeros(n) if q is None else np.asarray(q, dtype=float)
-        m_inv = np.linalg.inv(self.model_.mass_matrix(q))
-        f = np.block([[np.eye(n), dt * m_inv], [np.zeros((n, n)), np.eye(n)]])
-        g_tau = dt * m_inv * self.torque_noise
-        qn = np.block([[g_tau @ g_tau.T, np.zeros((n, n))], [np.zeros((n, n)), self._q_walk * np.eye(n)]])
-        return f, self.kf_.H, qn, self.kf_.R
-
-    def residual_system(self, q: np.ndarray | None = None) -> Any:
+    def residual_matrices(self, q: np.ndarray | None = None) -> tuple[np.ndarray, ...] | None:
         """tau_ext -> estimate, for the steady-state disturbance filter at pose ``q`` (linearized).
 
         In error coordinates, state [e, tau_hat] with e = v - v_hat the velocity error after the update
@@ -204,8 +358,6 @@ class KalmanEstimator(Estimator):
         K = [K_v; K_t], e+ = (I - K_v) nu and tau_hat+ = tau_hat + K_t nu (the known inputs cancel).
         Returns None for the kinematic design, whose residual is not linear in tau_ext.
         """
-        import control
-
         self._require_reset()
         if self.design != "disturbance":
             return None
@@ -218,4 +370,4 @@ class KalmanEstimator(Estimator):
         a = np.block([[eye - k_v, -(eye - k_v) @ g_ext], [k_t, eye - k_t @ g_ext]])
         b = np.vstack([(eye - k_v) @ g_ext, k_t @ g_ext])
         c = np.hstack([np.zeros((n, n)), eye])
-        return control.ss(a, b, c, np.zeros((n, n)), dt=self.dt_)
+        return a, b, c, np.zeros((n, n))

@@ -28,8 +28,11 @@ integrate the motor torque exactly as the digital controller holds it (zero-orde
     On the PyBullet plant it sees the integrator's own first-order error: 0.01-0.04 N m in free
     motion on the paper's trajectories.
 
-The batch form evaluates the increments vectorized over the log and runs the recursion with
-``scipy.signal.lfilter``; streaming runs the same recursion on compiled model terms.
+The semi-implicit increment is one inverse-dynamics call: dY[k] = dt (ID(q[k-1], q_dot[k-1],
+(q_dot[k] - q_dot[k-1]) / dt) - tau_m[k-1]), the direct residual with the acceleration of the step, so
+the observer costs one rnea per sample on any robot.  The batch form evaluates the increments
+vectorized over the log (in chunks, so memory stays bounded on long logs) and runs the recursion with
+``scipy.signal.lfilter``; streaming runs the same recursion sample by sample.
 """
 
 from __future__ import annotations
@@ -41,9 +44,10 @@ from scipy import signal
 
 from impactid.estimators.base import Estimator
 from impactid.log import Log, Sample
-from impactid.model.kernels import momentum_and_input, momentum_step
 
 DISCRETIZATIONS = ("semi-implicit", "trapezoidal")
+CHUNK = 65536
+"""Samples per chunk of the batch increments."""
 
 
 class MomentumObserver(Estimator):
@@ -69,7 +73,10 @@ class MomentumObserver(Estimator):
 
     def _reset_state(self) -> None:
         n = self.model_.n_joints
-        k = np.broadcast_to(np.asarray(self.gain, dtype=float), (n,)).copy()
+        try:
+            k = np.broadcast_to(np.asarray(self.gain, dtype=float), (n,)).copy()
+        except (TypeError, ValueError):
+            raise ValueError(f"momentum: gain must be one positive number or {n}, got {self.gain!r}") from None
         if not np.all(np.isfinite(k)) or np.any(k <= 0):
             raise ValueError(f"momentum: gain must be positive, got {self.gain!r}")
         if self.discretization not in DISCRETIZATIONS:
@@ -84,28 +91,27 @@ class MomentumObserver(Estimator):
             a = k * self.dt_ / 2.0
             self._pole = (1.0 - a) / (1.0 + a)
             self._input_gain = k / (1.0 + a)
-        self._theta = self.model_.theta_array
-        self._fric = self.model_.friction_array
-        self._grav = float(self.model_.gravity)
         self._prev: tuple[np.ndarray, ...] | None = None
         self._r = np.zeros(n)
-        self._state = np.zeros(20)
 
     # ---------------------------------------------------------------- streaming
     def _update(self, sample: Sample) -> np.ndarray:
-        dt = self.dt_
+        dt, model = self.dt_, self.model_
+        qd = np.array(sample.qd, dtype=float)
+        tau = np.array(sample.tau_m, dtype=float)
         if self.discretization == "semi-implicit":
-            return momentum_step(
-                self._theta, self._fric, self._grav, sample.q, sample.qd, sample.tau_m, self._state,
-                self._pole, self._input_gain, dt,
-            )
+            if self._prev is not None:
+                q_prev, qd_prev, tau_prev = self._prev
+                dy = dt * (model.inverse_dynamics(q_prev, qd_prev, (qd - qd_prev) / dt) - tau_prev)
+                self._r = self._pole * self._r + self._input_gain * dy
+            self._prev = (np.array(sample.q, dtype=float), qd, tau)
         else:
-            p, w = momentum_and_input(self._theta, self._fric, self._grav, sample.q, sample.qd)
+            p, w = model.momentum_input(np.asarray(sample.q, dtype=float), qd)
             if self._prev is not None:
                 p_prev, w_prev, tau_prev = self._prev
                 dy = p - p_prev - dt * tau_prev - 0.5 * dt * (w_prev + w)
                 self._r = self._pole * self._r + self._input_gain * dy
-            self._prev = (p, w, np.array(sample.tau_m, dtype=float))
+            self._prev = (p, w, tau)
         return self._r.copy()
 
     # -------------------------------------------------------------------- batch
@@ -113,33 +119,29 @@ class MomentumObserver(Estimator):
         """The known-input-free momentum increments dY (N, n); dY[0] = 0.  dY[k] ~ dt tau_ext[k-1]."""
         model, dt = self.model_, self.dt_
         dy = np.zeros(log.q.shape)
-        if self.discretization == "semi-implicit":
-            m = model.mass_matrix(log.q[:-1])
-            held = model.bias_torque(log.q[:-1], log.qd[:-1]) - log.tau_m[:-1]
-            dy[1:] = np.einsum("nij,nj->ni", m, np.diff(log.qd, axis=0)) + dt * held
-        else:
-            p = model.momentum(log.q, log.qd)
-            w = model.coriolis_transpose(log.q, log.qd) - model.gravity_torque(log.q) - model.friction_torque(log.qd)
-            dy[1:] = np.diff(p, axis=0) - dt * log.tau_m[:-1] - 0.5 * dt * (w[1:] + w[:-1])
+        for start in range(1, log.n_samples, CHUNK):
+            stop = min(start + CHUNK, log.n_samples)
+            prev = slice(start - 1, stop - 1)
+            if self.discretization == "semi-implicit":
+                qdd = (log.qd[start:stop] - log.qd[prev]) / dt
+                dy[start:stop] = dt * (model.inverse_dynamics(log.q[prev], log.qd[prev], qdd) - log.tau_m[prev])
+            else:
+                span = slice(start - 1, stop)
+                p, w = model.momentum_input(log.q[span], log.qd[span])
+                dy[start:stop] = np.diff(p, axis=0) - dt * log.tau_m[prev] - 0.5 * dt * (w[1:] + w[:-1])
         return dy
 
     def _run(self, log: Log) -> np.ndarray:
         dy = self.increments(log)
-        out = np.empty_like(dy)
         for j in range(dy.shape[1]):
-            out[:, j] = signal.lfilter([self._input_gain[j]], [1.0, -self._pole[j]], dy[:, j])
-        return out
+            dy[:, j] = signal.lfilter([self._input_gain[j]], [1.0, -self._pole[j]], dy[:, j])
+        return dy
 
-    def residual_system(self) -> Any:
-        """tau_ext -> r, per joint, for a torque held over each period (diagonal MIMO, discrete time).
+    def residual_matrices(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """tau_ext -> r, per joint, for a torque held over each period (diagonal, discrete time).
 
         semi-implicit: (1 - e^(-K dt)) / (z - e^(-K dt)); trapezoidal: K dt / ((1 + a) z - (1 - a)).
         """
-        import control
-
         self._require_reset()
-        blocks = [
-            control.ss(control.tf([gain * self.dt_], [1.0, -pole], dt=self.dt_))
-            for gain, pole in zip(self._input_gain, self._pole)
-        ]
-        return control.append(*blocks)
+        n = self.model_.n_joints
+        return (np.diag(self._pole), np.eye(n), np.diag(self._input_gain * self.dt_), np.zeros((n, n)))

@@ -11,6 +11,7 @@ built-in's id, or two plugins with one id, is an error.  Nothing is imported unt
 
 from __future__ import annotations
 
+import functools
 import importlib
 from importlib.metadata import entry_points
 from typing import Any
@@ -33,7 +34,9 @@ class EstimatorLoadError(ValueError):
     """An estimator id or ``module:Class`` string that cannot be loaded (one-line message)."""
 
 
+@functools.lru_cache(maxsize=1)
 def _plugin_specs() -> dict[str, str]:
+    """Entry points of the group, read once per process (scanning package metadata costs about 1 ms)."""
     specs: dict[str, str] = {}
     for ep in entry_points(group=ENTRY_POINT_GROUP):
         if ep.name in BUILTINS:
@@ -42,6 +45,12 @@ def _plugin_specs() -> dict[str, str]:
             raise EstimatorLoadError(f"duplicate estimator id {ep.name!r}: {specs[ep.name]} and {ep.value}")
         specs[ep.name] = ep.value
     return specs
+
+
+def refresh() -> None:
+    """Forget the cached entry points and loaded classes (after installing a plugin in a running process)."""
+    _plugin_specs.cache_clear()
+    _load.cache_clear()
 
 
 def registered() -> dict[str, str]:
@@ -54,6 +63,7 @@ def available() -> tuple[str, ...]:
     return tuple(registered())
 
 
+@functools.lru_cache(maxsize=64)
 def _load(spec: str) -> type[Estimator]:
     module_name, _, attr = spec.partition(":")
     if not module_name or not attr:

@@ -2,28 +2,96 @@
 
 from __future__ import annotations
 
+import math
+from dataclasses import dataclass
+
 import numpy as np
 
 from impactid.estimators.base import Estimator
-from impactid.identification.detect import DetectorConfig, calibrate_thresholds, detect
-from impactid.identification.stage import STATUSES, Event, Prior, StageConfig, analyze
+from impactid.identification.detect import DetectorConfig, calibrate_thresholds, detect, find_glitches
+from impactid.identification.stage import STATUSES, Event, Prior, StageConfig, analyze, glitch_event, no_event
 from impactid.log import Log
-from impactid.model.planar3 import Planar3Model
+from impactid.model.base import RobotModel
 
 DEFAULT_CALIBRATION_S = 0.25
+"""Length of a log's initial segment, assumed collision-free, that sets the thresholds (s)."""
+
+
+@dataclass(frozen=True)
+class Identification:
+    """The result of :func:`identify_log`.
+
+    Attributes
+    ----------
+    events : list of Event
+        Every event in time order: collisions and sensor glitches (empty when nothing happened).
+    residual : numpy.ndarray, shape (N, m)
+        The estimator's residual.
+    thresholds : numpy.ndarray, shape (m,)
+        The thresholds used.
+    glitches : list of (int, str)
+        Samples and channels of the one-sample spikes found in the measurements (repaired before
+        estimation).
+    """
+
+    events: list[Event]
+    residual: np.ndarray
+    thresholds: np.ndarray
+    glitches: list[tuple[int, str]]
+
+    @property
+    def first(self) -> Event:
+        """The first collision (not glitch) event, or the 'none' event."""
+        for event in self.events:
+            if event.status != "glitch":
+                return event
+        return no_event(self.thresholds)
+
+    @property
+    def collisions(self) -> list[Event]:
+        """The events that are not sensor glitches."""
+        return [e for e in self.events if e.status != "glitch"]
+
+
+def repair_glitches(log: Log) -> tuple[Log, list[tuple[int, str]]]:
+    """Find one-sample spikes in q, q_dot, q_ddot, tau_m and the base wrench; replace each by the mean of
+    its neighbours.  Returns the repaired log (a copy when anything was repaired) and (sample, channel)."""
+    found: list[tuple[int, str]] = []
+    repaired: dict[str, np.ndarray] = {}
+    for name in ("q", "qd", "qdd", "tau_m", "base_wrench"):
+        arr = getattr(log, name)
+        if arr is None:
+            continue
+        for j in range(arr.shape[1]):
+            hits = find_glitches(arr[:, j])
+            if hits.size == 0:
+                continue
+            fixed = repaired.setdefault(name, np.array(arr, dtype=float))
+            for k in hits:
+                fixed[k, j] = 0.5 * (fixed[k - 1, j] + fixed[k + 1, j])
+                found.append((int(k), f"{name}{j + 1}" if name != "base_wrench" else f"base_wrench[{j}]"))
+    if not found:
+        return log, []
+    arrays = {k: getattr(log, k) for k in ("t", "q", "qd", "tau_m", "qdd", "base_wrench")}
+    arrays.update(repaired)
+    return Log(**arrays, meta=dict(log.meta)), sorted(found)  # type: ignore[arg-type]
 
 
 def identify_log(
     log: Log,
     estimator: Estimator,
-    model: Planar3Model,
+    model: RobotModel,
     *,
     calibrate_s: float = DEFAULT_CALIBRATION_S,
     thresholds: np.ndarray | None = None,
     config: StageConfig | None = None,
     prior: Prior | None = None,
-) -> tuple[Event, np.ndarray]:
+) -> Identification:
     """Run ``estimator`` over ``log`` and the shared stage over its residual.
+
+    The log must be uniformly sampled (resample a jittered one with :meth:`Log.resampled` first).
+    One-sample spikes in the measurements are reported as glitches and repaired before estimation,
+    so they neither count as collisions nor hide a later one.
 
     Parameters
     ----------
@@ -31,7 +99,7 @@ def identify_log(
         Measurements (truth, if any, is not looked at).
     estimator : Estimator
         Any estimator; it is reset with ``model`` and the log's sample period.
-    model : Planar3Model
+    model : RobotModel
         The dynamics model the estimator and the stage know.
     calibrate_s : float
         Length of the log's initial segment, assumed collision-free, that calibrates the thresholds (s);
@@ -40,34 +108,39 @@ def identify_log(
         Explicit per-channel thresholds.
     config, prior
         See :func:`impactid.identification.stage.analyze`.
-
-    Returns
-    -------
-    (Event, numpy.ndarray)
-        The event and the residual (N, m).
     """
     config = config or StageConfig()
-    residual = estimator.reset(model, log.dt).run(log.without_truth())
+    measured, glitches = repair_glitches(log.without_truth())
+    residual = estimator.reset(model, log.dt).run(measured.readonly())
+    if residual.shape != (log.n_samples, estimator.n_outputs):
+        raise ValueError(f"estimator {estimator.id!r} returned a residual of shape {residual.shape}, "
+                         f"expected {(log.n_samples, estimator.n_outputs)}")
+    if not np.all(np.isfinite(residual)):
+        raise ValueError(f"estimator {estimator.id!r} returned non-finite values")
     if thresholds is None:
+        if not (isinstance(calibrate_s, (int, float)) and math.isfinite(calibrate_s) and calibrate_s > 0):
+            raise ValueError(f"the threshold window must be a positive number of seconds, got {calibrate_s!r}")
         n_cal = int(round(calibrate_s / log.dt))
-        if not (0 < calibrate_s and 2 <= n_cal < log.n_samples):
+        if not 2 <= n_cal < log.n_samples:
             raise ValueError(
-                f"--calibrate {calibrate_s!r} s must cover at least 2 samples and less than the log "
+                f"the threshold window of {calibrate_s:g} s must cover at least 2 samples and less than the log "
                 f"({log.n_samples * log.dt:g} s)"
             )
         thresholds = calibrate_thresholds(residual[:n_cal], config.detector)
     else:
         thresholds = np.asarray(thresholds, dtype=float)
-        if thresholds.shape != (residual.shape[1],) or not np.all(thresholds > 0):
+        if thresholds.shape != (residual.shape[1],) or not np.all(np.isfinite(thresholds)) or not np.all(thresholds > 0):
             raise ValueError(f"thresholds must be {residual.shape[1]} positive numbers, got {thresholds.tolist()}")
-    event = analyze(
-        residual, log.q, model.lengths, log.dt, thresholds, kind=estimator.output, config=config, prior=prior,
+    events = analyze(
+        residual, measured.q, model, log.t, thresholds, kind=estimator.output, config=config, prior=prior,
         delay_s=estimator.residual_delay(),
     )
-    return event, residual
+    events += [glitch_event(float(log.t[k]), channel, thresholds) for k, channel in glitches]
+    events.sort(key=lambda e: (e.t_detect if e.t_detect is not None else math.inf))
+    return Identification(events=events, residual=residual, thresholds=thresholds, glitches=glitches)
 
 
 __all__ = [
-    "DEFAULT_CALIBRATION_S", "DetectorConfig", "Event", "Prior", "STATUSES", "StageConfig", "analyze",
-    "calibrate_thresholds", "detect", "identify_log",
+    "DEFAULT_CALIBRATION_S", "DetectorConfig", "Event", "Identification", "Prior", "STATUSES", "StageConfig", "analyze",
+    "calibrate_thresholds", "detect", "identify_log", "repair_glitches",
 ]

@@ -72,7 +72,6 @@ class Detection:
 
     start: int
     stop: int
-    n_events: int
 
 
 def _runs(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -82,8 +81,8 @@ def _runs(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return edges[0::2], edges[1::2]
 
 
-def detect(residual: np.ndarray, thresholds: np.ndarray, dt: float, config: DetectorConfig) -> Detection | None:
-    """The first confirmed event in a residual, or None.
+def detect(residual: np.ndarray, thresholds: np.ndarray, dt: float, config: DetectorConfig) -> list[Detection]:
+    """Every confirmed event in a residual, in time order (empty when there is none).
 
     Parameters
     ----------
@@ -102,24 +101,45 @@ def detect(residual: np.ndarray, thresholds: np.ndarray, dt: float, config: Dete
         raise ValueError(f"residual {residual.shape} and thresholds {thresholds.shape} do not match")
     need = max(1, int(round(config.min_duration / dt)))
     quiet_need = max(1, int(round(config.release_duration / dt)))
-    above = np.any(np.abs(residual) > thresholds, axis=1)
-    quiet = np.all(np.abs(residual) <= config.release * thresholds, axis=1)
+    magnitude = np.abs(residual)
+    above = np.any(magnitude > thresholds, axis=1)
+    quiet = np.all(magnitude <= config.release * thresholds, axis=1)
+    del magnitude
     starts, stops = _runs(above)
     confirmed = [(a, b) for a, b in zip(starts, stops) if b - a >= need]
-    if not confirmed:
-        return None
-    events = []
+    q_starts, q_stops = _runs(quiet)
+    long_quiet = [(qa, qb) for qa, qb in zip(q_starts, q_stops) if qb - qa >= quiet_need or qb == residual.shape[0]]
+    events: list[Detection] = []
     cursor = 0
     for a, _ in confirmed:
         if a < cursor:
             continue
-        q_starts, q_stops = _runs(quiet[a:])
         end = residual.shape[0]
-        for qa, qb in zip(q_starts, q_stops):
-            if qb - qa >= quiet_need or a + qb == residual.shape[0]:
-                end = a + qa
+        for qa, qb in long_quiet:
+            if qb > a and max(qa, a) < qb:
+                end = max(qa, a)
                 break
-        events.append((a, max(end, a + need)))
+        events.append(Detection(start=int(a), stop=int(max(end, a + need))))
         cursor = end
-    first = events[0]
-    return Detection(start=int(first[0]), stop=int(first[1]), n_events=len(events))
+    return events
+
+
+def find_glitches(signal_: np.ndarray, factor: float = 50.0, range_fraction: float = 1e-3) -> np.ndarray:
+    """Indices (K,) of isolated one-sample spikes in a 1-D signal.
+
+    Sample k is a spike when its deviation d = x[k] - (x[k-1] + x[k+1]) / 2 from its neighbours'
+    mean exceeds ``factor`` times the signal's robust scale of d (1.4826 x median |d|), exceeds
+    ``range_fraction`` of the signal's range (so an encoder's one-count flicker is not one), and is ten
+    times larger than the neighbours' own difference (a step is not a spike).  Sensor noise never
+    qualifies (a 50-sigma event); a corrupted cell does.
+    """
+    x = np.asarray(signal_, dtype=float)
+    if x.size < 5:
+        return np.zeros(0, dtype=np.int64)
+    d = x[1:-1] - 0.5 * (x[:-2] + x[2:])
+    e = np.abs(x[2:] - x[:-2])
+    scale = 1.4826 * np.median(np.abs(d))
+    span = float(np.percentile(x, 99) - np.percentile(x, 1))
+    floor = max(factor * scale, range_fraction * span, 1e-12 * (np.abs(x).max() + 1.0))
+    hits = np.flatnonzero((np.abs(d) > floor) & (np.abs(d) > 10.0 * e))
+    return hits + 1

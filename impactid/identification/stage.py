@@ -1,8 +1,11 @@
-"""The shared stage: residual -> detected / which link / where / what force.
+"""The shared stage: residual -> detected / which link / where / what force, for every event.
 
 It serves every estimator and never asks which one produced the residual: it reads only the
 residual's kind (joint torques; a scalar; or joint torques plus a measured force), the measured
-joint positions, and the model's link lengths.
+joint positions and the log's clock, and the robot model.  Per link it chooses the method: the
+planar arm's closed forms (Eq. 9, Eq. 4 with priors, the base wrench), and on an n-DoF robot the
+line of action where the link has six or more joints upstream, the contact particle filter otherwise
+(:mod:`impactid.identification.spatial`); the event says which.
 """
 
 from __future__ import annotations
@@ -13,18 +16,21 @@ from typing import Any
 
 import numpy as np
 
-from impactid.identification import solve
+from impactid.identification import planar, spatial
 from impactid.identification.detect import DetectorConfig, Detection, detect
+from impactid.model.base import RobotModel
 
-STATUSES = ("identified", "isolated", "unidentifiable", "detected", "none")
+STATUSES = ("identified", "isolated", "unidentifiable", "ambiguous", "detected", "glitch", "none")
 """``identified``: force and point found; ``isolated``: link found, force underdetermined;
-``unidentifiable``: singular or unobservable (a reason says which); ``detected``: a scalar residual
-saw a collision but cannot isolate it; ``none``: no collision."""
+``unidentifiable``: singular or unobservable (a reason says which); ``ambiguous``: the data fit more
+than one contact (a second contact, or a spread above its bound); ``detected``: a scalar residual saw a
+collision but cannot isolate it; ``glitch``: an isolated one-sample spike in a measured signal (a
+sensor glitch, repaired before estimation), not a collision; ``none``: no collision."""
 
 
 @dataclass(frozen=True)
 class Prior:
-    """What the caller knows of the contact, to solve cases joint torques alone leave open.
+    """What the caller knows of the contact, to solve cases joint torques alone leave open (planar arm).
 
     Parameters
     ----------
@@ -45,6 +51,8 @@ class Prior:
             raise ValueError("give either a force angle or normal=True, not both")
         if self.d is not None and not (math.isfinite(self.d) and self.d >= 0):
             raise ValueError(f"prior contact point must be a finite distance >= 0 m, got {self.d!r}")
+        if self.angle_deg is not None and not math.isfinite(self.angle_deg):
+            raise ValueError(f"prior force angle must be finite, got {self.angle_deg!r}")
 
     @property
     def empty(self) -> bool:
@@ -82,6 +90,8 @@ class StageConfig:
         Below this inverse condition number a prior-based system counts as rank-deficient.
     on_link_tolerance : float
         Numerical slack of the on-link test, m (a point past the tip by more than this is flagged).
+    spatial : spatial.SpatialConfig
+        Line of action and contact particle filter (n-DoF robots).
     """
 
     detector: DetectorConfig = field(default_factory=DetectorConfig)
@@ -90,17 +100,18 @@ class StageConfig:
     min_normal_share: float = 0.1
     min_conditioning: float = 1e-3
     on_link_tolerance: float = 1e-6
+    spatial: spatial.SpatialConfig = field(default_factory=spatial.SpatialConfig)
 
 
 @dataclass(frozen=True)
 class Event:
-    """What the stage found in one log.
+    """What the stage found for one event of a log.
 
     Attributes
     ----------
     detected : bool
     t_detect : float or None
-        Detection time in s (first sample of the confirmed event).
+        Detection time in s on the log's clock (first sample of the confirmed event).
     link : int or None
         Contact link, 1-based.
     status : str
@@ -110,9 +121,15 @@ class Event:
     force : numpy.ndarray of shape (3,) or None
         (Fx, Fy, Fz) in N, world frame.
     d_c : float or None
-        Contact point in m from the link's upstream joint.
+        Planar arm: contact point in m from the link's upstream joint.
     d_c_on_link : bool or None
-        Whether d_c lies on the link, within [0, l_j].
+        Planar arm: whether d_c lies on the link, within [0, l_j].
+    point : numpy.ndarray of shape (3,) or None
+        Contact point in the world frame, m (at the middle of the identification window).
+    method : str or None
+        How the contact was solved: ``eq9``, ``prior``, ``base wrench``, ``line of action`` or ``cpf``.
+    spread_m : float or None
+        Spread of the contact point estimate (rms over the window or the particles), m.
     thresholds : numpy.ndarray, shape (m,)
         Detection thresholds per residual channel.
     window : tuple of int or None
@@ -120,10 +137,18 @@ class Event:
     lag : int
         Samples by which the residual lags the contact (from the estimator's declared delay): the
         estimate describes the contact over ``window`` shifted back by ``lag``.
+    event : tuple of int or None
+        Samples [start, stop) of the confirmed event.
     prior : str or None
         The prior used, if any.
+    times : tuple of float or None
+        The log's clock at ``window`` start/stop and at the described span (4 values), s.
     n_events : int
-        Confirmed events in the log (the first is reported).
+        Confirmed events in the log.
+    peak : float or None
+        Largest absolute residual of the event (joint torques), N m.
+    point_sample : int or None
+        The sample whose pose ``point`` (world frame) refers to.
     """
 
     detected: bool
@@ -135,11 +160,17 @@ class Event:
     d_c: float | None
     d_c_on_link: bool | None
     thresholds: np.ndarray
+    point: np.ndarray | None = None
+    method: str | None = None
+    spread_m: float | None = None
     window: tuple[int, int] | None = None
     lag: int = 0
     event: tuple[int, int] | None = None
     prior: str | None = None
+    times: tuple[float, float, float, float] | None = None
     n_events: int = 0
+    peak: float | None = None
+    point_sample: int | None = None
 
     @property
     def magnitude(self) -> float | None:
@@ -148,13 +179,16 @@ class Event:
 
     @property
     def angle_deg(self) -> float | None:
-        """atan2(Fz, Fx) in degrees."""
+        """atan2(Fz, Fx) in degrees (the planar arm's force angle)."""
         return None if self.force is None else float(np.degrees(np.arctan2(self.force[2], self.force[0])))
 
-    def to_dict(self, dt: float | None = None) -> dict[str, Any]:
-        """JSON-friendly form (the ``impactid identify --json`` object)."""
+    def to_dict(self, planar: bool = True) -> dict[str, Any]:
+        """JSON-friendly form (one event of ``impactid identify --json``)."""
         def num(x: float | None) -> float | None:
             return None if x is None or not math.isfinite(x) else float(x)
+
+        def vec(x: np.ndarray | None) -> list[float] | None:
+            return None if x is None else [float(v) for v in x]
 
         out: dict[str, Any] = {
             "detected": self.detected,
@@ -162,55 +196,79 @@ class Event:
             "link": self.link,
             "status": self.status,
             "reason": self.reason,
-            "force": None if self.force is None else [float(x) for x in self.force],
+            "method": self.method,
+            "force": vec(self.force),
             "magnitude": num(self.magnitude),
-            "angle_deg": num(self.angle_deg),
-            "d_c": num(self.d_c),
-            "d_c_on_link": self.d_c_on_link,
+            "point": vec(self.point),
+            "spread_m": num(self.spread_m),
+            "peak_residual": num(self.peak),
             "thresholds": [float(x) for x in self.thresholds],
             "prior": self.prior,
-            "n_events": self.n_events,
         }
-        if dt is not None and self.window is not None:
-            out["window_s"] = [self.window[0] * dt, self.window[1] * dt]
-            out["describes_s"] = [(self.window[0] - self.lag) * dt, (self.window[1] - self.lag) * dt]
+        if planar:
+            out["angle_deg"] = num(self.angle_deg)
+            out["d_c"] = num(self.d_c)
+            out["d_c_on_link"] = self.d_c_on_link
+        if self.times is not None:
+            out["window_s"] = [self.times[0], self.times[1]]
+            out["describes_s"] = [self.times[2], self.times[3]]
+        if self.point_sample is not None and self.times is not None:
+            out["point_sample"] = self.point_sample
         return out
 
 
-def _none(thresholds: np.ndarray) -> Event:
+def no_event(thresholds: np.ndarray) -> Event:
+    """The event of a log in which nothing was detected."""
     return Event(detected=False, t_detect=None, link=None, status="none", reason="no residual exceeded its threshold",
+                 force=None, d_c=None, d_c_on_link=None, thresholds=thresholds)
+
+
+def glitch_event(t: float, channel: str, thresholds: np.ndarray) -> Event:
+    """The event of a one-sample spike in a measured signal (repaired before estimation)."""
+    return Event(detected=True, t_detect=t, link=None, status="glitch",
+                 reason=f"isolated one-sample spike in {channel} at t = {t:.6g} s: a sensor glitch, not a collision "
+                        "(repaired by its neighbours' mean before estimation)",
                  force=None, d_c=None, d_c_on_link=None, thresholds=thresholds)
 
 
 def _split(residual: np.ndarray, kind: str, n: int) -> tuple[np.ndarray, np.ndarray | None]:
     if kind == "joint_torque_and_force":
-        return residual[:, :n], residual[:, n:n + 2]
+        return residual[:, :n], residual[:, n:n + 3]
     return residual, None
+
+
+def _clock(t: np.ndarray, k: int) -> float:
+    """The log's clock at sample k (extrapolated one period past the end, or before the start)."""
+    last = t.size - 1
+    if 0 <= k <= last:
+        return float(t[k])
+    dt = float(t[1] - t[0]) if t.size > 1 else 0.0
+    return float(t[last] + (k - last) * dt) if k > last else float(t[0] + k * dt)
 
 
 def analyze(
     residual: np.ndarray,
     q: np.ndarray,
-    lengths: tuple[float, ...],
-    dt: float,
+    model: RobotModel,
+    t: np.ndarray,
     thresholds: np.ndarray,
     kind: str = "joint_torque",
     config: StageConfig | None = None,
     prior: Prior | None = None,
     delay_s: float = 0.0,
-) -> Event:
-    """Detect, isolate and identify a collision in one residual.
+) -> list[Event]:
+    """Detect, isolate and identify every collision in one residual.
 
     Parameters
     ----------
     residual : numpy.ndarray, shape (N, m)
-        The estimator's output (N m; a scalar residual's unit; or torques then Fx, Fz in N).
+        The estimator's output (N m; a scalar residual's unit; or torques then Fx, Fy, Fz in N).
     q : numpy.ndarray, shape (N, n)
         Measured joint positions, rad.
-    lengths : tuple of float
-        Link lengths of the model, m.
-    dt : float
-        Sample period, s.
+    model : RobotModel
+        The robot model the stage solves with.
+    t : numpy.ndarray, shape (N,)
+        The log's clock, s (uniformly sampled).
     thresholds : numpy.ndarray, shape (m,)
         Detection thresholds per channel.
     kind : str
@@ -218,41 +276,61 @@ def analyze(
     config : StageConfig or None
         Settings (defaults when None).
     prior : Prior or None
-        Known contact point and/or force direction.
+        Known contact point and/or force direction (planar arm).
     delay_s : float
         How far the residual lags the external torque (an estimator's ``residual_delay()``), s: each
         residual sample is solved with the pose that long before it.
 
     Returns
     -------
-    Event
+    list of Event
+        One per confirmed event, in time order (empty when nothing was detected).
     """
     config = config or StageConfig()
     prior = prior or Prior()
     residual = np.asarray(residual, dtype=float)
     q = np.asarray(q, dtype=float)
+    t = np.asarray(t, dtype=float)
     thresholds = np.asarray(thresholds, dtype=float)
     n = q.shape[1]
-    if residual.ndim != 2 or residual.shape[0] != q.shape[0]:
+    if residual.ndim != 2 or residual.shape[0] != q.shape[0] or t.shape != (q.shape[0],):
         raise ValueError(f"residual of shape {residual.shape} does not match {q.shape[0]} samples")
     if not np.all(np.isfinite(residual)):
         raise ValueError("residual has non-finite values")
-    found: Detection | None = detect(residual, thresholds, dt, config.detector)
-    if found is None:
-        return _none(thresholds)
-    t_detect = found.start * dt
-    common = dict(detected=True, t_detect=t_detect, thresholds=thresholds, event=(found.start, found.stop),
-                  n_events=found.n_events, prior=prior.describe())
-    if kind == "scalar":
-        return Event(link=None, status="detected", reason="a scalar residual detects but cannot isolate",
-                     force=None, d_c=None, d_c_on_link=None, **common)  # type: ignore[arg-type]
-    torques, force_channels = _split(residual, kind, n)
+    dt = float(t[1] - t[0]) if t.size > 1 else 1e-3
+    found = detect(residual, thresholds, dt, config.detector)
+    lag = int(round(max(delay_s, 0.0) / dt))
+    events = [_one(found_k, residual, q, model, t, thresholds, kind, config, prior, lag) for found_k in found]
+    return [e if len(events) == 1 else _with_count(e, len(events)) for e in events]
+
+
+def _with_count(event: Event, count: int) -> Event:
+    from dataclasses import replace
+
+    return replace(event, n_events=count)
+
+
+def _one(
+    found: Detection, residual: np.ndarray, q: np.ndarray, model: RobotModel, t: np.ndarray, thresholds: np.ndarray,
+    kind: str, config: StageConfig, prior: Prior, lag: int,
+) -> Event:
+    n = q.shape[1]
     seg = slice(found.start, found.stop)
     ratio = np.abs(residual[seg]) / thresholds
     score = ratio.max(axis=1)
+    common: dict[str, Any] = dict(detected=True, t_detect=float(t[found.start]), thresholds=thresholds,
+                                  event=(found.start, found.stop), prior=prior.describe(), n_events=1,
+                                  peak=float(np.abs(residual[seg]).max()))
+    if kind == "scalar":
+        return Event(link=None, status="detected", reason="a scalar residual detects but cannot isolate",
+                     force=None, d_c=None, d_c_on_link=None, **common)
+    torques, force_channels = _split(residual, kind, n)
     rows = found.start + np.flatnonzero(score >= config.window_fraction * score.max())
     window = (int(rows[0]), int(rows[-1]) + 1)
     common["window"] = window
+    common["lag"] = lag
+    common["times"] = (_clock(t, window[0]), _clock(t, window[1]), _clock(t, window[0] - lag), _clock(t, window[1] - lag))
+    common["peak"] = float(np.abs(torques[seg]).max())
     # The paper's rule, on the settled part of the event: the last joint whose median residual over the
     # window exceeds its threshold.  (The maximum over the whole event would let an estimator's transient
     # cross-coupling between joints, e.g. a Kalman filter's at the contact's onset, decide the link.)
@@ -262,66 +340,17 @@ def analyze(
         # only a force channel is settled above threshold: a contact near joint 1, or torques too small
         exceeded = np.flatnonzero(ratio[:, :n].max(axis=0) > 1.0)
     link = int(exceeded[-1]) + 1 if exceeded.size else 1
-    lag = int(round(max(delay_s, 0.0) / dt))
-    common["lag"] = lag
-    qw, tw = q[np.maximum(rows - lag, 0)], torques[rows]
-    lengths_arr = np.asarray(lengths, dtype=float)
-    length = float(lengths_arr[link - 1])
-
-    def direction_of(rows_q: np.ndarray) -> np.ndarray:
-        if prior.normal:
-            phi = np.cumsum(rows_q, axis=-1)[:, link - 1]
-            return np.stack([-np.sin(phi), np.cos(phi)], axis=-1)
-        a = math.radians(prior.angle_deg)  # type: ignore[arg-type]
-        return np.tile([math.cos(a), math.sin(a)], (rows_q.shape[0], 1))
-
-    has_direction = prior.normal or prior.angle_deg is not None
-    reason = ""
-    if force_channels is not None:
-        sol = solve.point_from_force(qw, tw, lengths_arr, link, force_channels[rows])
-        if prior.d is not None:
-            sol = solve.Solution(force=sol.force, d=np.full(rows.size, prior.d), conditioning=sol.conditioning,
-                                 observability=np.ones(rows.size))
-        method = "base wrench"
-    elif prior.d is not None and has_direction:
-        sol = solve.known_point_and_direction(qw, tw, lengths_arr, link, prior.d, direction_of(qw))
-        method = "prior"
-    elif prior.d is not None:
-        sol = solve.known_point(qw, tw, lengths_arr, link, prior.d)
-        method = "prior"
-    elif has_direction:
-        sol = solve.known_direction(qw, tw, lengths_arr, link, direction_of(qw))
-        method = "prior"
-    elif link == 3:
-        sol = solve.link3_closed_form(qw, tw, lengths_arr)
-        method = "eq9"
-    else:
-        return Event(link=link, status="isolated", force=None, d_c=None, d_c_on_link=None,
-                     reason=(f"a contact on link {link} is underdetermined from joint torques alone "
-                             "(give a contact point or force direction, or use a base wrench sensor)"),
-                     **common)  # type: ignore[arg-type]
-
-    conditioning = float(np.median(sol.conditioning))
-    if method == "eq9" and conditioning < config.min_sin_q2:
-        return Event(link=link, status="unidentifiable", force=None, d_c=None, d_c_on_link=None,
-                     reason=f"singular: links 1 and 2 nearly aligned (|sin q2| = {conditioning:.3f} < {config.min_sin_q2})",
-                     **common)  # type: ignore[arg-type]
-    if method == "prior" and conditioning < config.min_conditioning:
-        need = "both the contact point and the force direction" if link == 1 else "a better-posed prior"
-        return Event(link=link, status="unidentifiable", force=None, d_c=None, d_c_on_link=None,
-                     reason=f"rank-deficient contact Jacobian on link {link} (1/cond = {conditioning:.2g}); it needs {need}",
-                     **common)  # type: ignore[arg-type]
-    fx, fz = float(np.median(sol.force[:, 0])), float(np.median(sol.force[:, 1]))
-    force = np.array([fx, 0.0, fz])
-    observability = float(np.median(sol.observability))
-    if prior.d is None and observability < config.min_normal_share:
-        return Event(link=link, status="unidentifiable", force=force, d_c=None, d_c_on_link=None,
-                     reason=(f"contact point unobservable: the force runs along link {link} "
-                             f"(normal share {observability:.3f} < {config.min_normal_share})"),
-                     **common)  # type: ignore[arg-type]
-    d_c = float(np.median(sol.d))
-    on_link = bool(-config.on_link_tolerance <= d_c <= length + config.on_link_tolerance)
-    if not on_link:
-        reason = f"contact point {d_c:.3f} m lies outside link {link} [0, {length:g}] m"
-    return Event(link=link, status="identified", reason=reason, force=force, d_c=d_c, d_c_on_link=on_link,
-                 **common)  # type: ignore[arg-type]
+    q_rows = q[np.maximum(rows - lag, 0)]
+    common["point_sample"] = int(max(rows[len(rows) // 2] - lag, 0))
+    tau_rows = torques[rows]
+    f_rows = None if force_channels is None else force_channels[rows]
+    if model.planar:
+        result = planar.identify(model, link, q_rows, tau_rows, f_rows, prior, config.min_sin_q2,  # type: ignore[arg-type]
+                                 config.min_conditioning, config.min_normal_share, config.on_link_tolerance)
+        return Event(link=link, status=result.status, reason=result.reason, force=result.force, d_c=result.d_c,
+                     d_c_on_link=result.d_c_on_link, point=result.point, method=result.method, **common)
+    if not prior.empty:
+        raise ValueError("priors (--prior-d, --prior-angle, --prior-normal) apply to the planar arm only")
+    found3 = spatial.identify(model, link, q_rows, tau_rows, f_rows, thresholds[:n], config.spatial)
+    return Event(link=found3.link, status=found3.status, reason=found3.reason, force=found3.force, d_c=None,
+                 d_c_on_link=None, point=found3.point, method=found3.method, spread_m=found3.spread_m, **common)

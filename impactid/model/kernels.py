@@ -1,9 +1,10 @@
-"""Compiled single-sample kernels of the planar model, for streaming estimators at the control rate.
+"""Compiled single-sample kernels, for streaming estimators and the plant's controller at the control rate.
 
 numpy on arrays of three entries costs tens of microseconds per control tick; these numba
 functions evaluate the same formulas as :class:`impactid.model.planar3.Planar3Model` on one sample
 in about a microsecond.  ``theta`` is the model's lumped-parameter vector (9,), ``fric`` its friction
-(7,: viscous, Coulomb, smoothing; see ``Planar3Model.friction_array``), ``grav`` the gravity magnitude.
+(7,: viscous, Coulomb, smoothing; see ``JointFriction.as_array``), ``grav`` the gravity magnitude.
+:func:`sos_step` is generic (any number of channels).
 The returned "g" includes the model's friction: it enters every balance exactly where gravity does.
 The tests hold the kernels equal to the vectorized model.
 """
@@ -70,27 +71,15 @@ def dynamics_terms(theta: np.ndarray, fric: np.ndarray, grav: float, q: np.ndarr
 
 
 @jit
-def direct_residual(
-    theta: np.ndarray, fric: np.ndarray, grav: float, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, tau: np.ndarray
+def inverse_dynamics(
+    theta: np.ndarray, fric: np.ndarray, grav: float, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray
 ) -> np.ndarray:
-    """Eq. (3) at one sample: M q_ddot + C q_dot + g + friction - tau_m, shape (3,)."""
+    """M q_ddot + C q_dot + g + friction at one sample, shape (3,), N m."""
     m, c, _, g = dynamics_terms(theta, fric, grav, q, qd)
     out = np.empty(3)
     for i in range(3):
-        out[i] = m[i, 0] * qdd[0] + m[i, 1] * qdd[1] + m[i, 2] * qdd[2] + c[i] + g[i] - tau[i]
+        out[i] = m[i, 0] * qdd[0] + m[i, 1] * qdd[1] + m[i, 2] * qdd[2] + c[i] + g[i]
     return out
-
-
-@jit
-def momentum_and_input(theta: np.ndarray, fric: np.ndarray, grav: float, q: np.ndarray, qd: np.ndarray) -> tuple:
-    """Generalized momentum p = M q_dot and the state-dependent input w = C^T q_dot - g - friction, each (3,)."""
-    m, _, ct, g = dynamics_terms(theta, fric, grav, q, qd)
-    p = np.empty(3)
-    w = np.empty(3)
-    for i in range(3):
-        p[i] = m[i, 0] * qd[0] + m[i, 1] * qd[1] + m[i, 2] * qd[2]
-        w[i] = ct[i] - g[i]
-    return p, w
 
 
 @jit
@@ -113,42 +102,3 @@ def sos_step(sos: np.ndarray, state: np.ndarray, x: np.ndarray) -> np.ndarray:
             state[s, j, 1] = b2 * xin - a2 * out
             y[j] = out
     return y
-
-
-@jit
-def momentum_step(
-    theta: np.ndarray,
-    fric: np.ndarray,
-    grav: float,
-    q: np.ndarray,
-    qd: np.ndarray,
-    tau: np.ndarray,
-    state: np.ndarray,
-    pole: np.ndarray,
-    input_gain: np.ndarray,
-    dt: float,
-) -> np.ndarray:
-    """One step of the semi-implicit momentum observer (see ``impactid.estimators.momentum``).
-
-    ``state`` (shape (20,), updated in place) holds M[k-1] (9), q_dot[k-1] (3), the held term
-    C q_dot + g + friction - tau_m at k-1 (3), r[k-1] (3), a started flag and a spare.  Returns r[k] (3,).
-    """
-    m, c, _, g = dynamics_terms(theta, fric, grav, q, qd)
-    r = np.empty(3)
-    started = state[18] > 0.5
-    for i in range(3):
-        if started:
-            dy = dt * state[12 + i]
-            for j in range(3):
-                dy += state[3 * i + j] * (qd[j] - state[9 + j])
-            r[i] = pole[i] * state[15 + i] + input_gain[i] * dy
-        else:
-            r[i] = 0.0
-    for i in range(3):
-        for j in range(3):
-            state[3 * i + j] = m[i, j]
-        state[9 + i] = qd[i]
-        state[12 + i] = c[i] + g[i] - tau[i]
-        state[15 + i] = r[i]
-    state[18] = 1.0
-    return r

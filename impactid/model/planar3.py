@@ -18,17 +18,23 @@ g2    m2 lG2 + (m3 + m4) l2                                       kg m
 g3    m3 lG3 + m4 l3                                              kg m
 ====  =========================================================  ======
 
-Every function accepts one sample (shape ``(3,)``) or a batch (shape ``(N, 3)``, or any leading
-shape) and is vectorized over the batch.  Angles in rad, torques in N m.
+Every method accepts one sample (shape ``(3,)``) or a batch (shape ``(N, 3)``, or any leading
+shape) and is vectorized over the batch; a single sample takes compiled kernels
+(:mod:`impactid.model.kernels`), fast enough for a control tick.  Angles in rad, torques in N m.
+The class implements :class:`impactid.model.base.RobotModel`; the arm moves in the vertical plane
+Oxz, its joints turn about -y, and link i's frame sits at joint i with its x axis along the link.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field, replace
+from typing import Any
 
 import numpy as np
 
-from impactid.robot import GRAVITY, RobotParams
+from impactid.model import kernels
+from impactid.model.base import GRAVITY, JointFriction, RobotModel
+from impactid.robot import RobotParams
 
 THETA_NAMES: tuple[str, ...] = ("a1", "a2", "a3", "b12", "b13", "b23", "g1", "g2", "g3")
 """Names of the lumped dynamic parameters, in the order of ``Planar3Model.theta``."""
@@ -72,8 +78,9 @@ def _angles(q: np.ndarray) -> tuple[np.ndarray, ...]:
     return q1, q2, q3, q1 + q2, q1 + q2 + q3, q2 + q3
 
 
+
 @dataclass(frozen=True)
-class Planar3Model:
+class Planar3Model(RobotModel):
     """Dynamics model of the planar arm that an estimator knows (never the simulator).
 
     Parameters
@@ -89,11 +96,8 @@ class Planar3Model:
     total_mass : float or None
         Mass of the whole arm in kg.  Joint torques do not depend on it (it is not among the lumped
         parameters); the base-wrench pipeline needs it for the arm's linear-momentum balance.
-    friction_viscous, friction_coulomb : tuple of 3 float
-        Joint friction the model knows, tau_f = fv q_dot + fc tanh(q_dot / friction_smoothing), in
-        N m s/rad and N m (zero for the nominal model; identified by calibration).
-    friction_smoothing : float
-        Velocity scale of the Coulomb term's tanh, rad/s.
+    friction : JointFriction
+        Joint friction the model knows (none for the nominal model; identified by calibration).
     """
 
     lengths: tuple[float, float, float]
@@ -101,28 +105,41 @@ class Planar3Model:
     gravity: float = GRAVITY
     source: str = "nominal"
     total_mass: float | None = None
-    friction_viscous: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    friction_coulomb: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    friction_smoothing: float = 0.01
+    friction: JointFriction = field(default_factory=lambda: JointFriction.none(3))
 
     def __post_init__(self) -> None:
         lengths = tuple(float(x) for x in self.lengths)
         theta = tuple(float(x) for x in self.theta)
-        fv = tuple(float(x) for x in self.friction_viscous)
-        fc = tuple(float(x) for x in self.friction_coulomb)
-        if len(lengths) != 3 or len(theta) != 9 or len(fv) != 3 or len(fc) != 3:
-            raise ValueError("Planar3Model needs 3 lengths, 9 lumped parameters and 3 + 3 friction coefficients")
-        if not all(np.isfinite(lengths + theta + fv + fc)) or not self.friction_smoothing > 0:
-            raise ValueError("Planar3Model parameters must be finite (and friction_smoothing positive)")
+        if len(lengths) != 3 or len(theta) != 9:
+            raise ValueError("Planar3Model needs 3 lengths and 9 lumped parameters")
+        if len(self.friction.viscous) != 3:
+            raise ValueError("Planar3Model needs friction coefficients for 3 joints")
+        if not np.all(np.isfinite(lengths + theta)) or not np.isfinite(self.gravity):
+            raise ValueError("Planar3Model parameters must be finite")
         object.__setattr__(self, "lengths", lengths)
         object.__setattr__(self, "theta", theta)
-        object.__setattr__(self, "friction_viscous", fv)
-        object.__setattr__(self, "friction_coulomb", fc)
+        object.__setattr__(self, "gravity", float(self.gravity))
+
+    # ---------------------------------------------------------------- identity
+    @property
+    def robot(self) -> str:  # type: ignore[override]
+        """``"planar3"``."""
+        return "planar3"
 
     @property
     def n_joints(self) -> int:
         """Number of joints (3)."""
         return 3
+
+    @property
+    def planar(self) -> bool:
+        """True: the arm moves in the vertical plane Oxz."""
+        return True
+
+    @property
+    def link_names(self) -> tuple[str, ...]:
+        """``("link1", "link2", "link3")``."""
+        return ("link1", "link2", "link3")
 
     @classmethod
     def from_params(cls, params: RobotParams, source: str = "nominal") -> "Planar3Model":
@@ -139,27 +156,15 @@ class Planar3Model:
         """``theta`` as an array of shape (9,)."""
         return np.asarray(self.theta)
 
-    @property
-    def friction_array(self) -> np.ndarray:
-        """Friction as one array (7,): viscous (3), Coulomb (3), smoothing — for the compiled kernels."""
-        return np.array([*self.friction_viscous, *self.friction_coulomb, self.friction_smoothing])
-
-    @property
-    def has_friction(self) -> bool:
-        """Whether the model knows any joint friction."""
-        return any(self.friction_viscous) or any(self.friction_coulomb)
-
-    def friction_torque(self, qd: np.ndarray) -> np.ndarray:
-        """Joint friction the model knows, fv q_dot + fc tanh(q_dot / smoothing); shape like ``qd``, N m."""
-        qd = np.asarray(qd, dtype=float)
-        return np.asarray(self.friction_viscous) * qd + np.asarray(self.friction_coulomb) * np.tanh(
-            qd / self.friction_smoothing
-        )
-
     # ------------------------------------------------------------------ dynamics
+    def _kernel_args(self) -> tuple[np.ndarray, np.ndarray, float]:
+        return self.theta_array, self.friction.as_array(), self.gravity
+
     def mass_matrix(self, q: np.ndarray) -> np.ndarray:
         """Inertia matrix M(q), shape ``q.shape[:-1] + (3, 3)``, in kg m^2."""
         q = np.asarray(q, dtype=float)
+        if q.ndim == 1:
+            return kernels.dynamics_terms(*self._kernel_args(), q, np.zeros(3))[0]
         a1, a2, a3, b12, b13, b23 = self.theta[:6]
         _, q2, q3, _, _, q23 = _angles(q)
         c2, c3, c23 = np.cos(q2), np.cos(q3), np.cos(q23)
@@ -192,10 +197,7 @@ class Planar3Model:
         return d
 
     def coriolis_transpose(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
-        """C(q, q_dot)^T q_dot, whose entry i is (1/2) q_dot^T (dM/dq_i) q_dot; shape like ``q``, N m.
-
-        This is the term De Luca's momentum observer needs (C + C^T = dM/dt).
-        """
+        """C(q, q_dot)^T q_dot, whose entry i is (1/2) q_dot^T (dM/dq_i) q_dot; shape like ``q``, N m."""
         qd = np.asarray(qd, dtype=float)
         d = self.mass_matrix_gradient(q)
         return 0.5 * np.einsum("...j,...ijk,...k->...i", qd, d, qd)
@@ -220,29 +222,33 @@ class Planar3Model:
         out[..., 0] = g * g1 * c1 + out[..., 1]
         return out
 
+    def rigid_bias(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
+        """C(q, q_dot) q_dot + g(q); shape like ``q``, N m."""
+        return self.coriolis(q, qd) + self.gravity_torque(q)
+
     def inverse_dynamics(self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> np.ndarray:
         """M(q) q_ddot + C(q, q_dot) q_dot + g(q) + the model's friction; shape like ``q``, N m."""
-        qdd = np.asarray(qdd, dtype=float)
-        return (
-            np.einsum("...jk,...k->...j", self.mass_matrix(q), qdd)
-            + self.bias_torque(q, qd)
-        )
+        q = np.asarray(q, dtype=float)
+        if q.ndim == 1:
+            return kernels.inverse_dynamics(*self._kernel_args(), q, np.asarray(qd, float), np.asarray(qdd, float))
+        return super().inverse_dynamics(q, qd, qdd)
 
-    def bias_torque(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
-        """C(q, q_dot) q_dot + g(q) + friction: everything but the inertial term; shape like ``q``, N m."""
-        out = self.coriolis(q, qd) + self.gravity_torque(q)
-        if self.has_friction:
-            out = out + self.friction_torque(qd)
-        return out
+    def mass_and_bias(self, q: np.ndarray, qd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(M(q), C q_dot + g + friction), one call; a single sample runs compiled."""
+        q = np.asarray(q, dtype=float)
+        if q.ndim == 1:
+            m, c, _, g = kernels.dynamics_terms(*self._kernel_args(), q, np.asarray(qd, float))
+            return m, c + g
+        return self.mass_matrix(q), self.bias_torque(q, qd)
 
-    def momentum(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
-        """Generalized momentum p = M(q) q_dot; shape like ``q``, in N m s."""
-        return np.einsum("...jk,...k->...j", self.mass_matrix(q), np.asarray(qd, dtype=float))
-
-    def kinetic_energy(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
-        """Kinetic energy (1/2) q_dot^T M q_dot; shape ``q.shape[:-1]``, in J."""
-        qd = np.asarray(qd, dtype=float)
-        return 0.5 * np.einsum("...j,...j->...", qd, self.momentum(q, qd))
+    def momentum_input(self, q: np.ndarray, qd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(M q_dot, C^T q_dot - g - friction); a single sample runs compiled."""
+        q = np.asarray(q, dtype=float)
+        if q.ndim == 1:
+            qd = np.asarray(qd, dtype=float)
+            m, _, ct, g = kernels.dynamics_terms(*self._kernel_args(), q, qd)
+            return m @ qd, ct - g
+        return super().momentum_input(q, qd)
 
     def potential_energy(self, q: np.ndarray) -> np.ndarray:
         """Gravitational potential energy relative to the horizontal through joint 1; in J."""
@@ -252,35 +258,31 @@ class Planar3Model:
         return self.gravity * (g1 * np.sin(q1) + g2 * np.sin(q12) + g3 * np.sin(q123))
 
     def linear_momentum_jacobian(self, q: np.ndarray) -> np.ndarray:
-        """J_P with P = J_P(q) q_dot the arm's linear momentum (Px, Pz); shape ``q.shape[:-1] + (2, 3)``, kg m.
+        """J_P with P = J_P(q) q_dot the arm's linear momentum; shape ``q.shape[:-1] + (3, 3)``, kg m.
 
-        The arm's first moment of mass is sum_i g_i (cos phi_i, sin phi_i), phi_i the absolute angle of
-        link i, so J_P follows from the lumped gravity moments g1, g2, g3 alone.
+        The arm's first moment of mass is sum_i g_i (cos phi_i, 0, sin phi_i), phi_i the absolute angle
+        of link i, so J_P follows from the lumped gravity moments g1, g2, g3 alone (its y row is zero).
         """
         q = np.asarray(q, dtype=float)
         phi = np.cumsum(q, axis=-1)
         moments = np.asarray(self.theta[6:9])
         dx = -moments * np.sin(phi)  # d(first moment)/d(phi_i)
         dz = moments * np.cos(phi)
-        jac = np.empty(q.shape[:-1] + (2, 3))
+        jac = np.zeros(q.shape[:-1] + (3, 3))
         # joint k moves every link i >= k
         jac[..., 0, :] = np.cumsum(dx[..., ::-1], axis=-1)[..., ::-1]
-        jac[..., 1, :] = np.cumsum(dz[..., ::-1], axis=-1)[..., ::-1]
+        jac[..., 2, :] = np.cumsum(dz[..., ::-1], axis=-1)[..., ::-1]
         return jac
 
-    def linear_momentum(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
-        """Linear momentum (Px, Pz) of the whole arm, kg m/s; shape ``q.shape[:-1] + (2,)``."""
-        return np.einsum("...ij,...j->...i", self.linear_momentum_jacobian(q), np.asarray(qd, dtype=float))
-
-    def centripetal_force(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
-        """dJ_P/dt q_dot = -sum_i g_i phi_dot_i^2 (cos phi_i, sin phi_i), N; shape ``q.shape[:-1] + (2,)``."""
+    def linear_momentum_bias(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
+        """dJ_P/dt q_dot = -sum_i g_i phi_dot_i^2 (cos phi_i, 0, sin phi_i), N; shape ``q.shape[:-1] + (3,)``."""
         q = np.asarray(q, dtype=float)
         phi = np.cumsum(q, axis=-1)
         phid2 = np.cumsum(np.asarray(qd, dtype=float), axis=-1) ** 2
         moments = np.asarray(self.theta[6:9])
-        out = np.empty(q.shape[:-1] + (2,))
+        out = np.zeros(q.shape[:-1] + (3,))
         out[..., 0] = -np.sum(moments * phid2 * np.cos(phi), axis=-1)
-        out[..., 1] = -np.sum(moments * phid2 * np.sin(phi), axis=-1)
+        out[..., 2] = -np.sum(moments * phid2 * np.sin(phi), axis=-1)
         return out
 
     # ---------------------------------------------------------------- kinematics
@@ -289,12 +291,44 @@ class Planar3Model:
         q = np.asarray(q, dtype=float)
         phi = np.cumsum(q, axis=-1)
         lengths = np.asarray(self.lengths)
-        steps_x = lengths * np.cos(phi)
-        steps_z = lengths * np.sin(phi)
         out = np.zeros(q.shape[:-1] + (4, 3))
-        out[..., 1:, 0] = np.cumsum(steps_x, axis=-1)
-        out[..., 1:, 2] = np.cumsum(steps_z, axis=-1)
+        out[..., 1:, 0] = np.cumsum(lengths * np.cos(phi), axis=-1)
+        out[..., 1:, 2] = np.cumsum(lengths * np.sin(phi), axis=-1)
         return out
+
+    def joint_frames(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Joint positions (..., 3, 3) and axes (..., 3, 3): every axis is -y."""
+        pos = self.joint_positions(q)[..., :3, :]
+        axes = np.zeros(pos.shape)
+        axes[..., 1] = -1.0
+        return pos, axes
+
+    def link_pose(self, q: np.ndarray, link: int) -> tuple[np.ndarray, np.ndarray]:
+        """Rotation about -y by phi_link (x along the link, z toward the link's normal) and joint position."""
+        self.check_link(link)
+        q = np.asarray(q, dtype=float)
+        phi = np.cumsum(q, axis=-1)[..., link - 1]
+        c, s = np.cos(phi), np.sin(phi)
+        rot = np.zeros(q.shape[:-1] + (3, 3))
+        rot[..., 0, 0], rot[..., 0, 2] = c, -s
+        rot[..., 1, 1] = 1.0
+        rot[..., 2, 0], rot[..., 2, 2] = s, c
+        return rot, self.joint_positions(q)[..., link - 1, :]
+
+    def frame_jacobian(self, q: np.ndarray, link: int) -> np.ndarray:
+        """Linear velocity of joint ``link``'s position and angular velocity (about -y) of the link."""
+        self.check_link(link)
+        q = np.asarray(q, dtype=float)
+        pos = self.joint_positions(q)
+        origin = pos[..., link - 1, :]
+        jac = np.zeros(q.shape[:-1] + (6, 3))
+        for k in range(link):
+            r = origin - pos[..., k, :]
+            # (-y) x r = (-r_z, 0, r_x)
+            jac[..., 0, k] = -r[..., 2]
+            jac[..., 2, k] = r[..., 0]
+            jac[..., 4, k] = -1.0
+        return jac
 
     def contact_point(self, q: np.ndarray, link: int, d: float | np.ndarray) -> np.ndarray:
         """World position of the point at distance ``d`` along link ``link`` (1-based) from its joint.
@@ -303,40 +337,67 @@ class Planar3Model:
         -------
         numpy.ndarray, shape ``q.shape[:-1] + (3,)``, in m.
         """
-        _check_link(link)
+        self.check_link(link)
         q = np.asarray(q, dtype=float)
         phi = np.cumsum(q, axis=-1)
-        base = self.joint_positions(q)[..., link - 1, :]
+        out = self.joint_positions(q)[..., link - 1, :].copy()
         d = np.asarray(d, dtype=float)
-        out = base.copy()
         out[..., 0] += d * np.cos(phi[..., link - 1])
         out[..., 2] += d * np.sin(phi[..., link - 1])
         return out
 
     def contact_jacobian(self, q: np.ndarray, link: int, d: float | np.ndarray) -> np.ndarray:
-        """Linear-velocity Jacobian J_c of the contact point; shape ``q.shape[:-1] + (3, 3)``.
+        """Linear-velocity Jacobian J_c of the point at distance ``d`` along ``link``; shape ``q.shape[:-1] + (3, 3)``.
 
         Rows are the world x, y, z velocity components (the y row is zero), columns the joints; the
         external joint torque of a world-frame force F = (Fx, Fy, Fz) is ``J_c^T F`` (Eq. 2).
         """
-        _check_link(link)
-        q = np.asarray(q, dtype=float)
-        phi = np.cumsum(q, axis=-1)
-        d = np.asarray(d, dtype=float)
-        lengths = np.asarray(self.lengths)
-        jac = np.zeros(q.shape[:-1] + (3, 3))
-        for k in range(link):
-            # Column k: sum over the segments from joint k up to the contact point.
-            sx = d * -np.sin(phi[..., link - 1])
-            sz = d * np.cos(phi[..., link - 1])
-            for i in range(k, link - 1):
-                sx = sx - lengths[i] * np.sin(phi[..., i])
-                sz = sz + lengths[i] * np.cos(phi[..., i])
-            jac[..., 0, k] = sx
-            jac[..., 2, k] = sz
-        return jac
+        return self.point_jacobian(q, link, self.contact_point(q, link, d))
 
-    def to_dict(self) -> dict[str, object]:
+    # ---------------------------------------------------------------- parameters
+    @property
+    def parameter_names(self) -> tuple[str, ...]:
+        """The nine lumped parameters (they are the arm's base parameters)."""
+        return THETA_NAMES
+
+    def parameters(self) -> np.ndarray:
+        """``theta``, shape (9,)."""
+        return self.theta_array.copy()
+
+    def regressor(self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> np.ndarray:
+        """Y (..., 3, 9), built term by term from the Lagrangian (:mod:`impactid.model.regressor`)."""
+        from impactid.model.regressor import regressor as lumped_regressor
+
+        return lumped_regressor(q, qd, qdd, gravity=self.gravity, friction=False)
+
+    def with_parameters(self, parameters: np.ndarray, source: str) -> "Planar3Model":
+        """A model with lumped parameters ``parameters``; l1 and l2 follow from them.
+
+        The lumped parameters contain the lengths Eq. (9) needs: b12 / g2 = b13 / g3 = l1 and
+        b23 / g3 = l2 (least squares over both ratios for l1).  l3 enters no joint torque and stays.
+        """
+        theta = np.asarray(parameters, dtype=float)
+        if theta.shape != (9,) or not np.all(np.isfinite(theta)):
+            raise ValueError(f"planar3 needs 9 finite lumped parameters, got shape {theta.shape}")
+        _, _, _, b12, b13, b23, _, g2, g3 = theta
+        if not (g2 > 0 and g3 > 0):
+            raise ValueError("the lumped parameters give non-positive mass moments g2, g3")
+        l1 = float((b12 * g2 + b13 * g3) / (g2**2 + g3**2))
+        l2 = float(b23 / g3)
+        return replace(self, lengths=(l1, l2, self.lengths[2]), theta=tuple(theta), source=source)
+
+    def with_unidentifiable_of(self, other: RobotModel) -> "Planar3Model":
+        """l3 and the total mass from ``other`` (no joint torque depends on them)."""
+        if not isinstance(other, Planar3Model):
+            raise TypeError("a planar model takes its unidentifiable parameters from a planar model")
+        return replace(self, lengths=(self.lengths[0], self.lengths[1], other.lengths[2]), total_mass=other.total_mass)
+
+    def with_friction(self, friction: JointFriction) -> "Planar3Model":
+        """The same model knowing ``friction``."""
+        return replace(self, friction=friction)
+
+    # ---------------------------------------------------------------- serialization
+    def to_dict(self) -> dict[str, Any]:
         """Plain-data form (JSON-friendly)."""
         return {
             "robot": "planar3",
@@ -345,25 +406,23 @@ class Planar3Model:
             "gravity": self.gravity,
             "source": self.source,
             "total_mass": self.total_mass,
-            "friction": {
-                "viscous": list(self.friction_viscous),
-                "coulomb": list(self.friction_coulomb),
-                "smoothing": self.friction_smoothing,
-            },
+            "friction": self.friction.to_dict(),
         }
 
     @classmethod
-    def from_dict(cls, data: dict[str, object]) -> "Planar3Model":
-        """Inverse of :meth:`to_dict`; unknown or missing keys are errors naming the key."""
+    def from_dict(cls, data: dict[str, Any]) -> "Planar3Model":
+        """Inverse of :meth:`to_dict`, strict: unknown or missing keys, wrong types and non-physical values
+        (see :meth:`validate`) are errors naming the key."""
         allowed = {"robot", "lengths", "theta", "gravity", "source", "total_mass", "friction"}
         unknown = sorted(set(data) - allowed)
         if unknown:
             raise ValueError(f"unknown model key {unknown[0]!r}")
-        if data.get("robot", "planar3") != "planar3":
-            raise ValueError(f"unsupported robot {data.get('robot')!r}; only 'planar3' is known")
         for key in ("lengths", "theta"):
             if key not in data:
                 raise ValueError(f"model file is missing {key!r}")
+        lengths = data["lengths"]
+        if not (isinstance(lengths, list) and len(lengths) == 3 and all(_number(x) for x in lengths)):
+            raise ValueError("model 'lengths' must be a list of 3 numbers (m)")
         theta = data["theta"]
         if not isinstance(theta, dict):
             raise ValueError("model 'theta' must be a table of the 9 named lumped parameters")
@@ -371,34 +430,47 @@ class Planar3Model:
         extra = sorted(set(theta) - set(THETA_NAMES))
         if missing or extra:
             raise ValueError(f"model 'theta' {'is missing ' + repr(missing[0]) if missing else 'has unknown ' + repr(extra[0])}")
-        return cls(
-            lengths=tuple(data["lengths"]),  # type: ignore[arg-type]
+        bad = [n for n in THETA_NAMES if not _number(theta[n])]
+        if bad:
+            raise ValueError(f"model 'theta' {bad[0]!r} must be a number")
+        gravity = data.get("gravity", GRAVITY)
+        total_mass = data.get("total_mass")
+        if not _number(gravity) or not (total_mass is None or _number(total_mass)):
+            raise ValueError("model 'gravity' and 'total_mass' must be numbers")
+        model = cls(
+            lengths=tuple(float(x) for x in lengths),  # type: ignore[arg-type]
             theta=tuple(float(theta[n]) for n in THETA_NAMES),
-            gravity=float(data.get("gravity", GRAVITY)),  # type: ignore[arg-type]
+            gravity=float(gravity),
             source=str(data.get("source", "file")),
-            total_mass=None if data.get("total_mass") is None else float(data["total_mass"]),  # type: ignore[arg-type]
-            **_friction_from(data.get("friction")),
+            total_mass=None if total_mass is None else float(total_mass),
+            friction=JointFriction.from_dict(data.get("friction"), 3),
         )
+        model.validate()
+        return model
+
+    def validate(self) -> None:
+        """Raise ValueError unless the model is physical: positive lengths and inertias a_i, positive
+        mass moments g_i, a positive-definite mass matrix, Earth's gravity, a positive total mass."""
+        if min(self.lengths) <= 0:
+            raise ValueError(f"model lengths must be positive, got {list(self.lengths)}")
+        a = self.theta[:3]
+        if min(a) <= 0:
+            raise ValueError(f"model inertias a1, a2, a3 must be positive, got {list(a)}")
+        if min(self.theta[6:9]) <= 0:
+            raise ValueError(f"model mass moments g1, g2, g3 must be positive, got {list(self.theta[6:9])}")
+        check_gravity(self.gravity)
+        if self.total_mass is not None and not (np.isfinite(self.total_mass) and self.total_mass > 0):
+            raise ValueError(f"model total_mass must be positive, got {self.total_mass!r}")
+        poses = np.array([[0.0, q2, q3] for q2 in np.linspace(-np.pi, np.pi, 9) for q3 in np.linspace(-np.pi, np.pi, 9)])
+        if np.min(np.linalg.eigvalsh(self.mass_matrix(poses))) <= 0:
+            raise ValueError("model mass matrix is not positive definite (inconsistent lumped parameters)")
 
 
-def _friction_from(data: object) -> dict[str, object]:
-    if data is None:
-        return {}
-    if not isinstance(data, dict):
-        raise ValueError("model 'friction' must be a table with viscous, coulomb and smoothing")
-    unknown = sorted(set(data) - {"viscous", "coulomb", "smoothing"})
-    if unknown:
-        raise ValueError(f"unknown friction key {unknown[0]!r}")
-    out: dict[str, object] = {}
-    if "viscous" in data:
-        out["friction_viscous"] = tuple(data["viscous"])
-    if "coulomb" in data:
-        out["friction_coulomb"] = tuple(data["coulomb"])
-    if "smoothing" in data:
-        out["friction_smoothing"] = float(data["smoothing"])
-    return out
+def check_gravity(gravity: float) -> None:
+    """Raise ValueError unless ``gravity`` is a plausible magnitude of Earth's gravity (9.0-10.5 m/s^2)."""
+    if not (np.isfinite(gravity) and 9.0 <= gravity <= 10.5):
+        raise ValueError(f"model gravity {gravity!r} is not a magnitude of Earth's gravity (9.0-10.5 m/s^2, acting along -z)")
 
 
-def _check_link(link: int) -> None:
-    if link not in (1, 2, 3):
-        raise ValueError(f"link must be 1, 2 or 3, got {link!r}")
+def _number(x: Any) -> bool:
+    return isinstance(x, (int, float)) and not isinstance(x, bool) and bool(np.isfinite(x))

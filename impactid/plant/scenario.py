@@ -1,4 +1,4 @@
-"""What one simulated run is (plain data, no simulator), and seeded draws of the paper's runs."""
+"""What one simulated run is (plain data, no simulator), and seeded draws of runs on any robot."""
 
 from __future__ import annotations
 
@@ -7,9 +7,20 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from impactid.plant.impacts import PROFILES, Impact
-from impactid.plant.sensors import FRICTION_PRESETS, SENSOR_PRESETS, Friction, SensorModel
+from impactid.plant.sensors import FRICTION_PRESETS, SENSOR_PRESETS, Friction, SensorModel, robot_sensor_preset
 from impactid.plant.trajectory import Move, SinusoidTrajectory, TrapezoidalTrajectory
 from impactid.robot import RobotParams
+from impactid.robots import RobotSpec, get_robot
+
+CONTACT_CONE_DEG = 30.0
+"""Half-angle of the cone about the inward surface normal in which n-DoF impact forces are drawn
+(a friction coefficient of tan 30 deg = 0.58)."""
+LIMIT_MARGIN = 0.2
+"""Distance kept from every joint limit by drawn trajectories, rad."""
+
+
+def _planar() -> RobotSpec:
+    return get_robot("planar3")
 
 
 @dataclass(frozen=True)
@@ -21,9 +32,11 @@ class Scenario:
     trajectory : TrapezoidalTrajectory or SinusoidTrajectory
         Reference motion the controller tracks.
     impacts : tuple of Impact
-        Contacts during the run (they must not overlap in time).
-    robot : RobotParams
-        True physical parameters of the plant.
+        Contacts during the run.  On the planar arm they must not overlap in time.
+    robot : RobotSpec
+        The robot (default: the paper's planar arm).
+    plant_params : RobotParams
+        Planar arm only: true physical parameters of the plant (default Table 2).
     sensors : SensorModel
         Measurement model.
     friction : Friction
@@ -40,7 +53,8 @@ class Scenario:
 
     trajectory: TrapezoidalTrajectory | SinusoidTrajectory
     impacts: tuple[Impact, ...] = ()
-    robot: RobotParams = field(default_factory=RobotParams)
+    robot: RobotSpec = field(default_factory=_planar)
+    plant_params: RobotParams = field(default_factory=RobotParams)
     sensors: SensorModel = field(default_factory=SensorModel)
     friction: Friction = field(default_factory=Friction)
     duration: float | None = None
@@ -52,10 +66,17 @@ class Scenario:
     def __post_init__(self) -> None:
         if not (0 < self.dt <= 0.1):
             raise ValueError(f"dt must be in (0, 0.1] s, got {self.dt}")
-        spans = sorted((imp.t_start, imp.t_start + imp.duration) for imp in self.impacts)
-        for (_, end), (start, _) in zip(spans, spans[1:]):
-            if start < end:
-                raise ValueError("impacts overlap in time; one contact at a time is supported")
+        n = self.robot.n_joints
+        for imp in self.impacts:
+            if imp.link > n:
+                raise ValueError(f"impact on link {imp.link}, but {self.robot.name} has {n} links")
+            if imp.planar != self.robot.planar:
+                raise ValueError("planar impacts (d, angle) are for the planar arm; n-DoF impacts need point and direction")
+        if self.robot.planar:
+            spans = sorted((imp.t_start, imp.t_start + imp.duration) for imp in self.impacts)
+            for (_, end), (start, _) in zip(spans, spans[1:]):
+                if start < end:
+                    raise ValueError("impacts overlap in time; the planar arm takes one contact at a time")
 
     @property
     def run_time(self) -> float:
@@ -69,25 +90,30 @@ class Scenario:
 
     def to_dict(self) -> dict[str, object]:
         """Plain-data summary for log metadata and reports."""
-        return {
+        out: dict[str, object] = {
             "name": self.name,
+            "robot_name": self.robot.name,
             "dt": self.dt,
             "run_time": self.run_time,
             "kp": self.kp,
             "kd": self.kd,
-            "robot": self.robot.to_dict(),
             "sensors": self.sensors.to_dict(),
             "friction": self.friction.to_dict(),
             "trajectory": self.trajectory.to_dict(),
             "impacts": [imp.to_dict() for imp in self.impacts],
         }
+        if self.robot.planar:
+            out["robot"] = self.plant_params.to_dict()
+        return out
 
 
-def sensor_preset(name: str) -> tuple[SensorModel, Friction]:
-    """Sensor model and plant friction of a named preset (``ideal`` or ``realistic``)."""
-    if name not in SENSOR_PRESETS:
-        raise ValueError(f"unknown sensor preset {name!r}; known: {', '.join(SENSOR_PRESETS)}")
-    return SENSOR_PRESETS[name], FRICTION_PRESETS[name]
+def sensor_preset(name: str, robot: RobotSpec | None = None) -> tuple[SensorModel, Friction]:
+    """Sensor model and plant friction of a named preset (``ideal`` or ``realistic``) for ``robot``."""
+    if robot is None or robot.planar:
+        if name not in SENSOR_PRESETS:
+            raise ValueError(f"unknown sensor preset {name!r}; known: {', '.join(SENSOR_PRESETS)}")
+        return SENSOR_PRESETS[name], FRICTION_PRESETS[name]
+    return robot_sensor_preset(name, robot.sensing, robot.n_joints)
 
 
 def random_scenario(
@@ -102,19 +128,23 @@ def random_scenario(
     dwell: float = 0.3,
     contact_time: tuple[float, float] = (0.1, 0.25),
     name: str = "paper",
+    robot: str | RobotSpec = "planar3",
 ) -> Scenario:
     """Draw one run like the paper's: a trapezoidal move, with one impact on ``link`` during it.
 
-    The pose keeps q2 within [0.45, 2.2] rad (away from the q2 = 0 singularity) and the force within
-    40-140 degrees of the link's axis (so that the contact point is observable); the magnitude is
-    uniform in ``force_range`` and the profile uniform over ``profiles``.
+    Planar arm: the pose keeps q2 within [0.45, 2.2] rad (away from the q2 = 0 singularity) and the
+    force within 40-140 degrees of the link's axis (so that the contact point is observable).  n-DoF
+    robot: start and goal within the joint limits (:data:`LIMIT_MARGIN` inside), the contact point
+    uniform over the link's collision surface, the force within :data:`CONTACT_CONE_DEG` of the inward
+    normal (at the contact's mid-time pose).  The magnitude is uniform in ``force_range`` and the
+    profile uniform over ``profiles``.
 
     Parameters
     ----------
     rng : numpy.random.Generator
         The only source of randomness.
     link : int or None
-        Link to hit (1, 2 or 3), or None for a collision-free run.
+        Link to hit (1-based), or None for a collision-free run.
     sensors : str
         Sensor preset name.
     force_range : tuple of float
@@ -127,7 +157,13 @@ def random_scenario(
         Ranges of the move's and the contact's durations, in s.
     name : str
         Label.
+    robot : str or RobotSpec
+        The robot (default the planar arm).
     """
+    spec = get_robot(robot) if isinstance(robot, str) else robot
+    if not spec.planar:
+        return _spatial_scenario(rng, spec, link, sensors, force_range, profiles, delay, move_time, dwell,
+                                 contact_time, name)
     sensor_model, friction = sensor_preset(sensors)
     start = np.array([rng.uniform(-0.4, 0.9), rng.uniform(0.5, 2.0), rng.uniform(-1.6, 1.2)])
     goal = start + rng.uniform(-0.8, 0.8, 3)
@@ -138,7 +174,9 @@ def random_scenario(
     )
     impacts: tuple[Impact, ...] = ()
     if link is not None:
-        robot = RobotParams()
+        if link not in (1, 2, 3):
+            raise ValueError(f"the planar arm has links 1-3, got {link!r}")
+        params = RobotParams()
         duration = rng.uniform(*contact_time)
         t_start = delay + rng.uniform(0.1, 0.9) * (t_move - duration)
         q_hit = trajectory.evaluate(t_start + duration / 2)[0][0]
@@ -146,7 +184,7 @@ def random_scenario(
         side = rng.choice([-1.0, 1.0])
         angle = np.rad2deg(axis) + side * rng.uniform(40.0, 140.0)
         angle = (angle + 180.0) % 360.0 - 180.0
-        length = robot.lengths[link - 1]
+        length = params.lengths[link - 1]
         impacts = (
             Impact(
                 link=link,
@@ -158,17 +196,78 @@ def random_scenario(
                 profile=str(profiles[int(rng.integers(len(profiles)))]),
             ),
         )
-    return Scenario(
-        trajectory=trajectory, impacts=impacts, sensors=sensor_model, friction=friction, name=name
+    return Scenario(trajectory=trajectory, impacts=impacts, sensors=sensor_model, friction=friction, name=name)
+
+
+def _joint_box(spec: RobotSpec) -> tuple[np.ndarray, np.ndarray]:
+    lower, upper = spec.limits()
+    lower, upper = np.maximum(lower, -2 * np.pi) + LIMIT_MARGIN, np.minimum(upper, 2 * np.pi) - LIMIT_MARGIN
+    return lower, np.maximum(upper, lower)
+
+
+def draw_contact(
+    rng: np.random.Generator, spec: RobotSpec, link: int, q: np.ndarray, cone_deg: float = CONTACT_CONE_DEG
+) -> tuple[np.ndarray, np.ndarray]:
+    """A contact point on link ``link``'s surface (link frame, (3,)) and a world force direction inside the
+    cone about the inward normal at pose ``q`` ((3,) unit)."""
+    from impactid.robots import surfaces
+
+    surface = surfaces(spec)[link - 1]
+    if surface is None:
+        raise ValueError(f"{spec.name}: link {link} has no collision surface to hit")
+    point, normal, _ = surface.sample(rng, 1)
+    rot, _ = spec.model().link_pose(q, link)
+    inward = -(rot @ normal[0])
+    helper = np.array([1.0, 0.0, 0.0]) if abs(inward[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    e1 = np.cross(inward, helper)
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(inward, e1)
+    cos_t = rng.uniform(np.cos(np.radians(cone_deg)), 1.0)
+    phi = rng.uniform(0.0, 2 * np.pi)
+    sin_t = np.sqrt(max(0.0, 1.0 - cos_t**2))
+    direction = cos_t * inward + sin_t * (np.cos(phi) * e1 + np.sin(phi) * e2)
+    return point[0], direction / np.linalg.norm(direction)
+
+
+def _spatial_scenario(
+    rng: np.random.Generator, spec: RobotSpec, link: int | None, sensors: str, force_range: tuple[float, float],
+    profiles: tuple[str, ...], delay: float, move_time: tuple[float, float], dwell: float,
+    contact_time: tuple[float, float], name: str,
+) -> Scenario:
+    sensor_model, friction = sensor_preset(sensors, spec)
+    n = spec.n_joints
+    lower, upper = _joint_box(spec)
+    start = np.clip(spec.home_pose() + rng.uniform(-0.5, 0.5, n), lower, upper)
+    goal = np.clip(start + rng.uniform(-0.7, 0.7, n), lower, upper)
+    t_move = rng.uniform(*move_time)
+    trajectory = TrapezoidalTrajectory(
+        start=tuple(start), moves=(Move(goal=tuple(goal), duration=t_move, dwell=dwell),), delay=delay
     )
+    impacts: tuple[Impact, ...] = ()
+    if link is not None:
+        if not 1 <= link <= n:
+            raise ValueError(f"{spec.name} has links 1-{n}, got {link!r}")
+        duration = rng.uniform(*contact_time)
+        t_start = delay + rng.uniform(0.1, 0.9) * (t_move - duration)
+        q_hit = trajectory.evaluate(t_start + duration / 2)[0][0]
+        point, direction = draw_contact(rng, spec, link, q_hit)
+        impacts = (
+            Impact(link=link, point=tuple(float(x) for x in point), direction=tuple(float(x) for x in direction),
+                   magnitude=float(rng.uniform(*force_range)), t_start=float(t_start), duration=float(duration),
+                   profile=str(profiles[int(rng.integers(len(profiles)))])),
+        )
+    return Scenario(trajectory=trajectory, impacts=impacts, robot=spec, sensors=sensor_model, friction=friction, name=name)
 
 
-def excitation_scenario(rng: np.random.Generator, *, sensors: str = "ideal", duration: float = 10.0) -> Scenario:
+def excitation_scenario(
+    rng: np.random.Generator, *, sensors: str = "ideal", duration: float = 10.0, robot: str | RobotSpec = "planar3"
+) -> Scenario:
     """A collision-free run that excites every dynamic parameter, for calibration.
 
-    Five harmonics of 0.1 Hz with random phases, amplitudes chosen so that q1 stays within about
-    +-0.6 rad of its centre, q2 within [0.6, 1.8] rad (away from the q2 = 0 singularity) and q3 within
-    about +-0.9 rad; faded in and out over 1 s so it starts and ends at rest.
+    Five harmonics of 0.1 Hz with random phases, faded in and out over 1 s so the motion starts and ends
+    at rest.  Planar arm: q1 within about +-0.6 rad of its centre, q2 within [0.6, 1.8] rad (away from
+    the q2 = 0 singularity), q3 within about +-0.9 rad.  n-DoF robot: about the home pose, each joint's
+    reach min(0.8 rad, the room to its limits).
 
     Parameters
     ----------
@@ -178,14 +277,86 @@ def excitation_scenario(rng: np.random.Generator, *, sensors: str = "ideal", dur
         Sensor preset.
     duration : float
         Length of the run, s.
+    robot : str or RobotSpec
+        The robot.
     """
-    sensor_model, friction = sensor_preset(sensors)
+    spec = get_robot(robot) if isinstance(robot, str) else robot
+    sensor_model, friction = sensor_preset(sensors, spec)
     freqs = tuple(0.1 * k for k in range(1, 6))
     weights = np.array([1.0, 0.8, 0.6, 0.45, 0.35])
-    reach = np.array([0.7, 0.6, 1.0]) / weights.sum()
+    if spec.planar:
+        center = np.array([0.3, 1.2, 0.0])
+        reach = np.array([0.7, 0.6, 1.0]) / weights.sum()
+    else:
+        center = spec.home_pose()
+        lower, upper = _joint_box(spec)
+        center = np.clip(center, lower, upper)
+        # sum_k A_k (sin(w t + p) - sin p) stays within 2 sum_k A_k of the centre
+        reach = 0.5 * np.minimum(0.8, np.minimum(center - lower, upper - center)) / weights.sum()
     amplitudes = tuple(tuple(float(r * w) for w in weights) for r in reach)
-    phases = tuple(tuple(float(p) for p in rng.uniform(0, 2 * np.pi, len(freqs))) for _ in range(3))
+    phases = tuple(tuple(float(p) for p in rng.uniform(0, 2 * np.pi, len(freqs))) for _ in range(len(center)))
     trajectory = SinusoidTrajectory(
-        start=(0.3, 1.2, 0.0), amplitudes=amplitudes, frequencies_hz=freqs, phases=phases, duration=duration
+        start=tuple(float(x) for x in center), amplitudes=amplitudes, frequencies_hz=freqs, phases=phases,
+        duration=duration,
     )
-    return Scenario(trajectory=trajectory, sensors=sensor_model, friction=friction, name="excitation")
+    return Scenario(trajectory=trajectory, robot=spec, sensors=sensor_model, friction=friction, name="excitation")
+
+
+def free_scenario(
+    rng: np.random.Generator, *, duration: float, sensors: str = "ideal", robot: str | RobotSpec = "planar3",
+    move_time: tuple[float, float] = (1.2, 1.6), dwell: float = 0.3, delay: float = 0.4, name: str = "free",
+) -> Scenario:
+    """A long collision-free run: back-to-back trapezoidal moves between random poses for ``duration`` s.
+
+    The poses are drawn like :func:`random_scenario`'s (the planar arm keeps q2 within [0.45, 2.2] rad;
+    n-DoF robots stay :data:`LIMIT_MARGIN` inside their limits); it is the motion false alarms are
+    counted over.
+    """
+    spec = get_robot(robot) if isinstance(robot, str) else robot
+    sensor_model, friction = sensor_preset(sensors, spec)
+    n = spec.n_joints
+    if spec.planar:
+        lower, upper = np.array([-0.4, 0.45, -1.6]), np.array([0.9, 2.2, 1.2])
+        start = np.array([rng.uniform(-0.4, 0.9), rng.uniform(0.5, 2.0), rng.uniform(-1.6, 1.2)])
+    else:
+        lower, upper = _joint_box(spec)
+        start = np.clip(spec.home_pose() + rng.uniform(-0.5, 0.5, n), lower, upper)
+    moves = []
+    elapsed, here = delay, start
+    while elapsed < duration:
+        goal = np.clip(here + rng.uniform(-0.8, 0.8, n), lower, upper)
+        t_move = float(rng.uniform(*move_time))
+        moves.append(Move(goal=tuple(float(x) for x in goal), duration=t_move, dwell=dwell))
+        elapsed += t_move + dwell
+        here = goal
+    trajectory = TrapezoidalTrajectory(start=tuple(float(x) for x in start), moves=tuple(moves), delay=delay)
+    return Scenario(trajectory=trajectory, robot=spec, sensors=sensor_model, friction=friction, duration=duration,
+                    name=name)
+
+
+def two_contact_scenario(
+    rng: np.random.Generator, spec: RobotSpec, *, sensors: str = "ideal", force_range: tuple[float, float] = (50.0, 200.0),
+    links: tuple[int, int] | None = None, name: str = "two-contact",
+) -> Scenario:
+    """A move with two simultaneous contacts on two different links (n-DoF robots): the stage must not
+    answer with one confident point."""
+    if spec.planar:
+        raise ValueError("two simultaneous contacts need an n-DoF robot")
+    base = random_scenario(rng, link=None, sensors=sensors, robot=spec, name=name)
+    n = spec.n_joints
+    if links is None:
+        first = int(rng.integers(3, n + 1))
+        second = int(rng.integers(2, first))
+        links = (first, second)
+    t_move = base.trajectory.moves[0].duration
+    duration = float(rng.uniform(0.15, 0.25))
+    t_start = base.trajectory.delay + float(rng.uniform(0.2, 0.6)) * (t_move - duration)
+    q_hit = base.trajectory.evaluate(t_start + duration / 2)[0][0]
+    impacts = []
+    for link in links:
+        point, direction = draw_contact(rng, spec, link, q_hit)
+        impacts.append(Impact(link=link, point=tuple(float(x) for x in point), direction=tuple(float(x) for x in direction),
+                              magnitude=float(rng.uniform(*force_range)), t_start=t_start, duration=duration,
+                              profile="rectangular"))
+    return Scenario(trajectory=base.trajectory, impacts=tuple(impacts), robot=spec, sensors=base.sensors,
+                    friction=base.friction, name=name)

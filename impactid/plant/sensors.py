@@ -1,16 +1,24 @@
 """Measurement models: what the robot's own sensors report of the simulated motion.
 
-``ideal`` reports exact q, q_dot, the acceleration the integrator used, and the motor torque.
-``realistic`` quantizes q like an absolute encoder, adds white noise to the velocity, reports no
-acceleration, and measures the motor torque through the motor current (tau_m = K_i i_m, with noise
-on i_m).  Unmodelled joint friction lives in the plant (:class:`Friction`), not here.
+``ideal`` reports exact q, q_dot, the acceleration the integrator used, and the torque.  ``realistic``
+quantizes q like an absolute encoder, adds white noise to the velocity, reports no acceleration, and
+measures the torque the way the robot does:
+
+* ``motor-current`` (the planar arm, UR): tau_m = K_i i_m with noise on i_m; the joint friction of the
+  plant acts between motor and link, so it is inside the measurement and unknown to the model;
+* ``joint-torque`` (iiwa, Panda): a strain-gauge sensor on the link side reads the torque after
+  friction, with white noise and a constant offset per joint (drawn per run).
+
+Unmodelled joint friction lives in the plant (:class:`Friction`), not here.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
+
+TORQUE_SENSING = ("motor-current", "joint-torque")
 
 
 @dataclass(frozen=True)
@@ -25,23 +33,55 @@ class SensorModel:
         Resolution of the joint encoders in bits per revolution; None for exact positions.
     velocity_noise : float
         Standard deviation of white noise on the joint velocities, in rad/s.
+    torque_sensing : str
+        ``"motor-current"`` or ``"joint-torque"`` (see the module docstring).
     current_noise : float
-        Standard deviation of white noise on the motor currents, in A.
+        Standard deviation of white noise on the motor currents, in A (motor-current sensing).
     torque_constant : tuple of float
-        Torque constants K_i of the motors (referred to the joint), in N m / A.
+        Torque constants K_i of the motors (referred to the joint), in N m / A; one value is used for
+        every joint.
+    torque_noise : float
+        Standard deviation of white noise of a joint torque sensor, N m (joint-torque sensing).
+    torque_offset : float
+        Largest constant offset of a joint torque sensor, N m, drawn uniformly per joint and run.
     measure_qdd : bool
         Whether the log carries the joint accelerations.
     base_wrench_noise : tuple of float
-        Standard deviations of the base force/torque sensor (Fx, Fz in N, My in N m).
+        Standard deviations of the base force/torque sensor: (Fx, Fz in N, My in N m) for the planar
+        arm, or one force (N) and one moment (N m) value for a 6-axis sensor.
     """
 
     name: str = "ideal"
     encoder_bits: int | None = None
     velocity_noise: float = 0.0
+    torque_sensing: str = "motor-current"
     current_noise: float = 0.0
     torque_constant: tuple[float, ...] = (1.0, 1.0, 1.0)
+    torque_noise: float = 0.0
+    torque_offset: float = 0.0
     measure_qdd: bool = True
-    base_wrench_noise: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    base_wrench_noise: tuple[float, ...] = (0.0, 0.0, 0.0)
+
+    def __post_init__(self) -> None:
+        if self.torque_sensing not in TORQUE_SENSING:
+            raise ValueError(f"unknown torque sensing {self.torque_sensing!r}; known: {', '.join(TORQUE_SENSING)}")
+
+    @property
+    def friction_in_measurement(self) -> bool:
+        """Whether the plant's joint friction shows in the measured torque (motor-current sensing)."""
+        return self.torque_sensing == "motor-current"
+
+    def _constants(self, n: int) -> np.ndarray:
+        k = np.asarray(self.torque_constant, dtype=float)
+        return np.full(n, k[0]) if k.size != n else k
+
+    def _wrench_noise(self, width: int) -> np.ndarray:
+        noise = np.asarray(self.base_wrench_noise, dtype=float)
+        if width == noise.size:
+            return noise
+        if width == 6:  # a planar preset's (force, force, moment) on a 6-axis sensor
+            return np.array([noise[0]] * 3 + [noise[-1]] * 3)
+        return np.array([noise[0], noise[0], noise[-1]])
 
     def measure(
         self,
@@ -51,6 +91,7 @@ class SensorModel:
         qdd: np.ndarray,
         tau_m: np.ndarray,
         base_wrench: np.ndarray,
+        tau_joint: np.ndarray | None = None,
     ) -> dict[str, np.ndarray | None]:
         """Measurements of the true signals.
 
@@ -58,10 +99,14 @@ class SensorModel:
         ----------
         rng : numpy.random.Generator
             Source of the noise.
-        q, qd, qdd, tau_m : numpy.ndarray, shape (N, n)
-            True positions (rad), velocities (rad/s), accelerations (rad/s^2), motor torques (N m).
-        base_wrench : numpy.ndarray, shape (N, 3)
-            True base wrench (N, N, N m).
+        q, qd, qdd : numpy.ndarray, shape (N, n)
+            True positions (rad), velocities (rad/s), accelerations (rad/s^2).
+        tau_m : numpy.ndarray, shape (N, n)
+            Motor torques as commanded, N m.
+        base_wrench : numpy.ndarray, shape (N, 3) or (N, 6)
+            True base wrench.
+        tau_joint : numpy.ndarray of shape (N, n) or None
+            Link-side joint torque (tau_m minus the plant's friction), N m; default ``tau_m``.
 
         Returns
         -------
@@ -74,14 +119,19 @@ class SensorModel:
             step = 2 * np.pi / 2**self.encoder_bits
             q_meas = np.round(q / step) * step
         qd_meas = qd + self.velocity_noise * rng.standard_normal((n_samples, n)) if self.velocity_noise else qd.copy()
-        k_i = np.asarray(self.torque_constant, dtype=float)
-        if self.current_noise:
+        if self.torque_sensing == "joint-torque":
+            link_side = tau_m if tau_joint is None else tau_joint
+            offset = rng.uniform(-self.torque_offset, self.torque_offset, n) if self.torque_offset else np.zeros(n)
+            noise = self.torque_noise * rng.standard_normal((n_samples, n)) if self.torque_noise else 0.0
+            tau_meas = link_side + offset + noise
+        elif self.current_noise:
+            k_i = self._constants(n)
             current = tau_m / k_i + self.current_noise * rng.standard_normal((n_samples, n))
             tau_meas = k_i * current
         else:
             tau_meas = tau_m.copy()
-        noise = np.asarray(self.base_wrench_noise, dtype=float)
-        wrench = base_wrench + noise * rng.standard_normal((n_samples, 3)) if noise.any() else base_wrench.copy()
+        noise = self._wrench_noise(base_wrench.shape[1])
+        wrench = base_wrench + noise * rng.standard_normal(base_wrench.shape) if noise.any() else base_wrench.copy()
         return {
             "q": q_meas,
             "qd": qd_meas,
@@ -94,8 +144,10 @@ class SensorModel:
         """Plain-data form."""
         return {
             "name": self.name, "encoder_bits": self.encoder_bits, "velocity_noise": self.velocity_noise,
-            "current_noise": self.current_noise, "torque_constant": list(self.torque_constant),
-            "measure_qdd": self.measure_qdd, "base_wrench_noise": list(self.base_wrench_noise),
+            "torque_sensing": self.torque_sensing, "current_noise": self.current_noise,
+            "torque_constant": list(self.torque_constant), "torque_noise": self.torque_noise,
+            "torque_offset": self.torque_offset, "measure_qdd": self.measure_qdd,
+            "base_wrench_noise": list(self.base_wrench_noise),
         }
 
 
@@ -108,9 +160,9 @@ class Friction:
     Parameters
     ----------
     viscous : tuple of float
-        Viscous coefficients in N m s / rad.
+        Viscous coefficients in N m s / rad (one per joint).
     coulomb : tuple of float
-        Coulomb levels in N m.
+        Coulomb levels in N m (one per joint).
     smoothing : float
         Velocity scale of the tanh that smooths the Coulomb term, in rad/s.
     """
@@ -146,10 +198,37 @@ SENSOR_PRESETS: dict[str, SensorModel] = {
         base_wrench_noise=(0.3, 0.3, 0.1),
     ),
 }
-"""Sensor presets by name."""
+"""Sensor presets of the planar arm by name."""
 
 FRICTION_PRESETS: dict[str, Friction] = {
     "ideal": Friction(),
     "realistic": Friction(viscous=(0.2, 0.1, 0.05), coulomb=(0.3, 0.2, 0.1)),
 }
-"""Plant friction that goes with each sensor preset."""
+"""Plant friction of the planar arm that goes with each sensor preset."""
+
+UR10_TORQUE_CONSTANTS = (10.0, 10.6956, 8.4566, 9.0029, 9.48, 10.1232)
+"""N m / A, joints 1..6: the constants of the ext_observer project's UR10 logs (shared/data)."""
+
+
+def robot_sensor_preset(preset: str, sensing: str, n: int) -> tuple[SensorModel, Friction]:
+    """Sensor model and plant friction of preset ``preset`` for a robot of ``n`` joints.
+
+    ``realistic`` on an n-DoF robot: 20-bit encoders, 2e-4 rad/s velocity noise, no q_ddot; with
+    motor-current sensing the UR10's torque constants and 0.02 A of current noise, with joint-torque
+    sensing 0.05 N m of noise and offsets up to 0.1 N m; plant friction of 0.3 N m s/rad + 0.6 N m
+    on the first four joints and 0.08 N m s/rad + 0.2 N m on the wrist joints.
+    """
+    if preset == "ideal":
+        return replace(SENSOR_PRESETS["ideal"], torque_constant=(1.0,) * n), Friction((0.0,) * n, (0.0,) * n)
+    if preset != "realistic":
+        raise ValueError(f"unknown sensor preset {preset!r}; known: ideal, realistic")
+    viscous = tuple(0.3 if i < 4 else 0.08 for i in range(n))
+    coulomb = tuple(0.6 if i < 4 else 0.2 for i in range(n))
+    common = dict(name="realistic", encoder_bits=20, velocity_noise=2e-4, measure_qdd=False,
+                  base_wrench_noise=(0.5, 0.5, 0.1), torque_sensing=sensing)
+    if sensing == "joint-torque":
+        model = SensorModel(torque_noise=0.05, torque_offset=0.1, torque_constant=(1.0,) * n, **common)
+    else:
+        constants = UR10_TORQUE_CONSTANTS[:n] if n <= 6 else (10.0,) * n
+        model = SensorModel(current_noise=0.02, torque_constant=tuple(constants), **common)
+    return model, Friction(viscous, coulomb)

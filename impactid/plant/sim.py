@@ -1,13 +1,23 @@
 """The PyBullet plant: the only module that talks to the simulator.
 
-Each run opens its own ``DIRECT`` client and passes ``physicsClientId`` on every call, so runs are
-bitwise repeatable and safe in worker processes.  The traps of DESIGN.md are handled here: numpy
-arrays never reach pybullet (lists only), inertias come from the URDF, link and joint damping are
-zero, velocity motors are disabled before torque control, torques and external forces are set every
-step, and the motor torque is logged from the command (pybullet reads 0 in torque mode).
+Each run passes ``physicsClientId`` on every call, so runs are bitwise repeatable and safe in worker
+processes.  The traps of DESIGN.md are handled here: numpy arrays never reach pybullet (lists only),
+inertias come from the URDF (``URDF_USE_INERTIA_FROM_FILE``), link and joint damping are zero, the
+URDF's velocity and position limits are neutralized (PyBullet clamps joint velocities at the URDF's
+``velocity`` limit: seen here as several N m of unexplained torque on the Panda), velocity motors are
+disabled before torque control, torques and external forces are set every step, and the motor torque
+is logged from the command (pybullet reads 0 in torque mode).
+
+``applyExternalForce`` in ``WORLD_FRAME`` takes its moment about the link's *cached* centre of mass,
+which after ``stepSimulation`` still holds the previous pose (0.013 N m of error on the Panda, 0.023 on
+the planar arm).  Calling ``getLinkState(..., computeForwardKinematics=True)`` just before refreshes
+that cache: the oracle residual then equals J^T F to 1e-9 N m (tests).
 
 Bullet integrates semi-implicitly (q_dot[k+1] = q_dot[k] + dt q_ddot[k], q[k+1] = q[k] + dt q_dot[k+1]),
 so the ideal acceleration of sample k is (q_dot[k+1] - q_dot[k]) / dt: exactly the one the step used.
+
+One PyBullet client per process and robot is kept open and reset between runs (loading a URDF costs
+more than a short run); a reset run is bitwise identical to one on a fresh client (tests).
 """
 
 from __future__ import annotations
@@ -16,15 +26,15 @@ import contextlib
 import os
 import tempfile
 from types import ModuleType
-from typing import Iterator
+from typing import Any, Iterator
 
 import numpy as np
 
 from impactid.log import Log
-from impactid.model.planar3 import Planar3Model
-from impactid.plant.base_sensor import base_wrench
+from impactid.model.base import GRAVITY
+from impactid.plant.base_sensor import base_wrench as planar_base_wrench
 from impactid.plant.scenario import Scenario
-from impactid.robot import GRAVITY, RobotParams, urdf_text
+from impactid.robot import RobotParams, urdf_text
 
 
 @contextlib.contextmanager
@@ -49,44 +59,43 @@ def _pybullet() -> ModuleType:
     return pybullet
 
 
-class BulletArm:
-    """The arm loaded in a fresh PyBullet ``DIRECT`` client (use as a context manager).
+class BulletRobot:
+    """A robot loaded from URDF text in a PyBullet ``DIRECT`` client (use as a context manager).
 
     Parameters
     ----------
-    params : RobotParams
-        True physical parameters (the URDF is generated from them).
+    urdf : str
+        URDF text for the plant (no shapes needed: inertias come from the file).
     dt : float
         Time step in s.
     """
 
-    def __init__(self, params: RobotParams, dt: float = 1e-3) -> None:
-        self.params = params
+    def __init__(self, urdf: str, dt: float = 1e-3) -> None:
+        self.urdf = urdf
         self.dt = dt
         self.p = _pybullet()
         self.cid = -1
         self.body = -1
+        self.joints: list[int] = []
 
-    def __enter__(self) -> "BulletArm":
+    def __enter__(self) -> "BulletRobot":
         p = self.p
         self.cid = p.connect(p.DIRECT)
         cid = self.cid
         with tempfile.TemporaryDirectory() as tmp:
-            path = os.path.join(tmp, "arm.urdf")
+            path = os.path.join(tmp, "robot.urdf")
             with open(path, "w") as fh:
-                fh.write(urdf_text(self.params))
-            self.body = p.loadURDF(
-                path, useFixedBase=True, flags=p.URDF_USE_INERTIA_FROM_FILE, physicsClientId=cid
-            )
+                fh.write(self.urdf)
+            self.body = p.loadURDF(path, useFixedBase=True, flags=p.URDF_USE_INERTIA_FROM_FILE, physicsClientId=cid)
         p.setGravity(0, 0, -GRAVITY, physicsClientId=cid)
         p.setTimeStep(self.dt, physicsClientId=cid)
-        for link in range(-1, p.getNumJoints(self.body, physicsClientId=cid)):
-            p.changeDynamics(
-                self.body, link, linearDamping=0.0, angularDamping=0.0, jointDamping=0.0, physicsClientId=cid
-            )
-        p.setJointMotorControlArray(
-            self.body, [0, 1, 2], p.VELOCITY_CONTROL, forces=[0.0, 0.0, 0.0], physicsClientId=cid
-        )
+        n_all = p.getNumJoints(self.body, physicsClientId=cid)
+        self.joints = [j for j in range(n_all) if p.getJointInfo(self.body, j, physicsClientId=cid)[2] != p.JOINT_FIXED]
+        for link in range(-1, n_all):
+            p.changeDynamics(self.body, link, linearDamping=0.0, angularDamping=0.0, jointDamping=0.0,
+                             physicsClientId=cid)
+        p.setJointMotorControlArray(self.body, self.joints, p.VELOCITY_CONTROL, forces=[0.0] * len(self.joints),
+                                    physicsClientId=cid)
         return self
 
     def __exit__(self, *exc: object) -> None:
@@ -94,43 +103,45 @@ class BulletArm:
             self.p.disconnect(physicsClientId=self.cid)
             self.cid = -1
 
+    @property
+    def n_joints(self) -> int:
+        """Number of movable joints."""
+        return len(self.joints)
+
     def reset(self, q: np.ndarray, qd: np.ndarray) -> None:
         """Set the joint state (rad, rad/s)."""
-        for j in range(3):
-            self.p.resetJointState(self.body, j, float(q[j]), float(qd[j]), physicsClientId=self.cid)
+        for j, index in enumerate(self.joints):
+            self.p.resetJointState(self.body, index, float(q[j]), float(qd[j]), physicsClientId=self.cid)
 
     def state(self) -> tuple[list[float], list[float]]:
         """Joint positions and velocities as lists of floats."""
-        states = self.p.getJointStates(self.body, [0, 1, 2], physicsClientId=self.cid)
+        states = self.p.getJointStates(self.body, self.joints, physicsClientId=self.cid)
         return [s[0] for s in states], [s[1] for s in states]
 
     def step(self, torque: list[float]) -> None:
         """Apply joint torques (N m) for one step, then step."""
         p = self.p
-        p.setJointMotorControlArray(self.body, [0, 1, 2], p.TORQUE_CONTROL, forces=torque, physicsClientId=self.cid)
+        p.setJointMotorControlArray(self.body, self.joints, p.TORQUE_CONTROL, forces=torque, physicsClientId=self.cid)
         p.stepSimulation(physicsClientId=self.cid)
 
-    def apply_force(self, link: int, force: np.ndarray, point: np.ndarray, com: np.ndarray) -> None:
+    def apply_force(self, link: int, force: np.ndarray, point: np.ndarray) -> None:
         """Apply a world-frame force (N) at world ``point`` (m) on ``link`` (1-based) for the next step.
 
-        Bullet forms the moment about the link's *cached* centre of mass, which after a step still
-        holds the previous pose (seen here: the lever arm is one step of motion off).  ``com`` is the
-        centre of mass at the current pose; the point passed to Bullet is shifted by the difference so
-        that the applied moment is exactly (point - com) x force.
+        The link state is first read with forward kinematics, which refreshes the centre of mass that
+        Bullet forms the moment about (see the module docstring).
         """
         p = self.p
-        cached = p.getLinkState(self.body, link - 1, physicsClientId=self.cid)[0]
-        shifted = [float(point[i] - com[i] + cached[i]) for i in range(3)]
-        p.applyExternalForce(
-            self.body, link - 1, [float(x) for x in force], shifted, p.WORLD_FRAME, physicsClientId=self.cid
-        )
+        index = self.joints[link - 1]
+        p.getLinkState(self.body, index, computeForwardKinematics=True, physicsClientId=self.cid)
+        p.applyExternalForce(self.body, index, [float(x) for x in force], [float(x) for x in point], p.WORLD_FRAME,
+                             physicsClientId=self.cid)
 
     def mass_matrix(self, q: np.ndarray) -> np.ndarray:
-        """PyBullet's mass matrix at ``q``, shape (3, 3)."""
+        """PyBullet's mass matrix at ``q``, shape (n, n)."""
         return np.array(self.p.calculateMassMatrix(self.body, [float(x) for x in q], physicsClientId=self.cid))
 
     def inverse_dynamics(self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> np.ndarray:
-        """PyBullet's inverse dynamics (with gravity), shape (3,), in N m."""
+        """PyBullet's inverse dynamics (with gravity), shape (n,), in N m."""
         return np.array(
             self.p.calculateInverseDynamics(
                 self.body, [float(x) for x in q], [float(x) for x in qd], [float(x) for x in qdd],
@@ -138,13 +149,70 @@ class BulletArm:
             )
         )
 
+    def jacobian(self, q: np.ndarray, link: int, local_point: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """PyBullet's linear and angular Jacobians (3, n) of a point given in link ``link``'s URDF frame.
 
-def simulate(scenario: Scenario, rng: np.random.Generator) -> Log:
+        PyBullet takes the point relative to the link's centre of mass frame; it is converted here.
+        """
+        p = self.p
+        index = self.joints[link - 1]
+        self.reset(q, np.zeros(len(q)))
+        state = p.getLinkState(self.body, index, computeForwardKinematics=True, physicsClientId=self.cid)
+        com_world, com_orn, frame_world, frame_orn = state[0], state[1], state[4], state[5]
+        frame_rot = np.array(p.getMatrixFromQuaternion(frame_orn)).reshape(3, 3)
+        com_rot = np.array(p.getMatrixFromQuaternion(com_orn)).reshape(3, 3)
+        world = np.asarray(frame_world) + frame_rot @ np.asarray(local_point)
+        in_com = com_rot.T @ (world - np.asarray(com_world))
+        zeros = [0.0] * len(q)
+        lin, ang = p.calculateJacobian(self.body, index, [float(x) for x in in_com], [float(x) for x in q], zeros, zeros,
+                                       physicsClientId=self.cid)
+        return np.array(lin), np.array(ang)
+
+
+def BulletArm(params: RobotParams, dt: float = 1e-3) -> BulletRobot:  # noqa: N802 - kept name of the planar plant
+    """The paper's planar arm with physical parameters ``params`` as a :class:`BulletRobot`."""
+    return BulletRobot(urdf_text(params), dt)
+
+
+class _ClientCache:
+    """One open PyBullet client per robot URDF in this process (see the module docstring)."""
+
+    def __init__(self) -> None:
+        self._open: dict[tuple[str, float], BulletRobot] = {}
+
+    def get(self, urdf: str, dt: float) -> BulletRobot:
+        key = (urdf, dt)
+        robot = self._open.get(key)
+        if robot is None:
+            if len(self._open) >= 4:  # a process seldom needs more; close the oldest
+                oldest = next(iter(self._open))
+                self._open.pop(oldest).__exit__(None, None, None)
+            robot = self._open[key] = BulletRobot(urdf, dt).__enter__()
+        return robot
+
+
+_CLIENTS = _ClientCache()
+
+
+def _plant_parts(scenario: Scenario) -> tuple[str, Any, Any]:
+    """(plant URDF, exact model of the plant, the controller's nominal model)."""
+    spec = scenario.robot
+    if spec.planar:
+        from impactid.model.planar3 import Planar3Model
+
+        return (urdf_text(scenario.plant_params), Planar3Model.from_params(scenario.plant_params, source="exact"),
+                Planar3Model.from_params(RobotParams(), source="nominal"))
+    exact = spec.model("exact")
+    return spec.plant_urdf(), exact, exact
+
+
+def simulate(scenario: Scenario, rng: np.random.Generator, *, fresh_client: bool = False) -> Log:
     """Run ``scenario`` in PyBullet and return its log (measurements and truth).
 
-    The controller is computed torque with PD feedback built on the nominal model (Table 2):
+    The controller is computed torque with PD feedback built on the nominal model:
     tau_m = M(q) (qdd_ref + kp e + kd e_dot) + C(q, qd) qd + g(q).  The plant receives tau_m minus its
-    friction; the log records tau_m as the motors' command (measured through the sensor model).
+    friction; the log records tau_m as the motors' command, measured through the sensor model (a
+    joint-torque sensor reads the link side, after friction).
 
     Parameters
     ----------
@@ -152,6 +220,8 @@ def simulate(scenario: Scenario, rng: np.random.Generator) -> Log:
         What to run.
     rng : numpy.random.Generator
         Source of the sensor noise (the only randomness of a run).
+    fresh_client : bool
+        Open a new PyBullet client instead of reusing this process's one.
 
     Returns
     -------
@@ -160,65 +230,91 @@ def simulate(scenario: Scenario, rng: np.random.Generator) -> Log:
     """
     n_samples = scenario.n_samples
     dt = scenario.dt
+    spec = scenario.robot
+    n = spec.n_joints
     t = np.arange(n_samples) * dt
     q_ref, qd_ref, qdd_ref = scenario.trajectory.evaluate(t)
-    exact = Planar3Model.from_params(scenario.robot, source="exact")
-    controller_model = Planar3Model.from_params(RobotParams(), source="nominal")
+    if q_ref.shape[1] != n:
+        raise ValueError(f"the trajectory has {q_ref.shape[1]} joints, {spec.name} has {n}")
+    plant_urdf, exact, controller = _plant_parts(scenario)
 
     force = np.zeros((n_samples, 3))
+    forces = np.zeros((len(scenario.impacts), n_samples, 3))
     contact_link = np.zeros(n_samples, dtype=np.int64)
-    contact_d = np.zeros(n_samples)
-    for imp in scenario.impacts:
-        f = imp.force(t)
-        on = np.any(f != 0.0, axis=1)
-        force[on] = f[on]
-        contact_link[on] = imp.link
-        contact_d[on] = imp.d
+    primary = np.full(n_samples, -1)
+    for i, imp in enumerate(scenario.impacts):
+        forces[i] = imp.force(t)
+    if scenario.impacts:
+        magnitude = np.linalg.norm(forces, axis=2)
+        strongest = np.argmax(magnitude, axis=0)
+        on = magnitude.max(axis=0) > 0
+        primary[on] = strongest[on]
+        for i, imp in enumerate(scenario.impacts):
+            rows = primary == i
+            force[rows] = forces[i, rows]
+            contact_link[rows] = imp.link
 
-    q_true = np.empty((n_samples + 1, 3))
-    qd_true = np.empty((n_samples + 1, 3))
-    tau_m = np.empty((n_samples, 3))
-    point = np.zeros((n_samples, 3))
-    with BulletArm(scenario.robot, dt) as arm:
-        arm.reset(q_ref[0], qd_ref[0])
+    q_true = np.empty((n_samples + 1, n))
+    qd_true = np.empty((n_samples + 1, n))
+    tau_m = np.empty((n_samples, n))
+    points = np.zeros((len(scenario.impacts), n_samples, 3))
+    kp, kd = scenario.kp, scenario.kd
+    friction = scenario.friction if scenario.friction.active else None
+    locals_ = [imp.local_point for imp in scenario.impacts]
+    with contextlib.ExitStack() as stack:
+        robot = stack.enter_context(BulletRobot(plant_urdf, dt)) if fresh_client else _CLIENTS.get(plant_urdf, dt)
+        if robot.n_joints != n:
+            raise ValueError(f"the plant has {robot.n_joints} movable joints, {spec.name} has {n}")
+        robot.reset(q_ref[0], qd_ref[0])
         for k in range(n_samples):
-            q_list, qd_list = arm.state()
+            q_list, qd_list = robot.state()
             q_k, qd_k = np.array(q_list), np.array(qd_list)
             q_true[k], qd_true[k] = q_k, qd_k
-            v = qdd_ref[k] + scenario.kp * (q_ref[k] - q_k) + scenario.kd * (qd_ref[k] - qd_k)
-            tau = controller_model.mass_matrix(q_k) @ v + controller_model.bias_torque(q_k, qd_k)
+            v = qdd_ref[k] + kp * (q_ref[k] - q_k) + kd * (qd_ref[k] - qd_k)
+            m, h = controller.mass_and_bias(q_k, qd_k)
+            tau = m @ v + h
             tau_m[k] = tau
-            applied = tau - scenario.friction.torque(qd_k) if scenario.friction.active else tau
-            link = int(contact_link[k])
-            if link:
-                point[k] = exact.contact_point(q_k, link, contact_d[k])
-                com = exact.contact_point(q_k, link, scenario.robot.com[link - 1])
-                arm.apply_force(link, force[k], point[k], com)
-            arm.step(applied.tolist())
-        q_list, qd_list = arm.state()
+            applied = tau - friction.torque(qd_k) if friction is not None else tau
+            for i, imp in enumerate(scenario.impacts):
+                if forces[i, k].any():
+                    points[i, k] = exact.world_point(q_k, imp.link, locals_[i])
+                    robot.apply_force(imp.link, forces[i, k], points[i, k])
+            robot.step(applied.tolist())
+        q_list, qd_list = robot.state()
         q_true[n_samples], qd_true[n_samples] = q_list, qd_list
 
     q = q_true[:-1]
     qd = qd_true[:-1]
     qdd = np.diff(qd_true, axis=0) / dt
-    tau_ext = np.zeros((n_samples, 3))
-    for link in (1, 2, 3):
-        rows = contact_link == link
+    tau_ext = np.zeros((n_samples, n))
+    for i, imp in enumerate(scenario.impacts):
+        rows = np.any(forces[i] != 0.0, axis=1)
         if rows.any():
-            jac = exact.contact_jacobian(q[rows], link, contact_d[rows])
-            tau_ext[rows] = np.einsum("nij,ni->nj", jac, force[rows])
-    wrench = base_wrench(scenario.robot, q, qd, qdd, force, point)
-    meas = scenario.sensors.measure(rng, q, qd, qdd, tau_m, wrench)
-    return Log(
-        t=t,
-        q=meas["q"],
-        qd=meas["qd"],
-        qdd=meas["qdd"],
-        tau_m=meas["tau_m"],
-        base_wrench=meas["base_wrench"],
-        tau_ext=tau_ext,
-        force=force,
-        contact_link=contact_link,
-        contact_d=contact_d,
-        meta={"dt": dt, "scenario": scenario.to_dict()},
-    )
+            jac = exact.point_jacobian(q[rows], imp.link, points[i, rows])
+            tau_ext[rows] += np.einsum("nij,ni->nj", jac, forces[i, rows])
+    contact_point = np.zeros((n_samples, 3))
+    for i in range(len(scenario.impacts)):
+        rows = primary == i
+        contact_point[rows] = points[i, rows]
+    tau_joint = tau_m - friction.torque(qd) if friction is not None else tau_m
+    if spec.planar:
+        wrench = planar_base_wrench(scenario.plant_params, q, qd, qdd, force, contact_point)
+    else:
+        wrench = exact.base_wrench(q, qd, qdd)
+        for i in range(len(scenario.impacts)):
+            wrench[:, :3] += forces[i]
+            wrench[:, 3:] += np.cross(points[i], forces[i])
+    meas = scenario.sensors.measure(rng, q, qd, qdd, tau_m, wrench, tau_joint=tau_joint)
+    meta: dict[str, Any] = {"dt": dt, "robot": spec.name, "scenario": scenario.to_dict()}
+    if not spec.planar:
+        meta["urdf_sha256"] = exact.urdf_sha256
+    truth: dict[str, Any] = {"tau_ext": tau_ext, "force": force, "contact_link": contact_link}
+    if spec.planar:
+        d = np.zeros(n_samples)
+        for i, imp in enumerate(scenario.impacts):
+            d[primary == i] = imp.d
+        truth["contact_d"] = d
+    else:
+        truth["contact_point"] = contact_point
+    return Log(t=t, q=meas["q"], qd=meas["qd"], qdd=meas["qdd"], tau_m=meas["tau_m"], base_wrench=meas["base_wrench"],
+               meta=meta, **truth)

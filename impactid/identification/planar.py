@@ -1,4 +1,4 @@
-"""Per-sample solutions for the contact force and point of the planar arm.
+"""The planar arm's contact force and point: Eq. (9) in closed form, Eq. (4) with priors, the base wrench.
 
 Notation: phi_i = q1 + ... + qi is the absolute angle of link i, u_i = (cos phi_i, sin phi_i) its
 axis and n_i = (-sin phi_i, cos phi_i) its normal in the (x, z) plane.  A force F = (Fx, Fz) at
@@ -13,8 +13,13 @@ returns per-sample arrays; the stage aggregates them robustly.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from impactid.identification.stage import Prior
+    from impactid.model.planar3 import Planar3Model
 
 
 @dataclass(frozen=True)
@@ -166,3 +171,101 @@ def point_from_force(q: np.ndarray, tau: np.ndarray, lengths: np.ndarray, link: 
         d = rhs.sum(axis=1) * coef / (link * coef**2)
     return Solution(force=force, d=d, conditioning=np.ones(q.shape[0]),
                     observability=_observability(force, normals[:, link - 1]))
+
+
+@dataclass(frozen=True)
+class PlanarResult:
+    """The planar arm's answer for one event: status, reason, force (3,) and contact point."""
+
+    status: str
+    reason: str
+    method: str | None
+    force: np.ndarray | None = None
+    d_c: float | None = None
+    d_c_on_link: bool | None = None
+    point: np.ndarray | None = None
+
+
+def identify(
+    model: "Planar3Model",
+    link: int,
+    q_rows: np.ndarray,
+    tau_rows: np.ndarray,
+    force_rows: np.ndarray | None,
+    prior: "Prior",
+    min_sin_q2: float,
+    min_conditioning: float,
+    min_normal_share: float,
+    on_link_tolerance: float,
+) -> PlanarResult:
+    """Eq. (9), Eq. (4) with priors, or the base-wrench solution, on an event's settled samples.
+
+    Parameters
+    ----------
+    model : Planar3Model
+        The planar model (its link lengths).
+    link : int
+        The isolated link.
+    q_rows, tau_rows : numpy.ndarray, shape (K, 3)
+        Poses (already shifted by the residual's delay) and residual torques of the window.
+    force_rows : numpy.ndarray of shape (K, 3) or None
+        The base-wrench force channels (Fx, Fy, Fz), when the residual has them.
+    prior : Prior
+        Known contact point and/or direction.
+    """
+    lengths = np.asarray(model.lengths, dtype=float)
+    length = float(lengths[link - 1])
+
+    def direction_of(rows_q: np.ndarray) -> np.ndarray:
+        if prior.normal:
+            phi = np.cumsum(rows_q, axis=-1)[:, link - 1]
+            return np.stack([-np.sin(phi), np.cos(phi)], axis=-1)
+        a = np.radians(prior.angle_deg)  # type: ignore[arg-type]
+        return np.tile([np.cos(a), np.sin(a)], (rows_q.shape[0], 1))
+
+    has_direction = prior.normal or prior.angle_deg is not None
+    k = q_rows.shape[0]
+    if force_rows is not None:
+        sol = point_from_force(q_rows, tau_rows, lengths, link, force_rows[:, [0, 2]])
+        if prior.d is not None:
+            sol = Solution(force=sol.force, d=np.full(k, prior.d), conditioning=sol.conditioning, observability=np.ones(k))
+        method = "base wrench"
+    elif prior.d is not None and has_direction:
+        sol = known_point_and_direction(q_rows, tau_rows, lengths, link, prior.d, direction_of(q_rows))
+        method = "prior"
+    elif prior.d is not None:
+        sol = known_point(q_rows, tau_rows, lengths, link, prior.d)
+        method = "prior"
+    elif has_direction:
+        sol = known_direction(q_rows, tau_rows, lengths, link, direction_of(q_rows))
+        method = "prior"
+    elif link == 3:
+        sol = link3_closed_form(q_rows, tau_rows, lengths)
+        method = "eq9"
+    else:
+        return PlanarResult(
+            status="isolated", method=None,
+            reason=(f"a contact on link {link} is underdetermined from joint torques alone: give the contact point "
+                    "and the force direction (--prior-d with --prior-angle or --prior-normal)"
+                    + (" or either one of them" if link == 2 else "") + ", or use a base wrench sensor (--estimator base-wrench)"))
+    conditioning = float(np.median(sol.conditioning))
+    if method == "eq9" and conditioning < min_sin_q2:
+        return PlanarResult(status="unidentifiable", method=method,
+                            reason=f"singular: links 1 and 2 nearly aligned (|sin q2| = {conditioning:.3f} < {min_sin_q2})")
+    if method == "prior" and conditioning < min_conditioning:
+        need = "both the contact point and the force direction" if link == 1 else "a better-posed prior"
+        return PlanarResult(status="unidentifiable", method=method,
+                            reason=f"rank-deficient contact Jacobian on link {link} (1/cond = {conditioning:.2g}); it needs {need}")
+    fx, fz = float(np.median(sol.force[:, 0])), float(np.median(sol.force[:, 1]))
+    force = np.array([fx, 0.0, fz])
+    observability = float(np.median(sol.observability))
+    if prior.d is None and observability < min_normal_share:
+        return PlanarResult(status="unidentifiable", method=method, force=force,
+                            reason=(f"contact point unobservable: the force runs along link {link} "
+                                    f"(normal share {observability:.3f} < {min_normal_share})"))
+    d_c = float(np.median(sol.d))
+    on_link = bool(-on_link_tolerance <= d_c <= length + on_link_tolerance)
+    reason = "" if on_link else f"contact point {d_c:.3f} m lies outside link {link} [0, {length:g}] m"
+    point = model.contact_point(q_rows[len(q_rows) // 2], link, d_c)
+    return PlanarResult(status="identified", reason=reason, method=method, force=force, d_c=d_c, d_c_on_link=on_link,
+                        point=point)

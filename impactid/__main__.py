@@ -1,0 +1,7 @@
+"""``python -m impactid``: the same as the ``impactid`` command."""
+
+import sys
+
+from impactid.cli import main
+
+sys.exit(main())

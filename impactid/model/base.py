@@ -1,0 +1,302 @@
+"""The model interface: what estimators, the shared stage and calibration know of a robot.
+
+A :class:`RobotModel` is a rigid-body model of a serial arm with ``n`` revolute joints on a fixed base,
+plus the joint friction it knows.  Two implementations share it: the paper's analytic planar arm
+(:class:`impactid.model.planar3.Planar3Model`) and any URDF on Pinocchio
+(:class:`impactid.model.urdf.URDFModel`).  Nothing outside ``impactid/model/`` (and the planar closed-form
+solver) depends on which one it is.
+
+Conventions
+-----------
+* Link ``k`` (1-based) is the body moved by movable joint ``k``, with every body rigidly attached to it
+  by fixed joints.  Its frame is joint ``k``'s frame.
+* World frame: z up, gravity ``-gravity`` along z (m/s^2).
+* Every dynamics method is vectorized: ``q``, ``qd``, ``qdd`` of shape ``(..., n)`` (rad, rad/s,
+  rad/s^2) give torques of shape ``(..., n)`` (N m) and matrices of shape ``(..., n, n)``.  A single
+  sample (shape ``(n,)``) takes a fast path meant for a control tick.
+* Jacobians map joint velocities to world-aligned velocities: rows ``(vx, vy, vz)`` of a point, or
+  ``(vx, vy, vz, wx, wy, wz)`` of a link frame (linear velocity of the frame's origin first).
+* The external joint torque of a world-frame force F at a world point p on link k is
+  ``point_jacobian(q, k, p).T @ F``.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+GRAVITY = 9.81
+"""Magnitude of gravity in m/s^2, acting along -z."""
+
+
+@dataclass(frozen=True)
+class JointFriction:
+    """Joint friction a model knows: tau_f = viscous * q_dot + coulomb * tanh(q_dot / smoothing).
+
+    Parameters
+    ----------
+    viscous : tuple of float, shape (n,)
+        Viscous coefficients, N m s/rad.
+    coulomb : tuple of float, shape (n,)
+        Coulomb levels, N m.
+    smoothing : float
+        Velocity scale of the tanh that smooths the Coulomb term, rad/s.
+    """
+
+    viscous: tuple[float, ...]
+    coulomb: tuple[float, ...]
+    smoothing: float = 0.01
+
+    def __post_init__(self) -> None:
+        fv = tuple(float(x) for x in self.viscous)
+        fc = tuple(float(x) for x in self.coulomb)
+        if len(fv) != len(fc):
+            raise ValueError(f"friction: {len(fv)} viscous and {len(fc)} Coulomb coefficients")
+        if not (np.all(np.isfinite(fv + fc)) and np.isfinite(self.smoothing) and self.smoothing > 0):
+            raise ValueError("friction coefficients must be finite and the smoothing positive")
+        if min(fv + fc, default=0.0) < 0:
+            raise ValueError("friction coefficients must be non-negative (friction opposes motion)")
+        object.__setattr__(self, "viscous", fv)
+        object.__setattr__(self, "coulomb", fc)
+        object.__setattr__(self, "smoothing", float(self.smoothing))
+
+    @classmethod
+    def none(cls, n: int) -> "JointFriction":
+        """No friction on ``n`` joints."""
+        return cls(viscous=(0.0,) * n, coulomb=(0.0,) * n)
+
+    @property
+    def active(self) -> bool:
+        """Whether any coefficient is non-zero."""
+        return any(self.viscous) or any(self.coulomb)
+
+    def torque(self, qd: np.ndarray) -> np.ndarray:
+        """Friction torque at joint velocities ``qd`` (..., n), N m."""
+        qd = np.asarray(qd, dtype=float)
+        return np.asarray(self.viscous) * qd + np.asarray(self.coulomb) * np.tanh(qd / self.smoothing)
+
+    def as_array(self) -> np.ndarray:
+        """Viscous (n), Coulomb (n), smoothing as one array of shape (2 n + 1,), for compiled kernels."""
+        return np.array([*self.viscous, *self.coulomb, self.smoothing])
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain-data form."""
+        return {"viscous": list(self.viscous), "coulomb": list(self.coulomb), "smoothing": self.smoothing}
+
+    @classmethod
+    def from_dict(cls, data: Any, n: int) -> "JointFriction":
+        """Inverse of :meth:`to_dict`; unknown keys and wrong lengths are errors naming them."""
+        if data is None:
+            return cls.none(n)
+        if not isinstance(data, dict):
+            raise ValueError("model 'friction' must be a table with viscous, coulomb and smoothing")
+        unknown = sorted(set(data) - {"viscous", "coulomb", "smoothing"})
+        if unknown:
+            raise ValueError(f"unknown friction key {unknown[0]!r}")
+        out = {}
+        for key in ("viscous", "coulomb"):
+            value = data.get(key, [0.0] * n)
+            if not (isinstance(value, list) and len(value) == n and all(_is_number(v) for v in value)):
+                raise ValueError(f"model friction {key!r} must be a list of {n} numbers")
+            out[key] = tuple(float(v) for v in value)
+        smoothing = data.get("smoothing", 0.01)
+        if not _is_number(smoothing):
+            raise ValueError("model friction 'smoothing' must be a number")
+        return cls(viscous=out["viscous"], coulomb=out["coulomb"], smoothing=float(smoothing))
+
+
+def _is_number(x: Any) -> bool:
+    return isinstance(x, (int, float)) and not isinstance(x, bool)
+
+
+class RobotModel(ABC):
+    """Rigid-body dynamics and kinematics of a serial arm, as an estimator knows it (never the simulator).
+
+    Subclasses implement the abstract primitives; everything else is derived here.  Models are
+    immutable: methods like :meth:`with_friction` return new models.
+
+    Attributes
+    ----------
+    robot : str
+        Name of the robot (``"planar3"``, ``"panda"``, ...), as in :mod:`impactid.robots`.
+    source : str
+        Where the parameters come from (``"nominal"``, ``"exact"``, ``"calibrated"``, ...), for reports.
+    friction : JointFriction
+        Joint friction the model knows (none for a nominal model).
+    total_mass : float or None
+        Mass of the whole arm in kg (the base-wrench pipeline needs it; joint torques do not).
+    gravity : float
+        Magnitude of gravity, m/s^2.
+    """
+
+    robot: str
+    source: str
+    friction: JointFriction
+    total_mass: float | None
+    gravity: float
+
+    # ----------------------------------------------------------------- identity
+    @property
+    @abstractmethod
+    def n_joints(self) -> int:
+        """Number of movable joints n."""
+
+    @property
+    def planar(self) -> bool:
+        """Whether the arm moves in the vertical plane Oxz only (the paper's arm)."""
+        return False
+
+    @property
+    @abstractmethod
+    def link_names(self) -> tuple[str, ...]:
+        """Name of each link 1..n (for reports)."""
+
+    # ------------------------------------------------------------- primitives
+    @abstractmethod
+    def mass_matrix(self, q: np.ndarray) -> np.ndarray:
+        """Inertia matrix M(q), shape ``q.shape[:-1] + (n, n)``, kg m^2."""
+
+    @abstractmethod
+    def rigid_bias(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
+        """C(q, q_dot) q_dot + g(q), without friction; shape like ``q``, N m."""
+
+    @abstractmethod
+    def gravity_torque(self, q: np.ndarray) -> np.ndarray:
+        """Gravity torques g(q); shape like ``q``, N m."""
+
+    @abstractmethod
+    def coriolis_transpose(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
+        """C(q, q_dot)^T q_dot, whose entry i is (1/2) q_dot^T (dM/dq_i) q_dot; shape like ``q``, N m.
+
+        The momentum observer needs it (C + C^T = dM/dt).
+        """
+
+    @abstractmethod
+    def potential_energy(self, q: np.ndarray) -> np.ndarray:
+        """Gravitational potential energy, shape ``q.shape[:-1]``, J (any constant offset)."""
+
+    @abstractmethod
+    def link_pose(self, q: np.ndarray, link: int) -> tuple[np.ndarray, np.ndarray]:
+        """World rotation (..., 3, 3) and origin (..., 3) of link ``link``'s frame, m."""
+
+    @abstractmethod
+    def frame_jacobian(self, q: np.ndarray, link: int) -> np.ndarray:
+        """Jacobian of link ``link``'s frame, world-aligned, at its origin; shape ``(..., 6, n)``."""
+
+    @abstractmethod
+    def joint_frames(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """World positions (..., n, 3) and unit axes (..., n, 3) of every joint (for drawing and geometry)."""
+
+    @abstractmethod
+    def linear_momentum_jacobian(self, q: np.ndarray) -> np.ndarray:
+        """J_P with P = J_P(q) q_dot the arm's linear momentum, shape ``(..., 3, n)``, kg m."""
+
+    @abstractmethod
+    def linear_momentum_bias(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
+        """dJ_P/dt q_dot, shape ``(..., 3)``, N: the rate of linear momentum at zero joint acceleration."""
+
+    @property
+    @abstractmethod
+    def parameter_names(self) -> tuple[str, ...]:
+        """Names of the rigid-body parameters the dynamics are linear in (the regressor's columns)."""
+
+    @abstractmethod
+    def parameters(self) -> np.ndarray:
+        """The model's rigid-body parameter vector, shape ``(p,)``, in the order of :attr:`parameter_names`."""
+
+    @abstractmethod
+    def regressor(self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> np.ndarray:
+        """Y with ``rigid_bias + M qdd = Y @ parameters()``; shape ``(..., n, p)``."""
+
+    @abstractmethod
+    def with_parameters(self, parameters: np.ndarray, source: str) -> "RobotModel":
+        """The same robot with another rigid-body parameter vector (e.g. from calibration)."""
+
+    @abstractmethod
+    def with_friction(self, friction: JointFriction) -> "RobotModel":
+        """The same model knowing ``friction``."""
+
+    @abstractmethod
+    def with_unidentifiable_of(self, other: "RobotModel") -> "RobotModel":
+        """This model with what joint torques cannot identify taken from ``other`` (the planar arm's l3 and
+        total mass; a URDF robot's mass distribution for the base-wrench balance)."""
+
+    @abstractmethod
+    def to_dict(self) -> dict[str, Any]:
+        """Plain-data form (JSON-friendly; :func:`impactid.model.load_model` reads it back)."""
+
+    # ---------------------------------------------------------------- derived
+    def friction_torque(self, qd: np.ndarray) -> np.ndarray:
+        """Joint friction the model knows; shape like ``qd``, N m."""
+        return self.friction.torque(qd)
+
+    def bias_torque(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
+        """C(q, q_dot) q_dot + g(q) + friction: everything but the inertial term; shape like ``q``, N m."""
+        out = self.rigid_bias(q, qd)
+        if self.friction.active:
+            out = out + self.friction_torque(qd)
+        return out
+
+    def coriolis(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
+        """Coriolis and centrifugal torques C(q, q_dot) q_dot; shape like ``q``, N m."""
+        return self.rigid_bias(q, qd) - self.gravity_torque(q)
+
+    def inverse_dynamics(self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> np.ndarray:
+        """M(q) q_ddot + C(q, q_dot) q_dot + g(q) + friction; shape like ``q``, N m."""
+        return np.einsum("...jk,...k->...j", self.mass_matrix(q), np.asarray(qdd, dtype=float)) + self.bias_torque(q, qd)
+
+    def mass_and_bias(self, q: np.ndarray, qd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(M(q), bias_torque(q, q_dot)) in one call (shapes (..., n, n) and (..., n))."""
+        return self.mass_matrix(q), self.bias_torque(q, qd)
+
+    def momentum_input(self, q: np.ndarray, qd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(p, w): the generalized momentum M q_dot and w = C^T q_dot - g - friction, so that
+        p_dot = tau_m + w + tau_ext (the momentum observer's balance); each shaped like ``q``."""
+        qd = np.asarray(qd, dtype=float)
+        w = self.coriolis_transpose(q, qd) - self.gravity_torque(q)
+        if self.friction.active:
+            w = w - self.friction_torque(qd)
+        return self.momentum(q, qd), w
+
+    def momentum(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
+        """Generalized momentum p = M(q) q_dot; shape like ``q``, N m s."""
+        return np.einsum("...jk,...k->...j", self.mass_matrix(q), np.asarray(qd, dtype=float))
+
+    def kinetic_energy(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
+        """(1/2) q_dot^T M q_dot; shape ``q.shape[:-1]``, J."""
+        qd = np.asarray(qd, dtype=float)
+        return 0.5 * np.einsum("...j,...j->...", qd, self.momentum(q, qd))
+
+    def point_jacobian(self, q: np.ndarray, link: int, point: np.ndarray) -> np.ndarray:
+        """Linear-velocity Jacobian of a world point fixed to link ``link``; shape ``(..., 3, n)``.
+
+        Parameters
+        ----------
+        q : numpy.ndarray, shape (..., n)
+        link : int
+            1-based link.
+        point : numpy.ndarray, shape (..., 3)
+            World position of the point at ``q``, m.
+        """
+        jac = self.frame_jacobian(q, link)
+        _, origin = self.link_pose(q, link)
+        r = np.asarray(point, dtype=float) - origin
+        # v_p = v_o + w x r = v_o - r x w
+        return jac[..., :3, :] - np.cross(r[..., :, None], jac[..., 3:, :], axis=-2)
+
+    def world_point(self, q: np.ndarray, link: int, local: np.ndarray) -> np.ndarray:
+        """World position of a point given in link ``link``'s frame; shape ``(..., 3)``, m."""
+        rot, origin = self.link_pose(q, link)
+        return origin + np.einsum("...ij,...j->...i", rot, np.asarray(local, dtype=float))
+
+    def check_link(self, link: int) -> None:
+        """Raise ValueError unless ``link`` is 1..n."""
+        if not (isinstance(link, (int, np.integer)) and 1 <= int(link) <= self.n_joints):
+            raise ValueError(f"link must be 1..{self.n_joints}, got {link!r}")
+
+    def describe(self) -> str:
+        """One line for reports: robot, joints, parameter source."""
+        return f"{self.robot} ({self.n_joints} joints, {self.source} model)"

@@ -1,0 +1,80 @@
+"""Model files: the JSON ``impactid calibrate`` writes and ``--model`` reads, checked strictly.
+
+A model file is ``{"model": {...}, "calibration": {...}}`` (or the bare model object).  The model object
+names its robot; the planar arm's carries its lengths and lumped parameters, a URDF robot's its URDF's
+hash and Pinocchio's ten parameters per link.  Loading refuses what is not physical (see
+``Planar3Model.validate`` and :func:`check_urdf_model`), naming the file.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from impactid.model.base import RobotModel
+
+MAX_MODEL_BYTES = 10_000_000
+
+
+class ModelFileError(ValueError):
+    """A model file that cannot be used (one-line message naming the file)."""
+
+
+def model_from_dict(data: dict[str, Any], robot: str | None = None) -> RobotModel:
+    """A model from its :meth:`RobotModel.to_dict` form (``robot`` must match it when given)."""
+    if not isinstance(data, dict):
+        raise ValueError("a model must be a JSON object")
+    name = data.get("robot", "planar3")
+    if not isinstance(name, str):
+        raise ValueError("model 'robot' must be a name")
+    if robot is not None and name != robot:
+        raise ValueError(f"the model is for robot {name!r}, not {robot!r}")
+    if name == "planar3":
+        from impactid.model.planar3 import Planar3Model
+
+        return Planar3Model.from_dict(data)
+    from impactid.robots import get_robot
+
+    model = get_robot(name).model().apply_dict(data)
+    check_urdf_model(model)
+    return model
+
+
+def check_urdf_model(model: Any, poses: int = 50) -> None:
+    """Raise ValueError unless a URDF model's parameters give a positive-definite inertia matrix at seeded
+    random poses, positive total mass and non-negative friction (calibrated base parameters need not be
+    physical link by link, but these must hold)."""
+    rng = np.random.default_rng(0)
+    q = rng.uniform(-np.pi, np.pi, (poses, model.n_joints))
+    eig = np.linalg.eigvalsh(model.mass_matrix(q))
+    if not np.all(np.isfinite(eig)) or eig.min() <= 0:
+        raise ValueError("the parameters give an inertia matrix that is not positive definite")
+    if not (model.total_mass and model.total_mass > 0):
+        raise ValueError("the total mass must be positive")
+
+
+def load_model(path: str | Path, robot: str | None = None) -> RobotModel:
+    """Read a model file (see the module docstring)."""
+    path = Path(path)
+    if not path.is_file():
+        raise ModelFileError(f"--model {path}: no such file" if not path.exists() else f"--model {path}: not a file")
+    if path.stat().st_size > MAX_MODEL_BYTES:
+        raise ModelFileError(f"--model {path}: too large for a model file")
+    try:
+        data = json.loads(path.read_text())
+    except UnicodeDecodeError:
+        raise ModelFileError(f"--model {path}: not UTF-8 text") from None
+    except json.JSONDecodeError as exc:
+        raise ModelFileError(f"--model {path}: not JSON ({exc.msg} at line {exc.lineno})") from None
+    except RecursionError:
+        raise ModelFileError(f"--model {path}: nested too deeply to be a model file") from None
+    if not isinstance(data, dict):
+        raise ModelFileError(f"--model {path}: expected a JSON object")
+    body = data.get("model", data)
+    try:
+        return model_from_dict(body, robot)
+    except (ValueError, TypeError) as exc:
+        raise ModelFileError(f"--model {path}: {exc}") from None

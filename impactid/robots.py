@@ -1,0 +1,389 @@
+"""The robots impactid knows by name, and any URDF by path.
+
+=========  ====  ========================================================  ===============  =============
+name       DoF   source                                                    licence          torque sensing
+=========  ====  ========================================================  ===============  =============
+planar3    3     generated from the paper's Table 2 (:mod:`impactid.robot`)  MIT (impactid)   motor current
+panda      7     example-robot-data ``panda_description`` (franka_ros)      Apache-2.0       joint torque
+iiwa       7     pybullet_data ``kuka_iiwa/model.urdf``                      zlib (bullet3)   joint torque
+ur5        6     example-robot-data ``ur_description`` (ros-industrial)     BSD-3-Clause     motor current
+ur10       6     example-robot-data ``ur_description`` (ros-industrial)     BSD-3-Clause     motor current
+=========  ====  ========================================================  ===============  =============
+
+A :class:`RobotSpec` turns its URDF into three things: the text Pinocchio reads (locked joints made
+fixed, mesh paths made absolute), the text the PyBullet plant loads (no visual or collision shapes,
+joint limits, velocity limits and damping neutralized: PyBullet clamps joint velocities at the URDF's
+``velocity`` limit and adds limit constraints, neither of which the model knows), and the nominal
+model.  Panda's two finger joints are locked (fixed at 0), so "link 7" is link 7 with the hand and
+fingers.  For a URDF given by path, every movable joint must lie on one chain from the root to the end
+link (``ee``, default: the chain's last link); movable joints off that chain are locked at 0.
+"""
+
+from __future__ import annotations
+
+import functools
+import os
+import sys
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from impactid.robot import RobotParams, urdf_text
+
+ROBOT_NAMES = ("planar3", "panda", "iiwa", "ur5", "ur10")
+"""Robots known by name, in the order ``impactid robots`` lists them."""
+
+SENSING = ("motor-current", "joint-torque")
+"""How a robot measures joint torque: through motor currents (friction inside the measurement) or with
+joint torque sensors on the link side (friction outside it)."""
+
+
+class RobotError(ValueError):
+    """A robot that cannot be loaded (one-line message)."""
+
+
+def _erd_share() -> Path | None:
+    """``share/`` of the example-robot-data package (installed by pip under ``cmeel.prefix``)."""
+    for entry in sys.path:
+        candidate = Path(entry) / "cmeel.prefix" / "share"
+        if (candidate / "example-robot-data" / "robots").is_dir():
+            return candidate
+    return None
+
+
+def _pybullet_data() -> Path:
+    import pybullet_data  # a data-only package shipped with pybullet (does not import pybullet)
+
+    return Path(pybullet_data.getDataPath())
+
+
+@dataclass(frozen=True)
+class RobotSpec:
+    """A robot: where its URDF comes from and how impactid uses it.
+
+    Parameters
+    ----------
+    name : str
+        Registry name.
+    description : str
+        One line for ``impactid robots``.
+    source : str
+        Where the URDF comes from.
+    licence : str
+        The URDF's licence.
+    sensing : str
+        One of :data:`SENSING`.
+    home : tuple of float
+        A comfortable pose inside the joint limits, rad (scenarios start near it).
+    urdf_file : str or None
+        Path of the URDF (None for the generated planar arm).
+    locked : tuple of str
+        Movable joints to fix at 0.
+    ee : str or None
+        End link of the chain (URDFs given by path).
+    """
+
+    name: str
+    description: str
+    source: str
+    licence: str
+    sensing: str
+    home: tuple[float, ...]
+    urdf_file: str | None = None
+    locked: tuple[str, ...] = ()
+    ee: str | None = None
+
+    @property
+    def planar(self) -> bool:
+        """Whether this is the paper's planar arm."""
+        return self.name == "planar3"
+
+    @property
+    def n_joints(self) -> int:
+        """Number of movable joints."""
+        return len(self.home) if self.home else self.model().n_joints
+
+    def home_pose(self) -> np.ndarray:
+        """:attr:`home`, or for a URDF given by path the middle of each joint's range (0 where allowed)."""
+        if self.home:
+            return np.asarray(self.home, dtype=float)
+        lower, upper = self.limits()
+        return np.where((lower <= 0) & (upper >= 0), 0.0, 0.5 * (lower + upper))
+
+    def urdf(self) -> str:
+        """URDF text for the model: locked joints fixed, mesh paths absolute."""
+        return _model_urdf(self)
+
+    def plant_urdf(self) -> str:
+        """URDF text for the PyBullet plant (see the module docstring)."""
+        return _plant_urdf(self.urdf())
+
+    def model(self, source: str = "nominal") -> Any:
+        """The nominal model (:class:`~impactid.model.base.RobotModel`) of this robot."""
+        return _nominal_model(self, source)
+
+    def limits(self) -> tuple[np.ndarray, np.ndarray]:
+        """Joint position limits (lower, upper), rad; the planar arm's are its scenarios' ranges."""
+        if self.planar:
+            return np.array([-np.pi, -np.pi, -np.pi]), np.array([np.pi, np.pi, np.pi])
+        return self.model().position_limits
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain data for ``impactid robots --json`` and reports."""
+        return {"name": self.name, "dof": self.n_joints, "description": self.description, "source": self.source,
+                "licence": self.licence, "sensing": self.sensing, "home": self.home_pose().tolist()}
+
+
+def _registry() -> dict[str, RobotSpec]:
+    erd = "example-robot-data/robots"
+    return {
+        "planar3": RobotSpec(
+            name="planar3", description="the paper's 3-DoF planar arm (Table 2), vertical plane Oxz",
+            source="generated by impactid from Table 2 (impactid.robot)", licence="MIT (impactid)",
+            sensing="motor-current", home=(0.3, 1.2, 0.0)),
+        "panda": RobotSpec(
+            name="panda", description="Franka Emika Panda, fingers locked",
+            source=f"example-robot-data {erd}/panda_description/urdf/panda.urdf (upstream franka_ros)",
+            licence="Apache-2.0 (franka_description), packaged by example-robot-data (BSD-3-Clause)",
+            sensing="joint-torque", home=(0.0, -0.6, 0.0, -2.2, 0.0, 1.7, 0.8),
+            urdf_file=f"@erd/{erd}/panda_description/urdf/panda.urdf",
+            locked=("panda_finger_joint1", "panda_finger_joint2")),
+        "iiwa": RobotSpec(
+            name="iiwa", description="KUKA LBR iiwa 14 (pybullet_data model, round-number inertias)",
+            source="pybullet_data kuka_iiwa/model.urdf", licence="zlib (bullet3 / pybullet_data)",
+            sensing="joint-torque", home=(0.0, 0.6, 0.0, -1.3, 0.0, 0.9, 0.0),
+            urdf_file="@pybullet_data/kuka_iiwa/model.urdf"),
+        "ur5": RobotSpec(
+            name="ur5", description="Universal Robots UR5",
+            source=f"example-robot-data {erd}/ur_description/urdf/ur5_robot.urdf (upstream ros-industrial)",
+            licence="BSD-3-Clause (ros-industrial universal_robot)",
+            sensing="motor-current", home=(0.0, -1.4, 1.6, -1.8, -1.57, 0.0),
+            urdf_file=f"@erd/{erd}/ur_description/urdf/ur5_robot.urdf"),
+        "ur10": RobotSpec(
+            name="ur10", description="Universal Robots UR10 (the robot of the real logs in shared/data)",
+            source=f"example-robot-data {erd}/ur_description/urdf/ur10_robot.urdf (upstream ros-industrial)",
+            licence="BSD-3-Clause (ros-industrial universal_robot)",
+            sensing="motor-current", home=(0.0, -1.4, 1.6, -1.8, -1.57, 0.0),
+            urdf_file=f"@erd/{erd}/ur_description/urdf/ur10_robot.urdf"),
+    }
+
+
+def available() -> tuple[RobotSpec, ...]:
+    """Every robot known by name."""
+    registry = _registry()
+    return tuple(registry[n] for n in ROBOT_NAMES)
+
+
+@functools.lru_cache(maxsize=16)
+def get_robot(name: str, ee: str | None = None) -> RobotSpec:
+    """A robot by registry name, or a URDF by path (``ee`` names the chain's end link).
+
+    Raises
+    ------
+    RobotError
+        Unknown name, missing file, or a URDF impactid cannot use.
+    """
+    registry = _registry()
+    if name in registry:
+        if ee is not None:
+            raise RobotError(f"--ee applies to a URDF given by path, not to the named robot {name!r}")
+        return registry[name]
+    if not name.lower().endswith(".urdf"):
+        raise RobotError(f"unknown robot {name!r}; known: {', '.join(ROBOT_NAMES)}, or a path to a .urdf file")
+    path = Path(name)
+    if not path.is_file():
+        raise RobotError(f"{name}: no such URDF file")
+    text = _read_urdf(path)
+    root = _parse(text, name)
+    movable = [j for j in root.findall("joint") if j.get("type") in ("revolute", "continuous", "prismatic")]
+    if not movable:
+        raise RobotError(f"{name}: the URDF has no movable joint")
+    chain = _chain(root, ee, name)
+    locked = tuple(j.get("name", "") for j in movable if j.get("name") not in chain)
+    on_chain = [j for j in movable if j.get("name") in chain]
+    prismatic = [j.get("name") for j in on_chain if j.get("type") == "prismatic"]
+    if prismatic:
+        raise RobotError(f"{name}: joint {prismatic[0]!r} is prismatic; only revolute joints are supported")
+    return RobotSpec(
+        name=str(path), description=f"URDF {path.name} ({len(on_chain)} joints)", source=str(path.resolve()),
+        licence="the URDF's own", sensing="joint-torque", home=(), urdf_file=str(path.resolve()),
+        locked=locked, ee=ee)
+
+
+def _read_urdf(path: Path) -> str:
+    try:
+        size = path.stat().st_size
+        if size > 50_000_000:
+            raise RobotError(f"{path}: {size} bytes is too large for a URDF")
+        return path.read_text()
+    except (OSError, UnicodeDecodeError) as exc:
+        raise RobotError(f"{path}: cannot read the URDF ({exc})") from None
+
+
+def _parse(text: str, where: str) -> ET.Element:
+    try:
+        root = ET.fromstring(text)
+    except ET.ParseError as exc:
+        raise RobotError(f"{where}: not valid URDF XML ({exc})") from None
+    if root.tag != "robot":
+        raise RobotError(f"{where}: the root element is <{root.tag}>, not <robot>")
+    return root
+
+
+def _chain(root: ET.Element, ee: str | None, where: str) -> set[str]:
+    """Names of the joints from the root link to ``ee`` (default: the end of the only movable chain)."""
+    parent_of: dict[str, tuple[str, str]] = {}
+    for j in root.findall("joint"):
+        child, parent = j.find("child"), j.find("parent")
+        if child is None or parent is None:
+            raise RobotError(f"{where}: joint {j.get('name')!r} lacks a parent or child")
+        parent_of[child.get("link", "")] = (parent.get("link", ""), j.get("name", ""))
+    links = [link.get("name", "") for link in root.findall("link")]
+    if ee is None:
+        movable = {j.get("name") for j in root.findall("joint") if j.get("type") in ("revolute", "continuous")}
+        best: set[str] = set()
+        for link in links:
+            path = _path_to_root(link, parent_of)
+            names = {name for name in path if name in movable}
+            if len(names) > len(best):
+                best = names
+        branches = movable - best
+        if branches:
+            raise RobotError(f"{where}: the movable joints branch ({sorted(branches)[0]!r} is off the longest chain); "
+                             "name the end link with --ee")
+        return best
+    if ee not in links:
+        raise RobotError(f"{where}: no link named {ee!r} (--ee)")
+    return set(_path_to_root(ee, parent_of))
+
+
+def _path_to_root(link: str, parent_of: dict[str, tuple[str, str]]) -> list[str]:
+    names, seen = [], set()
+    while link in parent_of and link not in seen:
+        seen.add(link)
+        link, joint = parent_of[link]
+        names.append(joint)
+    return names
+
+
+def _resolve(spec: RobotSpec) -> tuple[str, Path]:
+    """The URDF text of ``spec`` and the folder its relative paths start from."""
+    assert spec.urdf_file is not None
+    location = spec.urdf_file
+    if location.startswith("@erd/"):
+        share = _erd_share()
+        if share is None:
+            raise RobotError(f"robot {spec.name!r} needs the example-robot-data package (pip install example-robot-data)")
+        path = share / location[len("@erd/"):]
+    elif location.startswith("@pybullet_data/"):
+        path = _pybullet_data() / location[len("@pybullet_data/"):]
+    else:
+        path = Path(location)
+    if not path.is_file():
+        raise RobotError(f"robot {spec.name!r}: URDF {path} is missing")
+    return _read_urdf(path), path.parent
+
+
+@functools.lru_cache(maxsize=16)
+def _model_urdf(spec: RobotSpec) -> str:
+    if spec.planar:
+        return urdf_text(RobotParams())
+    text, folder = _resolve(spec)
+    root = _parse(text, spec.name)
+    share = _erd_share()
+    for joint in root.findall("joint"):
+        if joint.get("name") in spec.locked:
+            joint.set("type", "fixed")
+            for tag in ("axis", "limit", "dynamics", "mimic", "calibration", "safety_controller"):
+                for child in joint.findall(tag):
+                    joint.remove(child)
+        elif joint.get("type") == "continuous":
+            joint.set("type", "revolute")
+            limit = joint.find("limit")
+            if limit is None:
+                limit = ET.SubElement(joint, "limit", effort="1e6", velocity="1e6")
+            limit.set("lower", str(-4 * np.pi))
+            limit.set("upper", str(4 * np.pi))
+    for mesh in root.iter("mesh"):
+        filename = mesh.get("filename", "")
+        if filename.startswith("package://"):
+            rest = filename[len("package://"):]
+            if share is not None and rest.startswith("example-robot-data/"):
+                filename = str(share / rest)
+            else:
+                filename = str(folder / rest.split("/", 1)[-1])
+        elif filename.startswith("file://"):
+            filename = filename[len("file://"):]
+        elif not os.path.isabs(filename):
+            filename = str(folder / filename)
+        mesh.set("filename", filename)
+    for tag in ("transmission", "gazebo"):
+        for child in root.findall(tag):
+            root.remove(child)
+    return ET.tostring(root, encoding="unicode")
+
+
+@functools.lru_cache(maxsize=16)
+def _plant_urdf(model_urdf: str) -> str:
+    root = ET.fromstring(model_urdf)
+    for link in root.findall("link"):
+        for tag in ("visual", "collision"):
+            for child in link.findall(tag):
+                link.remove(child)
+    for joint in root.findall("joint"):
+        if joint.get("type") == "fixed":
+            continue
+        limit = joint.find("limit")
+        if limit is None:
+            limit = ET.SubElement(joint, "limit")
+        limit.set("lower", "-1e9")
+        limit.set("upper", "1e9")
+        limit.set("effort", "1e9")
+        limit.set("velocity", "1e9")
+        dynamics = joint.find("dynamics")
+        if dynamics is None:
+            dynamics = ET.SubElement(joint, "dynamics")
+        dynamics.set("damping", "0")
+        dynamics.set("friction", "0")
+    return ET.tostring(root, encoding="unicode")
+
+
+@functools.lru_cache(maxsize=16)
+def _nominal_model(spec: RobotSpec, source: str) -> Any:
+    if spec.planar:
+        from impactid.model.planar3 import Planar3Model
+
+        return Planar3Model.from_params(RobotParams(), source=source)
+    from impactid.model.urdf import URDFModel
+
+    try:
+        model = URDFModel(spec.urdf(), spec.name, source=source)
+    except ValueError as exc:
+        raise RobotError(str(exc)) from None
+    except Exception as exc:  # noqa: BLE001 - Pinocchio's parser raises its own types
+        raise RobotError(f"{spec.name}: Pinocchio cannot read the URDF ({type(exc).__name__}: {exc})") from None
+    if spec.home and model.n_joints != len(spec.home):
+        raise RobotError(f"{spec.name}: the URDF has {model.n_joints} movable joints, expected {len(spec.home)}")
+    try:
+        model.validate()
+    except ValueError as exc:
+        raise RobotError(f"{spec.name}: {exc}") from None
+    return model
+
+
+@functools.lru_cache(maxsize=16)
+def surfaces(spec: RobotSpec) -> tuple[Any, ...]:
+    """Collision surface of each link 1..n (:class:`impactid.model.geometry.LinkSurface`, None where a link
+    has no collision shape); the planar arm's links are its solid cylinders (r = 0.05 m)."""
+    from impactid.model import geometry
+
+    if spec.planar:
+        params = RobotParams()
+        return geometry.cylinder_surfaces(params.lengths, params.radius)
+    try:
+        return geometry.urdf_surfaces(spec.urdf())
+    except (OSError, ValueError) as exc:
+        raise RobotError(f"{spec.name}: cannot read the collision meshes ({exc})") from None
