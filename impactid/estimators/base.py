@@ -184,6 +184,13 @@ class Estimator:
     def _check_sample(self, sample: Sample, hint: str = "") -> None:
         """Raise a ValueError naming the first non-finite input of ``sample`` (call it before any state
         changes in estimators whose state a NaN would poison)."""
+        from impactid.model.kernels import all_finite
+
+        q, qd, tau = sample.q, sample.qd, sample.tau_m
+        if (isinstance(q, np.ndarray) and isinstance(qd, np.ndarray) and isinstance(tau, np.ndarray) and q.dtype == qd.dtype
+                == tau.dtype == np.float64 and all_finite(q, qd, tau) and (sample.qdd is None or np.isfinite(sample.qdd).all())
+                and (sample.base_wrench is None or np.isfinite(sample.base_wrench).all())):
+            return
         for name in SIGNALS:
             value = getattr(sample, name, None)
             if value is not None and not np.all(np.isfinite(value)):

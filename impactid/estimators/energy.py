@@ -49,8 +49,7 @@ class EnergyObserver(Estimator):
         self._sigma = 0.0
 
     def _energy(self, q: np.ndarray, qd: np.ndarray) -> float:
-        model = self.model_
-        return float(model.kinetic_energy(q, qd)) + float(model.potential_energy(q))
+        return float(self.model_.total_energy(q, qd))
 
     def _update(self, sample: Sample) -> np.ndarray:
         q = np.array(sample.q, dtype=float)
@@ -66,7 +65,7 @@ class EnergyObserver(Estimator):
 
     def _run(self, log: Log) -> np.ndarray:
         model = self.model_
-        energy = model.kinetic_energy(log.q, log.qd) + model.potential_energy(log.q)
+        energy = model.total_energy(log.q, log.qd)
         dy = np.zeros(log.n_samples)
         held = log.tau_m - model.friction_torque(log.qd)
         dy[1:] = np.diff(energy) - np.einsum("ni,ni->n", held[:-1], np.diff(log.q, axis=0))

@@ -91,40 +91,133 @@ def kf_step(x: np.ndarray, p: np.ndarray, f: np.ndarray, bu: np.ndarray, q: np.n
 
 
 @jit
-def _disturbance_matrices(m_prev: np.ndarray, u_prev: np.ndarray, dt: float, torque_noise: float,
-                          q_walk: float) -> tuple:
-    n = m_prev.shape[0]
-    a = dt * np.linalg.inv(m_prev)
-    f = np.eye(2 * n)
-    f[:n, n:] = a
-    bu = np.zeros(2 * n)
-    bu[:n] = _matvec(a, u_prev)
-    g = a * torque_noise
-    q = np.zeros((2 * n, 2 * n))
-    q[:n, :n] = _matmul(g, g.T.copy())
+def _inverse(a: np.ndarray) -> np.ndarray:
+    """Inverse of a small symmetric positive-definite matrix by Gauss-Jordan elimination with partial
+    pivoting (no LAPACK call: a few hundred flops for n = 3, no per-call overhead)."""
+    n = a.shape[0]
+    m = a.copy()
+    inv = np.eye(n)
+    for col in range(n):
+        piv = col
+        for r in range(col + 1, n):
+            if abs(m[r, col]) > abs(m[piv, col]):
+                piv = r
+        if piv != col:
+            for c in range(n):
+                m[col, c], m[piv, c] = m[piv, c], m[col, c]
+                inv[col, c], inv[piv, c] = inv[piv, c], inv[col, c]
+        d = 1.0 / m[col, col]
+        for c in range(n):
+            m[col, c] *= d
+            inv[col, c] *= d
+        for r in range(n):
+            if r != col:
+                f = m[r, col]
+                if f != 0.0:
+                    for c in range(n):
+                        m[r, c] -= f * m[col, c]
+                        inv[r, c] -= f * inv[col, c]
+    return inv
+
+
+@jit
+def disturbance_step(x: np.ndarray, p: np.ndarray, m_prev: np.ndarray, u_prev: np.ndarray, z: np.ndarray, dt: float,
+                     torque_noise: float, q_walk: float, r_var: float) -> None:
+    """One predict + update of the disturbance filter, in place (x (2n,), p (2n, 2n)).
+
+    The state is x = [q_dot (n), tau_ext (n)]; F = [[I, G], [0, I]] with G = dt M^-1, B u = [G u; 0],
+    Q = [[sigma^2 G G^T, 0], [0, q_walk I]], H = [I, 0], R = r I; the update is the Joseph form, as
+    filterpy's.  The products use the structure of F and H (no 2n x 2n product by a zero block), but the
+    covariance is kept whole, as filterpy keeps it: tying its off-diagonal blocks to each other makes
+    the recursion lose precision geometrically (seen: 1e-16 to 1e-2 relative in 200 steps).
+    """
+    n = z.size
+    m2 = 2 * n
+    g = _inverse(m_prev)
     for i in range(n):
-        q[n + i, n + i] = q_walk
-    return f, bu, q
+        for j in range(n):
+            g[i, j] *= dt
+    # predict: x = F x + B u ; P = F P F^T + Q (loops: no BLAS call overhead on these small matrices)
+    for i in range(n):
+        acc = 0.0
+        for j in range(n):
+            acc += g[i, j] * (x[n + j] + u_prev[j])
+        x[i] += acc
+    fp = p.copy()
+    for i in range(n):
+        for c in range(m2):
+            acc = 0.0
+            for j in range(n):
+                acc += g[i, j] * p[n + j, c]
+            fp[i, c] += acc
+    pp = fp.copy()
+    for r in range(m2):
+        for c in range(n):
+            acc = 0.0
+            for j in range(n):
+                acc += fp[r, n + j] * g[c, j]
+            pp[r, c] += acc
+    sig2 = torque_noise * torque_noise
+    for i in range(n):
+        for c in range(n):
+            acc = 0.0
+            for j in range(n):
+                acc += g[i, j] * g[c, j]
+            pp[i, c] += sig2 * acc
+        pp[n + i, n + i] += q_walk
+    # update: K = P H^T S^-1, x += K (z - H x), P = (I - K H) P (I - K H)^T + K R K^T
+    s = np.empty((n, n))
+    for i in range(n):
+        for j in range(n):
+            s[i, j] = pp[i, j]
+        s[i, i] += r_var
+    si = _inverse(s)
+    k = np.zeros((m2, n))
+    for r in range(m2):
+        for c in range(n):
+            acc = 0.0
+            for j in range(n):
+                acc += pp[r, j] * si[j, c]
+            k[r, c] = acc
+    innov = np.empty(n)
+    for i in range(n):
+        innov[i] = z[i] - x[i]
+    for r in range(m2):
+        acc = 0.0
+        for j in range(n):
+            acc += k[r, j] * innov[j]
+        x[r] += acc
+    m1 = pp.copy()
+    for r in range(m2):
+        for c in range(m2):
+            acc = 0.0
+            for j in range(n):
+                acc += k[r, j] * pp[j, c]
+            m1[r, c] -= acc
+    for r in range(m2):
+        for c in range(m2):
+            acc = 0.0
+            kk = 0.0
+            for j in range(n):
+                acc += m1[r, j] * k[c, j]
+                kk += k[r, j] * k[c, j]
+            p[r, c] = m1[r, c] - acc + r_var * kk
 
 
 @jit
 def disturbance_run(m: np.ndarray, u: np.ndarray, z: np.ndarray, p0: np.ndarray, dt: float, torque_noise: float,
-                    q_walk: float, r: np.ndarray) -> np.ndarray:
+                    q_walk: float, r_var: float) -> np.ndarray:
     """The disturbance filter over a whole log: m (N, n, n) inertia, u (N, n) = tau_m - bias, z (N, n) = q_dot.
 
     Starts at x = [z[0], 0] with covariance p0; returns tau_ext estimates (N, n) (zero at sample 0).
     """
     count, n = z.shape
-    h = np.zeros((n, 2 * n))
-    for i in range(n):
-        h[i, i] = 1.0
     x = np.zeros(2 * n)
     x[:n] = z[0]
     p = p0.copy()
     out = np.zeros((count, n))
     for k in range(1, count):
-        f, bu, q = _disturbance_matrices(m[k - 1], u[k - 1], dt, torque_noise, q_walk)
-        x, p = kf_step(x, p, f, bu, q, h, r, z[k])
+        disturbance_step(x, p, m[k - 1], u[k - 1], z[k], dt, torque_noise, q_walk, r_var)
         out[k] = x[n:]
     return out
 
@@ -256,8 +349,10 @@ class KalmanEstimator(Estimator):
         else:
             m_prev, u_prev = self._prev  # type: ignore[misc]
             if self.kf_ is None:
-                f, bu, qn = _disturbance_matrices(m_prev, u_prev, dt, float(self.torque_noise), self._q_walk)
-                self._x, self._p = kf_step(self._x, self._p, f, bu, qn, self._h, self._r, np.ascontiguousarray(qd))
+                disturbance_step(self._x, self._p, m_prev, u_prev, np.ascontiguousarray(qd, dtype=float), dt,
+                                 float(self.torque_noise), self._q_walk, float(self.velocity_noise) ** 2)
+                self._prev = (np.ascontiguousarray(m), np.asarray(sample.tau_m, dtype=float) - bias)
+                return self._x[n:].copy()
             else:
                 kf = self.kf_
                 m_inv = np.linalg.inv(m_prev)
@@ -303,7 +398,7 @@ class KalmanEstimator(Estimator):
             u = log.tau_m - bias
             p0 = self._steady_covariance(np.asarray(log.q[0], dtype=float))
             return disturbance_run(np.ascontiguousarray(m), np.ascontiguousarray(u), np.ascontiguousarray(log.qd), p0,
-                                   self.dt_, float(self.torque_noise), self._q_walk, self._r)
+                                   self.dt_, float(self.torque_noise), self._q_walk, float(self.velocity_noise) ** 2)
         meas = np.empty((log.n_samples, 2 * n))
         meas[:, 0::2] = log.q
         meas[:, 1::2] = log.qd

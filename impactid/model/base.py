@@ -265,6 +265,10 @@ class RobotModel(ABC):
         """Generalized momentum p = M(q) q_dot; shape like ``q``, N m s."""
         return np.einsum("...jk,...k->...j", self.mass_matrix(q), np.asarray(qd, dtype=float))
 
+    def total_energy(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
+        """Kinetic plus potential energy, shape ``q.shape[:-1]``, J."""
+        return self.kinetic_energy(q, qd) + self.potential_energy(q)
+
     def kinetic_energy(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
         """(1/2) q_dot^T M q_dot; shape ``q.shape[:-1]``, J."""
         qd = np.asarray(qd, dtype=float)

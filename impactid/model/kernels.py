@@ -83,6 +83,61 @@ def inverse_dynamics(
 
 
 @jit
+def mass_and_bias(theta: np.ndarray, fric: np.ndarray, grav: float, q: np.ndarray, qd: np.ndarray) -> tuple:
+    """M (3, 3) and C q_dot + g + friction (3,) at one sample."""
+    m, c, _, g = dynamics_terms(theta, fric, grav, q, qd)
+    for i in range(3):
+        g[i] += c[i]
+    return m, g
+
+
+@jit
+def total_energy(theta: np.ndarray, fric: np.ndarray, grav: float, q: np.ndarray, qd: np.ndarray) -> float:
+    """(1/2) q_dot^T M q_dot + V at one sample, J (V relative to the horizontal through joint 1)."""
+    m, _, _, _ = dynamics_terms(theta, fric, grav, q, qd)
+    kin = 0.0
+    for i in range(3):
+        for j in range(3):
+            kin += 0.5 * qd[i] * m[i, j] * qd[j]
+    q12 = q[0] + q[1]
+    return kin + grav * (theta[6] * math.sin(q[0]) + theta[7] * math.sin(q12) + theta[8] * math.sin(q12 + q[2]))
+
+
+@jit
+def linear_momentum_terms(theta: np.ndarray, q: np.ndarray, qd: np.ndarray) -> tuple:
+    """J_P (3, 3) and dJ_P/dt q_dot (3,) of the planar arm at one sample (y components zero)."""
+    jac = np.zeros((3, 3))
+    bias = np.zeros(3)
+    phi = 0.0
+    phid = 0.0
+    sx = np.zeros(3)
+    sz = np.zeros(3)
+    for i in range(3):
+        phi += q[i]
+        phid += qd[i]
+        g = theta[6 + i]
+        sx[i] = -g * math.sin(phi)
+        sz[i] = g * math.cos(phi)
+        bias[0] += -g * phid * phid * math.cos(phi)
+        bias[2] += -g * phid * phid * math.sin(phi)
+    for k in range(3):
+        for i in range(k, 3):
+            jac[0, k] += sx[i]
+            jac[2, k] += sz[i]
+    return jac, bias
+
+
+@jit
+def all_finite(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> bool:
+    """Whether every entry of three 1-D arrays is finite (one call at the control rate)."""
+    for arr in (a, b, c):
+        for v in arr:
+            if not np.isfinite(v):
+                return False
+    return True
+
+
+@jit
 def sos_step(sos: np.ndarray, state: np.ndarray, x: np.ndarray) -> np.ndarray:
     """One sample of a second-order-sections filter (direct form II transposed, as scipy's sosfilt).
 

@@ -119,6 +119,8 @@ class Planar3Model(RobotModel):
         object.__setattr__(self, "lengths", lengths)
         object.__setattr__(self, "theta", theta)
         object.__setattr__(self, "gravity", float(self.gravity))
+        # the compiled kernels' arguments, built once (not per control tick)
+        object.__setattr__(self, "_kernel", (np.asarray(theta), self.friction.as_array(), float(self.gravity)))
 
     # ---------------------------------------------------------------- identity
     @property
@@ -158,7 +160,7 @@ class Planar3Model(RobotModel):
 
     # ------------------------------------------------------------------ dynamics
     def _kernel_args(self) -> tuple[np.ndarray, np.ndarray, float]:
-        return self.theta_array, self.friction.as_array(), self.gravity
+        return self._kernel  # type: ignore[attr-defined]
 
     def mass_matrix(self, q: np.ndarray) -> np.ndarray:
         """Inertia matrix M(q), shape ``q.shape[:-1] + (3, 3)``, in kg m^2."""
@@ -237,8 +239,7 @@ class Planar3Model(RobotModel):
         """(M(q), C q_dot + g + friction), one call; a single sample runs compiled."""
         q = np.asarray(q, dtype=float)
         if q.ndim == 1:
-            m, c, _, g = kernels.dynamics_terms(*self._kernel_args(), q, np.asarray(qd, float))
-            return m, c + g
+            return kernels.mass_and_bias(*self._kernel, q, np.asarray(qd, float))
         return self.mass_matrix(q), self.bias_torque(q, qd)
 
     def momentum_input(self, q: np.ndarray, qd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -249,6 +250,13 @@ class Planar3Model(RobotModel):
             m, _, ct, g = kernels.dynamics_terms(*self._kernel_args(), q, qd)
             return m @ qd, ct - g
         return super().momentum_input(q, qd)
+
+    def total_energy(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
+        """Kinetic plus potential energy, J; a single sample runs compiled."""
+        q = np.asarray(q, dtype=float)
+        if q.ndim == 1:
+            return np.asarray(kernels.total_energy(*self._kernel, q, np.asarray(qd, float)))
+        return super().total_energy(q, qd)
 
     def potential_energy(self, q: np.ndarray) -> np.ndarray:
         """Gravitational potential energy relative to the horizontal through joint 1; in J."""
@@ -264,6 +272,8 @@ class Planar3Model(RobotModel):
         of link i, so J_P follows from the lumped gravity moments g1, g2, g3 alone (its y row is zero).
         """
         q = np.asarray(q, dtype=float)
+        if q.ndim == 1:
+            return kernels.linear_momentum_terms(self._kernel[0], q, np.zeros(3))[0]
         phi = np.cumsum(q, axis=-1)
         moments = np.asarray(self.theta[6:9])
         dx = -moments * np.sin(phi)  # d(first moment)/d(phi_i)
@@ -277,6 +287,8 @@ class Planar3Model(RobotModel):
     def linear_momentum_bias(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
         """dJ_P/dt q_dot = -sum_i g_i phi_dot_i^2 (cos phi_i, 0, sin phi_i), N; shape ``q.shape[:-1] + (3,)``."""
         q = np.asarray(q, dtype=float)
+        if q.ndim == 1:
+            return kernels.linear_momentum_terms(self._kernel[0], q, np.asarray(qd, float))[1]
         phi = np.cumsum(q, axis=-1)
         phid2 = np.cumsum(np.asarray(qd, dtype=float), axis=-1) ** 2
         moments = np.asarray(self.theta[6:9])

@@ -227,6 +227,18 @@ class URDFModel(RobotModel):
             h = h + self.friction_torque(qd)
         return m, h
 
+    def total_energy(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
+        """Kinetic plus potential energy (Pinocchio), J."""
+        q = self._check(q)
+        model, data = self._model, self.data
+
+        def one(a: np.ndarray, b: np.ndarray) -> float:
+            return pin.computeKineticEnergy(model, data, a, b) + pin.computePotentialEnergy(model, data, a)
+
+        if q.ndim == 1:
+            return np.asarray(one(q, np.asarray(qd, dtype=float)))
+        return self._each(one, (q, qd), ())
+
     def potential_energy(self, q: np.ndarray) -> np.ndarray:
         """Gravitational potential energy (Pinocchio's, zero at the world origin), J."""
         q = self._check(q)
