@@ -152,13 +152,12 @@ def read_table(
     if size == 0:
         raise TableError(f"{source}: empty file")
     use_fast = size >= FAST_PATH_BYTES if fast is None else fast
-    if use_fast:
-        try:
-            return _read_fast(path, delimiter, header, source)
-        except TableError:
-            raise
-        except _FastFailed:
-            pass  # the strict parser names the problem (or reads what the fast one would not)
+    try:
+        return _read_fast(path, delimiter, header, source) if use_fast else _read_numpy(path, delimiter, header, source)
+    except TableError:
+        raise
+    except _FastFailed:
+        pass  # the strict parser names the problem (or reads what the fast one would not)
     return _read_strict(path, delimiter, header, source)
 
 
@@ -238,6 +237,34 @@ def _strict_lines(stream: Any, delimiter: str, header: bool, source: str, skippe
         raise TableError(f"{source}: a header and no samples" if header else f"{source}: empty file")
     values = blocks[0] if len(blocks) == 1 else np.concatenate(blocks)
     return Table(names=names, values=values, meta=meta, first_line=first_line)
+
+
+def _read_numpy(path: Path, delimiter: str, header: bool, source: str) -> Table:
+    """numpy's C parser (as strict about tokens as the strict one), for files below the pandas threshold."""
+    with open(path, "rb") as fh:
+        meta, skipped, _ = _read_prologue(fh, source)
+        raw = fh.read()
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError:
+        raise _FastFailed from None
+    lines = text.splitlines()
+    while lines and not lines[-1].strip():
+        lines.pop()
+    if not lines:
+        raise _FastFailed
+    names = _split_header(lines[0], delimiter, source) if header else None
+    body = lines[1:] if header else lines
+    if not body or any(not line.strip() for line in body):
+        raise _FastFailed
+    try:
+        values = np.loadtxt(body, delimiter=delimiter, ndmin=2, comments=None, dtype=np.float64)
+    except ValueError:
+        raise _FastFailed from None
+    width = len(names) if names is not None else values.shape[1]
+    if values.shape != (len(body), width) or not np.isfinite(values).all():
+        raise _FastFailed
+    return Table(names=names, values=values, meta=meta, first_line=skipped + (2 if header else 1))
 
 
 def _count_lines(path: Path) -> int:

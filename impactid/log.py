@@ -435,7 +435,9 @@ class Log:
         col = {name: values[:, j] for j, name in enumerate(header)}
 
         def block(names: list[str] | tuple[str, ...]) -> np.ndarray:
-            return values[:, [header.index(c) for c in names]]
+            # the layout keeps every group contiguous: a view of the table, not a copy
+            first = header.index(names[0])
+            return values[:, first:first + len(names)]
 
         wrench = None
         if "base_fx" in col:

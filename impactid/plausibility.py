@@ -81,16 +81,19 @@ def check_log(log: Log, model: RobotModel, limits: tuple[np.ndarray, np.ndarray]
     _check_torque(log, model)
 
 
-def _check_velocity(log: Log) -> None:
+def _check_velocity(log: Log, max_points: int = 200_000) -> None:
     if log.n_samples < 20:
         return
-    dq = np.gradient(log.q, log.dt, axis=0)
+    # a central difference at up to max_points evenly spread samples (bounded memory on long logs)
+    k = np.unique(np.linspace(1, log.n_samples - 2, min(max_points, log.n_samples - 2)).astype(np.int64))
+    dq = (log.q[k + 1] - log.q[k - 1]) / (log.t[k + 1] - log.t[k - 1])[:, None]
+    qd = log.qd[k]
     moving = np.abs(dq) > 0.05  # rad/s: well above encoder quantization
     for j in range(log.n_joints):
-        rows = moving[:, j] & (np.abs(log.qd[:, j]) > 0.01)
+        rows = moving[:, j] & (np.abs(qd[:, j]) > 0.01)
         if rows.sum() < 20:
             continue
-        ratio = float(np.median(np.abs(log.qd[rows, j])) / np.median(np.abs(dq[rows, j])))
+        ratio = float(np.median(np.abs(qd[rows, j])) / np.median(np.abs(dq[rows, j])))
         if 1 / VELOCITY_FACTOR <= ratio <= VELOCITY_FACTOR:
             continue
         cause = _closest_cause(ratio, {
@@ -104,6 +107,8 @@ def _check_velocity(log: Log) -> None:
 
 def _check_torque(log: Log, model: RobotModel) -> None:
     rest = np.all(np.abs(log.qd) < 0.05, axis=1)
+    if log.n_samples > 200_000:
+        rest[np.arange(log.n_samples) % (log.n_samples // 200_000 + 1) != 0] = False
     if rest.sum() < 10:
         return
     rows = np.flatnonzero(rest)[:: max(1, int(rest.sum()) // 200)]

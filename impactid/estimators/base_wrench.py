@@ -20,11 +20,10 @@ any link.
 from __future__ import annotations
 
 import numpy as np
-from scipy import signal
-
 from impactid.estimators.base import Estimator
 from impactid.estimators.momentum import MomentumObserver
 from impactid.log import Log, Sample, base_force
+from impactid.signals import first_order
 
 
 class BaseWrenchObserver(Estimator):
@@ -89,5 +88,5 @@ class BaseWrenchObserver(Estimator):
         held = model.linear_momentum_bias(q, qd) - self._known_rate(log.base_wrench[:-1])
         dy = np.zeros((log.n_samples, 3))
         dy[1:] = np.einsum("nij,nj->ni", model.linear_momentum_jacobian(q), np.diff(log.qd, axis=0)) + self.dt_ * held
-        force = signal.lfilter([self._input_gain], [1.0, -self._pole], dy, axis=0)
+        force = first_order(dy, np.full(3, self._pole), np.full(3, self._input_gain))
         return np.hstack([tau, force])

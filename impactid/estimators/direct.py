@@ -3,11 +3,9 @@
 from __future__ import annotations
 
 import numpy as np
-from scipy import signal
 
 from impactid.estimators.base import Estimator
 from impactid.log import Log, Sample
-from impactid.model.kernels import sos_step
 
 CHUNK = 65536
 """Samples per chunk of the batch inverse dynamics."""
@@ -47,6 +45,8 @@ class DirectEstimator(Estimator):
             raise ValueError(f"direct: cutoff_hz must be in (0, {nyquist:g}) Hz, got {self.cutoff_hz!r}")
         if not (isinstance(self.filter_order, int) and 1 <= self.filter_order <= 8):
             raise ValueError(f"direct: filter_order must be an integer in 1..8, got {self.filter_order!r}")
+        from scipy import signal  # only a filtered direct estimator pays for importing scipy.signal
+
         return signal.butter(int(self.filter_order), self.cutoff_hz, fs=1.0 / self.dt_, output="sos")
 
     def _reset_state(self) -> None:
@@ -66,6 +66,8 @@ class DirectEstimator(Estimator):
         self._qd_prev = qd.copy()
         r = self.model_.inverse_dynamics(np.asarray(sample.q, dtype=float), qd, qdd) - sample.tau_m
         if self._filter_state is not None:
+            from impactid.model.kernels import sos_step
+
             r = sos_step(self.sos_, self._filter_state, r)
         return r
 
@@ -81,6 +83,8 @@ class DirectEstimator(Estimator):
                 qdd[lo - start:] = (log.qd[lo:rows.stop] - log.qd[lo - 1:rows.stop - 1]) / self.dt_
             out[rows] = self.model_.inverse_dynamics(log.q[rows], log.qd[rows], qdd) - log.tau_m[rows]
         if self.sos_ is not None:
+            from scipy import signal
+
             out = signal.sosfilt(self.sos_, out, axis=0)
         return out
 
@@ -97,6 +101,8 @@ class DirectEstimator(Estimator):
         n = self.model_.n_joints
         if self.sos_ is None:
             return np.zeros((0, 0)), np.zeros((0, n)), np.zeros((n, 0)), np.eye(n)
+        from scipy import signal
+
         b, a = signal.sos2tf(self.sos_)
         a1, b1, c1, d1 = signal.tf2ss(b, a)
         eye = np.eye(n)

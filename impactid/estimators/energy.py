@@ -17,10 +17,9 @@ k / (s + k): sigma[k] = e^(-k dt) sigma[k-1] + (1 - e^(-k dt)) / dt * dY[k].
 from __future__ import annotations
 
 import numpy as np
-from scipy import signal
-
 from impactid.estimators.base import Estimator
 from impactid.log import Log, Sample
+from impactid.signals import first_order
 
 
 class EnergyObserver(Estimator):
@@ -69,7 +68,7 @@ class EnergyObserver(Estimator):
         dy = np.zeros(log.n_samples)
         held = log.tau_m - model.friction_torque(log.qd)
         dy[1:] = np.diff(energy) - np.einsum("ni,ni->n", held[:-1], np.diff(log.q, axis=0))
-        return signal.lfilter([self._input_gain], [1.0, -self._pole], dy)[:, None]
+        return first_order(dy[:, None], np.array([self._pole]), np.array([self._input_gain]))
 
     def residual_matrices(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Power q_dot^T tau_ext (W) -> sigma: (1 - e^(-k dt)) / (z - e^(-k dt))."""

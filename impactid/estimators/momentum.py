@@ -32,7 +32,8 @@ The semi-implicit increment is one inverse-dynamics call: dY[k] = dt (ID(q[k-1],
 (q_dot[k] - q_dot[k-1]) / dt) - tau_m[k-1]), the direct residual with the acceleration of the step, so
 the observer costs one rnea per sample on any robot.  The batch form evaluates the increments
 vectorized over the log (in chunks, so memory stays bounded on long logs) and runs the recursion with
-``scipy.signal.lfilter``; streaming runs the same recursion sample by sample.
+a blocked first-order recursion on numpy (:func:`impactid.signals.first_order`, equal to
+``scipy.signal.lfilter``); streaming runs the recursion sample by sample.
 """
 
 from __future__ import annotations
@@ -40,10 +41,9 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
-from scipy import signal
-
 from impactid.estimators.base import Estimator
 from impactid.log import Log, Sample
+from impactid.signals import first_order
 
 DISCRETIZATIONS = ("semi-implicit", "trapezoidal")
 CHUNK = 65536
@@ -133,9 +133,7 @@ class MomentumObserver(Estimator):
 
     def _run(self, log: Log) -> np.ndarray:
         dy = self.increments(log)
-        for j in range(dy.shape[1]):
-            dy[:, j] = signal.lfilter([self._input_gain[j]], [1.0, -self._pole[j]], dy[:, j])
-        return dy
+        return first_order(dy, self._pole, self._input_gain, out=dy)
 
     def residual_matrices(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """tau_ext -> r, per joint, for a torque held over each period (diagonal, discrete time).

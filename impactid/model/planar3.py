@@ -27,12 +27,12 @@ Oxz, its joints turn about -y, and link i's frame sits at joint i with its x axi
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
 
-from impactid.model import kernels
 from impactid.model.base import GRAVITY, JointFriction, RobotModel
 from impactid.robot import RobotParams
 
@@ -71,6 +71,14 @@ def lumped_parameters(params: RobotParams) -> np.ndarray:
             m3 * c3 + m4 * l3,
         ]
     )
+
+
+@functools.lru_cache(maxsize=1)
+def _kernels():  # type: ignore[no-untyped-def]
+    """The compiled single-sample kernels, imported on first use (numba costs 0.15 s to import)."""
+    from impactid.model import kernels
+
+    return kernels
 
 
 def _angles(q: np.ndarray) -> tuple[np.ndarray, ...]:
@@ -166,7 +174,7 @@ class Planar3Model(RobotModel):
         """Inertia matrix M(q), shape ``q.shape[:-1] + (3, 3)``, in kg m^2."""
         q = np.asarray(q, dtype=float)
         if q.ndim == 1:
-            return kernels.dynamics_terms(*self._kernel_args(), q, np.zeros(3))[0]
+            return _kernels().dynamics_terms(*self._kernel_args(), q, np.zeros(3))[0]
         a1, a2, a3, b12, b13, b23 = self.theta[:6]
         _, q2, q3, _, _, q23 = _angles(q)
         c2, c3, c23 = np.cos(q2), np.cos(q3), np.cos(q23)
@@ -232,14 +240,14 @@ class Planar3Model(RobotModel):
         """M(q) q_ddot + C(q, q_dot) q_dot + g(q) + the model's friction; shape like ``q``, N m."""
         q = np.asarray(q, dtype=float)
         if q.ndim == 1:
-            return kernels.inverse_dynamics(*self._kernel_args(), q, np.asarray(qd, float), np.asarray(qdd, float))
+            return _kernels().inverse_dynamics(*self._kernel_args(), q, np.asarray(qd, float), np.asarray(qdd, float))
         return super().inverse_dynamics(q, qd, qdd)
 
     def mass_and_bias(self, q: np.ndarray, qd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(M(q), C q_dot + g + friction), one call; a single sample runs compiled."""
         q = np.asarray(q, dtype=float)
         if q.ndim == 1:
-            return kernels.mass_and_bias(*self._kernel, q, np.asarray(qd, float))
+            return _kernels().mass_and_bias(*self._kernel, q, np.asarray(qd, float))
         return self.mass_matrix(q), self.bias_torque(q, qd)
 
     def momentum_input(self, q: np.ndarray, qd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -247,7 +255,7 @@ class Planar3Model(RobotModel):
         q = np.asarray(q, dtype=float)
         if q.ndim == 1:
             qd = np.asarray(qd, dtype=float)
-            m, _, ct, g = kernels.dynamics_terms(*self._kernel_args(), q, qd)
+            m, _, ct, g = _kernels().dynamics_terms(*self._kernel_args(), q, qd)
             return m @ qd, ct - g
         return super().momentum_input(q, qd)
 
@@ -255,7 +263,7 @@ class Planar3Model(RobotModel):
         """Kinetic plus potential energy, J; a single sample runs compiled."""
         q = np.asarray(q, dtype=float)
         if q.ndim == 1:
-            return np.asarray(kernels.total_energy(*self._kernel, q, np.asarray(qd, float)))
+            return np.asarray(_kernels().total_energy(*self._kernel, q, np.asarray(qd, float)))
         return super().total_energy(q, qd)
 
     def potential_energy(self, q: np.ndarray) -> np.ndarray:
@@ -273,7 +281,7 @@ class Planar3Model(RobotModel):
         """
         q = np.asarray(q, dtype=float)
         if q.ndim == 1:
-            return kernels.linear_momentum_terms(self._kernel[0], q, np.zeros(3))[0]
+            return _kernels().linear_momentum_terms(self._kernel[0], q, np.zeros(3))[0]
         phi = np.cumsum(q, axis=-1)
         moments = np.asarray(self.theta[6:9])
         dx = -moments * np.sin(phi)  # d(first moment)/d(phi_i)
@@ -288,7 +296,7 @@ class Planar3Model(RobotModel):
         """dJ_P/dt q_dot = -sum_i g_i phi_dot_i^2 (cos phi_i, 0, sin phi_i), N; shape ``q.shape[:-1] + (3,)``."""
         q = np.asarray(q, dtype=float)
         if q.ndim == 1:
-            return kernels.linear_momentum_terms(self._kernel[0], q, np.asarray(qd, float))[1]
+            return _kernels().linear_momentum_terms(self._kernel[0], q, np.asarray(qd, float))[1]
         phi = np.cumsum(q, axis=-1)
         phid2 = np.cumsum(np.asarray(qd, dtype=float), axis=-1) ** 2
         moments = np.asarray(self.theta[6:9])
