@@ -82,7 +82,7 @@ def run_bench(
                            "failed_chunks": pool.failed_chunks}
         results = build_results(raw, seed=seed, quick=quick, workers=workers, speed=speed)
         t0 = time.perf_counter()
-        write_outputs(results, folder)
+        write_outputs(results, folder, pool)
         results["timing"]["phases_s"]["report"] = time.perf_counter() - t0
         results["timing"]["wall_s"] = time.perf_counter() - t_start
         folder.write_text("results.json", dumps(results))  # with the report's own time

@@ -41,7 +41,7 @@ def styles(labels: list[str]) -> dict[str, dict[str, Any]]:
 
 def _save(fig: Any, path: Path) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=DPI, metadata={"Software": None}, bbox_inches="tight")
+    fig.savefig(path, dpi=DPI, metadata={"Software": None})
     plt.close(fig)
     return path
 
@@ -66,7 +66,7 @@ def arm_snapshot(example: dict[str, Any], path: Path, title: str, style: dict[st
     imp = example["impact"]
     contact = np.asarray(example["point_at_peak"])[[0, 2]]
     scale = 0.35 / max(imp["magnitude"], 1.0)  # m per N: the true force draws 0.35 m long
-    fig, ax = plt.subplots(figsize=(7.5, 5.5))
+    fig, ax = plt.subplots(figsize=(10, 5.5))
     ax.plot(pts[:, 0], pts[:, 1], "-", color="0.55", lw=9, solid_capstyle="round", zorder=1)
     ax.plot(pts[:-1, 0], pts[:-1, 1], "o", color="0.2", ms=8, zorder=2)
     f_true = np.asarray(example["force_at_peak"])[[0, 2]]
@@ -93,7 +93,8 @@ def arm_snapshot(example: dict[str, Any], path: Path, title: str, style: dict[st
     ax.set_ylabel("z [m]")
     ax.grid(alpha=0.3)
     ax.set_title(title)
-    ax.legend(handles=handles, fontsize=7, loc="upper left", bbox_to_anchor=(1.02, 1.0), borderaxespad=0)
+    fig.tight_layout(rect=(0, 0, 0.62, 1))
+    fig.legend(handles=handles, fontsize=7, loc="center left", bbox_to_anchor=(0.62, 0.5))
     return _save(fig, path)
 
 
@@ -103,7 +104,7 @@ def arm_snapshot_3d(example: dict[str, Any], path: Path, title: str, style: dict
     point = np.asarray(example["point_at_peak"])
     force = np.asarray(example["force_at_peak"])
     scale = 0.25 / max(np.linalg.norm(force), 1.0)
-    fig = plt.figure(figsize=(8, 6))
+    fig = plt.figure(figsize=(11, 6))
     ax = fig.add_subplot(projection="3d")
     chain = np.vstack([np.zeros(3), joints])
     ax.plot(chain[:, 0], chain[:, 1], chain[:, 2], "-o", color="0.5", lw=4, ms=4)
@@ -129,7 +130,8 @@ def arm_snapshot_3d(example: dict[str, Any], path: Path, title: str, style: dict
     ax.set_ylabel("y [m]")
     ax.set_zlabel("z [m]")
     ax.set_title(title)
-    fig.legend(handles=handles, fontsize=7, loc="center left", bbox_to_anchor=(0.92, 0.5))
+    fig.subplots_adjust(left=0.0, right=0.6)
+    fig.legend(handles=handles, fontsize=7, loc="center left", bbox_to_anchor=(0.6, 0.5))
     return _save(fig, path)
 
 
@@ -218,10 +220,10 @@ def error_distributions(records: dict[str, list[dict[str, Any]]], path: Path, ti
     return _save(fig, path)
 
 
-def delay_vs_force(records: dict[str, list[dict[str, Any]]], impacts: list[dict[str, Any]], path: Path, title: str,
+def delay_vs_force(records: dict[str, list[dict[str, Any]]], path: Path, impacts: list[dict[str, Any]], title: str,
                    style: dict[str, dict[str, Any]]) -> Path:
     """Detection delay against the impact's peak force, per estimator."""
-    fig, ax = plt.subplots(figsize=(8, 4.4))
+    fig, ax = plt.subplots(figsize=(10, 4.4))
     for label, recs in records.items():
         xs, ys = [], []
         for rec, imp in zip(recs, impacts):
@@ -235,14 +237,15 @@ def delay_vs_force(records: dict[str, list[dict[str, Any]]], impacts: list[dict[
     ax.set_ylabel("detection delay [ms]")
     ax.set_yscale("symlog", linthresh=1.0)
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.02, 1.0), borderaxespad=0)
     ax.set_title(title)
+    fig.tight_layout(rect=(0, 0, 0.74, 1))
+    fig.legend(*ax.get_legend_handles_labels(), fontsize=7, loc="center left", bbox_to_anchor=(0.74, 0.5))
     return _save(fig, path)
 
 
 def error_vs_link(metrics: dict[str, dict[str, Any]], path: Path, title: str, style: dict[str, dict[str, Any]]) -> Path:
     """Per link: isolation rate among observable contacts, and the median point error where claimed."""
-    fig, (ax_i, ax_p) = plt.subplots(1, 2, figsize=(12, 4.2))
+    fig, (ax_i, ax_p) = plt.subplots(1, 2, figsize=(14, 4.2))
     labels = [k for k, m in metrics.items() if m.get("per_link")]
     width = 0.8 / max(len(labels), 1)
     for i, label in enumerate(labels):
@@ -262,34 +265,39 @@ def error_vs_link(metrics: dict[str, dict[str, Any]], path: Path, title: str, st
     ax_p.set_ylabel("point error median where claimed [cm]")
     for ax in (ax_i, ax_p):
         ax.grid(alpha=0.3, axis="y")
-    fig.legend(fontsize=7, loc="center left", bbox_to_anchor=(1.0, 0.5))
     fig.suptitle(title)
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0, 0.82, 1))
+    fig.legend(*ax_i.get_legend_handles_labels(), fontsize=7, loc="center left", bbox_to_anchor=(0.82, 0.5))
     return _save(fig, path)
 
 
 def frequency_responses(responses: dict[str, Any], path: Path, style: dict[str, dict[str, Any]]) -> Path:
-    """|tau_hat / tau_ext| and phase of every linear estimator (joint 1), one panel pair per estimator so
-    that equal responses (the momentum observer and the base-wrench pipeline share theirs) stay visible."""
+    """|tau_hat / tau_ext| and phase of every linear estimator (joint 1).  Equal responses (the momentum
+    observer and the base-wrench pipeline share theirs) stay visible: each curve has its own dash
+    pattern and markers, drawn thinner the later it comes."""
+    fig, (ax_m, ax_p) = plt.subplots(2, 1, figsize=(8.5, 5.6), sharex=True)
+    dashes = [(None, None), (6, 2), (2, 2), (8, 2, 2, 2), (1, 1), (4, 4), (10, 3)]
+    markers = ["o", "s", "^", "D", "v", "P", "X"]
     labels = list(responses)
-    fig, axes = plt.subplots(2, len(labels), figsize=(2.9 * len(labels) + 0.5, 5.2), sharex=True, sharey="row",
-                             squeeze=False)
     for i, label in enumerate(labels):
         resp = responses[label]
         hz = np.asarray(resp["frequency_hz"])
-        st = style.get(label, {"color": "C0", "ls": "-"})
-        ax_m, ax_p = axes[0, i], axes[1, i]
-        ax_m.semilogx(hz, resp["magnitude_db"][0], color=st["color"], ls=st["ls"], lw=1.6)
-        ax_p.semilogx(hz, resp["phase_deg"][0], color=st["color"], ls=st["ls"], lw=1.6)
-        ax_m.axhline(-3, color="k", lw=0.6, ls=":")
-        ax_m.set_title(label, fontsize=8)
-        ax_m.set_ylim(-40, 5)
-        ax_p.set_xlabel("frequency [Hz]", fontsize=7)
-        for ax in (ax_m, ax_p):
-            ax.grid(alpha=0.3, which="both")
-            ax.tick_params(labelsize=6)
-    axes[0, 0].set_ylabel("|τ̂ / τ_ext| [dB], joint 1", fontsize=8)
-    axes[1, 0].set_ylabel("phase [°]", fontsize=8)
-    fig.suptitle("Residual dynamics τ_ext → τ̂ (dotted: −3 dB)", fontsize=9)
-    fig.tight_layout()
+        st = style.get(label, {"color": "C0"})
+        kw = dict(color=st["color"], lw=2.6 - 1.6 * i / max(len(labels) - 1, 1), marker=markers[i % len(markers)],
+                  markevery=(i * 3, 17), ms=4, label=label)
+        line_m, = ax_m.semilogx(hz, resp["magnitude_db"][0], **kw)
+        line_p, = ax_p.semilogx(hz, resp["phase_deg"][0], **kw)
+        if dashes[i % len(dashes)][0] is not None:
+            line_m.set_dashes(dashes[i % len(dashes)])
+            line_p.set_dashes(dashes[i % len(dashes)])
+    ax_m.axhline(-3, color="k", lw=0.6, ls=":")
+    ax_m.set_ylabel("|τ̂ / τ_ext| [dB], joint 1")
+    ax_m.set_ylim(-40, 5)
+    ax_p.set_ylabel("phase [°]")
+    ax_p.set_xlabel("frequency [Hz]")
+    for ax in (ax_m, ax_p):
+        ax.grid(alpha=0.3)
+    ax_m.set_title("Residual dynamics τ_ext → τ̂ (dotted: −3 dB)", fontsize=10)
+    fig.tight_layout(rect=(0, 0, 0.78, 1))
+    fig.legend(*ax_m.get_legend_handles_labels(), fontsize=8, loc="center left", bbox_to_anchor=(0.78, 0.5))
     return _save(fig, path)

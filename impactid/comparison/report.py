@@ -444,55 +444,79 @@ def html_page(markdown_text: str, folder: Path) -> str:
             f"<style>{style}</style></head><body>\n{body}\n</body></html>\n")
 
 
-def _draw_figures(results: dict[str, Any], folder: OutputFolder | Path) -> dict[str, tuple[str, str]]:
+def figure_jobs(results: dict[str, Any]) -> list[tuple[str, str, str, str, tuple[Any, ...]]]:
+    """Every figure of the report as (key, relative path, caption, figures function, arguments): plain
+    data, so that a pool of workers can draw them side by side."""
     from impactid.comparison import figures
 
-    def target(relative: str) -> Path:
-        return folder.path(relative) if isinstance(folder, OutputFolder) else Path(folder) / relative
-
     styles = figures.styles(results["order"]["estimators"])
-    paths: dict[str, tuple[str, str]] = {}
+    jobs: list[tuple[str, str, str, str, tuple[Any, ...]]] = []
     for name in set_names(results):
         try:
             check_name(name, "set name")
         except OutputError as exc:
             raise ResultsError(f"results.json: {exc}") from None
         sc = results["scenarios"][name]
+        planar = sc.get("planar", True)
         example = results["examples"].get(name)
         keep = [k for k in labels_of(results, sc["estimators"]) if not sc["estimators"][k].get("failed")]
         records = {k: sc["records"][k] for k in keep if k in sc["records"]}
         if example is not None:
             example = {**example, "estimators": {k: example["estimators"][k] for k in keep if k in example["estimators"]}}
-            rel = f"figures/snapshot_{name}.png"
-            if sc.get("planar", True):
-                figures.arm_snapshot(example, target(rel), f"{name}: impact on link {example['impact']['link']}", styles)
-                caption = "The arm at the impact's peak with the true force (black) and each estimate, as the paper's Fig. 3."
+            title = f"{name}: impact on link {example['impact']['link']}"
+            if planar:
+                jobs.append((f"snapshot_{name}", f"figures/snapshot_{name}.png",
+                             "The arm at the impact's peak with the true force (black) and each estimate, as the paper's Fig. 3.",
+                             "arm_snapshot", (example, title, styles)))
             else:
-                figures.arm_snapshot_3d(example, target(rel), f"{name}: impact on link {example['impact']['link']}", styles)
-                caption = "The arm at the impact's peak (3-D): the true point and force (black) and each estimate."
-            paths[f"snapshot_{name}"] = (rel, caption)
-            rel = f"figures/residuals_{name}.png"
-            figures.residual_traces(example, target(rel), f"{name}: residuals of the first impact run", styles)
-            paths[f"residuals_{name}"] = (rel, "Residual of each estimator (one row each) against the true external torque "
-                                               "(black), with its thresholds (dotted); the impact is shaded.")
+                jobs.append((f"snapshot_{name}", f"figures/snapshot_{name}.png",
+                             "The arm at the impact's peak (3-D): the true point and force (black) and each estimate.",
+                             "arm_snapshot_3d", (example, title, styles)))
+            jobs.append((f"residuals_{name}", f"figures/residuals_{name}.png",
+                         "Residual of each estimator (one row each) against the true external torque (black), with its "
+                         "thresholds (dotted); the impact is shaded.",
+                         "residual_traces", (example, f"{name}: residuals of the first impact run", styles)))
         if sc["impacts"] and records:
-            rel = f"figures/errors_{name}.png"
-            figures.error_distributions(records, target(rel), f"{name}: errors (estimate − truth)", styles,
-                                        planar=sc.get("planar", True))
-            paths[f"errors_{name}"] = (rel, "Error distributions over the impact runs.")
-            rel = f"figures/delay_{name}.png"
-            figures.delay_vs_force(records, sc["impacts"], target(rel), f"{name}: detection delay", styles)
-            paths[f"delay_{name}"] = (rel, "Detection delay against the impact's peak force.")
-            if not sc.get("planar", True):
-                rel = f"figures/links_{name}.png"
-                figures.error_vs_link({k: sc["estimators"][k] for k in keep}, target(rel), f"{name}: per link", styles)
-                paths[f"links_{name}"] = (rel, "Isolation rate (observable contacts) and point error per link.")
+            jobs.append((f"errors_{name}", f"figures/errors_{name}.png", "Error distributions over the impact runs.",
+                         "error_distributions", (records, f"{name}: errors (estimate − truth)", styles, planar)))
+            jobs.append((f"delay_{name}", f"figures/delay_{name}.png", "Detection delay against the impact's peak force.",
+                         "delay_vs_force", (records, sc["impacts"], f"{name}: detection delay", styles)))
+            if not planar:
+                jobs.append((f"links_{name}", f"figures/links_{name}.png",
+                             "Isolation rate (observable contacts) and point error per link.",
+                             "error_vs_link", ({k: sc["estimators"][k] for k in keep}, f"{name}: per link", styles)))
     if results.get("frequency_response"):
         responses = {k: results["frequency_response"][k] for k in labels_of(results, results["frequency_response"])}
-        rel = "figures/frequency_response.png"
-        figures.frequency_responses(responses, target(rel), styles)
-        paths["frequency"] = (rel, "Frequency responses τ_ext → τ̂ of the linear estimators (joint 1), one panel each.")
-    return paths
+        jobs.append(("frequency", "figures/frequency_response.png",
+                     "Frequency responses τ_ext → τ̂ of the linear estimators (joint 1).",
+                     "frequency_responses", (responses, styles)))
+    return jobs
+
+
+def draw_figure(job: tuple[str, str, str, str, tuple[Any, ...]], root: str) -> str:
+    """Draw one job of :func:`figure_jobs` under the folder ``root``; returns its key (picklable)."""
+    from impactid.comparison import figures
+
+    key, rel, _, function, args = job
+    data, *rest = args
+    getattr(figures, function)(data, Path(root) / rel, *rest)
+    return key
+
+
+def _draw_one(item: tuple[tuple[str, str, str, str, tuple[Any, ...]], str]) -> str:
+    return draw_figure(*item)
+
+
+def _draw_figures(results: dict[str, Any], folder: OutputFolder | Path, executor: Any = None) -> dict[str, tuple[str, str]]:
+    root = str(folder.staging if isinstance(folder, OutputFolder) else Path(folder))
+    jobs = figure_jobs(results)
+    items = [(job, root) for job in jobs]
+    if executor is not None and len(jobs) > 1:
+        executor.map(_draw_one, items, "figures")
+    else:
+        for item in items:
+            _draw_one(item)
+    return {key: (rel, caption) for key, rel, caption, _, _ in jobs}
 
 
 def dumps(results: dict[str, Any]) -> str:
@@ -500,10 +524,11 @@ def dumps(results: dict[str, Any]) -> str:
     return json.dumps(results, indent=1, sort_keys=True, allow_nan=False) + "\n"
 
 
-def render_into(results: dict[str, Any], folder: OutputFolder) -> None:
-    """Stage table3.md, report.md, report.html and the figures of ``results`` into ``folder``."""
+def render_into(results: dict[str, Any], folder: OutputFolder, executor: Any = None) -> None:
+    """Stage table3.md, report.md, report.html and the figures of ``results`` into ``folder`` (the figures
+    drawn by ``executor``'s workers when given)."""
     try:
-        paths = _draw_figures(results, folder)
+        paths = _draw_figures(results, folder, executor)
         text = sections(results, paths)
         folder.write_text("table3.md", table3.render(results))
         folder.write_text("report.md", text)
@@ -513,11 +538,11 @@ def render_into(results: dict[str, Any], folder: OutputFolder) -> None:
         raise ResultsError(f"results.json is not a complete impactid results file ({type(exc).__name__}: {exc})") from None
 
 
-def write_outputs(results: dict[str, Any], folder: OutputFolder) -> None:
+def write_outputs(results: dict[str, Any], folder: OutputFolder, executor: Any = None) -> None:
     """Stage results.json, table3.md, report.md, report.html and figures/ (rendered from the stored text,
     exactly as ``impactid report`` will)."""
     text = dumps(results)
-    render_into(json.loads(text), folder)
+    render_into(json.loads(text), folder, executor)
     folder.write_text("results.json", text)
 
 

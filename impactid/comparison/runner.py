@@ -32,6 +32,8 @@ EXAMPLE_WINDOW_S = (-0.15, 0.35)
 """Span of the stored example traces around the impact start, s."""
 EXAMPLE_STEP = 2
 """Keep every EXAMPLE_STEP-th sample of the example traces."""
+QUICK_FREE_RUN_S = 10.0
+"""Longest collision-free run of a ``--quick`` benchmark, s."""
 DETECTION_HORIZON_S = 0.5
 """An impact counts as detected by an event that starts between its start and this long after its end."""
 
@@ -60,6 +62,8 @@ class Task:
         A model to use instead of the perturbed nominal one (``impactid bench --model``).
     time_limit_s : float
         Longest run of one estimator on one log before it counts as failed, s.
+    quick : bool
+        A ``--quick`` benchmark (shorter collision-free runs).
     """
 
     set_index: int
@@ -71,6 +75,7 @@ class Task:
     calibrated: Any = None
     nominal_override: Any = None
     time_limit_s: float = 120.0
+    quick: bool = False
 
     def generators(self) -> tuple[np.random.Generator, np.random.Generator, np.random.Generator]:
         """Independent streams for the scenario, the sensor noise and the model error."""
@@ -103,7 +108,8 @@ def _scenario_and_model(task: Task) -> tuple[Any, np.random.Generator, Any]:
     s = task.scenario_set
     scenario_rng, noise_rng, model_rng = task.generators()
     if task.kind == "free" and s.free_run_s > 0:
-        scenario = free_scenario(scenario_rng, duration=s.free_run_s, sensors=s.sensors, robot=s.robot, name=s.name)
+        duration = min(s.free_run_s, QUICK_FREE_RUN_S) if task.quick else s.free_run_s
+        scenario = free_scenario(scenario_rng, duration=duration, sensors=s.sensors, robot=s.robot, name=s.name)
     else:
         link = int(scenario_rng.choice(s.links)) if task.kind == "impact" else None
         scenario = random_scenario(
@@ -394,7 +400,7 @@ def run_benchmark(
     sets = tuple(sets)
     t_start = time.perf_counter()
     phases: dict[str, float] = {}
-    common = dict(nominal_override=nominal_override, time_limit_s=time_limit_s)
+    common = dict(nominal_override=nominal_override, time_limit_s=time_limit_s, quick=quick)
     excitation = [Task(i, s, "excitation", 0, seed) for i, s in enumerate(sets) if "calibrated" in s.models]
     t0 = time.perf_counter()
     fitted = {}
