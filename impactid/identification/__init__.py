@@ -120,7 +120,7 @@ def identify_log(
     if thresholds is None:
         if not (isinstance(calibrate_s, (int, float)) and math.isfinite(calibrate_s) and calibrate_s > 0):
             raise ValueError(f"the threshold window must be a positive number of seconds, got {calibrate_s!r}")
-        n_cal = int(round(calibrate_s / log.dt))
+        n_cal = int(round(min(calibrate_s / log.dt, log.n_samples)))
         if not 2 <= n_cal < log.n_samples:
             raise ValueError(
                 f"the threshold window of {calibrate_s:g} s must cover at least 2 samples and less than the log "
