@@ -1,7 +1,7 @@
 """Self-calibration: the dynamic parameters identified from collision-free motion, on any robot.
 
 The dynamics are linear in the rigid-body parameters (the planar arm's nine lumped parameters, or
-Pinocchio's ten standard parameters per link) and in joint friction (viscous and Coulomb,
+Pinocchio's ten standard parameters per link) and in joint friction (viscous, Coulomb and a constant offset,
 sign-smoothed by a tanh), so they follow from least squares on collision-free data.  Noisy sensors and
 no measured acceleration call for a formulation without double differentiation: the momentum
 increments of one semi-implicit step,
@@ -15,9 +15,10 @@ increments are exact, and so is the fit.
 **Base parameters.**  Joint torques do not determine every standard parameter (a link's mass never
 shows alone).  The regressor at random states is reduced by a QR factorization with column pivoting
 (Gautier's numerical method): the first r pivoted columns are independent, the others combine them,
-Y_D = Y_I K, so the r base parameters beta = phi_I + K phi_D are what the data can give.  The
-calibrated model carries beta in the independent columns and zero in the dependent ones: the same
-torques, inertia matrix and gravity for every state, though not a physical set of link inertias.  The
+Y_D = Y_I K, so the r base parameters beta = phi_I + K phi_D are what the data can give (the base
+regressor is Y_I).  The calibrated model keeps the nominal values in the dependent columns and puts
+beta - K phi_D in the independent ones: the same torques, inertia matrix and gravity for every state as
+beta implies, though not necessarily a physical set of link inertias.  The
 planar arm's nine lumped parameters are already base parameters (rank 9).
 
 Joint torques cannot separate masses from lengths, but the planar arm's lumped parameters contain the
@@ -53,6 +54,9 @@ MAX_RELATIVE_ERROR = 0.02
 excited (plus an absolute floor by the parameter's kind, see :data:`ERROR_FLOORS`)."""
 MAX_FRICTION_ERROR = 0.05
 """Largest standard error of a friction coefficient before it counts as poorly excited, N m (s/rad)."""
+FRICTION_RELATIVE_ERROR = 0.3
+"""With ``fit="auto"`` or ``"friction"``: a friction coefficient whose standard error exceeds this fraction
+of its value (and :data:`MAX_FRICTION_ERROR`) is not determined by the data; it is left at zero and named."""
 ERROR_FLOORS = {"m": 0.01, "mc": 0.002, "I": 0.001}
 """Absolute floors of the standard-error bound of a URDF robot's base parameters by the kind of their
 leading standard parameter: mass (kg), first moment (kg m), inertia (kg m^2)."""
@@ -60,6 +64,11 @@ RANK_TOLERANCE = 1e-8
 """Relative tolerance of the rank decision in the base-parameter QR."""
 CHUNK_WINDOWS = 512
 """Windows per chunk of the regressor (memory stays bounded on long logs)."""
+
+
+FIT_MODES = ("all", "auto", "friction")
+OFFSET_MODES = ("per-log", "common", "none")
+"""What :func:`calibrate` fits (see its ``fit`` parameter)."""
 
 
 class CalibrationError(ValueError):
@@ -91,10 +100,12 @@ class BaseParameters:
         """beta from a full parameter vector phi (p,)."""
         return phi[self.independent] + self.combination @ phi[self.dependent]
 
-    def expand(self, beta: np.ndarray, size: int) -> np.ndarray:
-        """A full parameter vector with beta in the independent columns and zeros elsewhere."""
-        out = np.zeros(size)
-        out[self.independent] = beta
+    def expand(self, beta: np.ndarray, reference: np.ndarray) -> np.ndarray:
+        """A full parameter vector whose base parameters are ``beta``: the dependent columns keep the
+        ``reference`` values (p,) (so every link keeps a mass, which Pinocchio's inertias need) and the
+        independent ones take ``beta - K phi_D``."""
+        out = np.array(reference, dtype=float)
+        out[self.independent] = beta - self.combination @ out[self.dependent]
         return out
 
 
@@ -146,6 +157,11 @@ class CalibrationResult:
         The identified total mass, when the logs had a base sensor (planar arm; else the nominal one is kept).
     nominal_values : numpy.ndarray, shape (p,)
         The same parameters of the nominal model (friction: zero).
+    kept_nominal : tuple of str
+        Base parameters the data could not determine, kept at their nominal values (``fit`` auto or friction;
+        their ``std_errors`` are NaN).
+    fit : str
+        The ``fit`` mode used.
     """
 
     model: RobotModel
@@ -158,12 +174,16 @@ class CalibrationResult:
     n_samples: int
     total_mass_kg: float | None = None
     nominal_values: np.ndarray | None = None
+    kept_nominal: tuple[str, ...] = ()
+    fit: str = "all"
 
     def to_dict(self) -> dict[str, object]:
         """JSON-friendly report (the ``calibration`` block of model.json)."""
         return {
             "parameters": dict(zip(self.names, map(float, self.values))),
-            "std_errors": dict(zip(self.names, map(float, self.std_errors))),
+            "std_errors": {k: (None if not np.isfinite(v) else float(v)) for k, v in zip(self.names, self.std_errors)},
+            "fit": self.fit,
+            "kept_nominal": list(self.kept_nominal),
             "fit_rms_nm": self.fit_rms_nm,
             "condition_number": self.condition_number,
             "n_windows": self.n_windows,
@@ -172,13 +192,16 @@ class CalibrationResult:
         }
 
 
-def _friction_columns(qd: np.ndarray, smoothing: float) -> np.ndarray:
-    """Friction regressor (..., n, 2 n): viscous then Coulomb, one column per joint."""
+def _friction_columns(qd: np.ndarray, smoothing: float, offsets: bool) -> np.ndarray:
+    """Friction regressor (..., n, 2 n or 3 n): viscous, Coulomb, then offset, one column per joint."""
     n = qd.shape[-1]
     eye = np.eye(n)
     visc = qd[..., :, None] * eye
     coul = np.tanh(qd / smoothing)[..., :, None] * eye
-    return np.concatenate([visc, coul], axis=-1)
+    if not offsets:
+        return np.concatenate([visc, coul], axis=-1)
+    offset = np.broadcast_to(eye, qd.shape[:-1] + (n, n))
+    return np.concatenate([visc, coul, offset], axis=-1)
 
 
 def _usable(log: Log) -> np.ndarray:
@@ -190,12 +213,12 @@ def _usable(log: Log) -> np.ndarray:
 
 
 def _windows(log: Log, model: RobotModel, base: BaseParameters | None, window: int, friction: bool,
-             smoothing: float) -> tuple[np.ndarray, np.ndarray]:
+             smoothing: float, offsets: bool = False) -> tuple[np.ndarray, np.ndarray]:
     """Stacked window sums (rows (W, n, p), targets (W, n)) of one log's collision-free stretches."""
     n = log.n_joints
     usable = _usable(log)
     n_win = usable.size // window
-    width = (len(base.independent) if base is not None else len(model.parameter_names)) + (2 * n if friction else 0)
+    width = (len(base.independent) if base is not None else len(model.parameter_names)) + ((3 if offsets else 2) * n if friction else 0)
     if n_win == 0:
         return np.zeros((0, n, width)), np.zeros((0, n))
     ok = usable[:n_win * window].reshape(n_win, window).all(axis=1)
@@ -211,9 +234,9 @@ def _windows(log: Log, model: RobotModel, base: BaseParameters | None, window: i
         qdd = (log.qd[a + 1:b + 1] - qd0) / dt
         y = model.regressor(q0, qd0, qdd)
         if base is not None:
-            y = y[..., base.independent] + y[..., base.dependent] @ base.combination.T
+            y = y[..., base.independent]  # Y phi = Y_I (phi_I + K phi_D) = Y_I beta
         if friction:
-            y = np.concatenate([y, _friction_columns(qd0, smoothing)], axis=-1)
+            y = np.concatenate([y, _friction_columns(qd0, smoothing, offsets)], axis=-1)
         y = dt * y
         target = dt * log.tau_m[a:b]
         count = w1 - w0
@@ -240,6 +263,8 @@ def calibrate(
     nominal: RobotModel,
     window_s: float = DEFAULT_WINDOW_S,
     friction: bool = True,
+    fit: str = "all",
+    offsets: str = "per-log",
 ) -> CalibrationResult:
     """Identify the model's base parameters (and joint friction) from collision-free logs.
 
@@ -253,7 +278,20 @@ def calibrate(
     window_s : float
         Length of the summing windows, s.
     friction : bool
-        Identify viscous and Coulomb joint friction too.
+        Identify the joint friction too (viscous, Coulomb and offset).
+    fit : {"all", "auto", "friction"}
+        ``"all"``: every base parameter and the friction, refused (naming them) when the data cannot
+        determine one.  ``"friction"``: only the friction, on top of the nominal rigid-body model.
+        ``"auto"``: the friction and those base parameters the motion determines (added one by one in the
+        order of a pivoted QR of the regressor while the condition number and every standard error stay
+        within bounds); the others keep their nominal values and are named in ``kept_nominal``.
+    offsets : {"per-log", "common", "none"}
+        Constant torque offsets per joint (a torque sensor's bias, a drive's asymmetry).  ``"per-log"``: one
+        per log and joint, fitted with the rest so that they do not bias the parameters, but not kept in the
+        model (a joint-torque sensor's bias changes from run to run); reported as ``sensor_bias``.
+        ``"common"``: one per joint shared by every log, kept in the model's friction (Gautier's offset
+        term).  ``"none"``: no offsets.  The motion must separate an offset from gravity (a joint whose
+        gravity torque hardly changes over the motion cannot tell them apart).
 
     Raises
     ------
@@ -262,6 +300,12 @@ def calibrate(
     """
     if not logs:
         raise CalibrationError("no logs to calibrate from")
+    if fit not in FIT_MODES:
+        raise CalibrationError(f"fit must be one of {', '.join(FIT_MODES)}, got {fit!r}")
+    if offsets not in OFFSET_MODES:
+        raise CalibrationError(f"offsets must be one of {', '.join(OFFSET_MODES)}, got {offsets!r}")
+    common = offsets == "common" and friction
+    per_log = offsets == "per-log" 
     if not (isinstance(window_s, (int, float)) and np.isfinite(window_s) and window_s > 0):
         raise CalibrationError(f"the window must be a positive number of seconds, got {window_s!r}")
     n = nominal.n_joints
@@ -273,8 +317,10 @@ def calibrate(
     smoothing = nominal.friction.smoothing
     base = None if nominal.planar else base_parameters(nominal)
     rb_names = nominal.parameter_names if base is None else base.names
-    friction_names = tuple(f"fv{i + 1}" for i in range(n)) + tuple(f"fc{i + 1}" for i in range(n)) if friction else ()
-    names = tuple(rb_names) + friction_names
+    kinds = ("fv", "fc", "off") if common else ("fv", "fc")
+    friction_names = tuple(f"{kind}{i + 1}" for kind in kinds for i in range(n)) if friction else ()
+    bias_names = tuple(f"bias{j + 1}@log{k + 1}" for k in range(len(logs)) for j in range(n)) if per_log else ()
+    names = tuple(rb_names) + friction_names + bias_names
     parts = []
     n_samples = 0
     for log in logs:
@@ -283,46 +329,58 @@ def calibrate(
             raise CalibrationError(f"window {window_s!r} s is shorter than the sample period {log.dt!r} s")
         if window >= log.n_samples:
             raise CalibrationError(f"window {window_s!r} s is as long as a whole log ({log.n_samples * log.dt:g} s)")
-        a, b = _windows(log, nominal, base, window, friction, smoothing)
+        a, b = _windows(log, nominal, base, window, friction, smoothing, common)
+        if per_log:  # this log's bias enters each window sum as window_s x bias
+            bias = np.zeros(a.shape[:2] + (len(bias_names),))
+            k = len(parts)
+            bias[:, :, k * n:(k + 1) * n] = window * log.dt * np.eye(n)
+            a = np.concatenate([a, bias], axis=-1)
         parts.append((a, b))
         n_samples += a.shape[0] * window
     a = np.concatenate([p[0] for p in parts]).reshape(-1, len(names))
     b = np.concatenate([p[1] for p in parts]).reshape(-1)
     n_windows = a.shape[0] // n
-    if a.shape[0] < 3 * len(names):
+    n_fit = len(names) if fit == "all" else len(friction_names)
+    if a.shape[0] < 3 * n_fit:
         raise CalibrationError(
             f"too little collision-free data: {n_windows} windows of {window_s:g} s give {a.shape[0]} equations, "
-            f"at least {3 * len(names)} are needed for {len(names)} parameters (record a longer motion, e.g. 10 s of "
+            f"at least {3 * n_fit} are needed for {n_fit} parameters (record a longer motion, e.g. 10 s of "
             "'impactid simulate --scenario excitation')"
         )
-    norms = np.linalg.norm(a, axis=0)
-    if np.any(norms == 0):
-        dead = [name for name, x in zip(names, norms) if x == 0]
-        raise CalibrationError(f"the motion does not excite {', '.join(dead[:6])} at all (the joints must move)")
-    scaled = a / norms
-    u, s, vt = np.linalg.svd(scaled, full_matrices=False)
-    condition = float(s[0] / s[-1]) if s[-1] > 0 else float("inf")
-    x_scaled = vt.T @ ((u.T @ b) / s)
-    values = x_scaled / norms
-    resid = b - a @ values
-    dof = max(a.shape[0] - len(names), 1)
-    sigma2 = float(resid @ resid) / dof
-    cov_scaled = (vt.T / s**2) @ vt
-    std = np.sqrt(np.maximum(np.diag(cov_scaled) * sigma2, 0.0)) / norms
     phi_nominal = nominal.parameters()
     rb_nominal = phi_nominal if base is None else base.reduce(phi_nominal)
-    limit = _error_limits(nominal, base, rb_nominal, len(friction_names))
-    poor = [name for name, e, lim in zip(names, std, limit) if e > lim]
-    if condition > MAX_CONDITION or poor:
-        weakest = names[int(np.argmax(np.abs(vt[-1])))]
-        which = ", ".join(poor[:6]) + (f" and {len(poor) - 6} more" if len(poor) > 6 else "") if poor else weakest
-        raise CalibrationError(
-            f"the data cannot determine {which} (condition number {condition:.3g}, limit {MAX_CONDITION:g}); "
-            "record a longer or richer collision-free motion (e.g. 'impactid simulate --scenario excitation')"
-        )
+    limit = np.concatenate([_error_limits(nominal, base, rb_nominal, len(friction_names)), np.full(len(bias_names), np.inf)])
     n_rb = len(rb_names)
+    nuisance = np.arange(n_rb + len(friction_names), len(names))
+    if fit == "all":
+        chosen = np.arange(len(names))
+        fitted = _solve(a, b, names, limit)
+        if fitted.problem:
+            raise CalibrationError(
+                f"the data cannot determine {fitted.problem}; record a longer or richer collision-free motion (e.g. "
+                "'impactid simulate --scenario excitation'), or fit only what it determines (--fit auto or "
+                "--fit friction)"
+            )
+        values, std, condition, resid = fitted.values, fitted.std, fitted.condition, fitted.resid
+    else:
+        if not friction:
+            raise CalibrationError(f"--fit {fit} fits the friction: it cannot be combined with --no-friction")
+        b = b - a[:, :n_rb] @ rb_nominal  # what the nominal rigid-body model leaves
+        friction_cols = _determined_friction(a, b, names, np.arange(n_rb, n_rb + len(friction_names)), nuisance)
+        if friction_cols.size == nuisance.size:
+            raise CalibrationError("the data cannot determine any friction coefficient; record a longer "
+                                   "collision-free motion in which every joint moves both ways")
+        limit[n_rb:] = np.inf  # friction is judged by _determined_friction
+        chosen = (_excited_columns(a, b, names, limit, n_rb, friction_cols) if fit == "auto" else friction_cols)
+        fitted = _solve(a[:, chosen], b, tuple(names[i] for i in chosen), limit[chosen])
+        values = np.concatenate([rb_nominal, np.zeros(len(friction_names) + len(bias_names))])
+        values[chosen] += fitted.values
+        std = np.full(len(names), np.nan)
+        std[chosen] = fitted.std
+        condition, resid = fitted.condition, fitted.resid
+    kept = tuple(names[i] for i in range(n_rb + len(friction_names)) if i not in set(chosen.tolist())) if fit != "all" else ()
     rb = values[:n_rb]
-    phi = rb if base is None else base.expand(rb, len(phi_nominal))
+    phi = rb if base is None else base.expand(rb, phi_nominal)
     try:
         model = nominal.with_parameters(phi, source="calibrated")
     except ValueError as exc:
@@ -331,7 +389,9 @@ def calibrate(
         raise CalibrationError("the fit gives non-physical parameters (an inertia a_i not positive)")
     fv = tuple(float(x) for x in values[n_rb:n_rb + n]) if friction else (0.0,) * n
     fc = tuple(float(x) for x in values[n_rb + n:n_rb + 2 * n]) if friction else (0.0,) * n
-    model = model.with_friction(JointFriction(tuple(max(x, 0.0) for x in fv), tuple(max(x, 0.0) for x in fc), smoothing))
+    off = tuple(float(x) for x in values[n_rb + 2 * n:n_rb + 3 * n]) if common else (0.0,) * n
+    model = model.with_friction(JointFriction(tuple(max(x, 0.0) for x in fv), tuple(max(x, 0.0) for x in fc), smoothing,
+                                              offset=off))
     total_mass = None
     if model.planar and all(log.base_wrench is not None for log in logs):
         total_mass = _total_mass(logs, model)
@@ -340,8 +400,82 @@ def calibrate(
         model=model, names=names, values=values, std_errors=std,
         fit_rms_nm=float(np.sqrt(np.mean(resid**2))) / window_s, condition_number=condition,
         n_windows=n_windows, n_samples=n_samples, total_mass_kg=total_mass,
-        nominal_values=np.concatenate([rb_nominal, np.zeros(len(friction_names))]),
+        nominal_values=np.concatenate([rb_nominal, np.zeros(len(friction_names) + len(bias_names))]),
+        kept_nominal=kept, fit=fit,
     )
+
+
+@dataclass(frozen=True)
+class _Fit:
+    values: np.ndarray
+    std: np.ndarray
+    condition: float
+    resid: np.ndarray
+    problem: str  # empty when every parameter is determined
+
+
+def _solve(a: np.ndarray, b: np.ndarray, names: Sequence[str], limit: np.ndarray) -> _Fit:
+    """Least squares with columns scaled to unit norm, standard errors from the residual, and the verdict."""
+    norms = np.linalg.norm(a, axis=0)
+    if np.any(norms == 0):
+        dead = [name for name, x in zip(names, norms) if x == 0]
+        return _Fit(np.zeros(len(names)), np.full(len(names), np.inf), float("inf"), b,
+                    f"{', '.join(dead[:6])}: the motion does not excite them at all (the joints must move)")
+    scaled = a / norms
+    u, s, vt = np.linalg.svd(scaled, full_matrices=False)
+    condition = float(s[0] / s[-1]) if s[-1] > 0 else float("inf")
+    values = (vt.T @ ((u.T @ b) / s)) / norms
+    resid = b - a @ values
+    sigma2 = float(resid @ resid) / max(a.shape[0] - len(names), 1)
+    std = np.sqrt(np.maximum(np.diag((vt.T / s**2) @ vt) * sigma2, 0.0)) / norms
+    poor = [name for name, e, lim in zip(names, std, limit) if e > lim]
+    problem = ""
+    if condition > MAX_CONDITION or poor:
+        weakest = names[int(np.argmax(np.abs(vt[-1])))]
+        which = ", ".join(poor[:6]) + (f" and {len(poor) - 6} more" if len(poor) > 6 else "") if poor else weakest
+        problem = f"{which} (condition number {condition:.3g}, limit {MAX_CONDITION:g})"
+    return _Fit(values, std, condition, resid, problem)
+
+
+def _determined_friction(a: np.ndarray, b: np.ndarray, names: Sequence[str], candidates: np.ndarray,
+                         always: np.ndarray) -> np.ndarray:
+    """Columns ``always`` plus those of ``candidates`` (friction coefficients) the data determines: fit them
+    all, drop the least determined candidate whose standard error exceeds max(MAX_FRICTION_ERROR,
+    FRICTION_RELATIVE_ERROR x |value|), refit, repeat."""
+    cols = [int(i) for i in candidates]
+    while cols:
+        every = np.concatenate([np.asarray(cols, dtype=int), always]).astype(int)
+        fitted = _solve(a[:, every], b, [names[i] for i in every], np.full(every.size, np.inf))
+        values, std = fitted.values[:len(cols)], fitted.std[:len(cols)]
+        bound = np.maximum(MAX_FRICTION_ERROR, FRICTION_RELATIVE_ERROR * np.abs(values))
+        excess = std / bound
+        if not np.isfinite(fitted.condition) or fitted.condition > MAX_CONDITION:
+            excess = np.where(np.isfinite(excess), excess, np.inf)
+        worst = int(np.argmax(excess))
+        if excess[worst] <= 1.0 and fitted.condition <= MAX_CONDITION:
+            break
+        cols.pop(worst)
+    return np.sort(np.concatenate([np.asarray(cols, dtype=int), always]).astype(int))
+
+
+def _excited_columns(a: np.ndarray, b: np.ndarray, names: Sequence[str], limit: np.ndarray, n_rb: int,
+                     fr: np.ndarray) -> np.ndarray:
+    """Columns ``fr`` (friction, offsets) plus the rigid-body columns the data determines: start from all of
+    them and drop, one at a time, the least determined (largest standard error over its bound, or the
+    largest share of the weakest singular direction while the condition number is too high)."""
+    rb = list(range(n_rb))
+    while True:
+        cols = np.concatenate([np.asarray(rb, dtype=int), fr]).astype(int)
+        fitted = _solve(a[:, cols], b, [names[i] for i in cols], limit[cols])
+        if not fitted.problem or not rb:
+            return np.sort(cols)
+        ratio = fitted.std[:len(rb)] / limit[rb]
+        if fitted.condition > MAX_CONDITION or not np.all(np.isfinite(ratio)):
+            scaled = a[:, cols] / np.maximum(np.linalg.norm(a[:, cols], axis=0), 1e-300)
+            weakest = np.abs(np.linalg.svd(scaled, full_matrices=False)[2][-1][:len(rb)])
+            rb.pop(int(np.argmax(weakest)))
+        else:
+            rb.pop(int(np.argmax(ratio)))
 
 
 def _total_mass(logs: Sequence[Log], model: RobotModel) -> float:
@@ -360,12 +494,13 @@ def _total_mass(logs: Sequence[Log], model: RobotModel) -> float:
     return float(-lhs / (span * model.gravity))
 
 
-def free_motion_floor(model: RobotModel, log: Log, window_s: float = FLOOR_WINDOW_S) -> np.ndarray:
+def free_motion_floor(model: RobotModel, log: Log, window_s: float = FLOOR_WINDOW_S, remove_bias: bool = False) -> np.ndarray:
     """RMS per joint of the model's torque error on collision-free motion, averaged over windows, N m.
 
     The momentum increments of ``log`` under ``model`` (one inverse-dynamics call per sample, with the
     model's friction) minus the motor torque, summed over windows and divided by their length: white
-    sensor noise averages out, model error and unmodelled friction do not.
+    sensor noise averages out, model error and unmodelled friction do not.  ``remove_bias`` subtracts each
+    joint's mean over the log first (the run's constant torque-sensor bias, which no model can know).
     """
     window = int(round(window_s / log.dt))
     usable = _usable(log)
@@ -380,4 +515,6 @@ def free_motion_floor(model: RobotModel, log: Log, window_s: float = FLOOR_WINDO
     resid = inc.reshape(n_win, window, -1).sum(axis=1)[ok] / window_s
     if resid.shape[0] == 0:
         return np.zeros(log.n_joints)
+    if remove_bias:
+        resid = resid - resid.mean(axis=0)
     return np.sqrt(np.mean(resid**2, axis=0))

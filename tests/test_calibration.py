@@ -56,7 +56,7 @@ def test_ten_seconds_of_ideal_data_give_the_true_parameters(excitation, nominal)
     np.testing.assert_allclose(result.model.lengths[:2], TRUE.lengths[:2], rtol=1e-9)
     assert result.model.lengths[2] == nominal.lengths[2] and result.model.source == "calibrated"
     assert result.total_mass_kg == pytest.approx(23.0, rel=1e-9)
-    assert np.abs(result.model.friction.viscous).max() < 1e-9 and result.condition_number < 100
+    assert np.abs(result.model.friction.viscous).max() < 1e-9 and result.condition_number < 1000
 
 
 def test_realistic_calibration_drops_the_free_motion_floor_five_times(excitation, nominal):
@@ -121,7 +121,7 @@ def test_calibrate_cli_writes_a_model_identify_uses(tmp_path):
     assert "condition number" in out and "l1 =" in out
     doc = json.loads(model.read_text())
     assert set(doc) == {"model", "calibration"} and doc["model"]["source"] == "calibrated"
-    assert doc["calibration"]["condition_number"] < 100
+    assert doc["calibration"]["condition_number"] < 1000
     simulated(3, 3, "realistic").save(run)
     code, out, err = run_cli("identify", str(run), "--model", str(model), "--json")
     assert code == 0, err
@@ -137,3 +137,68 @@ def test_calibrate_cli_refuses_bad_data_and_writes_nothing(tmp_path):
     assert not out.exists()
     code, _, err = run_cli("calibrate", str(short), "--out", str(tmp_path / "model.txt"))
     assert code == 2 and "must end in .json" in err
+
+
+# ------------------------------------------------------------------------------------ 7-DoF robot
+@pytest.fixture(scope="module")
+def iiwa_runs():
+    """Two 10 s excitation runs and a 10 s point-to-point test run of the iiwa, ideal and realistic."""
+    from impactid.plant import free_scenario
+
+    out = {}
+    for sensors in ("ideal", "realistic"):
+        out[sensors] = (
+            [simulate(excitation_scenario(np.random.default_rng(s), robot="iiwa", sensors=sensors), np.random.default_rng(s + 10))
+             for s in range(2)],
+            simulate(free_scenario(np.random.default_rng(7), robot="iiwa", sensors=sensors, duration=10.0),
+                     np.random.default_rng(8)),
+        )
+    return out
+
+
+def test_seven_dof_base_parameters_from_ideal_data(iiwa_runs):
+    from impactid.calibration import base_parameters
+    from impactid.robots import get_robot
+
+    true = get_robot("iiwa").model()
+    nominal = true.perturbed(np.random.default_rng(2))
+    result = calibrate(iiwa_runs["ideal"][0][:1], nominal)
+    base = base_parameters(true)
+    beta_true, beta = base.reduce(true.parameters()), base.reduce(result.model.parameters())
+    assert len(beta) == 43 and np.max(np.abs(beta - beta_true) / np.maximum(np.abs(beta_true), 1e-3)) < 1e-6
+    q = np.random.default_rng(3).uniform(-2, 2, (50, 7))
+    np.testing.assert_allclose(result.model.mass_matrix(q), true.mass_matrix(q), atol=1e-8)
+    np.testing.assert_allclose(result.model.gravity_torque(q), true.gravity_torque(q), atol=1e-8)
+
+
+def test_seven_dof_realistic_calibration_reaches_the_exact_models_floor(iiwa_runs):
+    from impactid.robots import get_robot
+
+    true = get_robot("iiwa").model()
+    nominal = true.perturbed(np.random.default_rng(2))
+    logs, test = iiwa_runs["realistic"]
+    result = calibrate(logs, nominal, fit="auto")
+    biases = np.array([v for k, v in zip(result.names, result.values) if k.startswith("bias")]).reshape(2, 7)
+    assert np.abs(biases).max() < 0.12  # the sensors' offsets are drawn within +-0.1 N m per run
+    for remove_bias, factor in ((False, 2.5), (True, 20.0)):
+        before = np.linalg.norm(free_motion_floor(nominal, test, remove_bias=remove_bias))
+        after = free_motion_floor(result.model, test, remove_bias=remove_bias)
+        exact = free_motion_floor(true, test, remove_bias=remove_bias)
+        assert before > factor * np.linalg.norm(after)
+        assert np.abs(after - exact).max() < 0.01  # as good as the true parameters: what is left is the sensors'
+
+
+def test_auto_fit_keeps_what_the_motion_cannot_determine_nominal(iiwa_runs):
+    from impactid.robots import get_robot
+
+    nominal = get_robot("iiwa").model().perturbed(np.random.default_rng(2))
+    short = iiwa_runs["realistic"][0][0].slice(0, 3000)
+    with pytest.raises(CalibrationError, match="cannot determine"):
+        calibrate([short], nominal)
+    result = calibrate([short], nominal, fit="auto")
+    assert result.kept_nominal and result.fit == "auto"
+    kept = [i for i, k in enumerate(result.names) if k in result.kept_nominal and not k.startswith("f")]
+    np.testing.assert_array_equal(result.values[kept], result.nominal_values[kept])
+    friction = calibrate([short], nominal, fit="friction")
+    rigid = [k for k in friction.names if not k.startswith(("fv", "fc", "bias"))]
+    assert set(rigid) <= set(friction.kept_nominal) and friction.model.friction.active

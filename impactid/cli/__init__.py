@@ -111,6 +111,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--model", help="nominal model JSON to start from (default: the robot's nominal model)")
     p.add_argument("--window", type=float, default=0.05, help="summing window of the fit, s")
     p.add_argument("--no-friction", action="store_true", help="do not identify joint friction")
+    p.add_argument("--fit", default="all", choices=("all", "auto", "friction"),
+                   help="all: every base parameter and the friction (refused when the data cannot determine one); "
+                        "auto: the friction and the base parameters the motion determines, the rest nominal; "
+                        "friction: the friction only")
+    p.add_argument("--offsets", default="per-log", choices=("per-log", "common", "none"),
+                   help="constant torque offsets: fitted per log and not kept (a sensor bias that changes between "
+                        "runs), common to every log and kept in the model, or none")
 
     p = add("replay", "what real logs show: residual floor, thresholds, detections, friction",
             "Replays logs through every estimator: the free-motion residual floor per joint, the thresholds a "

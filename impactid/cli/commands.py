@@ -258,16 +258,22 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     spec = _robot_for(args, logs[0])
     nominal = _model(args, spec)
     prepared = [_prepare(log, spec, nominal)[0] for log in logs]
-    result = calibrate(prepared, nominal, window_s=args.window, friction=not args.no_friction)
+    result = calibrate(prepared, nominal, window_s=args.window, friction=not args.no_friction, fit=args.fit,
+                       offsets=args.offsets)
     doc = {"model": result.model.to_dict(), "calibration": {**result.to_dict(), "logs": [str(p) for p in args.logs]}}
     atomic_write_bytes(out, (_json(doc) + "\n").encode())
     print(f"calibrated {spec.name} from {result.n_samples} collision-free samples in {result.n_windows} windows of {args.window:g} s")
+    fitted = [(k, v, e) for k, v, e in zip(result.names, result.values, result.std_errors) if k not in result.kept_nominal]
     print(f"  fit residual {result.fit_rms_nm:.4g} N m rms, condition number {result.condition_number:.3g}, "
-          f"{len(result.names)} parameters")
-    for name, value, err in list(zip(result.names, result.values, result.std_errors))[:40]:
+          f"{len(fitted)} parameters fitted (--fit {result.fit})")
+    for name, value, err in fitted[:40]:
         print(f"  {name:>10} = {value:12.6g} ± {err:.2g}")
-    if len(result.names) > 40:
-        print(f"  ... and {len(result.names) - 40} more (in {out})")
+    if len(fitted) > 40:
+        print(f"  ... and {len(fitted) - 40} more (in {out})")
+    if result.kept_nominal:
+        kept = result.kept_nominal
+        print(f"  kept at their nominal values (the motion does not determine them): {len(kept)} base parameters "
+              f"({', '.join(kept[:8])}{', ...' if len(kept) > 8 else ''})")
     if spec.planar:
         print(f"  lengths from the fit: l1 = {result.model.lengths[0]:.5f} m, l2 = {result.model.lengths[1]:.5f} m")
     print(f"wrote {out}")
@@ -400,8 +406,8 @@ def cmd_report(args: argparse.Namespace) -> int:
 
 # ------------------------------------------------------------------------------------------- later
 def cmd_replay(args: argparse.Namespace) -> int:
-    """Replay real logs through every estimator (see impactid.realdata)."""
-    from impactid.realdata import replay_command
+    """Replay real logs through every estimator (see impactid.replay)."""
+    from impactid.replay import replay_command
 
     return replay_command(args)
 

@@ -181,6 +181,68 @@ def residual_traces(example: dict[str, Any], path: Path, title: str, style: dict
     return _save(fig, path)
 
 
+def replay_free(trace: dict[str, Any], thresholds: list[float], path: Path, title: str) -> Path:
+    """A real collision-free log: one panel per joint, the residual with the nominal model and with the
+    fitted friction, the thresholds, and the held-out second half marked (where the floors are taken)."""
+    t = np.asarray(trace["t"])
+    nominal = np.asarray(trace["nominal"])
+    fitted = None if trace["fitted"] is None else np.asarray(trace["fitted"])
+    n = nominal.shape[1]
+    cols = 3 if n > 4 else n
+    rows = int(np.ceil(n / cols))
+    fig, axes = plt.subplots(rows, cols, figsize=(3.6 * cols, 2.2 * rows + 0.8), sharex=True, squeeze=False)
+    t_half = t[trace["half"]]
+    for j in range(rows * cols):
+        ax = axes.flat[j]
+        if j >= n:
+            ax.set_visible(False)
+            continue
+        ax.axvspan(t_half, t[-1], color="0.92", lw=0)
+        ax.plot(t, nominal[:, j], color="0.45", lw=0.9, label="nominal model")
+        if fitted is not None:
+            ax.plot(t, fitted[:, j], color="C0", lw=1.0, label="nominal + friction fitted on the first half")
+        ax.axhline(thresholds[j], color="C3", lw=0.8, ls=":")
+        ax.axhline(-thresholds[j], color="C3", lw=0.8, ls=":", label="threshold")
+        ax.set_title(f"joint {j + 1} [N·m]", fontsize=8)
+        ax.tick_params(labelsize=7)
+        ax.grid(alpha=0.3)
+    for ax in axes[-1]:
+        ax.set_xlabel("t [s] (log clock)", fontsize=7)
+    handles, labels = axes.flat[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=3, fontsize=7, frameon=False)
+    fig.suptitle(title + " (shaded: held-out half)", fontsize=9)
+    fig.tight_layout(rect=(0, 0.06, 1, 1))
+    return _save(fig, path)
+
+
+def replay_static(trace: dict[str, Any], path: Path, title: str) -> Path:
+    """A real log at rest: per joint, the estimator's residual over the direct static estimate g(q) - tau_m."""
+    t = np.asarray(trace["t"])
+    r = np.asarray(trace["residual"])
+    direct = np.asarray(trace["direct"])
+    n = r.shape[1]
+    cols = 3 if n > 4 else n
+    rows = int(np.ceil(n / cols))
+    fig, axes = plt.subplots(rows, cols, figsize=(3.6 * cols, 2.2 * rows + 0.8), sharex=True, squeeze=False)
+    for j in range(rows * cols):
+        ax = axes.flat[j]
+        if j >= n:
+            ax.set_visible(False)
+            continue
+        ax.plot(t, direct[:, j], color="k", lw=1.4, label="direct static estimate g(q) − τ_m")
+        ax.plot(t, r[:, j], color="C1", lw=0.9, label="estimator's residual")
+        ax.set_title(f"joint {j + 1} [N·m]", fontsize=8)
+        ax.tick_params(labelsize=7)
+        ax.grid(alpha=0.3)
+    for ax in axes[-1]:
+        ax.set_xlabel("t [s] (log clock)", fontsize=7)
+    handles, labels = axes.flat[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=2, fontsize=7, frameon=False)
+    fig.suptitle(title, fontsize=9)
+    fig.tight_layout(rect=(0, 0.06, 1, 1))
+    return _save(fig, path)
+
+
 def error_distributions(records: dict[str, list[dict[str, Any]]], path: Path, title: str,
                         style: dict[str, dict[str, Any]], planar: bool = True) -> Path:
     """Box plots of the identification errors per estimator."""

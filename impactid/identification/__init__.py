@@ -27,8 +27,8 @@ class Identification:
         Every event in time order: collisions and sensor glitches (empty when nothing happened).
     residual : numpy.ndarray, shape (N, m)
         The estimator's residual.
-    thresholds : numpy.ndarray, shape (m,)
-        The thresholds used.
+    thresholds : numpy.ndarray, shape (m,) or (N, m)
+        The thresholds used (per sample for a state-dependent band).
     glitches : list of (int, str)
         Samples and channels of the one-sample spikes found in the measurements (repaired before
         estimation).
@@ -53,9 +53,16 @@ class Identification:
         return [e for e in self.events if e.status != "glitch"]
 
 
+GLITCH_FLOORS = {"q": 1e-3, "qd": 0.05, "qdd": 5.0, "tau_m": 0.5, "base_wrench": 0.5}
+"""Smallest spike that counts as a glitch, per quantity (rad, rad/s, rad/s^2, N m, N or N m): below these a
+one-sample deviation changes no residual that matters (a real controller's velocity flickers by one
+count on a resting arm: that is not a glitch)."""
+
+
 def repair_glitches(log: Log) -> tuple[Log, list[tuple[int, str]]]:
-    """Find one-sample spikes in q, q_dot, q_ddot, tau_m and the base wrench; replace each by the mean of
-    its neighbours.  Returns the repaired log (a copy when anything was repaired) and (sample, channel)."""
+    """Find one-sample spikes in q, q_dot, q_ddot, tau_m and the base wrench (larger than
+    :data:`GLITCH_FLOORS`); replace each by the mean of its neighbours.  Returns the repaired log (a copy
+    when anything was repaired) and (sample, channel)."""
     found: list[tuple[int, str]] = []
     repaired: dict[str, np.ndarray] = {}
     for name in ("q", "qd", "qdd", "tau_m", "base_wrench"):
@@ -63,7 +70,7 @@ def repair_glitches(log: Log) -> tuple[Log, list[tuple[int, str]]]:
         if arr is None:
             continue
         for j in range(arr.shape[1]):
-            hits = find_glitches(arr[:, j])
+            hits = find_glitches(arr[:, j], floor=GLITCH_FLOORS[name])
             if hits.size == 0:
                 continue
             fixed = repaired.setdefault(name, np.array(arr, dtype=float))
@@ -104,8 +111,9 @@ def identify_log(
     calibrate_s : float
         Length of the log's initial segment, assumed collision-free, that calibrates the thresholds (s);
         ignored when ``thresholds`` are given.
-    thresholds : numpy.ndarray or None
-        Explicit per-channel thresholds.
+    thresholds : numpy.ndarray, ThresholdBand or None
+        Explicit per-channel thresholds (m,), per-sample ones (N, m), or a state-dependent band
+        (:class:`impactid.tuning.ThresholdBand`, evaluated along the log).
     config, prior
         See :func:`impactid.identification.stage.analyze`.
     """
@@ -128,14 +136,19 @@ def identify_log(
             )
         thresholds = calibrate_thresholds(residual[:n_cal], config.detector)
     else:
+        if hasattr(thresholds, "along"):  # a state-dependent band (impactid.tuning.ThresholdBand)
+            thresholds = thresholds.along(measured)
         thresholds = np.asarray(thresholds, dtype=float)
-        if thresholds.shape != (residual.shape[1],) or not np.all(np.isfinite(thresholds)) or not np.all(thresholds > 0):
-            raise ValueError(f"thresholds must be {residual.shape[1]} positive numbers, got {thresholds.tolist()}")
+        shape_ok = thresholds.shape in ((residual.shape[1],), residual.shape)
+        if not shape_ok or not np.all(np.isfinite(thresholds)) or not np.all(thresholds > 0):
+            shown = thresholds.tolist() if thresholds.ndim == 1 else f"an array of shape {thresholds.shape}"
+            raise ValueError(f"thresholds must be {residual.shape[1]} positive numbers, got {shown}")
     events = analyze(
         residual, measured.q, model, log.t, thresholds, kind=estimator.output, config=config, prior=prior,
         delay_s=estimator.residual_delay(),
     )
-    events += [glitch_event(float(log.t[k]), channel, thresholds) for k, channel in glitches]
+    events += [glitch_event(float(log.t[k]), channel, thresholds if thresholds.ndim == 1 else thresholds[k])
+               for k, channel in glitches]
     events.sort(key=lambda e: (e.t_detect if e.t_detect is not None else math.inf))
     return Identification(events=events, residual=residual, thresholds=thresholds, glitches=glitches)
 

@@ -88,8 +88,8 @@ def detect(residual: np.ndarray, thresholds: np.ndarray, dt: float, config: Dete
     ----------
     residual : numpy.ndarray, shape (N, m)
         Residual channels used for detection.
-    thresholds : numpy.ndarray, shape (m,)
-        Per-channel thresholds, same unit as ``residual``.
+    thresholds : numpy.ndarray, shape (m,) or (N, m)
+        Per-channel thresholds, same unit as ``residual``; per sample for a state-dependent band.
     dt : float
         Sample period in s.
     config : DetectorConfig
@@ -97,7 +97,7 @@ def detect(residual: np.ndarray, thresholds: np.ndarray, dt: float, config: Dete
     """
     residual = np.asarray(residual, dtype=float)
     thresholds = np.asarray(thresholds, dtype=float)
-    if residual.ndim != 2 or thresholds.shape != (residual.shape[1],):
+    if residual.ndim != 2 or thresholds.shape not in ((residual.shape[1],), residual.shape):
         raise ValueError(f"residual {residual.shape} and thresholds {thresholds.shape} do not match")
     need = max(1, int(round(config.min_duration / dt)))
     quiet_need = max(1, int(round(config.release_duration / dt)))
@@ -124,13 +124,15 @@ def detect(residual: np.ndarray, thresholds: np.ndarray, dt: float, config: Dete
     return events
 
 
-def find_glitches(signal_: np.ndarray, factor: float = 50.0, range_fraction: float = 1e-3) -> np.ndarray:
+def find_glitches(signal_: np.ndarray, factor: float = 50.0, range_fraction: float = 1e-3,
+                  floor: float = 0.0) -> np.ndarray:
     """Indices (K,) of isolated one-sample spikes in a 1-D signal.
 
     Sample k is a spike when its deviation d = x[k] - (x[k-1] + x[k+1]) / 2 from its neighbours'
     mean exceeds ``factor`` times the signal's robust scale of d (1.4826 x median |d|), exceeds
     ``range_fraction`` of the signal's range (so an encoder's one-count flicker is not one), and is ten
-    times larger than the neighbours' own difference (a step is not a spike).  Sensor noise never
+    times larger than the neighbours' own difference (a step is not a spike), and exceeds ``floor`` (the
+    signal's unit: a spike too small to matter is not a glitch).  Sensor noise never
     qualifies (a 50-sigma event); a corrupted cell does.
     """
     x = np.asarray(signal_, dtype=float)
@@ -140,6 +142,6 @@ def find_glitches(signal_: np.ndarray, factor: float = 50.0, range_fraction: flo
     e = np.abs(x[2:] - x[:-2])
     scale = 1.4826 * np.median(np.abs(d))
     span = float(np.percentile(x, 99) - np.percentile(x, 1))
-    floor = max(factor * scale, range_fraction * span, 1e-12 * (np.abs(x).max() + 1.0))
+    floor = max(factor * scale, range_fraction * span, 1e-12 * (np.abs(x).max() + 1.0), floor)
     hits = np.flatnonzero((np.abs(d) > floor) & (np.abs(d) > 10.0 * e))
     return hits + 1

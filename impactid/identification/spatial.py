@@ -211,7 +211,7 @@ def line_of_action(
     the contact link's frame every line passes through the contact point.
     """
     if link < 6:
-        return f"link {link} has {link} joints upstream; the line of action needs 6"
+        return f"no line of action: the isolated link {link} has {link} joints upstream, it needs 6"
     rows = np.unique(np.linspace(0, len(q_rows) - 1, min(max_rows, len(q_rows))).round().astype(int))
     jac = model.frame_jacobian(q_rows[rows], link)[:, :, :link]  # (R, 6, k): tau[:k] = J^T w
     _, origin = model.link_pose(q_rows[rows], link)

@@ -269,8 +269,8 @@ def analyze(
         The robot model the stage solves with.
     t : numpy.ndarray, shape (N,)
         The log's clock, s (uniformly sampled).
-    thresholds : numpy.ndarray, shape (m,)
-        Detection thresholds per channel.
+    thresholds : numpy.ndarray, shape (m,) or (N, m)
+        Detection thresholds per channel (per sample for a state-dependent band).
     kind : str
         ``"joint_torque"``, ``"scalar"`` or ``"joint_torque_and_force"``.
     config : StageConfig or None
@@ -316,9 +316,11 @@ def _one(
 ) -> Event:
     n = q.shape[1]
     seg = slice(found.start, found.stop)
-    ratio = np.abs(residual[seg]) / thresholds
+    band = thresholds.ndim == 2
+    ratio = np.abs(residual[seg]) / (thresholds[seg] if band else thresholds)
     score = ratio.max(axis=1)
-    common: dict[str, Any] = dict(detected=True, t_detect=float(t[found.start]), thresholds=thresholds,
+    here = thresholds[found.start] if band else thresholds  # the thresholds at the detection, (m,)
+    common: dict[str, Any] = dict(detected=True, t_detect=float(t[found.start]), thresholds=here,
                                   event=(found.start, found.stop), prior=prior.describe(), n_events=1,
                                   peak=float(np.abs(residual[seg]).max()))
     if kind == "scalar":
@@ -334,7 +336,7 @@ def _one(
     # The paper's rule, on the settled part of the event: the last joint whose median residual over the
     # window exceeds its threshold.  (The maximum over the whole event would let an estimator's transient
     # cross-coupling between joints, e.g. a Kalman filter's at the contact's onset, decide the link.)
-    settled = np.median(np.abs(torques[rows]), axis=0) / thresholds[:n]
+    settled = np.median(np.abs(torques[rows]) / (thresholds[rows, :n] if band else thresholds[:n]), axis=0)
     exceeded = np.flatnonzero(settled > 1.0)
     if exceeded.size == 0:
         # only a force channel is settled above threshold: a contact near joint 1, or torques too small
@@ -351,6 +353,6 @@ def _one(
                      d_c_on_link=result.d_c_on_link, point=result.point, method=result.method, **common)
     if not prior.empty:
         raise ValueError("priors (--prior-d, --prior-angle, --prior-normal) apply to the planar arm only")
-    found3 = spatial.identify(model, link, q_rows, tau_rows, f_rows, thresholds[:n], config.spatial)
+    found3 = spatial.identify(model, link, q_rows, tau_rows, f_rows, here[:n], config.spatial)
     return Event(link=found3.link, status=found3.status, reason=found3.reason, force=found3.force, d_c=None,
                  d_c_on_link=None, point=found3.point, method=found3.method, spread_m=found3.spread_m, **common)

@@ -34,7 +34,10 @@ GRAVITY = 9.81
 
 @dataclass(frozen=True)
 class JointFriction:
-    """Joint friction a model knows: tau_f = viscous * q_dot + coulomb * tanh(q_dot / smoothing).
+    """Joint friction a model knows: tau_f = viscous * q_dot + coulomb * tanh(q_dot / smoothing) + offset.
+
+    The offset is the constant term of Gautier's friction model (an asymmetry of the drive, or a
+    joint-torque sensor's bias): calibration identifies it with the rest; it is zero unless identified.
 
     Parameters
     ----------
@@ -44,11 +47,14 @@ class JointFriction:
         Coulomb levels, N m.
     smoothing : float
         Velocity scale of the tanh that smooths the Coulomb term, rad/s.
+    offset : tuple of float, shape (n,)
+        Constant torque per joint, N m (any sign; empty means zero).
     """
 
     viscous: tuple[float, ...]
     coulomb: tuple[float, ...]
     smoothing: float = 0.01
+    offset: tuple[float, ...] = ()
 
     def __post_init__(self) -> None:
         fv = tuple(float(x) for x in self.viscous)
@@ -59,9 +65,13 @@ class JointFriction:
             raise ValueError("friction coefficients must be finite and the smoothing positive")
         if min(fv + fc, default=0.0) < 0:
             raise ValueError("friction coefficients must be non-negative (friction opposes motion)")
+        off = tuple(float(x) for x in self.offset) if len(self.offset) else (0.0,) * len(fv)
+        if len(off) != len(fv) or not np.all(np.isfinite(off)):
+            raise ValueError(f"friction: {len(off)} offsets for {len(fv)} joints (they must be finite)")
         object.__setattr__(self, "viscous", fv)
         object.__setattr__(self, "coulomb", fc)
         object.__setattr__(self, "smoothing", float(self.smoothing))
+        object.__setattr__(self, "offset", off)
 
     @classmethod
     def none(cls, n: int) -> "JointFriction":
@@ -71,20 +81,25 @@ class JointFriction:
     @property
     def active(self) -> bool:
         """Whether any coefficient is non-zero."""
-        return any(self.viscous) or any(self.coulomb)
+        return any(self.viscous) or any(self.coulomb) or any(self.offset)
 
     def torque(self, qd: np.ndarray) -> np.ndarray:
         """Friction torque at joint velocities ``qd`` (..., n), N m."""
         qd = np.asarray(qd, dtype=float)
-        return np.asarray(self.viscous) * qd + np.asarray(self.coulomb) * np.tanh(qd / self.smoothing)
+        out = np.asarray(self.viscous) * qd + np.asarray(self.coulomb) * np.tanh(qd / self.smoothing)
+        return out + np.asarray(self.offset) if any(self.offset) else out
 
     def as_array(self) -> np.ndarray:
-        """Viscous (n), Coulomb (n), smoothing as one array of shape (2 n + 1,), for compiled kernels."""
-        return np.array([*self.viscous, *self.coulomb, self.smoothing])
+        """Viscous (n), Coulomb (n), smoothing, offset (n) as one array of shape (3 n + 1,), for compiled
+        kernels."""
+        return np.array([*self.viscous, *self.coulomb, self.smoothing, *self.offset])
 
     def to_dict(self) -> dict[str, Any]:
         """Plain-data form."""
-        return {"viscous": list(self.viscous), "coulomb": list(self.coulomb), "smoothing": self.smoothing}
+        out: dict[str, Any] = {"viscous": list(self.viscous), "coulomb": list(self.coulomb), "smoothing": self.smoothing}
+        if any(self.offset):
+            out["offset"] = list(self.offset)
+        return out
 
     @classmethod
     def from_dict(cls, data: Any, n: int) -> "JointFriction":
@@ -93,11 +108,11 @@ class JointFriction:
             return cls.none(n)
         if not isinstance(data, dict):
             raise ValueError("model 'friction' must be a table with viscous, coulomb and smoothing")
-        unknown = sorted(set(data) - {"viscous", "coulomb", "smoothing"})
+        unknown = sorted(set(data) - {"viscous", "coulomb", "smoothing", "offset"})
         if unknown:
             raise ValueError(f"unknown friction key {unknown[0]!r}")
         out = {}
-        for key in ("viscous", "coulomb"):
+        for key in ("viscous", "coulomb", "offset"):
             value = data.get(key, [0.0] * n)
             if not (isinstance(value, list) and len(value) == n and all(_is_number(v) for v in value)):
                 raise ValueError(f"model friction {key!r} must be a list of {n} numbers")
@@ -105,7 +120,7 @@ class JointFriction:
         smoothing = data.get("smoothing", 0.01)
         if not _is_number(smoothing):
             raise ValueError("model friction 'smoothing' must be a number")
-        return cls(viscous=out["viscous"], coulomb=out["coulomb"], smoothing=float(smoothing))
+        return cls(viscous=out["viscous"], coulomb=out["coulomb"], smoothing=float(smoothing), offset=out["offset"])
 
 
 def _is_number(x: Any) -> bool:
@@ -153,6 +168,11 @@ class RobotModel(ABC):
     @abstractmethod
     def link_names(self) -> tuple[str, ...]:
         """Name of each link 1..n (for reports)."""
+
+    @property
+    def joint_names(self) -> tuple[str, ...]:
+        """Name of each movable joint 1..n (a URDF's joint names; ``joint1``.. otherwise)."""
+        return tuple(f"joint{k + 1}" for k in range(self.n_joints))
 
     # ------------------------------------------------------------- primitives
     @abstractmethod

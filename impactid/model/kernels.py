@@ -3,7 +3,7 @@
 numpy on arrays of three entries costs tens of microseconds per control tick; these numba
 functions evaluate the same formulas as :class:`impactid.model.planar3.Planar3Model` on one sample
 in about a microsecond.  ``theta`` is the model's lumped-parameter vector (9,), ``fric`` its friction
-(7,: viscous, Coulomb, smoothing; see ``JointFriction.as_array``), ``grav`` the gravity magnitude.
+(10,: viscous, Coulomb, smoothing, offset; see ``JointFriction.as_array``), ``grav`` the gravity magnitude.
 :func:`sos_step` is generic (any number of channels).
 The returned "g" includes the model's friction: it enters every balance exactly where gravity does.
 The tests hold the kernels equal to the vectorized model.
@@ -66,7 +66,7 @@ def dynamics_terms(theta: np.ndarray, fric: np.ndarray, grav: float, q: np.ndarr
     g[1] = grav * g2 * c12 + g[2]
     g[0] = grav * g1 * c1 + g[1]
     for i in range(3):
-        g[i] += fric[i] * qd[i] + fric[3 + i] * math.tanh(qd[i] / fric[6])
+        g[i] += fric[i] * qd[i] + fric[3 + i] * math.tanh(qd[i] / fric[6]) + fric[7 + i]
     return m, c, ct, g
 
 

@@ -259,15 +259,24 @@ def _spatial_scenario(
     return Scenario(trajectory=trajectory, impacts=impacts, robot=spec, sensors=sensor_model, friction=friction, name=name)
 
 
+EXCITATION_BASE_HZ = 0.2
+"""Lowest harmonic of an n-DoF robot's exciting trajectory, Hz (five harmonics, up to 1 Hz: the joint
+accelerations then excite the link inertias, not only gravity)."""
+EXCITATION_REACH = 1.2
+"""Largest excursion of an n-DoF joint about its home pose in the exciting trajectory, rad (less where the
+joint limits are closer)."""
+
+
 def excitation_scenario(
     rng: np.random.Generator, *, sensors: str = "ideal", duration: float = 10.0, robot: str | RobotSpec = "planar3"
 ) -> Scenario:
     """A collision-free run that excites every dynamic parameter, for calibration.
 
-    Five harmonics of 0.1 Hz with random phases, faded in and out over 1 s so the motion starts and ends
-    at rest.  Planar arm: q1 within about +-0.6 rad of its centre, q2 within [0.6, 1.8] rad (away from
-    the q2 = 0 singularity), q3 within about +-0.9 rad.  n-DoF robot: about the home pose, each joint's
-    reach min(0.8 rad, the room to its limits).
+    Five harmonics with random phases, faded in and out over 1 s so the motion starts and ends at rest.
+    Planar arm: harmonics of 0.1 Hz; q1 within about +-0.6 rad of its centre, q2 within [0.6, 1.8] rad
+    (away from the q2 = 0 singularity), q3 within about +-0.9 rad.  n-DoF robot: harmonics of
+    :data:`EXCITATION_BASE_HZ`, about the home pose, each joint's reach min(:data:`EXCITATION_REACH`, the
+    room to its limits).
 
     Parameters
     ----------
@@ -282,8 +291,8 @@ def excitation_scenario(
     """
     spec = get_robot(robot) if isinstance(robot, str) else robot
     sensor_model, friction = sensor_preset(sensors, spec)
-    freqs = tuple(0.1 * k for k in range(1, 6))
     weights = np.array([1.0, 0.8, 0.6, 0.45, 0.35])
+    freqs = tuple((0.1 if spec.planar else EXCITATION_BASE_HZ) * k for k in range(1, 6))
     if spec.planar:
         center = np.array([0.3, 1.2, 0.0])
         reach = np.array([0.7, 0.6, 1.0]) / weights.sum()
@@ -292,7 +301,7 @@ def excitation_scenario(
         lower, upper = _joint_box(spec)
         center = np.clip(center, lower, upper)
         # sum_k A_k (sin(w t + p) - sin p) stays within 2 sum_k A_k of the centre
-        reach = 0.5 * np.minimum(0.8, np.minimum(center - lower, upper - center)) / weights.sum()
+        reach = 0.5 * np.minimum(EXCITATION_REACH, np.minimum(center - lower, upper - center)) / weights.sum()
     amplitudes = tuple(tuple(float(r * w) for w in weights) for r in reach)
     phases = tuple(tuple(float(p) for p in rng.uniform(0, 2 * np.pi, len(freqs))) for _ in range(len(center)))
     trajectory = SinusoidTrajectory(
