@@ -7,19 +7,22 @@ threshold, so each channel gets an equal share of the target rate and is tuned a
 
 **Counting, where the data is long enough.**  With T hours of collision-free motion, the smallest
 threshold that leaves at most floor(target x T / m) alarms on channel j is read off the sorted peaks of
-its excursions.
+its excursions -- when that allows at least :data:`MIN_PEAKS` alarms (fewer are too noisy a count).
 
 **Extrapolating, where it is not** (the usual case: a target of 1 per hour would need many hours of
-motion).  The peaks of the excursions above a high level u0 (the 95th percentile of the sustained
-residual) are modelled as exponential, the peaks-over-threshold method with a generalized Pareto shape
-of zero (a Gaussian tail is lighter, so this errs towards higher thresholds): with n peaks in T hours
-and mean excess beta, the rate above u is (n / T) exp(-(u - u0) / beta), and the threshold for a rate R
-is u0 + beta ln(n / (T R)).  Fewer than :data:`MIN_PEAKS` excursions cannot support a fit; then the
+motion).  The peaks of the excursions above a high level u0 (see :data:`BASE_QUANTILES`) are modelled
+as exponential, the peaks-over-threshold method with a generalized Pareto shape of zero: with n peaks in
+T hours and mean excess beta, the rate above u is (n / T) exp(-(u - u0) / beta), and the threshold for a
+rate R is u0 + beta ln(n / (T R)).  A fitted shape would be closer for a Gaussian-like residual but is
+anti-conservative (a negative shape bounds the tail; measured: 30 alarms per hour where 1 was asked),
+while the exponential errs towards fewer alarms than asked (measured on coloured noise, 3 min to tune,
+2 h to check: 0 per hour where 1 and 10 were asked, 86 where 100 were).  Fewer than :data:`MIN_PEAKS` excursions cannot support a fit; then the
 detector's own rule (margin x the largest residual) stands, and says so.
 """
 
 from __future__ import annotations
 
+import json
 import math
 from dataclasses import dataclass
 from typing import Any, Sequence
@@ -30,8 +33,10 @@ from impactid.identification.detect import DetectorConfig
 
 MIN_PEAKS = 10
 """Fewest excursion peaks the tail fit needs."""
-BASE_QUANTILE = 0.95
-"""Quantile of the sustained residual above which excursions are counted for the tail fit."""
+BASE_QUANTILES = (0.995, 0.99, 0.95)
+"""Quantiles of the sustained residual above which excursions are fitted, highest first: the highest one
+that leaves :data:`MIN_PEAKS` excursions is used (the exponential tail is closest to the truth high up;
+lower, it overstates a Gaussian-like residual's tail and errs towards fewer alarms than asked)."""
 
 
 @dataclass(frozen=True)
@@ -85,6 +90,20 @@ def excursion_peaks(x: np.ndarray, level: float, gap: int) -> np.ndarray:
     return np.array([x[idx[a:b]].max() for a, b in zip(starts, stops)])
 
 
+def _counted(runs: Sequence[np.ndarray], j: int, allowed: int, gap: int, peak: float) -> float:
+    """The smallest threshold whose excursions of channel j number at most ``allowed`` (bisection)."""
+    low, high = 0.0, peak
+    for _ in range(60):
+        mid = 0.5 * (low + high)
+        if sum(excursion_peaks(r[:, j], mid, gap).size for r in runs) <= allowed:
+            high = mid
+        else:
+            low = mid
+        if high - low <= 1e-9 * max(peak, 1e-12):
+            break
+    return high
+
+
 def threshold_for_rate(
     free: Sequence[np.ndarray], dt: float, rate_per_hour: float, config: DetectorConfig | None = None
 ) -> list[ThresholdChoice]:
@@ -119,19 +138,24 @@ def threshold_for_rate(
     for j in range(m):
         peak = max(float(r[:, j].max()) for r in runs)
         allowed = int(math.floor(share * hours))
-        if allowed >= 1:
-            peaks = np.sort(np.concatenate([excursion_peaks(r[:, j], 0.0, gap) for r in runs]))[::-1]
-            value = float(peaks[allowed]) if peaks.size > allowed else 0.0
-            out.append(ThresholdChoice(max(value, config.floor), "counted", int(peaks.size), hours))
+        if allowed >= MIN_PEAKS:
+            value = _counted(runs, j, allowed, gap, peak)
+            out.append(ThresholdChoice(max(value, config.floor), "counted", allowed, hours))
             continue
-        u0 = float(np.quantile(np.concatenate([r[:, j] for r in runs]), BASE_QUANTILE))
-        peaks = np.concatenate([excursion_peaks(r[:, j], u0, gap) for r in runs])
+        column = np.concatenate([r[:, j] for r in runs])
+        for quantile in BASE_QUANTILES:
+            u0 = float(np.quantile(column, quantile))
+            peaks = np.concatenate([excursion_peaks(r[:, j], u0, gap) for r in runs])
+            if peaks.size >= MIN_PEAKS:
+                break
         if peaks.size < MIN_PEAKS or u0 <= 0:
             out.append(ThresholdChoice(max(config.floor, config.margin * peak), "margin rule", int(peaks.size), hours))
             continue
         beta = float(np.mean(peaks - u0))
         value = u0 + beta * math.log(peaks.size / (hours * share))
-        out.append(ThresholdChoice(max(value, peak, config.floor), "extrapolated", int(peaks.size), hours))
+        if allowed < 1:  # the target allows no alarm in the data seen: never below its largest excursion
+            value = max(value, peak)
+        out.append(ThresholdChoice(max(value, config.floor), "extrapolated", int(peaks.size), hours))
     return out
 
 
@@ -264,6 +288,90 @@ def fit_band(free: Sequence[np.ndarray], qd: Sequence[np.ndarray], dt: float, ra
                          tuple(c.method for c in choices))
 
 
+MAX_THRESHOLDS_BYTES = 50_000_000
+
+
+def _thresholds_doc(path: Any) -> dict[str, Any]:
+    from pathlib import Path
+
+    path = Path(path)
+    if not path.is_file():
+        raise ValueError(f"{path}: no such thresholds file" if not path.exists() else f"{path}: not a file")
+    if path.stat().st_size > MAX_THRESHOLDS_BYTES:
+        raise ValueError(f"{path}: too large for a thresholds file")
+    try:
+        doc = json.loads(path.read_text())
+    except UnicodeDecodeError:
+        raise ValueError(f"{path}: not UTF-8 text") from None
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"{path}: not valid JSON ({exc.msg} at line {exc.lineno})") from None
+    except RecursionError:
+        raise ValueError(f"{path}: nested too deeply to be a thresholds file") from None
+    if not isinstance(doc, dict) or doc.get("impactid_thresholds") != 1 or not isinstance(doc.get("estimators"), dict):
+        raise ValueError(f"{path}: not an impactid thresholds file (write one with impactid tune)")
+    return doc
+
+
+def _entry(doc: dict[str, Any], label: str, path: Any, robot: str) -> dict[str, Any]:
+    if doc.get("robot") != robot:
+        raise ValueError(f"{path}: thresholds tuned on {doc.get('robot')!r}, not on {robot!r}")
+    entry = doc["estimators"].get(label)
+    if not isinstance(entry, dict):
+        known = ", ".join(sorted(str(k) for k in doc["estimators"])) or "none"
+        raise ValueError(f"{path}: no thresholds for estimator {label!r} (it has: {known})")
+    return entry
+
+
+def _constant(entry: dict[str, Any], m: int, path: Any, label: str) -> np.ndarray:
+    values = entry.get("constant")
+    if not (isinstance(values, list) and len(values) == m and all(_number(v) and v > 0 for v in values)):
+        raise ValueError(f"{path}: estimator {label!r}: 'constant' must be {m} positive numbers")
+    return np.asarray(values, dtype=float)
+
+
+def load_thresholds(path: Any, estimator: Any, robot: str) -> "np.ndarray | ThresholdBand":
+    """The thresholds ``impactid tune`` wrote for ``estimator`` (by its id) on ``robot``: the band or the
+    constant ones, whichever the file says to use."""
+    from impactid.robots import get_robot
+
+    doc = _thresholds_doc(path)
+    entry = _entry(doc, estimator.id, path, robot)
+    m = _outputs(estimator, get_robot(robot).n_joints)
+    if entry.get("use") == "band":
+        band = entry.get("band")
+        if not isinstance(band, dict):
+            raise ValueError(f"{path}: estimator {estimator.id!r}: 'band' must be a table")
+        return ThresholdBand.from_dict(band, m, str(path))
+    return _constant(entry, m, path, estimator.id)
+
+
+def thresholds_for_sets(path: Any, sets: Sequence[Any]) -> dict[str, dict[str, list[float]]]:
+    """``{set: {label: thresholds}}`` for ``impactid bench --thresholds``: each label's constant thresholds
+    (a calibrated variant uses its estimator's)."""
+    from impactid.comparison.figures import CALIBRATED_SUFFIX
+    from impactid.estimators import get_class
+
+    doc = _thresholds_doc(path)
+    out: dict[str, dict[str, list[float]]] = {}
+    for s in sets:
+        per: dict[str, list[float]] = {}
+        for spec, _, label in s.labels():
+            base = label.split(CALIBRATED_SUFFIX)[0]
+            entry = _entry(doc, base, path, s.robot)
+            from impactid.robots import get_robot
+
+            n = get_robot(s.robot).n_joints
+            m = _outputs(get_class(spec.id)(**spec.kwargs), n)
+            per[label] = _constant(entry, m, path, base).tolist()
+        out[s.name] = per
+    return out
+
+
+def _outputs(est: Any, n: int) -> int:
+    kind = getattr(est, "output", "joint_torque")
+    return 1 if kind == "scalar" else n + 3 if kind == "joint_torque_and_force" else n
+
+
 def alarm_count(residual: np.ndarray, thresholds: np.ndarray, dt: float, config: DetectorConfig | None = None) -> int:
     """Confirmed detector events in one collision-free residual (N, m) at ``thresholds`` (m,)."""
     from impactid.identification.detect import detect
@@ -271,5 +379,5 @@ def alarm_count(residual: np.ndarray, thresholds: np.ndarray, dt: float, config:
     return len(detect(residual, thresholds, dt, config or DetectorConfig()))
 
 
-__all__ = ["ThresholdBand", "ThresholdChoice", "alarm_count", "excursion_peaks", "fit_band", "sustained",
-           "threshold_for_rate"]
+__all__ = ["ThresholdBand", "ThresholdChoice", "alarm_count", "excursion_peaks", "fit_band", "load_thresholds",
+           "motion_features", "sustained", "threshold_for_rate", "thresholds_for_sets"]

@@ -229,7 +229,11 @@ def cmd_identify(args: argparse.Namespace) -> int:
           f"{spec.name}, estimator {estimator.id}, model {model.source}")
     if note:
         print(f"  note: {note}")
-    print(f"  thresholds: {', '.join(f'{x:.3g}' for x in result.thresholds)}")
+    if result.thresholds.ndim == 2:
+        print(f"  thresholds: a speed/acceleration band from {args.thresholds}, "
+              f"{', '.join(f'{x:.3g}' for x in result.thresholds.min(axis=0))} at the least")
+    else:
+        print(f"  thresholds: {', '.join(f'{x:.3g}' for x in result.thresholds)}")
     if not result.events:
         print("  no collision detected")
         return 0
@@ -413,8 +417,8 @@ def cmd_replay(args: argparse.Namespace) -> int:
 
 
 def cmd_tune(args: argparse.Namespace) -> int:
-    """Operating curves and thresholds (see impactid.tuning)."""
-    from impactid.tuning import tune_command
+    """Operating curves and thresholds (see impactid.comparison.tune)."""
+    from impactid.comparison.tune import tune_command
 
     return tune_command(args)
 

@@ -12,6 +12,7 @@ their parent (Linux ``PR_SET_PDEATHSIG``), so a killed benchmark leaves no orpha
 
 from __future__ import annotations
 
+import functools
 import os
 import signal
 import time
@@ -22,6 +23,9 @@ from typing import Any, Callable, Sequence
 from impactid.comparison.progress import Progress
 
 _LIMITS: Any = None
+CHUNKS_PER_WORKER = 16
+"""Dask tasks per worker per map by default: few enough that scheduling stays cheap, enough that the
+last ones finish close together."""
 
 
 def worker_init() -> None:
@@ -49,6 +53,12 @@ def _run_chunk(fn: Callable[[Any], Any], chunk: Sequence[Any]) -> list[Any]:
     return [fn(item) for item in chunk]
 
 
+def _timed(fn: Callable[[Any], Any], item: Any) -> tuple[Any, float]:
+    """``(fn(item), seconds it took on the worker)``: the executor's overhead is what the wall time adds."""
+    t0 = time.perf_counter()
+    return fn(item), time.perf_counter() - t0
+
+
 def _chunks(items: Sequence[Any], size: int) -> list[list[Any]]:
     return [list(items[i:i + size]) for i in range(0, len(items), size)]
 
@@ -65,7 +75,7 @@ class Executor:
     scheduler : str or None
         Address of an existing Dask scheduler (``tcp://host:port``).
     chunk : int or None
-        Items per task (default: about four tasks per worker per map).
+        Items per Dask task (default: about :data:`CHUNKS_PER_WORKER` tasks per worker per map).
     """
 
     def __init__(self, kind: str = "local", workers: int = 1, scheduler: str | None = None,
@@ -81,7 +91,11 @@ class Executor:
         self._cluster: Any = None
         self.retried = 0
         self.failed_chunks = 0
+        self.lost_workers = 0
         self.scheduling_s = 0.0
+        self.busy_s = 0.0
+        self.map_wall_s = 0.0
+        self.items = 0
 
     def __enter__(self) -> "Executor":
         if self.kind == "dask":
@@ -124,7 +138,7 @@ class Executor:
     def _chunk_size(self, n_items: int) -> int:
         if self.chunk:
             return max(1, self.chunk)
-        return max(1, n_items // (4 * self.workers) or 1) if self.kind == "dask" else 1
+        return max(1, n_items // (CHUNKS_PER_WORKER * self.workers) or 1) if self.kind == "dask" else 1
 
     def map(self, fn: Callable[[Any], Any], items: Sequence[Any], label: str = "", progress: bool = True) -> list[Any]:
         """``[fn(x) for x in items]``, computed by the executor, in order; None for items of a failed chunk."""
@@ -132,18 +146,35 @@ class Executor:
         if not items:
             return []
         bar = Progress(label, len(items), enabled=progress)
+        timed = functools.partial(_timed, fn)
+        t0 = time.perf_counter()
         try:
             if self.kind == "dask":
-                return self._map_dask(fn, items, bar)
-            if self._pool is None:
-                out = []
+                pairs = self._map_dask(timed, items, bar)
+            elif self._pool is None:
+                pairs = []
                 for item in items:
-                    out.append(fn(item))
+                    pairs.append(timed(item))
                     bar.update()
-                return out
-            return self._map_pool(fn, items, bar)
+            else:
+                pairs = self._map_pool(timed, items, bar)
         finally:
             bar.close()
+        self.map_wall_s += time.perf_counter() - t0
+        self.items += len(items)
+        self.busy_s += sum(p[1] for p in pairs if p is not None)
+        return [None if p is None else p[0] for p in pairs]
+
+    @property
+    def overhead(self) -> dict[str, float]:
+        """What running through this executor added to the work, over every map so far: per item (s) and as
+        a fraction of the mean item's cost (wall x workers - busy time; includes the idle tail of each map)."""
+        slots = self.map_wall_s * (self.workers if (self._pool is not None or self.kind == "dask") else 1)
+        extra = max(0.0, slots - self.busy_s)
+        per_item = extra / self.items if self.items else 0.0
+        mean = self.busy_s / self.items if self.items else 0.0
+        return {"per_item_s": per_item, "fraction": per_item / mean if mean > 0 else 0.0, "busy_s": self.busy_s,
+                "wall_s": self.map_wall_s, "items": float(self.items)}
 
     def _map_pool(self, fn: Callable[[Any], Any], items: list[Any], bar: Progress) -> list[Any]:
         assert self._pool is not None
@@ -171,20 +202,29 @@ class Executor:
         from distributed import as_completed
 
         chunks = _chunks(items, self._chunk_size(len(items)))
+        before = set(self._client.scheduler_info()["workers"])
         t0 = time.perf_counter()
-        futures = [self._client.submit(_run_chunk, fn, chunk, retries=1, pure=False) for chunk in chunks]
+        futures = {self._client.submit(_run_chunk, fn, chunk, pure=False): i for i, chunk in enumerate(chunks)}
         self.scheduling_s += time.perf_counter() - t0
-        index = {f.key: i for i, f in enumerate(futures)}
         results: list[list[Any] | None] = [None] * len(chunks)
-        for future in as_completed(futures):
-            i = index[future.key]
-            if future.status == "finished":
+        tried = [False] * len(chunks)
+        pending = as_completed(list(futures))
+        for future in pending:
+            i = futures.pop(future)
+            try:
                 results[i] = future.result()
-            else:
+            except Exception:  # noqa: BLE001 - a task error or KilledWorker: retry the chunk once
+                if not tried[i]:
+                    tried[i] = True
+                    self.retried += 1
+                    again = self._client.submit(_run_chunk, fn, chunks[i], pure=False)
+                    futures[again] = i
+                    pending.add(again)
+                    continue
                 self.failed_chunks += 1
-            if future.retries if hasattr(future, "retries") else False:  # pragma: no cover
-                self.retried += 1
             bar.update(len(chunks[i]))
+        # a worker killed mid-map is replaced (new address) and its tasks rerun by the scheduler: count it
+        self.lost_workers += len(before - set(self._client.scheduler_info()["workers"]))
         out: list[Any] = []
         for i, chunk in enumerate(chunks):
             out.extend(results[i] if results[i] is not None else [None] * len(chunk))
