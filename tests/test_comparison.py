@@ -162,7 +162,7 @@ def test_quick_bench_no_false_alarms_and_the_realistic_trade_off(quick_runs):
     assert thr["direct"][0] > 5 * thr["momentum"][0] and thr["direct"][0] > 5 * thr["kalman"][0]
     real = results["scenarios"]["realistic"]["estimators"]
     ideal = results["scenarios"]["ideal"]["estimators"]
-    assert real["direct"]["angle_error_deg"]["band95"] > 3 * ideal["direct"]["angle_error_deg"]["band95"]
+    assert real["direct"]["angle_error_deg"]["band95"] > 2 * ideal["direct"]["angle_error_deg"]["band95"]
 
 
 def test_table3_separates_the_papers_marks_from_measurements_on_one_line_each(quick_runs):

@@ -365,7 +365,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
     """Run every estimator over the scenario sets and write results, Table 3 and the report."""
     from impactid._names import PRESET_NAMES
     from impactid.comparison.bench import run_bench
-    from impactid.comparison.scenarios import load_config, preset
+    from impactid.comparison.scenarios import load_config, preset_sets
     from impactid.outputs import check_output_folder
 
     if args.config and args.preset:
@@ -375,7 +375,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
     _positive(args.time_limit, "--time-limit")
     seed = _seed(args.seed)
     check_output_folder(args.out)  # before any work
-    sets = load_config(args.config) if args.config else tuple(preset(n) for n in (args.preset or PRESET_NAMES))
+    sets = load_config(args.config) if args.config else tuple(s for n in (args.preset or PRESET_NAMES) for s in preset_sets(n))
     executor = "dask" if args.scheduler else args.executor
     results = run_bench(sets, out=args.out, seed=seed, quick=args.quick, workers=args.workers, executor=executor,
                         scheduler=args.scheduler, time_limit_s=args.time_limit, model_file=args.model,

@@ -104,8 +104,11 @@ def estimator_metrics(
     rng = _rng(seed, name)
     valid = [r for r in impact_records if r.get("valid_detection")]
     isolates = output != "scalar"
+    detectable = [r for r in impact_records if r.get("detectable", True)]
     out: dict[str, Any] = {
         "detection": rate(len(valid), len(impact_records)),
+        "detection_detectable": rate(sum(bool(r.get("valid_detection")) for r in detectable), len(detectable)),
+        "undetectable_contacts": len(impact_records) - len(detectable),
         "early_detection": rate(sum(bool(r.get("early")) for r in impact_records), len(impact_records)),
         "detection_delay_ms": spread_stats([r["detection_delay_ms"] for r in valid], rng),
         "impact_runs": len(impact_records),
@@ -146,9 +149,11 @@ def estimator_metrics(
         val = [r for r in recs if r.get("valid_detection")]
         obs = [r for r in val if r.get("link_observable", True)]
         claimed = [r for r in val if r.get("point_error_m") is not None]
+        detectable_here = [r for r in recs if r.get("detectable", True)]
         per_link[str(link)] = {
             "impacts": len(recs),
             "detection": rate(len(val), len(recs)),
+            "detection_detectable": rate(sum(bool(r.get("valid_detection")) for r in detectable_here), len(detectable_here)),
             "isolation_observable": rate(sum(bool(r.get("isolated_correctly")) for r in obs), len(obs)),
             "unobservable": len(val) - len(obs),
             "claimed": rate(len(claimed), len(val)),

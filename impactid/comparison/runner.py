@@ -107,7 +107,7 @@ def _scenario_and_model(task: Task) -> tuple[Any, np.random.Generator, Any]:
 
     s = task.scenario_set
     scenario_rng, noise_rng, model_rng = task.generators()
-    if task.kind == "free" and s.free_run_s > 0:
+    if task.kind in ("free", "calibration") and s.free_run_s > 0:  # thresholds from the motion they guard
         duration = min(s.free_run_s, QUICK_FREE_RUN_S) if task.quick else s.free_run_s
         scenario = free_scenario(scenario_rng, duration=duration, sensors=s.sensors, robot=s.robot, name=s.name)
     else:
@@ -136,11 +136,14 @@ def run_excitation(task: Task) -> dict[str, Any]:
     from impactid.plant import excitation_scenario, simulate
     from impactid.robots import get_robot
 
-    scenario_rng, noise_rng, _ = task.generators()
+    scenario_rng, noise_rng, model_rng = task.generators()
     s = task.scenario_set
     log = simulate(excitation_scenario(scenario_rng, sensors=s.sensors, robot=s.robot), noise_rng)
     try:
-        result = calibrate([log], get_robot(s.robot).model())
+        # the planar arm's one run determines all nine parameters; a URDF robot's only some: the rest keep the
+        # values of a nominal model as wrong as the runs' (never the plant's own)
+        start = get_robot(s.robot).model() if s.planar else nominal_model(s, model_rng)
+        result = calibrate([log], start, fit="all" if s.planar else "auto")
     except CalibrationError as exc:
         return {"set": s.name, "model": None, "error": str(exc)}
     return {"set": s.name, "model": result.model, "fit": result.to_dict()}
@@ -225,6 +228,13 @@ def _score_impact(label: str, kind: str, residual: np.ndarray, log: Any, events:
     contact = log.contact_link == imp.link
     own = float(np.median(np.abs(log.tau_ext[contact, imp.link - 1]))) if contact.any() else 0.0
     rec["link_observable"] = bool(kind == "scalar" or own > thresholds[min(imp.link, n) - 1])
+    # detectable: the contact's torque exceeds a threshold on some joint (a push through the axes of every
+    # joint upstream, or too weak a one, is not); a scalar residual's threshold is not in N m, so all count
+    if kind == "scalar" or not contact.any():
+        rec["detectable"] = True
+    else:
+        settled = np.median(np.abs(log.tau_ext[contact]), axis=0)
+        rec["detectable"] = bool(np.any(settled > thresholds[:n]))
     if event is None:
         rec["status"] = "none"
         return rec

@@ -316,10 +316,15 @@ def load_config(path: str | Path) -> tuple[ScenarioSet, ...]:
     return parse_config(text, str(path))
 
 
-def preset(name: str) -> ScenarioSet:
-    """A built-in scenario set by name (see :data:`impactid._names.PRESET_NAMES` and ``ROBOT_PRESETS``)."""
+def preset_sets(name: str) -> tuple[ScenarioSet, ...]:
+    """Every scenario set of a built-in preset (a robot's preset holds its realistic, ideal and exact sets)."""
     if name not in PRESET_NAMES + ROBOT_PRESETS:
         raise ConfigError(f"unknown preset {name!r}; known: {', '.join(PRESET_NAMES + ROBOT_PRESETS)}")
     text = resources.files("impactid.comparison").joinpath("presets", f"{name}.toml").read_text()
-    (scenario_set,) = parse_config(text, f"preset {name}")
-    return scenario_set
+    return parse_config(text, f"preset {name}")
+
+
+def preset(name: str) -> ScenarioSet:
+    """The main scenario set of a built-in preset (see :data:`impactid._names.PRESET_NAMES` and
+    ``ROBOT_PRESETS``; for a robot, its realistic set)."""
+    return preset_sets(name)[0]

@@ -536,6 +536,79 @@ def _refine(model: RobotModel, q_rows: np.ndarray, tau_rows: np.ndarray, ticks: 
 
 
 # ------------------------------------------------------------------------------------ the choice
+AMBIGUITY_TICKS = 12
+"""Rows of the window at which a second entry of the line of action is scored."""
+
+
+LINE_WIDTH_M = 0.015
+"""Surface points this close to a claimed line of action are the alternatives it could have entered at."""
+
+
+def _free_force_misfit(model: RobotModel, q: np.ndarray, tau: np.ndarray, link: int, local: np.ndarray,
+                       weights: np.ndarray, force: np.ndarray | None) -> np.ndarray:
+    """Squared weighted misfit (P,) of the best unconstrained force (or the measured one) at link-frame points."""
+    _, j_p, _ = _point_terms(model, q, link, local)
+    a = np.swapaxes(j_p, 1, 2) * weights[None, :, None]  # (P, n, 3)
+    b = tau * weights
+    if force is None:
+        ata = np.einsum("pni,pnj->pij", a, a) + 1e-12 * np.eye(3)
+        atb = np.einsum("pni,n->pi", a, b)
+        f = np.linalg.solve(ata, atb[..., None])[..., 0]
+    else:
+        f = np.broadcast_to(force, (local.shape[0], 3))
+    res = b[None, :] - np.einsum("pni,pi->pn", a, f)
+    return np.einsum("pn,pn->p", res, res)
+
+
+def _unless_the_line_enters_twice(model: RobotModel, result: SpatialResult, q_rows: np.ndarray, tau_rows: np.ndarray,
+                                  scale: np.ndarray, config: SpatialConfig, force_rows: np.ndarray | None) -> SpatialResult:
+    """The torques fix the force's line of action, not the point on it: every surface point on the line where
+    the force pushes inwards (within the friction cone of its normal) explains them equally at one pose, and
+    only the arm's motion over the window can tell them apart.  The link's surface samples within
+    :data:`LINE_WIDTH_M` of the claimed line, with such normals and farther than ``max_spread_m`` along it,
+    are scored over the window, each with its best force (free: the torques alone must tell the points apart);
+    if one fits the torques about as well as the claim (summed squared misfit
+    within 2x + 9 s^2 of the claim's, in sigma units, with s^2 the claim's own misfit per equation capped at 1:
+    an exact residual is held to its own precision), the point is ``ambiguous``, with the distance in the
+    reason.  (Sampling the surface, not ray-casting it, also covers links whose collision shape is a union of
+    overlapping pieces.)"""
+    if result.point is None or result.force is None or np.linalg.norm(result.force) <= 0:
+        return result
+    cands = _candidates(getattr(model, "urdf"), result.link, config.candidates_per_link)
+    if cands is None:
+        return result
+    mid = len(q_rows) // 2
+    rot, origin = model.link_pose(q_rows[mid], result.link)
+    local = rot.T @ (np.asarray(result.point) - origin)
+    u = rot.T @ (np.asarray(result.force) / np.linalg.norm(result.force))
+    rel = cands.points - local
+    along = rel @ u
+    lateral = np.linalg.norm(rel - along[:, None] * u, axis=1)
+    pushes = cands.normals @ u <= -1.0 / np.sqrt(1.0 + config.mu**2)
+    rivals = np.flatnonzero((lateral <= LINE_WIDTH_M) & pushes & (np.abs(along) > config.max_spread_m))
+    if rivals.size == 0:
+        return result
+    weights = 1.0 / (config.sigma * np.maximum(np.asarray(scale, dtype=float), 1e-9))
+    ticks = np.unique(np.linspace(0, len(q_rows) - 1, min(AMBIGUITY_TICKS, len(q_rows))).round().astype(int))
+    pts = np.vstack([local[None], cands.points[rivals]])
+    total = np.zeros(len(pts))
+    for tick in ticks:
+        total += _free_force_misfit(model, q_rows[tick], tau_rows[tick], result.link, pts, weights,
+                                    None if force_rows is None else force_rows[tick])
+    rival = 1 + int(np.argmin(total[1:]))
+    # noise scale: the claim's own misfit per equation, at most sigma (an exact residual is judged exactly)
+    noise2 = min(1.0, float(total[0]) / max(len(ticks) * len(scale) - 5, 1))
+    if total[rival] > 2.0 * total[0] + 9.0 * noise2:
+        return result
+    gap = float(np.linalg.norm(pts[rival] - pts[0]))
+    return SpatialResult(
+        status="ambiguous", link=result.link, method=result.method, point=None, force=result.force, spread_m=gap,
+        reason=(f"the line of action meets link {result.link}'s surface again {100 * gap:.1f} cm away, and that point "
+                "explains the torques as well: the contact point is not determined (the force is)"),
+        misfit=result.misfit,
+    )
+
+
 def identify(
     model: RobotModel, link: int, q_rows: np.ndarray, tau_rows: np.ndarray, force_rows: np.ndarray | None,
     scale: np.ndarray, config: SpatialConfig,
@@ -555,15 +628,25 @@ def identify(
                 rot_mid, origin_mid = model.link_pose(q_rows[lines.rows[len(lines.rows) // 2]], hit_link)
                 rot_c, origin_c = model.link_pose(q_rows[len(q_rows) // 2], hit_link)
                 point = origin_c + rot_c @ (rot_mid.T @ (point - origin_mid))  # at the window's middle row
-                return SpatialResult(status="identified", reason="", link=hit_link, method="line of action",
-                                     point=point, force=np.median(lines.forces, axis=0), spread_m=spread)
+                found = SpatialResult(status="identified", reason="", link=hit_link, method="line of action",
+                                      point=point, force=np.median(lines.forces, axis=0), spread_m=spread)
+                found = _unless_the_line_enters_twice(model, found, q_rows, tau_rows, scale, config, None)
+                if found.status == "identified":
+                    return found
+                return SpatialResult(status=found.status, reason=found.reason, link=link, method=found.method,
+                                     point=found.point, force=found.force, spread_m=found.spread_m)
             note = entry if isinstance(entry, str) else (
                 f"the lines of action do not meet on a surface (spread {entry[2] * 100:.1f} cm)")
         else:
             note = lines
     result = contact_particle_filter(model, link, q_rows, tau_rows, scale, config, force_rows)
-    if note and result.status != "identified":
-        return SpatialResult(status=result.status, reason=f"{result.reason}; {note}", link=result.link,
-                             method=result.method, point=result.point, force=result.force, spread_m=result.spread_m,
-                             misfit=result.misfit)
+    if result.status == "identified":
+        result = _unless_the_line_enters_twice(model, result, q_rows, tau_rows, scale, config, force_rows)
+    if result.status != "identified":
+        # not confident: the link is the one the torque pattern shows (the last joint above threshold);
+        # the filter's best guess, possibly a more distal link, goes into the reason
+        guess = f" (the filter's best candidate is on link {result.link})" if result.link != link else ""
+        reason = result.reason + guess + (f"; {note}" if note else "")
+        return SpatialResult(status=result.status, reason=reason, link=link, method=result.method, point=result.point,
+                             force=result.force, spread_m=result.spread_m, misfit=result.misfit)
     return result
