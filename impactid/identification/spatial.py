@@ -263,8 +263,7 @@ def _entry_on(model: RobotModel, lines: Lines, q_rows: np.ndarray, tau_rows: np.
     """The contact on the lines: (link, world point at the middle row, spread of the lines there, force).
 
     For each link from the isolated one to the last, the lines are expressed in that link's frame; the
-    candidates are where their central line crosses that link's surface (the crossing nearest their
-    meeting point, or the compressive entry when they are nearly parallel).  Every candidate is scored by
+    candidates are every point where their central line crosses that link's surface.  Every candidate is scored by
     the misfit of its best force to all joints' residuals (a point on a more distal link explains the
     torques of the joints past the isolated link, a point on it does not), and the best kept.
     """
@@ -284,11 +283,11 @@ def _entry_on(model: RobotModel, lines: Lines, q_rows: np.ndarray, tau_rows: np.
         if dist.size == 0:
             nearest = min(nearest, surface.line_distance(center, u))
             continue
-        if crossing:  # the crossing nearest the lines' meeting point
-            along = [float(dist[np.argmin(np.abs(dist - 2.0))] - 2.0)]
-        else:  # the compressive one: where the ray along f first enters the body (else its first crossing)
-            entering = [s for s, f in zip(dist, faces) if surface.face_normals[f] @ u < 0]
-            along = [float((entering[0] if entering else dist[0]) - 2.0)]
+        # every crossing of the line with the surface is a candidate; their misfit over the window's rows
+        # (which the arm's motion makes differ) decides, and the ambiguity check judges the decision (a
+        # link whose collision shape is a union of overlapping pieces has crossings that are neither a clean
+        # entry nor a clean exit, so the normals do not decide)
+        along = [float(d - 2.0) for d in dist]
         for a in along:
             local = center + a * u
             rel = local[None, :] - pts

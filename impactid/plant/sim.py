@@ -152,19 +152,19 @@ class BulletRobot:
     def jacobian(self, q: np.ndarray, link: int, local_point: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """PyBullet's linear and angular Jacobians (3, n) of a point given in link ``link``'s URDF frame.
 
-        PyBullet takes the point relative to the link's centre of mass frame; it is converted here.
+        PyBullet trap (measured): ``calculateJacobian`` takes the point relative to the link frame's origin
+        but in the orientation of the link's inertial (centre-of-mass) frame, whatever its documentation
+        says; with an inertial frame rotated against the link frame (Panda) any other reading is off by
+        centimetres.  The point is converted here.
         """
         p = self.p
         index = self.joints[link - 1]
         self.reset(q, np.zeros(len(q)))
         state = p.getLinkState(self.body, index, computeForwardKinematics=True, physicsClientId=self.cid)
-        com_world, com_orn, frame_world, frame_orn = state[0], state[1], state[4], state[5]
-        frame_rot = np.array(p.getMatrixFromQuaternion(frame_orn)).reshape(3, 3)
-        com_rot = np.array(p.getMatrixFromQuaternion(com_orn)).reshape(3, 3)
-        world = np.asarray(frame_world) + frame_rot @ np.asarray(local_point)
-        in_com = com_rot.T @ (world - np.asarray(com_world))
+        inertial_rot = np.array(p.getMatrixFromQuaternion(state[3])).reshape(3, 3)  # in the link frame
+        offset = inertial_rot.T @ np.asarray(local_point, dtype=float)
         zeros = [0.0] * len(q)
-        lin, ang = p.calculateJacobian(self.body, index, [float(x) for x in in_com], [float(x) for x in q], zeros, zeros,
+        lin, ang = p.calculateJacobian(self.body, index, [float(x) for x in offset], [float(x) for x in q], zeros, zeros,
                                        physicsClientId=self.cid)
         return np.array(lin), np.array(ang)
 
