@@ -1,3 +1,3 @@
 """impactid: collision detection, isolation and identification for collaborative robots."""
 
-__version__ = "0.1.0"
+__version__ = "0.2.0"

@@ -329,6 +329,12 @@ def check_estimator(estimator: Estimator, robot: str = "planar3") -> None:
     AssertionError
         Naming each failed check and why.
     """
+    if not type(estimator).declares_residual_dynamics():
+        import warnings
+
+        warnings.warn(f"{type(estimator).__name__} declares no residual dynamics (residual_matrices or residual_system): "
+                      "its residual_delay() is 0, so the bench compares its estimates with the truth of the wrong "
+                      "instant if its residual lags tau_ext (see the README's plugin guide)", UserWarning, stacklevel=2)
     failures = []
     for check in CHECKS:
         try:

@@ -59,11 +59,13 @@ def test_ten_seconds_of_ideal_data_give_the_true_parameters(excitation, nominal)
     assert np.abs(result.model.friction.viscous).max() < 1e-9 and result.condition_number < 1000
 
 
-def test_realistic_calibration_drops_the_free_motion_floor_five_times(excitation, nominal):
-    """The floor pooled over eight held-out collision-free runs drops >= 5x (each run >= 3x: one run's
-    nominal error happens to be small, measured 4.9x, the others 7-26x)."""
-    result = calibrate([excitation["realistic"]], nominal)
-    assert result.model.friction.coulomb == pytest.approx((0.3, 0.2, 0.1), abs=0.03)
+def test_realistic_calibration_drops_the_free_motion_floor_but_not_to_zero(excitation, nominal):
+    """The realistic plant has friction outside the model class (Stribeck, load-dependent) and a filtered,
+    delayed, drifting current: calibration (``fit="auto"``: one viscous coefficient is not determined by
+    10 s of motion) lowers the floor pooled over eight held-out runs about 3x (measured 3.2x; each run 2.4-5x),
+    and a floor remains (measured 0.27 / 0.14 / 0.03 N m)."""
+    result = calibrate([excitation["realistic"]], nominal, fit="auto")
+    assert result.kept_nominal == ("fv2",)
     before, after = [], []
     for seed in range(30, 38):
         held_out = simulated(seed, None, "realistic")
@@ -72,11 +74,12 @@ def test_realistic_calibration_drops_the_free_motion_floor_five_times(excitation
     before, after = np.array(before), np.array(after)
     pooled = np.sqrt((before**2).sum() / (after**2).sum())
     per_run = np.linalg.norm(before, axis=1) / np.linalg.norm(after, axis=1)
-    assert pooled >= 5.0 and per_run.min() >= 3.0, (pooled, per_run)
+    assert pooled >= 2.5 and per_run.min() >= 2.0, (pooled, per_run)
+    assert after.mean(axis=0)[0] > 0.1  # the floor the model class cannot remove
 
 
 def test_calibrated_model_is_accepted_by_every_estimator(excitation, nominal):
-    model = calibrate([excitation["realistic"]], nominal).model
+    model = calibrate([excitation["realistic"]], nominal, fit="auto").model
     log = simulated(1, 3, "realistic")
     for name in available():
         est = make(name).reset(model, log.dt)
@@ -116,7 +119,7 @@ def run_cli(*args):
 def test_calibrate_cli_writes_a_model_identify_uses(tmp_path):
     exc, model, run = tmp_path / "exc.csv", tmp_path / "model.json", tmp_path / "run.csv"
     assert run_cli("simulate", "--scenario", "excitation", "--sensors", "realistic", "--seed", "2", "--out", str(exc))[0] == 0
-    code, out, err = run_cli("calibrate", str(exc), "--out", str(model))
+    code, out, err = run_cli("calibrate", str(exc), "--fit", "auto", "--out", str(model))
     assert code == 0, err
     assert "condition number" in out and "l1 =" in out
     doc = json.loads(model.read_text())

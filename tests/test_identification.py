@@ -169,18 +169,21 @@ def realistic_rectangular():
 
 
 @pytest.mark.parametrize("name", ["momentum", "kalman"])
-def test_realistic_logs_identified_within_4_percent_2_degrees_2_cm(name, realistic_rectangular):
+def test_realistic_logs_identified_within_the_friction_floor(name, realistic_rectangular):
+    # the realistic plant's static (Stribeck) friction holds part of a push that stops the arm: up to 8.5 %
+    # of |F| with the rigid-body model (3 % without that friction; tests of the plant measure both)
     for log in realistic_rectangular:
         event = identify_log(log, make(name), MODEL).first
-        _check_accuracy(log, event, 0.04, 0.0, 2.0, 0.02)
+        _check_accuracy(log, event, 0.10, 0.0, 4.0, 0.03)
 
 
 @pytest.mark.parametrize("sensors", ["ideal", "realistic"])
 @pytest.mark.parametrize("name", ["direct", "momentum", "kalman", "energy", "base-wrench"])
 def test_collision_free_logs_give_no_detection(sensors, name):
     thresholds = None
-    if sensors == "realistic" and name == "direct":
-        # unfiltered direct is too noisy for thresholds from 0.25 s at rest: calibrate on other free runs
+    if sensors == "realistic":
+        # friction (static, Stribeck, load-dependent) shows only in motion: thresholds from 0.25 s at rest
+        # cannot cover it, so they come from other collision-free runs, as the bench's do
         free = [make(name).reset(MODEL, 1e-3).run(simulated(s, None, sensors)) for s in (23, 24, 25)]
         thresholds = calibrate_thresholds(free, DetectorConfig())
     for seed in (20, 21, 22):

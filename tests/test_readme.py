@@ -22,3 +22,60 @@ def test_readme_table3_is_the_committed_reference_run():
     assert block, "README has no Table 3 block"
     reference = (ROOT / "reports" / "reference" / "table3.md").read_text()
     assert block.group(1) == reference, "README's Table 3 differs from reports/reference/table3.md"
+
+
+def _plugin_source():
+    text = (ROOT / "README.md").read_text()
+    guide = text[text.index("## Writing an estimator"):]
+    return re.search(r"```python\n(.*?)```", guide, re.S).group(1)
+
+
+def test_the_worked_plugin_typed_from_the_readme_passes_conformance_and_runs_in_bench(tmp_path, monkeypatch):
+    import json
+    import subprocess
+    import sys
+    import warnings
+
+    (tmp_path / "second_order.py").write_text(_plugin_source())
+    monkeypatch.syspath_prepend(str(tmp_path))
+    from second_order import SecondOrderObserver
+
+    from impactid.testing import check_estimator
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # it declares its residual dynamics: no warning either
+        check_estimator(SecondOrderObserver())
+        check_estimator(SecondOrderObserver(), robot="iiwa")
+    est = SecondOrderObserver(bandwidth=60.0)
+    from impactid.model import Planar3Model
+    from impactid.robot import RobotParams
+
+    est.reset(Planar3Model.from_params(RobotParams()), 1e-3)
+    assert abs(est.residual_delay() - 2 / 60.0) < 2e-3  # two first-order stages: about 2 / w
+    cfg = tmp_path / "bench.toml"
+    cfg.write_text('[[set]]\nname = "tiny"\nsensors = "realistic"\nlinks = [3]\nimpact_runs = 3\nfree_runs = 1\n'
+                   'calibration_runs = 2\nestimators = ["momentum", "second_order:SecondOrderObserver"]\n')
+    env = {"PYTHONPATH": str(tmp_path), "PATH": "/usr/bin:/bin"}
+    proc = subprocess.run([sys.executable, "-m", "impactid", "bench", "--config", str(cfg), "--workers", "1", "--out",
+                           str(tmp_path / "out")], capture_output=True, text=True, env=env)
+    assert proc.returncode == 0, proc.stderr
+    est = json.loads((tmp_path / "out" / "results.json").read_text())["scenarios"]["tiny"]["estimators"]
+    label = "second_order:SecondOrderObserver"
+    assert "failed" not in est[label] and est[label]["detection"]["k"] == 3 and "warning" not in proc.stdout
+
+
+def test_a_plugin_without_residual_dynamics_is_warned_about(tmp_path, monkeypatch):
+    import warnings
+
+    source = _plugin_source()
+    cut = source.index("    def residual_matrices")
+    (tmp_path / "second_order_bare.py").write_text(source[:cut])
+    monkeypatch.syspath_prepend(str(tmp_path))
+    from second_order_bare import SecondOrderObserver
+
+    from impactid.testing import check_estimator
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        check_estimator(SecondOrderObserver())
+    assert any("declares no residual dynamics" in str(w.message) for w in caught)

@@ -393,6 +393,10 @@ def cmd_bench(args: argparse.Namespace) -> int:
             force = "" if not f.get("n") else f", |F| {f['mean']:+.2f} (band95 {f['band95']:.2f}) {unit}"
             print(f"  {label:<22} detection {det['k']}/{det['n']}, false alarms {fa['k']} "
                   f"({fa['per_hour']:.3g}/h, 95 % up to {fa['per_hour_ci95_high']:.3g}/h){force}")
+    from impactid.comparison.report import plugin_warnings
+
+    for line in plugin_warnings(results):
+        print(f"warning: {line}")
     timing = results["timing"]
     print(f"wrote {args.out}/results.json, table3.md, report.md, report.html in {timing['wall_s']:.0f} s "
           f"(" + ", ".join(f"{k} {v:.0f} s" for k, v in timing["phases_s"].items()) + ")")

@@ -56,9 +56,11 @@ def _estimator_info(s: ScenarioSet) -> dict[str, dict[str, Any]]:
             "id": spec.id,
             "params": {k: (list(v) if isinstance(v, tuple) else v) for k, v in spec.params},
             "output": cls.output,
-            "method": cls.method,
+            "method": cls.method_for(dict(spec.params)),
             "needs": sorted(cls.needs),
             "uses": sorted(cls.uses),
+            "declares_residual_dynamics": bool(cls.declares_residual_dynamics()),
+            "plugin": not cls.__module__.startswith("impactid."),
             "model": variant,
             "variant_of": spec.label,
         }
@@ -92,6 +94,15 @@ def _frequency_responses(infos: dict[str, dict[str, Any]]) -> dict[str, Any]:
             "phase_deg": np.round(np.degrees(np.unwrap(np.angle(diag), axis=1)), 6).tolist(),
         }
     return out
+
+
+def _plant_structure(s: ScenarioSet) -> dict[str, Any]:
+    """The plant's friction and sensor model of a set, as stored in results.json (what sets the floors)."""
+    from impactid.plant.scenario import sensor_preset
+    from impactid.robots import get_robot
+
+    sensors, friction = sensor_preset(s.sensors, get_robot(s.robot))
+    return {"plant_friction": friction.to_dict(), "plant_sensors": sensors.to_dict()}
 
 
 def structure_match(s: ScenarioSet, variant: str) -> bool:
@@ -165,6 +176,7 @@ def build_results(raw: dict[str, Any], seed: int, quick: bool, workers: int, spe
             "thresholds": raw["thresholds"][s.name],
             "models": list(s.models),
             "structure_match": {v: structure_match(s, v) for v in s.models},
+            **_plant_structure(s),
             "free_motion_floor_nm": {
                 v: {"median": np.median(f, axis=0).tolist(), "max": np.max(f, axis=0).tolist()} for v, f in floors.items() if f
             },
@@ -342,12 +354,39 @@ def _calibration_table(results: dict[str, Any]) -> list[str]:
             continue
         ratio = float(np.sqrt(np.mean(np.square(nominal))) / max(np.sqrt(np.mean(np.square(calibrated))), 1e-300))
         drop = "≥ 1000×" if ratio >= 1000 else f"{ratio:.1f}×"
+        kept = [k for k in fit.get("kept_nominal", []) if not k.startswith("bias")]
         rows.append(f"| {md(name)} | {fit['condition_number']:.3g} | {fit['fit_rms_nm']:.3g} | "
-                    f"{', '.join(f'{x:.3f}' for x in nominal)} | {', '.join(f'{x:.3f}' for x in calibrated)} | {drop} |")
+                    f"{', '.join(f'{x:.3f}' for x in nominal)} | {', '.join(f'{x:.3f}' for x in calibrated)} | {drop} | "
+                    f"{md(_floor_cause(sc, kept))} |")
     if not rows:
         return []
     return ["| set | condition number | fit residual [N·m] | free-motion floor, nominal [N·m] | "
-            "free-motion floor, calibrated [N·m] | drop |", "|---|---|---|---|---|---|"] + rows
+            "free-motion floor, calibrated [N·m] | drop | what sets the calibrated floor |",
+            "|---|---|---|---|---|---|---|"] + rows
+
+
+def _floor_cause(sc: dict[str, Any], kept: list[str]) -> str:
+    """Why a calibrated model's free-motion floor is not zero (from the plant's declared structure)."""
+    causes = []
+    friction = sc.get("plant_friction") or {}
+    sensors = sc.get("plant_sensors") or {}
+    if friction.get("stribeck") and any(friction["stribeck"]):
+        causes.append("Stribeck friction")
+    if friction.get("load") and any(friction["load"]):
+        causes.append("load-dependent friction")
+    if sensors.get("current_bandwidth_hz") or sensors.get("delay_ticks"):
+        causes.append("the current path's filter and delay")
+    if sensors.get("offset_drift"):
+        causes.append("a drifting current offset")
+    if sensors.get("torque_offset"):
+        causes.append("torque-sensor offsets that change per run")
+    if sensors.get("velocity_noise") or sensors.get("current_noise") or sensors.get("torque_noise"):
+        causes.append("sensor noise")
+    if kept:
+        causes.append(f"parameters one run does not determine, kept nominal ({', '.join(kept[:4])}{', ...' if len(kept) > 4 else ''})")
+    if not causes:
+        return "nothing: the plant has the model's structure (‡), the floor measures the simulator"
+    return "; ".join(causes) + " (outside the model class)" if friction.get("stribeck") or friction.get("load") else "; ".join(causes)
 
 
 def _failures(results: dict[str, Any]) -> list[str]:
@@ -358,7 +397,19 @@ def _failures(results: dict[str, Any]) -> list[str]:
                 out.append(f"- `{md(name)}` / {md(label)}: failed — {md(m['failed'])}")
     if results.get("failed_tasks"):
         out.append(f"- {results['failed_tasks']} run(s) failed twice (worker lost) and are missing from the counts.")
+    out += [f"- warning: {md(w)}" for w in plugin_warnings(results)]
     return out
+
+
+def plugin_warnings(results: dict[str, Any]) -> list[str]:
+    """One line per plugin estimator that declares no residual dynamics (its delay is taken as zero)."""
+    seen = []
+    for label, info in results.get("estimators", {}).items():
+        if info.get("plugin") and not info.get("declares_residual_dynamics", True) and info.get("variant_of", label) not in seen:
+            seen.append(info.get("variant_of", label))
+    return [f"estimator {label!r} declares no residual dynamics (residual_matrices or residual_system): its delay is "
+            "taken as zero, so its estimates are compared with the truth of the wrong instant if its residual lags "
+            "(see the plugin guide in the README)" for label in seen]
 
 
 def _timing_line(results: dict[str, Any]) -> str:
@@ -411,9 +462,10 @@ def sections(results: dict[str, Any], figure_paths: dict[str, tuple[str, str]]) 
     if calib:
         out += ["## Self-calibrated model", "",
                 "Each set's model is identified from one 10 s collision-free excitation run of its plant and sensors "
-                "(impactid calibrate: windowed momentum increments, no q̈, base parameters). The free-motion floor is the "
-                "RMS torque error per joint over 0.2 s windows on the collision-free runs (white noise averages out; "
-                "model error and unmodelled friction do not).", ""] + calib + [""]
+                "(impactid calibrate --fit auto: windowed momentum increments, no q̈, base parameters, friction, a "
+                "per-run torque offset). The free-motion floor is the RMS torque error per joint over 0.2 s windows on "
+                "the collision-free runs (white noise averages out; model error and unmodelled friction do not). The "
+                "last column says what keeps the calibrated floor above zero.", ""] + calib + [""]
     if "frequency" in figure_paths:
         path, caption = figure_paths["frequency"]
         out += ["## Residual dynamics", "", f"![{md(caption)}]({path})", "", f"*{md(caption)}*", ""]

@@ -34,6 +34,8 @@ EXAMPLE_STEP = 2
 """Keep every EXAMPLE_STEP-th sample of the example traces."""
 QUICK_FREE_RUN_S = 10.0
 """Longest collision-free run of a ``--quick`` benchmark, s."""
+CALIBRATION_RUN_S = 6.0
+"""Length of a calibration run (collision-free, the same kind of motion as the false-alarm runs), s."""
 DETECTION_HORIZON_S = 0.5
 """An impact counts as detected by an event that starts between its start and this long after its end."""
 
@@ -109,6 +111,8 @@ def _scenario_and_model(task: Task) -> tuple[Any, np.random.Generator, Any]:
     scenario_rng, noise_rng, model_rng = task.generators()
     if task.kind in ("free", "calibration") and s.free_run_s > 0:  # thresholds from the motion they guard
         duration = min(s.free_run_s, QUICK_FREE_RUN_S) if task.quick else s.free_run_s
+        if task.kind == "calibration":
+            duration = min(duration, CALIBRATION_RUN_S)
         scenario = free_scenario(scenario_rng, duration=duration, sensors=s.sensors, robot=s.robot, name=s.name)
     else:
         link = int(scenario_rng.choice(s.links)) if task.kind == "impact" else None
@@ -140,10 +144,11 @@ def run_excitation(task: Task) -> dict[str, Any]:
     s = task.scenario_set
     log = simulate(excitation_scenario(scenario_rng, sensors=s.sensors, robot=s.robot), noise_rng)
     try:
-        # the planar arm's one run determines all nine parameters; a URDF robot's only some: the rest keep the
-        # values of a nominal model as wrong as the runs' (never the plant's own)
-        start = get_robot(s.robot).model() if s.planar else nominal_model(s, model_rng)
-        result = calibrate([log], start, fit="all" if s.planar else "auto")
+        # one run does not determine every parameter (a URDF robot's inertias, a friction coefficient of a
+        # joint that moves little): those keep the values of a nominal model as wrong as the runs' (never
+        # the plant's own)
+        start = nominal_model(s, model_rng)
+        result = calibrate([log], start, fit="auto")
     except CalibrationError as exc:
         return {"set": s.name, "model": None, "error": str(exc)}
     return {"set": s.name, "model": result.model, "fit": result.to_dict()}
@@ -215,7 +220,7 @@ def _angle_between(a: np.ndarray, b: np.ndarray) -> float:
 
 
 def _score_impact(label: str, kind: str, residual: np.ndarray, log: Any, events: list[Any], scenario: Any,
-                  thresholds: np.ndarray, planar: bool) -> dict[str, Any]:
+                  thresholds: np.ndarray, planar: bool, offline: np.ndarray | None = None) -> dict[str, Any]:
     """Compare the events of one impact run with its truth."""
     imp = scenario.impacts[0]
     t_end = imp.t_start + imp.duration + DETECTION_HORIZON_S
@@ -246,8 +251,8 @@ def _score_impact(label: str, kind: str, residual: np.ndarray, log: Any, events:
     rec["isolated_correctly"] = event.link == imp.link
     a, b = event.window
     ta, tb = max(a - event.lag, 0), max(b - event.lag, 1)
-    rec["tau_ext_error_nm"] = (np.median(residual[a:b, :imp.link], axis=0)
-                               - np.median(log.tau_ext[ta:tb, :imp.link], axis=0)).tolist()
+    estimate = residual[a:b, :imp.link] if offline is None else offline[ta:tb, :imp.link]  # offline: no lag
+    rec["tau_ext_error_nm"] = (np.median(estimate, axis=0) - np.median(log.tau_ext[ta:tb, :imp.link], axis=0)).tolist()
     if event.status == "identified" and event.link == imp.link and event.force is not None:
         f_true = np.median(log.force[ta:tb], axis=0)
         mag_true = float(np.linalg.norm(f_true))
@@ -354,14 +359,15 @@ def run_task(task: Task) -> dict[str, Any]:
         thr = np.asarray(thresholds[label])
         t2 = time.perf_counter()
         try:
+            offline = est.identification_residual(measured)
             events = analyze(residual, log.q, model, log.t, thr, kind=est.output, config=config,
-                             delay_s=est.residual_delay())
+                             delay_s=est.residual_delay(), identify_with=offline)
         except ValueError as exc:
             out["failed"][label] = f"the shared stage refused its residual: {exc}"
             continue
         t_stage += time.perf_counter() - t2
         if scenario.impacts:
-            rec = _score_impact(label, est.output, residual, log, events, scenario, thr, model.planar)
+            rec = _score_impact(label, est.output, residual, log, events, scenario, thr, model.planar, offline)
             event = next((e for e in events if e.t_detect >= scenario.impacts[0].t_start), None)
         else:
             rec = {"label": label, "detected": bool(events), "false_alarms": len(events)}

@@ -226,6 +226,25 @@ class Estimator:
             out[k] = self._update(log.sample(k))
         return out
 
+    def identification_residual(self, log: Log) -> np.ndarray | None:
+        """An offline (non-causal) estimate of tau_ext (N, n_outputs) with no lag that the shared stage uses
+        to identify each detected event (detection always uses the causal :meth:`run`), or None.  See
+        :mod:`impactid.estimators.smoother`."""
+        return None
+
+    @classmethod
+    def method_for(cls, params: dict[str, Any]) -> str:
+        """The method text (Table 3's Method row) of an instance with these hyperparameters; ``method`` by
+        default (an estimator whose hyperparameters change the method, like ``kalman``'s ``design``, says so)."""
+        return cls.method
+
+    @classmethod
+    def declares_residual_dynamics(cls) -> bool:
+        """Whether the class says how its residual follows tau_ext (overrides :meth:`residual_matrices`,
+        :meth:`residual_system` or :meth:`residual_delay`); without it the delay is taken as zero."""
+        return any(getattr(cls, name) is not getattr(Estimator, name)
+                   for name in ("residual_matrices", "residual_system", "residual_delay"))
+
     def residual_matrices(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None:
         """Dynamics from the true external torque to the residual as discrete state-space matrices
         (A, B, C, D) at the sample period, or None.

@@ -35,6 +35,8 @@ is checked before it reaches the filter.
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 from impactid._jit import jit
@@ -266,6 +268,13 @@ class KalmanEstimator(Estimator):
     id = "kalman"
     needs = frozenset({"q", "qd", "tau_m"})
     method = "Kalman filter with τ_ext as an augmented random-walk state"
+
+    @classmethod
+    def method_for(cls, params: dict[str, Any]) -> str:
+        """The kinematic design is another method: a (q, q̇, q̈) filter, then Eq. 3."""
+        if params.get("design") == "kinematic":
+            return "Kinematic Kalman filter of q, q̇, q̈, then Eq. 3"
+        return cls.method
     output = "joint_torque"
 
     def __init__(

@@ -26,6 +26,8 @@ BUILTINS: dict[str, str] = {
     "kalman": "impactid.estimators.kalman:KalmanEstimator",
     "energy": "impactid.estimators.energy:EnergyObserver",
     "base-wrench": "impactid.estimators.base_wrench:BaseWrenchObserver",
+    "momentum-rts": "impactid.estimators.smoother:MomentumSmoother",
+    "base-wrench-rts": "impactid.estimators.smoother:BaseWrenchSmoother",
 }
 """Built-in estimators: id -> ``"module:Class"``."""
 

@@ -143,9 +143,10 @@ def identify_log(
         if not shape_ok or not np.all(np.isfinite(thresholds)) or not np.all(thresholds > 0):
             shown = thresholds.tolist() if thresholds.ndim == 1 else f"an array of shape {thresholds.shape}"
             raise ValueError(f"thresholds must be {residual.shape[1]} positive numbers, got {shown}")
+    offline = estimator.identification_residual(measured.readonly())
     events = analyze(
         residual, measured.q, model, log.t, thresholds, kind=estimator.output, config=config, prior=prior,
-        delay_s=estimator.residual_delay(),
+        delay_s=estimator.residual_delay(), identify_with=offline,
     )
     events += [glitch_event(float(log.t[k]), channel, thresholds if thresholds.ndim == 1 else thresholds[k])
                for k, channel in glitches]

@@ -149,6 +149,9 @@ class Event:
         Largest absolute residual of the event (joint torques), N m.
     point_sample : int or None
         The sample whose pose ``point`` (world frame) refers to.
+    offline : bool
+        Whether the force and point come from the estimator's offline (non-causal) identification residual
+        over the event's window (detection is causal either way).
     """
 
     detected: bool
@@ -171,6 +174,7 @@ class Event:
     n_events: int = 0
     peak: float | None = None
     point_sample: int | None = None
+    offline: bool = False
 
     @property
     def magnitude(self) -> float | None:
@@ -204,6 +208,7 @@ class Event:
             "peak_residual": num(self.peak),
             "thresholds": [float(x) for x in self.thresholds],
             "prior": self.prior,
+            "identified_offline": self.offline,
         }
         if planar:
             out["angle_deg"] = num(self.angle_deg)
@@ -256,6 +261,7 @@ def analyze(
     config: StageConfig | None = None,
     prior: Prior | None = None,
     delay_s: float = 0.0,
+    identify_with: np.ndarray | None = None,
 ) -> list[Event]:
     """Detect, isolate and identify every collision in one residual.
 
@@ -300,7 +306,13 @@ def analyze(
     dt = float(t[1] - t[0]) if t.size > 1 else 1e-3
     found = detect(residual, thresholds, dt, config.detector)
     lag = int(round(max(delay_s, 0.0) / dt))
-    events = [_one(found_k, residual, q, model, t, thresholds, kind, config, prior, lag) for found_k in found]
+    if identify_with is not None:
+        identify_with = np.asarray(identify_with, dtype=float)
+        if identify_with.shape != residual.shape or not np.all(np.isfinite(identify_with)):
+            raise ValueError(f"the identification residual of shape {identify_with.shape} does not match the residual "
+                             f"{residual.shape} (or is not finite)")
+    events = [_one(found_k, residual, q, model, t, thresholds, kind, config, prior, lag, identify_with)
+              for found_k in found]
     return [e if len(events) == 1 else _with_count(e, len(events)) for e in events]
 
 
@@ -312,7 +324,7 @@ def _with_count(event: Event, count: int) -> Event:
 
 def _one(
     found: Detection, residual: np.ndarray, q: np.ndarray, model: RobotModel, t: np.ndarray, thresholds: np.ndarray,
-    kind: str, config: StageConfig, prior: Prior, lag: int,
+    kind: str, config: StageConfig, prior: Prior, lag: int, identify_with: np.ndarray | None = None,
 ) -> Event:
     n = q.shape[1]
     seg = slice(found.start, found.stop)
@@ -346,6 +358,13 @@ def _one(
     common["point_sample"] = int(max(rows[len(rows) // 2] - lag, 0))
     tau_rows = torques[rows]
     f_rows = None if force_channels is None else force_channels[rows]
+    if identify_with is not None:
+        # an offline estimate has no lag: the instants the causal rows describe are rows - lag
+        smooth_torques, smooth_forces = _split(identify_with, kind, n)
+        described = np.maximum(rows - lag, 0)
+        tau_rows = smooth_torques[described]
+        f_rows = None if smooth_forces is None else smooth_forces[described]
+        common["offline"] = True
     if model.planar:
         result = planar.identify(model, link, q_rows, tau_rows, f_rows, prior, config.min_sin_q2,  # type: ignore[arg-type]
                                  config.min_conditioning, config.min_normal_share, config.on_link_tolerance)

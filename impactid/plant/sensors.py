@@ -5,7 +5,10 @@ quantizes q like an absolute encoder, adds white noise to the velocity, reports 
 measures the torque the way the robot does:
 
 * ``motor-current`` (the planar arm, UR): tau_m = K_i i_m with noise on i_m; the joint friction of the
-  plant acts between motor and link, so it is inside the measurement and unknown to the model;
+  plant acts between motor and link, so it is inside the measurement and unknown to the model.  The
+  planar ``realistic`` preset also measures the current the way a drive does and a model cannot
+  represent: through a 300 Hz first-order filter, one tick late, with an offset drifting as a random walk
+  (0.005 A per square-root second);
 * ``joint-torque`` (iiwa, Panda): a strain-gauge sensor on the link side reads the torque after
   friction, with white noise and a constant offset per joint (drawn per run).
 
@@ -14,6 +17,7 @@ Unmodelled joint friction lives in the plant (:class:`Friction`), not here.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -49,6 +53,15 @@ class SensorModel:
     base_wrench_noise : tuple of float
         Standard deviations of the base force/torque sensor: (Fx, Fz in N, My in N m) for the planar
         arm, or one force (N) and one moment (N m) value for a 6-axis sensor.
+    current_bandwidth_hz : float or None
+        Motor-current sensing: first-order bandwidth of the current measurement (the current loop's
+        filter), Hz; None for an instantaneous measurement.
+    delay_ticks : int
+        Motor-current sensing: samples by which the logged current lags the applied torque (a controller
+        logs the previous tick's measurement).
+    offset_drift : float
+        Motor-current sensing: a slowly drifting current offset, a random walk of this many A per
+        square-root second.
     """
 
     name: str = "ideal"
@@ -61,6 +74,9 @@ class SensorModel:
     torque_offset: float = 0.0
     measure_qdd: bool = True
     base_wrench_noise: tuple[float, ...] = (0.0, 0.0, 0.0)
+    current_bandwidth_hz: float | None = None
+    delay_ticks: int = 0
+    offset_drift: float = 0.0
 
     def __post_init__(self) -> None:
         if self.torque_sensing not in TORQUE_SENSING:
@@ -92,6 +108,7 @@ class SensorModel:
         tau_m: np.ndarray,
         base_wrench: np.ndarray,
         tau_joint: np.ndarray | None = None,
+        dt: float = 1e-3,
     ) -> dict[str, np.ndarray | None]:
         """Measurements of the true signals.
 
@@ -107,6 +124,8 @@ class SensorModel:
             True base wrench.
         tau_joint : numpy.ndarray of shape (N, n) or None
             Link-side joint torque (tau_m minus the plant's friction), N m; default ``tau_m``.
+        dt : float
+            Sample period, s (for the current bandwidth and the offset drift).
 
         Returns
         -------
@@ -124,9 +143,21 @@ class SensorModel:
             offset = rng.uniform(-self.torque_offset, self.torque_offset, n) if self.torque_offset else np.zeros(n)
             noise = self.torque_noise * rng.standard_normal((n_samples, n)) if self.torque_noise else 0.0
             tau_meas = link_side + offset + noise
-        elif self.current_noise:
+        elif self.current_noise or self.current_bandwidth_hz or self.delay_ticks or self.offset_drift:
             k_i = self._constants(n)
-            current = tau_m / k_i + self.current_noise * rng.standard_normal((n_samples, n))
+            current = tau_m / k_i
+            if self.current_bandwidth_hz:
+                from impactid.signals import first_order
+
+                pole = float(np.exp(-2 * np.pi * self.current_bandwidth_hz * dt))
+                current = first_order(current - current[0], pole, 1.0 - pole) + current[0]
+            if self.delay_ticks:
+                current = np.vstack([np.repeat(current[:1], self.delay_ticks, axis=0), current[:-self.delay_ticks]])
+            if self.offset_drift:
+                steps = self.offset_drift * np.sqrt(dt) * rng.standard_normal((n_samples, n))
+                current = current + np.cumsum(steps, axis=0)
+            if self.current_noise:
+                current = current + self.current_noise * rng.standard_normal((n_samples, n))
             tau_meas = k_i * current
         else:
             tau_meas = tau_m.copy()
@@ -147,7 +178,8 @@ class SensorModel:
             "torque_sensing": self.torque_sensing, "current_noise": self.current_noise,
             "torque_constant": list(self.torque_constant), "torque_noise": self.torque_noise,
             "torque_offset": self.torque_offset, "measure_qdd": self.measure_qdd,
-            "base_wrench_noise": list(self.base_wrench_noise),
+            "base_wrench_noise": list(self.base_wrench_noise), "current_bandwidth_hz": self.current_bandwidth_hz,
+            "delay_ticks": self.delay_ticks, "offset_drift": self.offset_drift,
         }
 
 
@@ -155,7 +187,12 @@ class SensorModel:
 class Friction:
     """Joint friction in the plant that the nominal model does not know.
 
-    tau_f = viscous * q_dot + coulomb * tanh(q_dot / smoothing), opposing the motion.
+    tau_f = viscous q_dot + [coulomb + stribeck exp(-(q_dot / stribeck_velocity)^2) + load |tau|] tanh(q_dot / smoothing)
+
+    opposing the motion.  The first two terms are what impactid's models can represent (viscous and
+    tanh-Coulomb, :class:`impactid.model.base.JointFriction`); the Stribeck rise of static friction
+    (Armstrong-Helouvry's model) and a load-dependent term that grows with the transmitted torque (as in
+    harmonic drives; e.g. Wolf et al., IROS 2018) are not, so a calibrated model keeps a measurable floor.
 
     Parameters
     ----------
@@ -164,26 +201,67 @@ class Friction:
     coulomb : tuple of float
         Coulomb levels in N m (one per joint).
     smoothing : float
-        Velocity scale of the tanh that smooths the Coulomb term, in rad/s.
+        Velocity scale of the tanh that smooths the sign, in rad/s.
+    stribeck : tuple of float
+        Static friction above the Coulomb level at rest, N m (empty: none).
+    stribeck_velocity : float
+        Velocity scale of the Stribeck decay, rad/s.
+    load : tuple of float
+        Friction per N m of transmitted (motor) torque, dimensionless (empty: none).
     """
 
     viscous: tuple[float, ...] = (0.0, 0.0, 0.0)
     coulomb: tuple[float, ...] = (0.0, 0.0, 0.0)
     smoothing: float = 0.01
+    stribeck: tuple[float, ...] = ()
+    stribeck_velocity: float = 0.05
+    load: tuple[float, ...] = ()
 
-    def torque(self, qd: np.ndarray) -> np.ndarray:
-        """Friction torque at velocities ``qd``; shape like ``qd``, in N m."""
+    def __post_init__(self) -> None:
+        # the plant evaluates this every control tick: keep the coefficients as arrays once
+        object.__setattr__(self, "_fv", np.asarray(self.viscous, dtype=float))
+        object.__setattr__(self, "_fc", np.asarray(self.coulomb, dtype=float))
+        object.__setattr__(self, "_fs", np.asarray(self.stribeck, dtype=float) if any(self.stribeck) else None)
+        object.__setattr__(self, "_fl", np.asarray(self.load, dtype=float) if any(self.load) else None)
+
+    def torque(self, qd: np.ndarray, tau: np.ndarray | None = None) -> np.ndarray:
+        """Friction torque at velocities ``qd`` (and motor torques ``tau`` for the load term); shape like
+        ``qd``, in N m."""
         qd = np.asarray(qd, dtype=float)
-        return np.asarray(self.viscous) * qd + np.asarray(self.coulomb) * np.tanh(qd / self.smoothing)
+        if qd.ndim == 1 and qd.size <= 16:  # one control tick: scalar math beats numpy on a few entries
+            return np.array(self._tick(qd.tolist(), None if tau is None else np.asarray(tau, dtype=float).tolist()))
+        level = self._fc
+        if self._fs is not None:
+            level = level + self._fs * np.exp(-np.square(qd / self.stribeck_velocity))
+        if self._fl is not None and tau is not None:
+            level = level + self._fl * np.abs(tau)
+        return self._fv * qd + level * np.tanh(qd / self.smoothing)
+
+    def _tick(self, qd: list[float], tau: list[float] | None) -> list[float]:
+        out = []
+        for i, v in enumerate(qd):
+            level = self.coulomb[i]
+            if self.stribeck:
+                level += self.stribeck[i] * math.exp(-(v / self.stribeck_velocity) ** 2)
+            if self.load and tau is not None:
+                level += self.load[i] * abs(tau[i])
+            out.append(self.viscous[i] * v + level * math.tanh(v / self.smoothing))
+        return out
 
     @property
     def active(self) -> bool:
         """Whether any friction is present."""
-        return any(self.viscous) or any(self.coulomb)
+        return any(self.viscous) or any(self.coulomb) or any(self.stribeck) or any(self.load)
+
+    @property
+    def in_model_class(self) -> bool:
+        """Whether a calibrated model can represent this friction exactly (viscous and tanh-Coulomb only)."""
+        return not (any(self.stribeck) or any(self.load))
 
     def to_dict(self) -> dict[str, object]:
         """Plain-data form."""
-        return {"viscous": list(self.viscous), "coulomb": list(self.coulomb), "smoothing": self.smoothing}
+        return {"viscous": list(self.viscous), "coulomb": list(self.coulomb), "smoothing": self.smoothing,
+                "stribeck": list(self.stribeck), "stribeck_velocity": self.stribeck_velocity, "load": list(self.load)}
 
 
 SENSOR_PRESETS: dict[str, SensorModel] = {
@@ -196,13 +274,17 @@ SENSOR_PRESETS: dict[str, SensorModel] = {
         torque_constant=(2.0, 1.2, 0.6),
         measure_qdd=False,
         base_wrench_noise=(0.3, 0.3, 0.1),
+        current_bandwidth_hz=300.0,
+        delay_ticks=1,
+        offset_drift=0.005,
     ),
 }
 """Sensor presets of the planar arm by name."""
 
 FRICTION_PRESETS: dict[str, Friction] = {
     "ideal": Friction(),
-    "realistic": Friction(viscous=(0.2, 0.1, 0.05), coulomb=(0.3, 0.2, 0.1)),
+    "realistic": Friction(viscous=(0.2, 0.1, 0.05), coulomb=(0.3, 0.2, 0.1), stribeck=(0.1, 0.06, 0.03),
+                          stribeck_velocity=0.05, load=(0.005, 0.005, 0.005)),
 }
 """Plant friction of the planar arm that goes with each sensor preset."""
 

@@ -274,7 +274,7 @@ def simulate(scenario: Scenario, rng: np.random.Generator, *, fresh_client: bool
             m, h = controller.mass_and_bias(q_k, qd_k)
             tau = m @ v + h
             tau_m[k] = tau
-            applied = tau - friction.torque(qd_k) if friction is not None else tau
+            applied = tau - friction.torque(qd_k, tau) if friction is not None else tau
             for i, imp in enumerate(scenario.impacts):
                 if forces[i, k].any():
                     points[i, k] = exact.world_point(q_k, imp.link, locals_[i])
@@ -296,7 +296,7 @@ def simulate(scenario: Scenario, rng: np.random.Generator, *, fresh_client: bool
     for i in range(len(scenario.impacts)):
         rows = primary == i
         contact_point[rows] = points[i, rows]
-    tau_joint = tau_m - friction.torque(qd) if friction is not None else tau_m
+    tau_joint = tau_m - friction.torque(qd, tau_m) if friction is not None else tau_m
     if spec.planar:
         wrench = planar_base_wrench(scenario.plant_params, q, qd, qdd, force, contact_point)
     else:
@@ -304,7 +304,7 @@ def simulate(scenario: Scenario, rng: np.random.Generator, *, fresh_client: bool
         for i in range(len(scenario.impacts)):
             wrench[:, :3] += forces[i]
             wrench[:, 3:] += np.cross(points[i], forces[i])
-    meas = scenario.sensors.measure(rng, q, qd, qdd, tau_m, wrench, tau_joint=tau_joint)
+    meas = scenario.sensors.measure(rng, q, qd, qdd, tau_m, wrench, tau_joint=tau_joint, dt=dt)
     meta: dict[str, Any] = {"dt": dt, "robot": spec.name, "scenario": scenario.to_dict()}
     if not spec.planar:
         meta["urdf_sha256"] = exact.urdf_sha256
