@@ -12,7 +12,20 @@ from impactid.realdata import ColumnMapError, load_column_map, load_foreign, par
 
 from conftest import simulated_robot
 
-DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "ur10-ext_observer"
+def _find_data() -> Path:
+    """The real UR10 logs: $IMPACTID_SHARED_DATA, else a ``shared/data`` beside any parent of this checkout."""
+    import os
+
+    if os.environ.get("IMPACTID_SHARED_DATA"):
+        return Path(os.environ["IMPACTID_SHARED_DATA"]) / "ur10-ext_observer"
+    for parent in Path(__file__).resolve().parents:
+        candidate = parent / "shared" / "data" / "ur10-ext_observer"
+        if candidate.is_dir():
+            return candidate
+    return Path("/work/shared/data/ur10-ext_observer")  # this project's machine
+
+
+DATA = _find_data()
 K = np.array([10.0, 10.6956, 8.4566, 9.0029, 9.48, 10.1232])
 needs_data = pytest.mark.skipif(not (DATA / "no_torque.csv").is_file(), reason="the real UR10 logs are not here")
 
