@@ -136,6 +136,10 @@ def nnls_small(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     unconstrained optimum on its support, so this is exact.  Returns x (P, r) and the residual norms (P,).
     """
     p, m, r = a.shape
+    if p >= 8:  # the compiled form of the same enumeration (impactid.identification.nnls_kernel)
+        from impactid.identification.nnls_kernel import nnls_batch
+
+        return nnls_batch(np.ascontiguousarray(a, dtype=float), np.ascontiguousarray(b, dtype=float))
     best_x = np.zeros((p, r))
     best = np.linalg.norm(b, axis=1)
     ata = np.einsum("pmi,pmj->pij", a, a)
@@ -185,6 +189,8 @@ class Lines:
         World point of each row's line (the one closest to link k's origin) and its unit direction.
     forces : numpy.ndarray, shape (R, 3)
         Each row's force, world frame, N.
+    kinematics : tuple or None
+        Link k's rotation (R, 3, 3), origin (R, 3) and frame Jacobian (R, 6, n) at those rows (reused).
     """
 
     link: int
@@ -192,6 +198,7 @@ class Lines:
     points: np.ndarray
     directions: np.ndarray
     forces: np.ndarray
+    kinematics: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
 
     def in_frame(self, rot: np.ndarray, origin: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The lines in a link's frame, given that link's pose at each row (rot (R, 3, 3), origin (R, 3))."""
@@ -213,10 +220,11 @@ def line_of_action(
     if link < 6:
         return f"no line of action: the isolated link {link} has {link} joints upstream, it needs 6"
     rows = np.unique(np.linspace(0, len(q_rows) - 1, min(max_rows, len(q_rows))).round().astype(int))
-    jac = model.frame_jacobian(q_rows[rows], link)[:, :, :link]  # (R, 6, k): tau[:k] = J^T w
-    _, origin = model.link_pose(q_rows[rows], link)
+    frame = model.frame_jacobian(q_rows[rows], link)
+    jac = frame[:, :, :link]  # (R, 6, k): tau[:k] = J^T w
+    rot, origin = model.link_pose(q_rows[rows], link)
     normal = np.einsum("rim,rjm->rij", jac, jac)
-    eig = np.linalg.eigvalsh(normal)
+    eig = np.linalg.eigvalsh(normal[:: max(1, len(rows) // 8)])  # the conditioning varies slowly over a window
     cond = float(np.median(np.sqrt(np.maximum(eig[:, 0], 0.0) / np.maximum(eig[:, -1], 1e-300))))
     if cond < config.min_conditioning:
         return f"link {link}'s Jacobian is singular here (1/cond = {cond:.2g}); the wrench is not determined"
@@ -228,7 +236,7 @@ def line_of_action(
         return "the wrench has no force"
     points = origin[keep] + np.cross(f[keep], m[keep]) / mag2[keep, None]
     return Lines(link=link, rows=rows[keep], points=points, directions=f[keep] / np.sqrt(mag2[keep])[:, None],
-                 forces=f[keep])
+                 forces=f[keep], kinematics=(rot[keep], origin[keep], frame[keep]))
 
 
 def _meeting(pts: np.ndarray, dirs: np.ndarray) -> tuple[np.ndarray, np.ndarray, bool]:
@@ -244,12 +252,16 @@ def _meeting(pts: np.ndarray, dirs: np.ndarray) -> tuple[np.ndarray, np.ndarray,
 
 
 def _misfit(model: RobotModel, link: int, local: np.ndarray, q_rows: np.ndarray, tau_rows: np.ndarray,
-            weights: np.ndarray) -> tuple[float, np.ndarray]:
+            weights: np.ndarray, kinematics: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+            ) -> tuple[float, np.ndarray]:
     """Rms weighted misfit over the rows of the best force at a fixed point (link frame) on ``link``, using
-    every joint, and the median force (world, N)."""
-    rot, origin = model.link_pose(q_rows, link)
+    every joint, and the median force (world, N).  ``kinematics``: the link's (rotation, origin, frame
+    Jacobian) at the rows, when already computed."""
+    rot, origin, frame = kinematics if kinematics is not None else (
+        *model.link_pose(q_rows, link), model.frame_jacobian(q_rows, link))
     world = origin + np.einsum("rij,j->ri", rot, local)
-    jac = model.point_jacobian(q_rows, link, world)  # (R, 3, n)
+    r = world - origin
+    jac = frame[:, :3, :] - np.cross(r[:, :, None], frame[:, 3:, :], axis=1)  # (R, 3, n): v_o - r x w
     a = np.einsum("rin,n->rni", jac, weights)
     b = tau_rows * weights
     ata = np.einsum("rni,rnj->rij", a, a) + 1e-12 * np.eye(3)
@@ -276,7 +288,11 @@ def _entry_on(model: RobotModel, lines: Lines, q_rows: np.ndarray, tau_rows: np.
         surface = surfaces[link - 1]
         if surface is None:
             continue
-        rot, origin = model.link_pose(q_sub, link)
+        if link == lines.link and lines.kinematics is not None:
+            rot, origin, frame = lines.kinematics
+        else:
+            rot, origin = model.link_pose(q_sub, link)
+            frame = None
         pts, dirs = lines.in_frame(rot, origin)
         center, u, crossing = _meeting(pts, dirs)
         dist, faces = surface.ray_hits(center - 2.0 * u, u)
@@ -288,12 +304,13 @@ def _entry_on(model: RobotModel, lines: Lines, q_rows: np.ndarray, tau_rows: np.
         # link whose collision shape is a union of overlapping pieces has crossings that are neither a clean
         # entry nor a clean exit, so the normals do not decide)
         along = [float(d - 2.0) for d in dist]
+        kinematics = (rot, origin, frame if frame is not None else model.frame_jacobian(q_sub, link))
         for a in along:
             local = center + a * u
             rel = local[None, :] - pts
             lateral = rel - np.einsum("ri,ri->r", rel, dirs)[:, None] * dirs
             spread = float(np.sqrt(np.mean(np.einsum("ri,ri->r", lateral, lateral))))
-            misfit, force = _misfit(model, link, local, q_sub, tau_sub, weights)
+            misfit, force = _misfit(model, link, local, q_sub, tau_sub, weights, kinematics)
             candidates.append((misfit, link, origin[mid] + rot[mid] @ local, spread, force))
     if not candidates:
         return f"the line of action misses the surfaces of links {lines.link}-{model.n_joints} (by {nearest * 1e3:.0f} mm)"

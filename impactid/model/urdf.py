@@ -254,13 +254,19 @@ class URDFModel(RobotModel):
         q = self._check(q)
         model, data = self._model, self.data
 
-        def one(a: np.ndarray) -> np.ndarray:
-            pin.forwardKinematics(model, data, a)
+        if q.ndim == 1:
+            pin.forwardKinematics(model, data, q)
             placement = data.oMi[link]
-            return np.hstack([placement.rotation, placement.translation[:, None]])
-
-        flat = one(q) if q.ndim == 1 else self._each(one, (q,), (3, 4))
-        return flat[..., :3], flat[..., 3]
+            return np.array(placement.rotation), np.array(placement.translation)
+        flat = q.reshape(-1, q.shape[-1])
+        rot = np.empty((flat.shape[0], 3, 3))
+        origin = np.empty((flat.shape[0], 3))
+        for i in range(flat.shape[0]):  # one forward-kinematics pass per pose, written in place
+            pin.forwardKinematics(model, data, flat[i])
+            placement = data.oMi[link]
+            rot[i] = placement.rotation
+            origin[i] = placement.translation
+        return rot.reshape(q.shape[:-1] + (3, 3)), origin.reshape(q.shape[:-1] + (3,))
 
     def frame_jacobian(self, q: np.ndarray, link: int) -> np.ndarray:
         """Jacobian of joint ``link``'s frame, world-aligned (LOCAL_WORLD_ALIGNED), shape (..., 6, n)."""
