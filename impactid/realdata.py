@@ -288,15 +288,9 @@ def load_column_map(name: str | Path) -> ColumnMap:
     if not path.exists():
         shipped = ", ".join(sorted(p.stem for p in MAPS_DIR.glob("*.toml")))
         raise ColumnMapError(f"{name}: no such column map (shipped maps: {shipped})")
-    if not path.is_file():
-        raise ColumnMapError(f"{path}: not a file")
-    if path.stat().st_size > MAX_MAP_BYTES:
-        raise ColumnMapError(f"{path}: too large for a column map")
-    try:
-        text = path.read_text()
-    except UnicodeDecodeError:
-        raise ColumnMapError(f"{path}: not UTF-8 text") from None
-    return parse_column_map(text, str(path))
+    from impactid.inputfiles import read_text
+
+    return parse_column_map(read_text(path, "column map", MAX_MAP_BYTES, ColumnMapError), str(path))
 
 
 # ------------------------------------------------------------------------------------------ CSV

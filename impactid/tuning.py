@@ -22,7 +22,6 @@ detector's own rule (margin x the largest residual) stands, and says so.
 
 from __future__ import annotations
 
-import json
 import math
 from dataclasses import dataclass
 from typing import Any, Sequence
@@ -292,21 +291,9 @@ MAX_THRESHOLDS_BYTES = 50_000_000
 
 
 def _thresholds_doc(path: Any) -> dict[str, Any]:
-    from pathlib import Path
+    from impactid.inputfiles import read_json
 
-    path = Path(path)
-    if not path.is_file():
-        raise ValueError(f"{path}: no such thresholds file" if not path.exists() else f"{path}: not a file")
-    if path.stat().st_size > MAX_THRESHOLDS_BYTES:
-        raise ValueError(f"{path}: too large for a thresholds file")
-    try:
-        doc = json.loads(path.read_text())
-    except UnicodeDecodeError:
-        raise ValueError(f"{path}: not UTF-8 text") from None
-    except json.JSONDecodeError as exc:
-        raise ValueError(f"{path}: not valid JSON ({exc.msg} at line {exc.lineno})") from None
-    except RecursionError:
-        raise ValueError(f"{path}: nested too deeply to be a thresholds file") from None
+    doc = read_json(path, "thresholds file", MAX_THRESHOLDS_BYTES)
     if not isinstance(doc, dict) or doc.get("impactid_thresholds") != 1 or not isinstance(doc.get("estimators"), dict):
         raise ValueError(f"{path}: not an impactid thresholds file (write one with impactid tune)")
     return doc

@@ -600,19 +600,12 @@ def write_outputs(results: dict[str, Any], folder: OutputFolder, executor: Any =
 
 def load_results(folder: Path) -> dict[str, Any]:
     """The stored results of a benchmark folder."""
+    from impactid.inputfiles import read_json
+
     path = Path(folder) / "results.json"
     if not path.is_file():
         raise ResultsError(f"{folder}: no results.json (run impactid bench first)")
-    if path.stat().st_size > 500_000_000:
-        raise ResultsError(f"{path}: too large for a results file")
-    try:
-        data = json.loads(path.read_text())
-    except UnicodeDecodeError:
-        raise ResultsError(f"{path}: not UTF-8 text") from None
-    except json.JSONDecodeError as exc:
-        raise ResultsError(f"{path}: not valid JSON ({exc.msg} at line {exc.lineno})") from None
-    except RecursionError:
-        raise ResultsError(f"{path}: nested too deeply to be a results file") from None
+    data = read_json(path, "results file", 500_000_000, ResultsError)
     if not isinstance(data, dict):
         raise ResultsError(f"{path}: not an impactid results file")
     for key in ("scenarios", "estimators", "examples", "timing", "quick", "seed", "order"):

@@ -304,16 +304,9 @@ def parse_config(text: str, source: str) -> tuple[ScenarioSet, ...]:
 
 def load_config(path: str | Path) -> tuple[ScenarioSet, ...]:
     """Scenario sets of a benchmark file."""
-    path = Path(path)
-    if not path.is_file():
-        raise ConfigError(f"{path}: no such file" if not path.exists() else f"{path}: not a file")
-    if path.stat().st_size > MAX_CONFIG_BYTES:
-        raise ConfigError(f"{path}: too large for a benchmark file")
-    try:
-        text = path.read_text()
-    except UnicodeDecodeError:
-        raise ConfigError(f"{path}: not UTF-8 text") from None
-    return parse_config(text, str(path))
+    from impactid.inputfiles import read_text
+
+    return parse_config(read_text(path, "benchmark file", MAX_CONFIG_BYTES, ConfigError), str(path))
 
 
 def preset_sets(name: str) -> tuple[ScenarioSet, ...]:

@@ -345,16 +345,10 @@ def sweep_command(args: argparse.Namespace) -> int:
         raise CliError(f"--workers must be 1..256, got {args.workers}")
     if args.chunk is not None and not 1 <= args.chunk <= 100_000:
         raise CliError("--chunk must be 1..100000")
+    from impactid.inputfiles import read_text
+
     path = Path(args.spec)
-    if not path.is_file():
-        raise CliError(f"{path}: no such sweep spec" if not path.exists() else f"{path}: not a file")
-    if path.stat().st_size > MAX_SPEC_BYTES:
-        raise CliError(f"{path}: too large for a sweep spec")
-    try:
-        text = path.read_text()
-    except UnicodeDecodeError:
-        raise CliError(f"{path}: not UTF-8 text") from None
-    points = parse_spec(text, str(path), seed)
+    points = parse_spec(read_text(path, "sweep spec", MAX_SPEC_BYTES, CliError), str(path), seed)
     sets = [s for _, s in points]
     check_estimators(sets)
     out_dir = check_output_folder(args.out)

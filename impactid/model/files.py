@@ -8,7 +8,6 @@ hash and Pinocchio's ten parameters per link.  Loading refuses what is not physi
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Any
 
@@ -58,19 +57,10 @@ def check_urdf_model(model: Any, poses: int = 50) -> None:
 
 def load_model(path: str | Path, robot: str | None = None) -> RobotModel:
     """Read a model file (see the module docstring)."""
+    from impactid.inputfiles import read_json
+
     path = Path(path)
-    if not path.is_file():
-        raise ModelFileError(f"--model {path}: no such file" if not path.exists() else f"--model {path}: not a file")
-    if path.stat().st_size > MAX_MODEL_BYTES:
-        raise ModelFileError(f"--model {path}: too large for a model file")
-    try:
-        data = json.loads(path.read_text())
-    except UnicodeDecodeError:
-        raise ModelFileError(f"--model {path}: not UTF-8 text") from None
-    except json.JSONDecodeError as exc:
-        raise ModelFileError(f"--model {path}: not JSON ({exc.msg} at line {exc.lineno})") from None
-    except RecursionError:
-        raise ModelFileError(f"--model {path}: nested too deeply to be a model file") from None
+    data = read_json(path, "model file", MAX_MODEL_BYTES, ModelFileError, prefix="--model ")
     if not isinstance(data, dict):
         raise ModelFileError(f"--model {path}: expected a JSON object")
     body = data.get("model", data)
