@@ -635,27 +635,22 @@ def identify(
     """
     note = ""
     if force_rows is None:
-        lines = line_of_action(model, link, q_rows, tau_rows, config)
-        if isinstance(lines, Lines):
-            weights = 1.0 / (config.sigma * np.maximum(np.asarray(scale, dtype=float), 1e-9))
-            entry = _entry_on(model, lines, q_rows, tau_rows, weights, config)
-            if not isinstance(entry, str) and entry[2] <= config.max_spread_m:
-                hit_link, point, spread, force = entry
-                rot_mid, origin_mid = model.link_pose(q_rows[lines.rows[len(lines.rows) // 2]], hit_link)
-                rot_c, origin_c = model.link_pose(q_rows[len(q_rows) // 2], hit_link)
-                point = origin_c + rot_c @ (rot_mid.T @ (point - origin_mid))  # at the window's middle row
-                found = SpatialResult(status="identified", reason="", link=hit_link, method="line of action",
-                                      point=point, force=np.median(lines.forces, axis=0), spread_m=spread)
-                found = _unless_the_line_enters_twice(model, found, q_rows, tau_rows, scale, config, None)
-                if found.status == "identified":
-                    return found
-                return SpatialResult(status=found.status, reason=found.reason, link=link, method=found.method,
-                                     point=found.point, force=found.force, spread_m=found.spread_m)
-            note = entry if isinstance(entry, str) else (
-                f"the lines of action do not meet on a surface (spread {entry[2] * 100:.1f} cm)")
-        else:
-            note = lines
+        found = _by_line_of_action(model, link, q_rows, tau_rows, scale, config)
+        if isinstance(found, SpatialResult):
+            if found.status == "identified":
+                return found
+            return SpatialResult(status=found.status, reason=found.reason, link=link, method=found.method,
+                                 point=found.point, force=found.force, spread_m=found.spread_m)
+        note = found
     result = contact_particle_filter(model, link, q_rows, tau_rows, scale, config, force_rows)
+    if result.status == "identified" and force_rows is None and link < 6 <= result.link:
+        # the filter placed the contact on a link with >= 6 joints upstream (the isolated link was lower: the
+        # torques of the joints between were small): there the line of action is exact, so it refines the
+        # filter's point when it lands on the same link, near it
+        refined = _by_line_of_action(model, result.link, q_rows, tau_rows, scale, config)
+        if (isinstance(refined, SpatialResult) and refined.status == "identified" and refined.link == result.link
+                and result.point is not None and np.linalg.norm(refined.point - result.point) <= config.max_spread_m):
+            return refined
     if result.status == "identified":
         result = _unless_the_line_enters_twice(model, result, q_rows, tau_rows, scale, config, force_rows)
     if result.status != "identified":
@@ -666,3 +661,24 @@ def identify(
         return SpatialResult(status=result.status, reason=reason, link=link, method=result.method, point=result.point,
                              force=result.force, spread_m=result.spread_m, misfit=result.misfit)
     return result
+
+
+def _by_line_of_action(model: RobotModel, link: int, q_rows: np.ndarray, tau_rows: np.ndarray, scale: np.ndarray,
+                       config: SpatialConfig) -> SpatialResult | str:
+    """The contact from the lines of action of link ``link``'s wrench (a result, possibly ``ambiguous``), or
+    why they do not give one (text)."""
+    lines = line_of_action(model, link, q_rows, tau_rows, config)
+    if isinstance(lines, Lines):
+        weights = 1.0 / (config.sigma * np.maximum(np.asarray(scale, dtype=float), 1e-9))
+        entry = _entry_on(model, lines, q_rows, tau_rows, weights, config)
+        if not isinstance(entry, str) and entry[2] <= config.max_spread_m:
+            hit_link, point, spread, force = entry
+            rot_mid, origin_mid = model.link_pose(q_rows[lines.rows[len(lines.rows) // 2]], hit_link)
+            rot_c, origin_c = model.link_pose(q_rows[len(q_rows) // 2], hit_link)
+            point = origin_c + rot_c @ (rot_mid.T @ (point - origin_mid))  # at the window's middle row
+            found = SpatialResult(status="identified", reason="", link=hit_link, method="line of action",
+                                  point=point, force=np.median(lines.forces, axis=0), spread_m=spread)
+            return _unless_the_line_enters_twice(model, found, q_rows, tau_rows, scale, config, None)
+        return entry if isinstance(entry, str) else (
+            f"the lines of action do not meet on a surface (spread {entry[2] * 100:.1f} cm)")
+    return lines
