@@ -165,6 +165,19 @@ def test_quick_bench_no_false_alarms_and_the_realistic_trade_off(quick_runs):
     assert real["direct"]["angle_error_deg"]["band95"] > 2 * ideal["direct"]["angle_error_deg"]["band95"]
 
 
+def test_detectable_contacts_split_at_threshold_plus_floor(quick_runs):
+    """Guaranteed + marginal = detectable; a contact above threshold + free-motion floor is never missed."""
+    results = json.loads((quick_runs[0] / "results.json").read_text())
+    for name, sc in results["scenarios"].items():
+        for label, m in sc["estimators"].items():
+            if m.get("isolation") is None:  # a scalar residual: its threshold is not in N m
+                continue
+            sure, marginal = m["detection_guaranteed"], m["detection_marginal"]
+            assert sure["n"] + marginal["n"] == m["detection_detectable"]["n"], (name, label)
+            assert sure["k"] + marginal["k"] == m["detection_detectable"]["k"], (name, label)
+            assert sure["k"] == sure["n"], (name, label)
+
+
 def test_table3_separates_the_papers_marks_from_measurements_on_one_line_each(quick_runs):
     text = (quick_runs[0] / "table3.md").read_text()
     lines = [line for line in text.splitlines() if line.startswith("|")]

@@ -66,6 +66,30 @@ def test_eq9_inverts_synthetic_link3_residuals_exactly(q1, q2, q3, d, mag, angle
     assert event.d_c_on_link
 
 
+def test_error_bars_match_a_monte_carlo_of_biased_residuals():
+    """sigma per channel, as a bias over the window: the reported std equals the spread of solutions over
+    200 randomly biased residuals (an independent check of the first-order propagation)."""
+    q = np.array([0.3, 1.1, -0.4])
+    f = 150.0 * np.array([np.cos(-2.0), np.sin(-2.0)])
+    residual, qs = _synthetic_residual(q, 3, 0.2, f)
+    plain = _first(residual, qs, np.full(3, 0.5))
+    assert plain.status == "identified" and plain.magnitude_std is None and plain.d_c_std is None
+    sigma = np.array([0.05, 0.03, 0.02])
+    event = _first(residual, qs, np.full(3, 0.5), residual_std=sigma)
+    rng = np.random.default_rng(0)
+    draws = []
+    for _ in range(200):
+        biased = residual.copy()
+        biased[100:300] += sigma * rng.standard_normal(3)
+        e = _first(biased, qs, np.full(3, 0.5))
+        draws.append((e.magnitude, e.angle_deg, e.d_c))
+    spread = np.std(draws, axis=0)
+    # 200 draws estimate a standard deviation to about 5 %
+    np.testing.assert_allclose([event.magnitude_std, event.angle_std_deg, event.d_c_std], spread, rtol=0.2)
+    with pytest.raises(ValueError, match="residual_std"):
+        _first(residual, qs, np.full(3, 0.5), residual_std=np.ones(2))
+
+
 @settings(max_examples=100, deadline=None)
 @given(q1=angles, q2=st.floats(0.3, 2.8), q3=angles, link=st.sampled_from([2, 3]), frac=st.floats(0.1, 1.0), mag=forces, angle=angles)
 def test_known_point_prior_inverts_eq4(q1, q2, q3, link, frac, mag, angle):
@@ -238,6 +262,8 @@ def test_identify_json_has_the_documented_fields(tmp_path):
     assert data["detected"] and data["link"] == 3 and data["status"] == "identified" and len(data["force"]) == 3
     assert data["n_events"] == len([e for e in data["events"] if e["status"] != "glitch"]) == 1
     assert data["events"][0]["t_detect"] == data["t_detect"]
+    event = data["events"][0]
+    assert event["magnitude_std"] > 0 and event["angle_std_deg"] > 0 and event["d_c_std"] > 0  # from the threshold window
     code, out, _ = run_cli("identify", str(path))
     assert code == 0 and "1 collision event(s)" in out and "link 3" in out
 

@@ -180,12 +180,15 @@ def _event_line(event: Any, planar: bool) -> str:
     if event.link is not None:
         parts.append(f"link {event.link}")
     if event.force is not None:
-        if planar:
+        if planar and event.magnitude_std is not None:
+            parts.append(f"|F| = {event.magnitude:.2f} +- {event.magnitude_std:.2f} N at "
+                         f"{event.angle_deg:.2f} +- {event.angle_std_deg:.2f} deg")
+        elif planar:
             parts.append(f"|F| = {event.magnitude:.2f} N at {event.angle_deg:.2f} deg")
         else:
             parts.append(f"|F| = {event.magnitude:.2f} N, F = ({', '.join(f'{x:.1f}' for x in event.force)}) N")
     if event.d_c is not None:
-        parts.append(f"d_c = {event.d_c:.4f} m")
+        parts.append(f"d_c = {event.d_c:.4f}" + (f" +- {event.d_c_std:.4f}" if event.d_c_std is not None else "") + " m")
     if event.point is not None and not planar:
         parts.append("at (" + ", ".join(f"{x:.4f}" for x in event.point) + ") m"
                      + (f" +- {100 * event.spread_m:.1f} cm" if event.spread_m is not None else ""))

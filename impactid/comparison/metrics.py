@@ -10,6 +10,10 @@
 * **False alarms** are events per hour of collision-free motion with the exact Poisson 95 % interval;
   with none seen in T hours the upper bound is 3.0 / T.
 * A **delay** or a point error has its median, p95 and a bootstrap interval of the median.
+* **Error bars** (planar arm): how often the truth lies within +-1.96 of the identified contact's own
+  standard uncertainty (``error_bars``: a rate per quantity, and the median uncertainty).
+* **Detectable contacts** split at threshold + free-motion floor: ``detection_guaranteed`` (the model's
+  error cannot hide them) and ``detection_marginal`` (above the threshold only).
 
 The paper's tau_ext error pools joints; here it is per joint (one error per joint, each with its own n).
 """
@@ -109,6 +113,7 @@ def estimator_metrics(
         "detection": rate(len(valid), len(impact_records)),
         "detection_detectable": rate(sum(bool(r.get("valid_detection")) for r in detectable), len(detectable)),
         "undetectable_contacts": len(impact_records) - len(detectable),
+        **_guaranteed(detectable),
         "early_detection": rate(sum(bool(r.get("early")) for r in impact_records), len(impact_records)),
         "detection_delay_ms": spread_stats([r["detection_delay_ms"] for r in valid], rng),
         "impact_runs": len(impact_records),
@@ -140,6 +145,7 @@ def estimator_metrics(
         positive = metric in ("point_error_m", "direction_error_deg")  # distances and angles: median / p95
         out[metric] = spread_stats(values, rng) if positive else error_stats(values, rng)
     if planar:
+        out["error_bars"] = _coverage(valid)
         return out
     out["force_error_abs_pct"] = spread_stats([abs(r["force_error_pct"]) for r in valid if "force_error_pct" in r], rng)
     per_link: dict[str, Any] = {}
@@ -154,6 +160,7 @@ def estimator_metrics(
             "impacts": len(recs),
             "detection": rate(len(val), len(recs)),
             "detection_detectable": rate(sum(bool(r.get("valid_detection")) for r in detectable_here), len(detectable_here)),
+            **_guaranteed(detectable_here),
             "isolation_observable": rate(sum(bool(r.get("isolated_correctly")) for r in obs), len(obs)),
             "unobservable": len(val) - len(obs),
             "claimed": rate(len(claimed), len(val)),
@@ -164,6 +171,34 @@ def estimator_metrics(
         }
     out["per_link"] = per_link
     return out
+
+
+COVERAGE_Z = 1.96
+"""Error bars are checked at +-1.96 standard uncertainties (95 % if the errors were normal)."""
+
+
+def _coverage(valid: list[dict[str, Any]]) -> dict[str, Any] | None:
+    """How often the truth lies within +-1.96 of each identified contact's own standard uncertainty."""
+    pairs = {"magnitude": ("force_error_n", "magnitude_std"), "angle": ("angle_error_deg", "angle_std_deg"),
+             "d_c": ("d_c_error_m", "d_c_std")}
+    out: dict[str, Any] = {}
+    for name, (error, std) in pairs.items():
+        recs = [r for r in valid if r.get(error) is not None and r.get(std) is not None]
+        inside = sum(abs(r[error]) <= COVERAGE_Z * r[std] for r in recs)
+        out[name] = rate(inside, len(recs))
+        out[name]["median_std"] = float(np.median([r[std] for r in recs])) if recs else None
+    return out if any(v["n"] for v in out.values()) else None
+
+
+def _guaranteed(detectable: list[dict[str, Any]]) -> dict[str, Any]:
+    """Detection among detectable contacts split at threshold + free-motion floor (``guaranteed``: the
+    model's error cannot hide them; ``marginal``: it may); empty when the runs carry no floor."""
+    if not detectable or any("guaranteed" not in r for r in detectable):
+        return {}
+    sure = [r for r in detectable if r["guaranteed"]]
+    marginal = [r for r in detectable if not r["guaranteed"]]
+    return {"detection_guaranteed": rate(sum(bool(r.get("valid_detection")) for r in sure), len(sure)),
+            "detection_marginal": rate(sum(bool(r.get("valid_detection")) for r in marginal), len(marginal))}
 
 
 def _counts(values: list[str]) -> dict[str, int]:

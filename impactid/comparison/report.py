@@ -293,7 +293,7 @@ def _summary_table(results: dict[str, Any], name: str) -> list[str]:
         head = ("| estimator | detection | false alarms | isolation | identification | delay median / p95 [ms] | "
                 "\\|F\\| error [N] | α error [°] | d_c error [m] |")
     else:
-        head = ("| estimator | detection | false alarms | isolation (observable) | point claimed | point error median / p95 [cm] | "
+        head = ("| estimator | detection | detected: guaranteed · marginal · too weak | false alarms | isolation (observable) | point claimed | point error median / p95 [cm] | "
                 "\\|F\\| error median / p95 [%] | direction error median / p95 [°] | delay median / p95 [ms] |")
     lines = [head, "|---" * (head.replace("\\|", "").count("|") - 1) + "|"]
     for label in labels_of(results, sc["estimators"]):
@@ -311,11 +311,38 @@ def _summary_table(results: dict[str, Any], name: str) -> list[str]:
                 f"{fmt_error(m.get('d_c_error_m'), 4)} |")
         else:
             lines.append(
-                f"| {md(label)}{mark} | {fmt_rate(m['detection'])} | {fmt_alarms(m['false_alarms'])} | "
+                f"| {md(label)}{mark} | {fmt_rate(m['detection'])} | {_detectable_cell(m)} | {fmt_alarms(m['false_alarms'])} | "
                 f"{fmt_rate(m.get('isolation_observable'))} | {fmt_rate(m.get('identification'))} | "
                 f"{fmt_spread(m.get('point_error_m'), 100.0, 2)} | {fmt_spread(m.get('force_error_abs_pct'), 1.0, 1)} | "
                 f"{fmt_spread(m.get('direction_error_deg'), 1.0, 1)} | {delay} |")
     return lines
+
+
+def _error_bar_table(results: dict[str, Any], name: str) -> list[str]:
+    sc = results["scenarios"][name]
+    if not sc.get("planar", True):
+        return []
+    lines = ["| estimator | \\|F\\| within ±1.96σ | α within ±1.96σ | d_c within ±1.96σ | median σ: \\|F\\| [N], α [°], d_c [m] |",
+             "|---|---|---|---|---|"]
+    for label in labels_of(results, sc["estimators"]):
+        bars = sc["estimators"][label].get("error_bars")
+        if not bars:
+            continue
+        sigma = ", ".join("—" if bars[k]["median_std"] is None else f"{bars[k]['median_std']:.{d}f}"
+                          for k, d in (("magnitude", 2), ("angle", 2), ("d_c", 4)))
+        lines.append(f"| {md(label)} | {fmt_rate(bars['magnitude'])} | {fmt_rate(bars['angle'])} | "
+                     f"{fmt_rate(bars['d_c'])} | {sigma} |")
+    return lines if len(lines) > 2 else []
+
+
+def _detectable_cell(m: dict[str, Any]) -> str:
+    """Detections among contacts above threshold + free-motion floor, between the two, and the count below."""
+    sure, marginal = m.get("detection_guaranteed"), m.get("detection_marginal")
+    weak = m.get("undetectable_contacts", 0)
+    if sure is None or marginal is None:
+        return f"{fmt_rate(m.get('detection_detectable'))} · {weak} too weak"
+    marginal_text = f"{marginal['k']}/{marginal['n']}" if marginal["n"] else "none"
+    return f"{sure['k']}/{sure['n']} · {marginal_text} · {weak}"
 
 
 def _per_link_table(results: dict[str, Any], name: str) -> list[str]:
@@ -446,10 +473,22 @@ def sections(results: dict[str, Any], figure_paths: dict[str, tuple[str, str]]) 
             f"{3.0 / max(sc['free_motion_hours'], 1e-9):.3g}/h at 95 %); {runs['calibration']} calibration runs (thresholds).", "",
         ]
         out += _summary_table(results, name) + [""]
+        if not sc.get("planar", True):
+            out += ["*Guaranteed*: contacts whose torque exceeds threshold + free-motion floor (the largest calibration-run "
+                    "residual) on some joint, which the model's error cannot hide (robust fault detection's minimum "
+                    "detectable fault); *marginal*: above the threshold only, where the model's error at that moment "
+                    "decides; *too weak*: below the threshold on every joint (a push through the axes upstream, or a "
+                    "weak one), counted apart.", ""]
         paper = _paper_table(results, name)
         if paper:
             out += ["Like for like with the paper (|mean| + 1.96σ, ours [95 % bootstrap interval] and the ratio to the "
                     "paper's ideal-sensor figure):", ""] + paper + [""]
+        bars = _error_bar_table(results, name)
+        if bars:
+            out += ["Error bars: each identified contact carries a standard uncertainty σ (the free-motion residual "
+                    "level, plus a causal residual's lag times its slope, propagated through the identification); "
+                    "the share whose truth lies within ±1.96σ (95 % if the bars were right and the errors normal), "
+                    "and the median σ:", ""] + bars + [""]
         per_link = _per_link_table(results, name)
         if per_link:
             out += ["Per link (points are claimed only where the line of action or the particle filter determines "

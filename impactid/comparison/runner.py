@@ -58,6 +58,12 @@ class Task:
         Benchmark seed.
     thresholds : tuple or None
         Per-estimator thresholds (label, channels) for evaluation runs.
+    floors : tuple or None
+        Per-estimator free-motion floors (label, channels): the largest residual of the calibration runs,
+        from which the thresholds were set (None with thresholds from a file).
+    levels : tuple or None
+        Per-estimator free-motion rms (label, channels) of the calibration runs: the error level the
+        stage propagates into each identified force.
     calibrated : RobotModel or None
         The set's calibrated model (from its excitation run), for the calibrated variant.
     nominal_override : RobotModel or None
@@ -74,6 +80,8 @@ class Task:
     index: int
     seed: int
     thresholds: tuple[tuple[str, tuple[float, ...]], ...] | None = None
+    floors: tuple[tuple[str, tuple[float, ...]], ...] | None = None
+    levels: tuple[tuple[str, tuple[float, ...]], ...] | None = None
     calibrated: Any = None
     nominal_override: Any = None
     time_limit_s: float = 120.0
@@ -220,8 +228,15 @@ def _angle_between(a: np.ndarray, b: np.ndarray) -> float:
 
 
 def _score_impact(label: str, kind: str, residual: np.ndarray, log: Any, events: list[Any], scenario: Any,
-                  thresholds: np.ndarray, planar: bool, offline: np.ndarray | None = None) -> dict[str, Any]:
-    """Compare the events of one impact run with its truth."""
+                  thresholds: np.ndarray, planar: bool, offline: np.ndarray | None = None,
+                  floor: np.ndarray | None = None) -> dict[str, Any]:
+    """Compare the events of one impact run with its truth.
+
+    ``floor`` (per channel, N m) is the largest free-motion residual the thresholds were set from: a
+    contact whose torque exceeds threshold + floor on some joint is detected whatever the model's error
+    does at that moment (the minimum detectable fault of robust fault detection, |f| > T + max |d|);
+    one between the threshold and that bound is *marginal*: the model's error may hide it.
+    """
     imp = scenario.impacts[0]
     t_end = imp.t_start + imp.duration + DETECTION_HORIZON_S
     early = [e for e in events if e.t_detect < imp.t_start]
@@ -240,6 +255,8 @@ def _score_impact(label: str, kind: str, residual: np.ndarray, log: Any, events:
     else:
         settled = np.median(np.abs(log.tau_ext[contact]), axis=0)
         rec["detectable"] = bool(np.any(settled > thresholds[:n]))
+        if floor is not None:
+            rec["guaranteed"] = bool(np.any(settled > thresholds[:n] + floor[:n]))
     if event is None:
         rec["status"] = "none"
         return rec
@@ -259,6 +276,10 @@ def _score_impact(label: str, kind: str, residual: np.ndarray, log: Any, events:
         rec["true_magnitude"] = mag_true
         rec["force_error_n"] = event.magnitude - mag_true
         rec["force_error_pct"] = 100.0 * (event.magnitude - mag_true) / mag_true
+        if event.magnitude_std is not None:
+            rec["magnitude_std"] = event.magnitude_std
+            rec["angle_std_deg"] = event.angle_std_deg
+            rec["d_c_std"] = event.d_c_std
         if planar:
             rec["angle_error_deg"] = _wrap_deg(event.angle_deg - math.degrees(math.atan2(f_true[2], f_true[0])))
             if event.d_c is not None:
@@ -329,8 +350,11 @@ def run_task(task: Task) -> dict[str, Any]:
     out: dict[str, Any] = {"set": task.scenario_set.name, "kind": task.kind, "index": task.index, "cost": {},
                            "failed": {}, "duration_s": float(log.n_samples * log.dt)}
     thresholds = dict(task.thresholds or ())
+    floors = dict(task.floors or ())
+    levels = dict(task.levels or ())
     if task.kind == "calibration":
         out["peaks"] = {}
+        out["mean_square"] = {}
     else:
         out["records"] = []
         if scenario.impacts:
@@ -355,19 +379,22 @@ def run_task(task: Task) -> dict[str, Any]:
         out["cost"][label] = 1e6 * cost / log.n_samples
         if task.kind == "calibration":
             out["peaks"][label] = np.abs(residual).max(axis=0).tolist()
+            out["mean_square"][label] = np.mean(residual**2, axis=0).tolist()
             continue
         thr = np.asarray(thresholds[label])
         t2 = time.perf_counter()
         try:
             offline = est.identification_residual(measured)
             events = analyze(residual, log.q, model, log.t, thr, kind=est.output, config=config,
-                             delay_s=est.residual_delay(), identify_with=offline)
+                             delay_s=est.residual_delay(), identify_with=offline,
+                             residual_std=np.asarray(levels[label]) if label in levels else None)
         except ValueError as exc:
             out["failed"][label] = f"the shared stage refused its residual: {exc}"
             continue
         t_stage += time.perf_counter() - t2
         if scenario.impacts:
-            rec = _score_impact(label, est.output, residual, log, events, scenario, thr, model.planar, offline)
+            floor = np.asarray(floors[label]) if label in floors else None
+            rec = _score_impact(label, est.output, residual, log, events, scenario, thr, model.planar, offline, floor)
             event = next((e for e in events if e.t_detect >= scenario.impacts[0].t_start), None)
         else:
             rec = {"label": label, "detected": bool(events), "false_alarms": len(events)}
@@ -436,7 +463,10 @@ def run_benchmark(
     failed_tasks = sum(r is None for r in cal_results)
     cal_results = [r for r in cal_results if r is not None]
     thresholds: dict[str, dict[str, list[float] | None]] = {}
+    floors: dict[str, dict[str, list[float]]] = {}
+    levels: dict[str, dict[str, list[float]]] = {}
     for s in sets:
+        floors[s.name], levels[s.name] = {}, {}
         if thresholds_override and s.name in thresholds_override:
             thresholds[s.name] = dict(thresholds_override[s.name])
             continue
@@ -445,6 +475,10 @@ def run_benchmark(
             peaks = [r["peaks"][label] for r in cal_results if r["set"] == s.name and label in r["peaks"]]
             per_label[label] = (np.maximum(detector.floor, detector.margin * np.max(peaks, axis=0)).tolist()
                                 if peaks else None)
+            if peaks:
+                floors[s.name][label] = np.max(peaks, axis=0).tolist()
+                squares = [r["mean_square"][label] for r in cal_results if r["set"] == s.name and label in r["mean_square"]]
+                levels[s.name][label] = np.sqrt(np.mean(squares, axis=0)).tolist()
         thresholds[s.name] = per_label
     evaluation = []
     for i, s in enumerate(sets):
@@ -452,7 +486,9 @@ def run_benchmark(
         if all(v is None for v in thresholds[s.name].values()):
             raise ValueError(f"set {s.name!r} has no calibration runs to set thresholds")
         thr = tuple((label, tuple(v)) for label, v in thresholds[s.name].items() if v is not None)
-        evaluation += [Task(i, s, "impact", k, seed, thr, calibrated=cal_model.get(s.name), **common)
+        flo = tuple((label, tuple(v)) for label, v in floors[s.name].items())
+        lev = tuple((label, tuple(v)) for label, v in levels[s.name].items())
+        evaluation += [Task(i, s, "impact", k, seed, thr, flo, lev, calibrated=cal_model.get(s.name), **common)
                        for k in range(n_impact)]
         evaluation += [Task(i, s, "free", k, seed, thr, calibrated=cal_model.get(s.name), **common)
                        for k in range(n_free)]

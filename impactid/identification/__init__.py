@@ -93,6 +93,7 @@ def identify_log(
     thresholds: np.ndarray | None = None,
     config: StageConfig | None = None,
     prior: Prior | None = None,
+    residual_std: np.ndarray | None = None,
 ) -> Identification:
     """Run ``estimator`` over ``log`` and the shared stage over its residual.
 
@@ -116,6 +117,9 @@ def identify_log(
         (:class:`impactid.tuning.ThresholdBand`, evaluated along the log).
     config, prior
         See :func:`impactid.identification.stage.analyze`.
+    residual_std : numpy.ndarray of shape (m,) or None
+        The residual's free-motion error level per channel, for the events' uncertainty; by default the
+        rms of the residual over the threshold window (none when ``thresholds`` are given).
     """
     config = config or StageConfig()
     measured, glitches = repair_glitches(log.without_truth())
@@ -135,6 +139,8 @@ def identify_log(
                 f"({log.n_samples * log.dt:g} s)"
             )
         thresholds = calibrate_thresholds(residual[:n_cal], config.detector)
+        if residual_std is None:
+            residual_std = np.sqrt(np.mean(residual[:n_cal] ** 2, axis=0))
     else:
         if hasattr(thresholds, "along"):  # a state-dependent band (impactid.tuning.ThresholdBand)
             thresholds = thresholds.along(measured)
@@ -146,7 +152,7 @@ def identify_log(
     offline = estimator.identification_residual(measured.readonly())
     events = analyze(
         residual, measured.q, model, log.t, thresholds, kind=estimator.output, config=config, prior=prior,
-        delay_s=estimator.residual_delay(), identify_with=offline,
+        delay_s=estimator.residual_delay(), identify_with=offline, residual_std=residual_std,
     )
     events += [glitch_event(float(log.t[k]), channel, thresholds if thresholds.ndim == 1 else thresholds[k])
                for k, channel in glitches]

@@ -152,6 +152,12 @@ class Event:
     offline : bool
         Whether the force and point come from the estimator's offline (non-causal) identification residual
         over the event's window (detection is causal either way).
+    force_std : numpy.ndarray of shape (3,) or None
+        Planar arm: standard uncertainty of ``force`` (N), the free-motion residual level (``residual_std``
+        of :func:`analyze`) propagated through the identification as a bias over the window; None when no
+        level was given or nothing was identified.
+    magnitude_std, angle_std_deg, d_c_std : float or None
+        The same for |F| (N), the force angle (degrees) and d_c (m).
     """
 
     detected: bool
@@ -175,6 +181,10 @@ class Event:
     peak: float | None = None
     point_sample: int | None = None
     offline: bool = False
+    force_std: np.ndarray | None = None
+    magnitude_std: float | None = None
+    angle_std_deg: float | None = None
+    d_c_std: float | None = None
 
     @property
     def magnitude(self) -> float | None:
@@ -214,6 +224,10 @@ class Event:
             out["angle_deg"] = num(self.angle_deg)
             out["d_c"] = num(self.d_c)
             out["d_c_on_link"] = self.d_c_on_link
+            out["force_std"] = vec(self.force_std)
+            out["magnitude_std"] = num(self.magnitude_std)
+            out["angle_std_deg"] = num(self.angle_std_deg)
+            out["d_c_std"] = num(self.d_c_std)
         if self.times is not None:
             out["window_s"] = [self.times[0], self.times[1]]
             out["describes_s"] = [self.times[2], self.times[3]]
@@ -262,6 +276,7 @@ def analyze(
     prior: Prior | None = None,
     delay_s: float = 0.0,
     identify_with: np.ndarray | None = None,
+    residual_std: np.ndarray | None = None,
 ) -> list[Event]:
     """Detect, isolate and identify every collision in one residual.
 
@@ -286,6 +301,12 @@ def analyze(
     delay_s : float
         How far the residual lags the external torque (an estimator's ``residual_delay()``), s: each
         residual sample is solved with the pose that long before it.
+    identify_with : numpy.ndarray of shape (N, m) or None
+        An offline (non-causal, lag-free) estimate to identify from instead of ``residual``.
+    residual_std : numpy.ndarray of shape (m,) or None
+        The residual's error level per channel in free motion (rms, the residual's units): model error
+        and noise.  The planar arm's identified events carry it propagated into the force, angle and
+        d_c (``force_std`` ...); None gives no uncertainty.
 
     Returns
     -------
@@ -311,9 +332,49 @@ def analyze(
         if identify_with.shape != residual.shape or not np.all(np.isfinite(identify_with)):
             raise ValueError(f"the identification residual of shape {identify_with.shape} does not match the residual "
                              f"{residual.shape} (or is not finite)")
-    events = [_one(found_k, residual, q, model, t, thresholds, kind, config, prior, lag, identify_with)
+    if residual_std is not None:
+        residual_std = np.asarray(residual_std, dtype=float)
+        if residual_std.shape != (residual.shape[1],) or not np.all(np.isfinite(residual_std)) or np.any(residual_std < 0):
+            raise ValueError(f"residual_std must be {residual.shape[1]} non-negative numbers, got shape {residual_std.shape}")
+    events = [_one(found_k, residual, q, model, t, thresholds, kind, config, prior, lag, identify_with, residual_std)
               for found_k in found]
     return [e if len(events) == 1 else _with_count(e, len(events)) for e in events]
+
+
+def _planar_uncertainty(solve: Any, result: Any, tau_rows: np.ndarray, f_rows: np.ndarray | None,
+                        residual_std: np.ndarray) -> dict[str, Any]:
+    """Standard uncertainty of a planar identification from the residual's free-motion level.
+
+    Model error drifts slowly against a contact's length, so each channel's error is taken as a bias over
+    the window of one standard deviation (``residual_std``: the free-motion level, plus a causal residual's
+    lag times its slope over the window): the identification is solved again with each channel shifted by
+    its ``residual_std`` and the changes are added in quadrature (first-order propagation, channels
+    independent).  Returns the :class:`Event` fields ``force_std``, ``magnitude_std``, ``angle_std_deg``
+    and ``d_c_std``.
+    """
+    n = tau_rows.shape[1]
+    base = np.array([result.force[0], result.force[2], np.linalg.norm(result.force),
+                     np.degrees(np.arctan2(result.force[2], result.force[0])), result.d_c])
+    var = np.zeros(5)
+    for c, sigma in enumerate(residual_std):
+        if sigma == 0 or (c >= n and f_rows is None):
+            continue
+        tau, forces = tau_rows.copy(), None if f_rows is None else f_rows.copy()
+        if c < n:
+            tau[:, c] += sigma
+        else:
+            forces[:, c - n] += sigma  # type: ignore[index]
+        moved = solve(tau, forces)
+        if moved.force is None or moved.d_c is None:
+            return {}  # the shifted problem is no longer solvable: no honest first-order figure
+        shifted = np.array([moved.force[0], moved.force[2], np.linalg.norm(moved.force),
+                            np.degrees(np.arctan2(moved.force[2], moved.force[0])), moved.d_c])
+        delta = shifted - base
+        delta[3] = (delta[3] + 180.0) % 360.0 - 180.0
+        var += delta**2
+    std = np.sqrt(var)
+    return {"force_std": np.array([std[0], 0.0, std[1]]), "magnitude_std": float(std[2]),
+            "angle_std_deg": float(std[3]), "d_c_std": float(std[4])}
 
 
 def _with_count(event: Event, count: int) -> Event:
@@ -325,6 +386,7 @@ def _with_count(event: Event, count: int) -> Event:
 def _one(
     found: Detection, residual: np.ndarray, q: np.ndarray, model: RobotModel, t: np.ndarray, thresholds: np.ndarray,
     kind: str, config: StageConfig, prior: Prior, lag: int, identify_with: np.ndarray | None = None,
+    residual_std: np.ndarray | None = None,
 ) -> Event:
     n = q.shape[1]
     seg = slice(found.start, found.stop)
@@ -366,10 +428,23 @@ def _one(
         f_rows = None if smooth_forces is None else smooth_forces[described]
         common["offline"] = True
     if model.planar:
-        result = planar.identify(model, link, q_rows, tau_rows, f_rows, prior, config.min_sin_q2,  # type: ignore[arg-type]
-                                 config.min_conditioning, config.min_normal_share, config.on_link_tolerance)
+        def solve(tau: np.ndarray, forces: np.ndarray | None) -> planar.PlanarResult:
+            return planar.identify(model, link, q_rows, tau, forces, prior, config.min_sin_q2,  # type: ignore[arg-type]
+                                   config.min_conditioning, config.min_normal_share, config.on_link_tolerance)
+
+        result = solve(tau_rows, f_rows)
+        spread: dict[str, Any] = {}
+        if result.status == "identified" and residual_std is not None:
+            level = residual_std
+            if identify_with is None and 0 < lag < len(rows):
+                # a causal residual trails a changing force by its delay: over the window that is a bias of
+                # about how much the residual moves in one delay (zero for an offline estimate: no lag)
+                used = tau_rows if f_rows is None else np.column_stack([tau_rows, f_rows])
+                moved = np.median(np.abs(used[lag:] - used[:-lag]), axis=0)
+                level = np.sqrt(residual_std**2 + moved[:residual_std.size] ** 2)
+            spread = _planar_uncertainty(solve, result, tau_rows, f_rows, level)
         return Event(link=link, status=result.status, reason=result.reason, force=result.force, d_c=result.d_c,
-                     d_c_on_link=result.d_c_on_link, point=result.point, method=result.method, **common)
+                     d_c_on_link=result.d_c_on_link, point=result.point, method=result.method, **common, **spread)
     if not prior.empty:
         raise ValueError("priors (--prior-d, --prior-angle, --prior-normal) apply to the planar arm only")
     found3 = spatial.identify(model, link, q_rows, tau_rows, f_rows, here[:n], config.spatial)
