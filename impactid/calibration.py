@@ -33,6 +33,7 @@ error above its bound) is refused, naming the parameters.
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass
 from typing import Sequence
 
@@ -41,6 +42,7 @@ import scipy.linalg
 
 from impactid.log import Log
 from impactid.model.base import JointFriction, RobotModel
+from impactid.signals import advanced, unfiltered
 
 DEFAULT_WINDOW_S = 0.05
 """Summing window of the fit, s."""
@@ -54,6 +56,8 @@ MAX_RELATIVE_ERROR = 0.02
 excited (plus an absolute floor by the parameter's kind, see :data:`ERROR_FLOORS`)."""
 MAX_FRICTION_ERROR = 0.05
 """Largest standard error of a friction coefficient before it counts as poorly excited, N m (s/rad)."""
+MAX_LOAD_ERROR = 0.002
+"""The same for a load-dependent friction coefficient (a fraction of the transmitted torque)."""
 FRICTION_RELATIVE_ERROR = 0.3
 """With ``fit="auto"`` or ``"friction"``: a friction coefficient whose standard error exceeds this fraction
 of its value (and :data:`MAX_FRICTION_ERROR`) is not determined by the data; it is left at zero and named."""
@@ -192,16 +196,18 @@ class CalibrationResult:
         }
 
 
-def _friction_columns(qd: np.ndarray, smoothing: float, offsets: bool) -> np.ndarray:
-    """Friction regressor (..., n, 2 n or 3 n): viscous, Coulomb, then offset, one column per joint."""
+def _friction_columns(qd: np.ndarray, smoothing: float, offsets: bool, tau: np.ndarray | None = None) -> np.ndarray:
+    """Friction regressor (..., n, k n): viscous, Coulomb, then offset, then (with ``tau``, the measured
+    torque) the load-dependent term |tau| tanh(q_dot / smoothing), one column per joint each."""
     n = qd.shape[-1]
     eye = np.eye(n)
-    visc = qd[..., :, None] * eye
-    coul = np.tanh(qd / smoothing)[..., :, None] * eye
-    if not offsets:
-        return np.concatenate([visc, coul], axis=-1)
-    offset = np.broadcast_to(eye, qd.shape[:-1] + (n, n))
-    return np.concatenate([visc, coul, offset], axis=-1)
+    sign = np.tanh(qd / smoothing)
+    parts = [qd[..., :, None] * eye, sign[..., :, None] * eye]
+    if offsets:
+        parts.append(np.broadcast_to(eye, qd.shape[:-1] + (n, n)))
+    if tau is not None:
+        parts.append((np.abs(tau) * sign)[..., :, None] * eye)
+    return np.concatenate(parts, axis=-1)
 
 
 def _usable(log: Log) -> np.ndarray:
@@ -213,12 +219,13 @@ def _usable(log: Log) -> np.ndarray:
 
 
 def _windows(log: Log, model: RobotModel, base: BaseParameters | None, window: int, friction: bool,
-             smoothing: float, offsets: bool = False) -> tuple[np.ndarray, np.ndarray]:
+             smoothing: float, offsets: bool = False, load: bool = False) -> tuple[np.ndarray, np.ndarray]:
     """Stacked window sums (rows (W, n, p), targets (W, n)) of one log's collision-free stretches."""
     n = log.n_joints
     usable = _usable(log)
     n_win = usable.size // window
-    width = (len(base.independent) if base is not None else len(model.parameter_names)) + ((3 if offsets else 2) * n if friction else 0)
+    width = (len(base.independent) if base is not None else len(model.parameter_names)) + \
+        ((2 + int(offsets) + int(load)) * n if friction else 0)
     if n_win == 0:
         return np.zeros((0, n, width)), np.zeros((0, n))
     ok = usable[:n_win * window].reshape(n_win, window).all(axis=1)
@@ -236,7 +243,7 @@ def _windows(log: Log, model: RobotModel, base: BaseParameters | None, window: i
         if base is not None:
             y = y[..., base.independent]  # Y phi = Y_I (phi_I + K phi_D) = Y_I beta
         if friction:
-            y = np.concatenate([y, _friction_columns(qd0, smoothing, offsets)], axis=-1)
+            y = np.concatenate([y, _friction_columns(qd0, smoothing, offsets, log.tau_m[a:b] if load else None)], axis=-1)
         y = dt * y
         target = dt * log.tau_m[a:b]
         count = w1 - w0
@@ -247,7 +254,7 @@ def _windows(log: Log, model: RobotModel, base: BaseParameters | None, window: i
     return np.concatenate(rows_out), np.concatenate(target_out)
 
 
-def _error_limits(model: RobotModel, base: BaseParameters | None, nominal: np.ndarray, n_friction: int) -> np.ndarray:
+def _error_limits(model: RobotModel, base: BaseParameters | None, nominal: np.ndarray, friction_floors: np.ndarray) -> np.ndarray:
     limits = MAX_RELATIVE_ERROR * np.abs(nominal)
     if base is not None and not model.planar:
         names = model.parameter_names
@@ -255,7 +262,7 @@ def _error_limits(model: RobotModel, base: BaseParameters | None, nominal: np.nd
             leading = names[i].split("_")[0]
             kind = "m" if leading == "m" else "mc" if leading.startswith("mc") else "I"
             limits[j] += ERROR_FLOORS[kind]
-    return np.concatenate([limits, np.full(n_friction, MAX_FRICTION_ERROR)])
+    return np.concatenate([limits, friction_floors])
 
 
 def calibrate(
@@ -265,6 +272,9 @@ def calibrate(
     friction: bool = True,
     fit: str = "all",
     offsets: str = "per-log",
+    load: bool = False,
+    torque_delay_s: float = 0.0,
+    torque_bandwidth_hz: float = 0.0,
 ) -> CalibrationResult:
     """Identify the model's base parameters (and joint friction) from collision-free logs.
 
@@ -305,7 +315,11 @@ def calibrate(
     if offsets not in OFFSET_MODES:
         raise CalibrationError(f"offsets must be one of {', '.join(OFFSET_MODES)}, got {offsets!r}")
     common = offsets == "common" and friction
-    per_log = offsets == "per-log" 
+    per_log = offsets == "per-log"
+    load = bool(load) and friction
+    for name, value, top in (("torque_delay_s", torque_delay_s, 0.1), ("torque_bandwidth_hz", torque_bandwidth_hz, 1e6)):
+        if not (isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value) and 0 <= value <= top):
+            raise CalibrationError(f"{name} must be a number in 0..{top:g}, got {value!r}")
     if not (isinstance(window_s, (int, float)) and np.isfinite(window_s) and window_s > 0):
         raise CalibrationError(f"the window must be a positive number of seconds, got {window_s!r}")
     n = nominal.n_joints
@@ -317,8 +331,12 @@ def calibrate(
     smoothing = nominal.friction.smoothing
     base = None if nominal.planar else base_parameters(nominal)
     rb_names = nominal.parameter_names if base is None else base.names
-    kinds = ("fv", "fc", "off") if common else ("fv", "fc")
+    kinds = ("fv", "fc") + (("off",) if common else ()) + (("fl",) if load else ())
     friction_names = tuple(f"{kind}{i + 1}" for kind in kinds for i in range(n)) if friction else ()
+    friction_floors = np.array([MAX_LOAD_ERROR if name.startswith("fl") else MAX_FRICTION_ERROR for name in friction_names])
+    if torque_delay_s or torque_bandwidth_hz:
+        logs = [dataclasses.replace(log, tau_m=unfiltered(advanced(log.tau_m, torque_delay_s, log.dt), torque_bandwidth_hz, log.dt))
+                for log in logs]
     bias_names = tuple(f"bias{j + 1}@log{k + 1}" for k in range(len(logs)) for j in range(n)) if per_log else ()
     names = tuple(rb_names) + friction_names + bias_names
     parts = []
@@ -329,7 +347,7 @@ def calibrate(
             raise CalibrationError(f"window {window_s!r} s is shorter than the sample period {log.dt!r} s")
         if window >= log.n_samples:
             raise CalibrationError(f"window {window_s!r} s is as long as a whole log ({log.n_samples * log.dt:g} s)")
-        a, b = _windows(log, nominal, base, window, friction, smoothing, common)
+        a, b = _windows(log, nominal, base, window, friction, smoothing, common, load)
         if per_log:  # this log's bias enters each window sum as window_s x bias
             bias = np.zeros(a.shape[:2] + (len(bias_names),))
             k = len(parts)
@@ -349,7 +367,7 @@ def calibrate(
         )
     phi_nominal = nominal.parameters()
     rb_nominal = phi_nominal if base is None else base.reduce(phi_nominal)
-    limit = np.concatenate([_error_limits(nominal, base, rb_nominal, len(friction_names)), np.full(len(bias_names), np.inf)])
+    limit = np.concatenate([_error_limits(nominal, base, rb_nominal, friction_floors), np.full(len(bias_names), np.inf)])
     n_rb = len(rb_names)
     nuisance = np.arange(n_rb + len(friction_names), len(names))
     if fit == "all":
@@ -366,7 +384,8 @@ def calibrate(
         if not friction:
             raise CalibrationError(f"--fit {fit} fits the friction: it cannot be combined with --no-friction")
         b = b - a[:, :n_rb] @ rb_nominal  # what the nominal rigid-body model leaves
-        friction_cols = _determined_friction(a, b, names, np.arange(n_rb, n_rb + len(friction_names)), nuisance)
+        friction_cols = _determined_friction(a, b, names, np.arange(n_rb, n_rb + len(friction_names)), nuisance,
+                                             friction_floors)
         if friction_cols.size == nuisance.size:
             raise CalibrationError("the data cannot determine any friction coefficient; record a longer "
                                    "collision-free motion in which every joint moves both ways")
@@ -387,11 +406,15 @@ def calibrate(
         raise CalibrationError(f"the fit gives non-physical parameters ({exc})") from None
     if model.planar and min(model.parameters()[:3]) <= 0:  # type: ignore[attr-defined]
         raise CalibrationError("the fit gives non-physical parameters (an inertia a_i not positive)")
-    fv = tuple(float(x) for x in values[n_rb:n_rb + n]) if friction else (0.0,) * n
-    fc = tuple(float(x) for x in values[n_rb + n:n_rb + 2 * n]) if friction else (0.0,) * n
-    off = tuple(float(x) for x in values[n_rb + 2 * n:n_rb + 3 * n]) if common else (0.0,) * n
-    model = model.with_friction(JointFriction(tuple(max(x, 0.0) for x in fv), tuple(max(x, 0.0) for x in fc), smoothing,
-                                              offset=off))
+    def kind(name: str) -> tuple[float, ...]:
+        if name not in kinds or not friction:
+            return (0.0,) * n
+        start = n_rb + kinds.index(name) * n
+        return tuple(float(x) for x in values[start:start + n])
+
+    positive = {k: tuple(max(x, 0.0) for x in kind(k)) for k in ("fv", "fc", "fl")}
+    model = model.with_friction(JointFriction(positive["fv"], positive["fc"], smoothing, offset=kind("off"),
+                                              load=tuple(min(x, 0.5) for x in positive["fl"])))
     total_mass = None
     if model.planar and all(log.base_wrench is not None for log in logs):
         total_mass = _total_mass(logs, model)
@@ -438,16 +461,17 @@ def _solve(a: np.ndarray, b: np.ndarray, names: Sequence[str], limit: np.ndarray
 
 
 def _determined_friction(a: np.ndarray, b: np.ndarray, names: Sequence[str], candidates: np.ndarray,
-                         always: np.ndarray) -> np.ndarray:
+                         always: np.ndarray, floors: np.ndarray) -> np.ndarray:
     """Columns ``always`` plus those of ``candidates`` (friction coefficients) the data determines: fit them
-    all, drop the least determined candidate whose standard error exceeds max(MAX_FRICTION_ERROR,
-    FRICTION_RELATIVE_ERROR x |value|), refit, repeat."""
+    all, drop the least determined candidate whose standard error exceeds max(its floor, FRICTION_RELATIVE_ERROR
+    x |value|) (``floors``: one per candidate, MAX_FRICTION_ERROR or MAX_LOAD_ERROR), refit, repeat."""
+    floor_of = {int(i): float(f) for i, f in zip(candidates, floors)}
     cols = [int(i) for i in candidates]
     while cols:
         every = np.concatenate([np.asarray(cols, dtype=int), always]).astype(int)
         fitted = _solve(a[:, every], b, [names[i] for i in every], np.full(every.size, np.inf))
         values, std = fitted.values[:len(cols)], fitted.std[:len(cols)]
-        bound = np.maximum(MAX_FRICTION_ERROR, FRICTION_RELATIVE_ERROR * np.abs(values))
+        bound = np.maximum([floor_of[i] for i in cols], FRICTION_RELATIVE_ERROR * np.abs(values))
         excess = std / bound
         if not np.isfinite(fitted.condition) or fitted.condition > MAX_CONDITION:
             excess = np.where(np.isfinite(excess), excess, np.inf)
@@ -510,7 +534,8 @@ def free_motion_floor(model: RobotModel, log: Log, window_s: float = FLOOR_WINDO
     cut = n_win * window
     dt = log.dt
     qdd = (log.qd[1:cut + 1] - log.qd[:cut]) / dt
-    inc = dt * (model.inverse_dynamics(log.q[:cut], log.qd[:cut], qdd) - log.tau_m[:cut])
+    tau = model.friction.transmitted(log.tau_m[:cut], log.qd[:cut])
+    inc = dt * (model.inverse_dynamics(log.q[:cut], log.qd[:cut], qdd) - tau)
     ok = usable[:cut].reshape(n_win, window).all(axis=1)
     resid = inc.reshape(n_win, window, -1).sum(axis=1)[ok] / window_s
     if resid.shape[0] == 0:

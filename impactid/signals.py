@@ -9,6 +9,8 @@ K = 100 /s at 1 kHz), so the result equals ``scipy.signal.lfilter([b], [1, -a], 
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 BLOCK = 64
@@ -49,4 +51,28 @@ def first_order(x: np.ndarray, pole: np.ndarray | float, gain: np.ndarray | floa
         y = gain * up[:length] * partial + carry_gain[:length] * state
         out[start:stop] = y
         state = y[-1]
+    return out
+
+
+def advanced(tau_m: np.ndarray, delay_s: float, dt: float) -> np.ndarray:
+    """The motor torque ``delay_s`` later (linear interpolation, the last value held): undoes a measurement
+    path that logs the torque that late."""
+    if delay_s <= 0:
+        return tau_m
+    shift = delay_s / dt
+    whole, frac = int(np.floor(shift)), shift - np.floor(shift)
+    idx = np.minimum(np.arange(tau_m.shape[0]) + whole, tau_m.shape[0] - 1)
+    nxt = np.minimum(idx + 1, tau_m.shape[0] - 1)
+    return (1.0 - frac) * tau_m[idx] + frac * tau_m[nxt]
+
+
+def unfiltered(tau_m: np.ndarray, bandwidth_hz: float, dt: float) -> np.ndarray:
+    """The torque before a first-order filter of ``bandwidth_hz`` (discretized as y[k] = a y[k-1] + (1 - a)
+    x[k], a = exp(-2 pi f dt)): x[k] = (y[k] - a y[k-1]) / (1 - a), the first sample kept.  Noise grows
+    by sqrt(1 + a^2) / (1 - a) (1.19 at 300 Hz and 1 kHz)."""
+    if not bandwidth_hz:
+        return tau_m
+    a = math.exp(-2.0 * math.pi * bandwidth_hz * dt)
+    out = tau_m.copy()
+    out[1:] = (tau_m[1:] - a * tau_m[:-1]) / (1.0 - a)
     return out

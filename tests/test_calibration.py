@@ -1,3 +1,4 @@
+import dataclasses
 import json
 import subprocess
 import sys
@@ -76,6 +77,56 @@ def test_realistic_calibration_drops_the_free_motion_floor_but_not_to_zero(excit
     per_run = np.linalg.norm(before, axis=1) / np.linalg.norm(after, axis=1)
     assert pooled >= 2.5 and per_run.min() >= 2.0, (pooled, per_run)
     assert after.mean(axis=0)[0] > 0.1  # the floor the model class cannot remove
+
+
+def test_load_friction_and_the_torque_path_recovered_from_realistic_data(excitation, nominal):
+    """The realistic plant's gears lose 0.5 % of the transmitted torque (plus Stribeck friction, a 300 Hz
+    current filter one tick late, a drifting offset).  Told the drive's filter and delay, the fit undoes
+    them and finds the load term (measured fl1 0.00499 +- 0.00014, fl2 0.00481 +- 0.00027, fl3 0.0049 +-
+    0.0007 against 0.005); the held-out floor then drops 7.3x pooled against 3.2x without (measured), and a
+    floor remains (0.12 / 0.05 / 0.02 N m)."""
+    plain = calibrate([excitation["realistic"]], nominal, fit="auto")
+    full = calibrate([excitation["realistic"]], nominal, fit="auto", load=True, torque_delay_s=0.001,
+                     torque_bandwidth_hz=300.0)
+    found = dict(zip(full.names, full.values))
+    std = dict(zip(full.names, full.std_errors))
+    for j in (1, 2):
+        assert found[f"fl{j}"] == pytest.approx(0.005, abs=max(0.0008, 3 * std[f"fl{j}"])), (j, found[f"fl{j}"])
+    assert full.model.friction.load_active and not plain.model.friction.load_active
+    before, plain_after, full_after = [], [], []
+    for seed in range(30, 36):
+        held_out = simulated(seed, None, "realistic")
+        before.append(free_motion_floor(nominal, held_out))
+        plain_after.append(free_motion_floor(plain.model, held_out))
+        full_after.append(free_motion_floor(full.model, held_out))
+    before, plain_after, full_after = map(np.array, (before, plain_after, full_after))
+    assert np.sqrt((before**2).sum() / (full_after**2).sum()) > 1.3 * np.sqrt((before**2).sum() / (plain_after**2).sum())
+    assert full_after.mean(axis=0)[0] > 0.02  # Stribeck, the current path, noise: still a floor
+    with pytest.raises(CalibrationError, match="torque_bandwidth_hz"):
+        calibrate([excitation["realistic"]], nominal, torque_bandwidth_hz=-1.0)
+
+
+def test_a_model_with_load_friction_takes_it_off_the_measured_torque(excitation, nominal):
+    """run(), update() and the offline smoother see tau_m - load |tau_m| tanh(q_dot / s): the same residual
+    as a load-free model on a log whose torque was corrected by hand; round trip through JSON."""
+    friction = JointFriction(viscous=(0.2, 0.1, 0.05), coulomb=(0.3, 0.2, 0.1), load=(0.005, 0.004, 0.0))
+    with_load = nominal.with_friction(friction)
+    without = nominal.with_friction(dataclasses.replace(friction, load=()))
+    log = simulated(1, 3, "realistic")
+    corrected = dataclasses.replace(log, tau_m=friction.transmitted(log.tau_m, log.qd))
+    assert not np.allclose(corrected.tau_m, log.tau_m)
+    for name in ("momentum", "kalman", "direct", "momentum-rts"):
+        a = make(name).reset(with_load, log.dt)
+        b = make(name).reset(without, log.dt)
+        np.testing.assert_allclose(a.run(log), b.run(corrected), atol=1e-9, err_msg=name)
+        stream = np.array([a.update(s) for s in log.slice(0, 300).samples()])
+        np.testing.assert_allclose(stream, a.run(log)[:300], atol=1e-9, err_msg=name)
+        off_a, off_b = a.identification_residual(log), b.identification_residual(corrected)
+        if off_a is not None:
+            np.testing.assert_allclose(off_a, off_b, atol=1e-9, err_msg=name)
+    assert Planar3Model.from_dict(json.loads(json.dumps(with_load.to_dict()))) == with_load
+    with pytest.raises(ValueError, match="load coefficients"):
+        JointFriction(viscous=(0.0,), coulomb=(0.0,), load=(-0.1,))
 
 
 def test_calibrated_model_is_accepted_by_every_estimator(excitation, nominal):

@@ -118,6 +118,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--offsets", default="per-log", choices=("per-log", "common", "none"),
                    help="constant torque offsets: fitted per log and not kept (a sensor bias that changes between "
                         "runs), common to every log and kept in the model, or none")
+    p.add_argument("--load-friction", action="store_true",
+                   help="fit a load-dependent friction per joint too (a fraction of |tau_m|, as in harmonic drives); "
+                        "the estimators then take it off the measured torque")
+    p.add_argument("--torque-delay", type=float, default=0.0, metavar="S",
+                   help="how late the drive logs tau_m (its data sheet), s; undone before the fit")
+    p.add_argument("--torque-bandwidth", type=float, default=0.0, metavar="HZ",
+                   help="bandwidth of a first-order filter on the logged tau_m (the drive's current loop), Hz; "
+                        "undone before the fit (0: none)")
 
     p = add("replay", "what real logs show: residual floor, thresholds, detections, friction",
             "Replays logs through every estimator: the free-motion residual floor per joint, the thresholds a "

@@ -265,8 +265,12 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     spec = _robot_for(args, logs[0])
     nominal = _model(args, spec)
     prepared = [_prepare(log, spec, nominal)[0] for log in logs]
+    for value, flag, top in ((args.torque_delay, "--torque-delay", 0.1), (args.torque_bandwidth, "--torque-bandwidth", 1e6)):
+        if not (math.isfinite(value) and 0 <= value <= top):
+            raise CliError(f"{flag} must be a number in 0..{top:g}, got {value:g}")
     result = calibrate(prepared, nominal, window_s=args.window, friction=not args.no_friction, fit=args.fit,
-                       offsets=args.offsets)
+                       offsets=args.offsets, load=args.load_friction, torque_delay_s=args.torque_delay,
+                       torque_bandwidth_hz=args.torque_bandwidth)
     doc = {"model": result.model.to_dict(), "calibration": {**result.to_dict(), "logs": [str(p) for p in args.logs]}}
     atomic_write_bytes(out, (_json(doc) + "\n").encode())
     print(f"calibrated {spec.name} from {result.n_samples} collision-free samples in {result.n_windows} windows of {args.window:g} s")

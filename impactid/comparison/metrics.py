@@ -12,6 +12,7 @@
 * A **delay** or a point error has its median, p95 and a bootstrap interval of the median.
 * **Error bars** (planar arm): how often the truth lies within +-1.96 of the identified contact's own
   standard uncertainty (``error_bars``: a rate per quantity, and the median uncertainty).
+* ``detection_strong``: detection among impacts of at least 50 N.
 * **Detectable contacts** split at threshold + free-motion floor: ``detection_guaranteed`` (the model's
   error cannot hide them) and ``detection_marginal`` (above the threshold only).
 
@@ -114,6 +115,7 @@ def estimator_metrics(
         "detection_detectable": rate(sum(bool(r.get("valid_detection")) for r in detectable), len(detectable)),
         "undetectable_contacts": len(impact_records) - len(detectable),
         **_guaranteed(detectable),
+        **_strong(impact_records),
         "early_detection": rate(sum(bool(r.get("early")) for r in impact_records), len(impact_records)),
         "detection_delay_ms": spread_stats([r["detection_delay_ms"] for r in valid], rng),
         "impact_runs": len(impact_records),
@@ -171,6 +173,18 @@ def estimator_metrics(
         }
     out["per_link"] = per_link
     return out
+
+
+STRONG_IMPACT_N = 50.0
+"""Impacts at least this strong (peak force, N) must all be detected (the realistic set's promise)."""
+
+
+def _strong(records: list[dict[str, Any]]) -> dict[str, Any]:
+    """Detection among impacts of at least :data:`STRONG_IMPACT_N` (empty when records carry no magnitude)."""
+    if not records or any("impact_magnitude" not in r for r in records):
+        return {}
+    strong = [r for r in records if r["impact_magnitude"] >= STRONG_IMPACT_N]
+    return {"detection_strong": rate(sum(bool(r.get("valid_detection")) for r in strong), len(strong))}
 
 
 COVERAGE_Z = 1.96

@@ -290,7 +290,7 @@ def _summary_table(results: dict[str, Any], name: str) -> list[str]:
     sc = results["scenarios"][name]
     planar = sc.get("planar", True)
     if planar:
-        head = ("| estimator | detection | false alarms | isolation | identification | delay median / p95 [ms] | "
+        head = ("| estimator | detection | ≥ 50 N | false alarms | isolation | identification | delay median / p95 [ms] | "
                 "\\|F\\| error [N] | α error [°] | d_c error [m] |")
     else:
         head = ("| estimator | detection | detected: guaranteed · marginal · too weak | false alarms | isolation (observable) | point claimed | point error median / p95 [cm] | "
@@ -305,8 +305,8 @@ def _summary_table(results: dict[str, Any], name: str) -> list[str]:
         delay = fmt_spread(m["detection_delay_ms"], 1.0, 1)
         if planar:
             lines.append(
-                f"| {md(label)}{mark} | {fmt_rate(m['detection'])} | {fmt_alarms(m['false_alarms'])} | "
-                f"{fmt_rate(m['isolation'])} | {fmt_rate(m['identification'])} | {delay} | "
+                f"| {md(label)}{mark} | {fmt_rate(m['detection'])} | {_k_of_n(m.get('detection_strong'))} | "
+                f"{fmt_alarms(m['false_alarms'])} | {fmt_rate(m['isolation'])} | {fmt_rate(m['identification'])} | {delay} | "
                 f"{fmt_error(m.get('force_error_n'), 2)} | {fmt_error(m.get('angle_error_deg'), 2)} | "
                 f"{fmt_error(m.get('d_c_error_m'), 4)} |")
         else:
@@ -316,6 +316,10 @@ def _summary_table(results: dict[str, Any], name: str) -> list[str]:
                 f"{fmt_spread(m.get('point_error_m'), 100.0, 2)} | {fmt_spread(m.get('force_error_abs_pct'), 1.0, 1)} | "
                 f"{fmt_spread(m.get('direction_error_deg'), 1.0, 1)} | {delay} |")
     return lines
+
+
+def _k_of_n(r: dict[str, Any] | None) -> str:
+    return "—" if not r or not r.get("n") else f"{r['k']}/{r['n']}"
 
 
 def _error_bar_table(results: dict[str, Any], name: str) -> list[str]:
@@ -330,7 +334,8 @@ def _error_bar_table(results: dict[str, Any], name: str) -> list[str]:
             continue
         sigma = ", ".join("—" if bars[k]["median_std"] is None else f"{bars[k]['median_std']:.{d}f}"
                           for k, d in (("magnitude", 2), ("angle", 2), ("d_c", 4)))
-        lines.append(f"| {md(label)} | {fmt_rate(bars['magnitude'])} | {fmt_rate(bars['angle'])} | "
+        mark = " ‡" if sc["estimators"][label].get("structure_match") else ""
+        lines.append(f"| {md(label)}{mark} | {fmt_rate(bars['magnitude'])} | {fmt_rate(bars['angle'])} | "
                      f"{fmt_rate(bars['d_c'])} | {sigma} |")
     return lines if len(lines) > 2 else []
 
@@ -384,7 +389,7 @@ def _calibration_table(results: dict[str, Any]) -> list[str]:
         kept = [k for k in fit.get("kept_nominal", []) if not k.startswith("bias")]
         rows.append(f"| {md(name)} | {fit['condition_number']:.3g} | {fit['fit_rms_nm']:.3g} | "
                     f"{', '.join(f'{x:.3f}' for x in nominal)} | {', '.join(f'{x:.3f}' for x in calibrated)} | {drop} | "
-                    f"{md(_floor_cause(sc, kept))} |")
+                    f"{md(_floor_cause(sc, kept, fit.get('parameters', {})))} |")
     if not rows:
         return []
     return ["| set | condition number | fit residual [N·m] | free-motion floor, nominal [N·m] | "
@@ -392,17 +397,25 @@ def _calibration_table(results: dict[str, Any]) -> list[str]:
             "|---|---|---|---|---|---|---|"] + rows
 
 
-def _floor_cause(sc: dict[str, Any], kept: list[str]) -> str:
-    """Why a calibrated model's free-motion floor is not zero (from the plant's declared structure)."""
+def _floor_cause(sc: dict[str, Any], kept: list[str], fitted: dict[str, float] | None = None) -> str:
+    """Why a calibrated model's free-motion floor is not zero (from the plant's declared structure and what
+    the calibration fitted)."""
     causes = []
     friction = sc.get("plant_friction") or {}
     sensors = sc.get("plant_sensors") or {}
+    fitted = fitted or {}
+    load_fitted = any(k.startswith("fl") and k not in kept for k in fitted)
+    outside = []
     if friction.get("stribeck") and any(friction["stribeck"]):
-        causes.append("Stribeck friction")
+        outside.append("Stribeck friction")
     if friction.get("load") and any(friction["load"]):
-        causes.append("load-dependent friction")
+        if load_fitted:
+            causes.append("load-dependent friction (fitted against the measured torque, not the true one)")
+        else:
+            outside.append("load-dependent friction")
     if sensors.get("current_bandwidth_hz") or sensors.get("delay_ticks"):
-        causes.append("the current path's filter and delay")
+        causes.append("the current path's filter and delay (undone for the fit and by the -rts smoothers, "
+                      "not by the causal estimators)")
     if sensors.get("offset_drift"):
         causes.append("a drifting current offset")
     if sensors.get("torque_offset"):
@@ -411,9 +424,11 @@ def _floor_cause(sc: dict[str, Any], kept: list[str]) -> str:
         causes.append("sensor noise")
     if kept:
         causes.append(f"parameters one run does not determine, kept nominal ({', '.join(kept[:4])}{', ...' if len(kept) > 4 else ''})")
-    if not causes:
+    if not causes and not outside:
         return "nothing: the plant has the model's structure (‡), the floor measures the simulator"
-    return "; ".join(causes) + " (outside the model class)" if friction.get("stribeck") or friction.get("load") else "; ".join(causes)
+    if outside:
+        causes.insert(0, " and ".join(outside) + " (outside the model class)")
+    return "; ".join(causes)
 
 
 def _failures(results: dict[str, Any]) -> list[str]:

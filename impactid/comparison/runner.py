@@ -156,7 +156,8 @@ def run_excitation(task: Task) -> dict[str, Any]:
         # joint that moves little): those keep the values of a nominal model as wrong as the runs' (never
         # the plant's own)
         start = nominal_model(s, model_rng)
-        result = calibrate([log], start, fit="auto")
+        result = calibrate([log], start, fit="auto", load=s.calibrate_load_friction,
+                           torque_delay_s=s.drive_torque_delay_s, torque_bandwidth_hz=s.drive_torque_bandwidth_hz)
     except CalibrationError as exc:
         return {"set": s.name, "model": None, "error": str(exc)}
     return {"set": s.name, "model": result.model, "fit": result.to_dict()}
@@ -243,7 +244,8 @@ def _score_impact(label: str, kind: str, residual: np.ndarray, log: Any, events:
     hits = [e for e in events if imp.t_start <= e.t_detect <= t_end]
     event = hits[0] if hits else None
     rec: dict[str, Any] = {"label": label, "detected": event is not None, "early": bool(early),
-                           "valid_detection": event is not None, "n_events": len(events), "impact_link": imp.link}
+                           "valid_detection": event is not None, "n_events": len(events), "impact_link": imp.link,
+                           "impact_magnitude": imp.magnitude}
     n = log.n_joints
     contact = log.contact_link == imp.link
     own = float(np.median(np.abs(log.tau_ext[contact, imp.link - 1]))) if contact.any() else 0.0

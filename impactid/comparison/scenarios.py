@@ -23,6 +23,9 @@ A benchmark file holds one or more ``[[set]]`` tables::
     inertia_error_rel = 0.1           # n-DoF: relative error of each link's central inertia
     models = ["nominal", "calibrated"]   # calibrated: identified from a 10 s excitation run of this set's plant
     estimators = ["direct", "momentum", { id = "direct", label = "direct 30 Hz", params = { cutoff_hz = 30.0 } }]
+    calibrate_load_friction = false   # calibration fits load-dependent friction too (a fraction of |tau_m|)
+    drive_torque_delay_s = 0.0        # the drive's data sheet: how late tau_m is logged (calibration undoes it)
+    drive_torque_bandwidth_hz = 0.0   # ... and the bandwidth of its current filter (0: none)
 
 Unknown keys are errors that name the key; so are unknown robots, sensors, profiles and links, values
 of the wrong type, non-finite numbers and run counts beyond :data:`MAX_RUNS`.
@@ -103,6 +106,9 @@ class ScenarioSet:
     inertia_error_rel: float = 0.1
     models: tuple[str, ...] = ("nominal",)
     estimators: tuple[EstimatorSpec, ...] = field(default_factory=tuple)
+    calibrate_load_friction: bool = False
+    drive_torque_delay_s: float = 0.0
+    drive_torque_bandwidth_hz: float = 0.0
 
     def labels(self) -> list[tuple[EstimatorSpec, str, str]]:
         """(spec, model variant, label) of every column this set produces."""
@@ -277,6 +283,15 @@ def parse_set(data: dict[str, Any], where: str) -> ScenarioSet:
             raise _fail(where, f"'models' must be a list of distinct variants from {', '.join(MODEL_VARIANTS)}")
         kw["models"] = tuple(models)
     kw["estimators"] = _estimators(data.get("estimators"), where)
+    if "calibrate_load_friction" in data:
+        if not isinstance(data["calibrate_load_friction"], bool):
+            raise _fail(where, "'calibrate_load_friction' must be true or false")
+        kw["calibrate_load_friction"] = data["calibrate_load_friction"]
+    for key, top in (("drive_torque_delay_s", 0.1), ("drive_torque_bandwidth_hz", 1e6)):
+        if key in data:
+            if not (_number(data[key]) and 0 <= data[key] <= top):
+                raise _fail(where, f"{key!r} must be a number in 0..{top:g}")
+            kw[key] = float(data[key])
     return ScenarioSet(**kw)
 
 

@@ -20,6 +20,7 @@ applies to the robot (positive when it pushes the joint in its positive directio
 
 from __future__ import annotations
 
+import dataclasses
 import inspect
 import math
 from typing import Any, ClassVar
@@ -172,6 +173,8 @@ class Estimator:
             External joint torques in N m (or the scalar residual in W for a scalar estimator).
         """
         self._require_reset()
+        if self.model_.friction.load_active:
+            sample = dataclasses.replace(sample, tau_m=self.model_.friction.transmitted(sample.tau_m, sample.qd))
         out = self._update(sample)
         if not math.isfinite(float(out.sum())):
             self._raise_non_finite(sample)
@@ -215,12 +218,20 @@ class Estimator:
         """
         self.check_log(log)
         self._reset_state()
-        out = self._run(log)
+        out = self._run(self.transmitted(log))
         self._reset_state()
         return out
 
+    def transmitted(self, log: Log) -> Log:
+        """``log`` with its motor torque less the model's load-dependent friction (the log itself when the
+        model has none); :meth:`run` and :meth:`update` apply it before the estimator sees the torque."""
+        friction = self.model_.friction
+        if not friction.load_active:
+            return log
+        return dataclasses.replace(log, tau_m=friction.transmitted(log.tau_m, log.qd))
+
     def _run(self, log: Log) -> np.ndarray:
-        """Default batch: the streaming update, sample by sample."""
+        """Default batch: the streaming update, sample by sample (the torque already transmitted)."""
         out = np.empty((log.n_samples, self.n_outputs))
         for k in range(log.n_samples):
             out[k] = self._update(log.sample(k))

@@ -32,7 +32,7 @@ import numpy as np
 from impactid.estimators.base_wrench import BaseWrenchObserver
 from impactid.estimators.momentum import MomentumObserver
 from impactid.log import Log
-from impactid.signals import first_order
+from impactid.signals import advanced, first_order, unfiltered
 
 MIN_NOISE = 1e-12
 """Smallest per-sample noise standard deviation the smoother assumes (ideal data: none)."""
@@ -81,23 +81,12 @@ def _shift(dy: np.ndarray, dt: float) -> np.ndarray:
     return z
 
 
-def advanced(tau_m: np.ndarray, delay_s: float, dt: float) -> np.ndarray:
-    """The motor torque ``delay_s`` later (linear interpolation, the last value held): undoes a measurement
-    path that logs the torque that late."""
-    if delay_s <= 0:
-        return tau_m
-    shift = delay_s / dt
-    whole, frac = int(np.floor(shift)), shift - np.floor(shift)
-    idx = np.minimum(np.arange(tau_m.shape[0]) + whole, tau_m.shape[0] - 1)
-    nxt = np.minimum(idx + 1, tau_m.shape[0] - 1)
-    return (1.0 - frac) * tau_m[idx] + frac * tau_m[nxt]
-
-
 class _Smoothed:
     """Mixin: the identification residual and its declared non-causal reach."""
 
     disturbance_rate: float
     torque_delay_s: float
+    torque_bandwidth_hz: float
     dt_: float
 
     def _check_rate(self) -> None:
@@ -106,30 +95,34 @@ class _Smoothed:
             raise ValueError(f"{self.id}: disturbance_rate must be a positive number (N m per sqrt s), got {rate!r}")  # type: ignore[attr-defined]
         if not (isinstance(delay, (int, float)) and not isinstance(delay, bool) and 0 <= delay <= 0.1):
             raise ValueError(f"{self.id}: torque_delay_s must be 0..0.1 s, got {delay!r}")  # type: ignore[attr-defined]
+        band = self.torque_bandwidth_hz
+        if not (isinstance(band, (int, float)) and not isinstance(band, bool) and math.isfinite(band) and band >= 0):
+            raise ValueError(f"{self.id}: torque_bandwidth_hz must be a non-negative number (0: no filter), got {band!r}")  # type: ignore[attr-defined]
 
     def _joint_increments(self, log: Log, observer: MomentumObserver) -> np.ndarray:
-        """The momentum increments with the motor torque taken ``torque_delay_s`` later."""
+        """The momentum increments with the motor torque taken ``torque_delay_s`` later and, with a
+        ``torque_bandwidth_hz``, its measurement filter undone."""
         dy = observer.increments(log)
-        if self.torque_delay_s > 0:
-            tau = advanced(log.tau_m, self.torque_delay_s, self.dt_)
+        if self.torque_delay_s > 0 or self.torque_bandwidth_hz:
+            tau = unfiltered(advanced(log.tau_m, self.torque_delay_s, self.dt_), self.torque_bandwidth_hz, self.dt_)
             dy[1:] += self.dt_ * (log.tau_m[:-1] - tau[:-1])
         return dy
 
     def lookahead_s(self, log: Log) -> float:
         """How far ahead the smoother reaches on ``log``: five of its time constants, s."""
-        z = self._z(log)
+        z = self._z(self.transmitted(log))  # type: ignore[attr-defined]
         gain, _ = steady_gain(np.full(z.shape[1], self.disturbance_rate), noise_scale(z), self.dt_)
         tau = self.dt_ / np.maximum(-np.log(np.maximum(1.0 - gain, 1e-300)), 1e-300)
         return float(5.0 * np.max(tau))
 
     def identification_residual(self, log: Log) -> np.ndarray:
         """The smoothed estimate of tau_ext (and the force, if any) at every sample, (N, n_outputs), with no lag."""
-        smoothed, _ = rts_smooth(self._z(log), self.disturbance_rate, self.dt_)
+        smoothed, _ = rts_smooth(self._z(self.transmitted(log)), self.disturbance_rate, self.dt_)  # type: ignore[attr-defined]
         return smoothed
 
     def identification_std(self, log: Log) -> np.ndarray:
         """Posterior standard deviation per sample of :meth:`identification_residual`, (n_outputs,)."""
-        _, std = rts_smooth(self._z(log), self.disturbance_rate, self.dt_)
+        _, std = rts_smooth(self._z(self.transmitted(log)), self.disturbance_rate, self.dt_)  # type: ignore[attr-defined]
         return std
 
     def _z(self, log: Log) -> np.ndarray:  # pragma: no cover - defined by each estimator
@@ -146,17 +139,22 @@ class MomentumSmoother(_Smoothed, MomentumObserver):
     disturbance_rate : float
         Random-walk rate of tau_ext in the smoother's model, N m per sqrt s (higher: sharper, noisier).
     torque_delay_s : float
-        How late the log's motor torque is (a drive's current filter and logging tick), s; the smoother
-        takes the torque that much later (the causal detection does not).
+        How late the log's motor torque is (a drive's logging tick), s; the smoother takes the torque that
+        much later (the causal detection does not).
+    torque_bandwidth_hz : float
+        Bandwidth of a first-order filter on the logged torque (a drive's current loop, from its data
+        sheet), Hz; the smoother undoes it (0: none).
     """
 
     id = "momentum-rts"
     method = "Momentum observer detects; RTS smoother identifies offline (fixed-interval, non-causal)"
 
-    def __init__(self, gain: float = 100.0, disturbance_rate: float = 100.0, torque_delay_s: float = 0.0) -> None:
+    def __init__(self, gain: float = 100.0, disturbance_rate: float = 100.0, torque_delay_s: float = 0.0,
+                 torque_bandwidth_hz: float = 0.0) -> None:
         super().__init__(gain=gain)
         self.disturbance_rate = disturbance_rate
         self.torque_delay_s = torque_delay_s
+        self.torque_bandwidth_hz = torque_bandwidth_hz
 
     def _reset_state(self) -> None:
         self._check_rate()
@@ -178,15 +176,19 @@ class BaseWrenchSmoother(_Smoothed, BaseWrenchObserver):
         Random-walk rate of tau_ext (N m per sqrt s) and of the force (N per sqrt s) in the smoother's model.
     torque_delay_s : float
         How late the log's motor torque is, s (see :class:`MomentumSmoother`).
+    torque_bandwidth_hz : float
+        Bandwidth of a first-order filter on the logged torque, Hz (see :class:`MomentumSmoother`).
     """
 
     id = "base-wrench-rts"
     method = "Base-wrench observers detect; RTS smoothers identify offline (fixed-interval, non-causal)"
 
-    def __init__(self, gain: float = 100.0, disturbance_rate: float = 100.0, torque_delay_s: float = 0.0) -> None:
+    def __init__(self, gain: float = 100.0, disturbance_rate: float = 100.0, torque_delay_s: float = 0.0,
+                 torque_bandwidth_hz: float = 0.0) -> None:
         super().__init__(gain=gain)
         self.disturbance_rate = disturbance_rate
         self.torque_delay_s = torque_delay_s
+        self.torque_bandwidth_hz = torque_bandwidth_hz
 
     def _reset_state(self) -> None:
         self._check_rate()

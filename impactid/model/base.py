@@ -34,10 +34,14 @@ GRAVITY = 9.81
 
 @dataclass(frozen=True)
 class JointFriction:
-    """Joint friction a model knows: tau_f = viscous * q_dot + coulomb * tanh(q_dot / smoothing) + offset.
+    """Joint friction a model knows: tau_f = viscous * q_dot + coulomb * tanh(q_dot / smoothing) + offset
+    + load * |tau_m| * tanh(q_dot / smoothing).
 
     The offset is the constant term of Gautier's friction model (an asymmetry of the drive, or a
     joint-torque sensor's bias): calibration identifies it with the rest; it is zero unless identified.
+    The load term is the dry friction of a gear that grows with the torque it transmits (Hamon, Gautier
+    & Garrec, ICRA 2011): it depends on the measured motor torque, so it is not part of
+    :meth:`torque` but of :meth:`transmitted`, which the estimators apply to the measured torque.
 
     Parameters
     ----------
@@ -49,12 +53,16 @@ class JointFriction:
         Velocity scale of the tanh that smooths the Coulomb term, rad/s.
     offset : tuple of float, shape (n,)
         Constant torque per joint, N m (any sign; empty means zero).
+    load : tuple of float, shape (n,)
+        Load-dependent dry friction per joint, a fraction of the transmitted torque (non-negative;
+        empty means zero).
     """
 
     viscous: tuple[float, ...]
     coulomb: tuple[float, ...]
     smoothing: float = 0.01
     offset: tuple[float, ...] = ()
+    load: tuple[float, ...] = ()
 
     def __post_init__(self) -> None:
         fv = tuple(float(x) for x in self.viscous)
@@ -72,6 +80,10 @@ class JointFriction:
         object.__setattr__(self, "coulomb", fc)
         object.__setattr__(self, "smoothing", float(self.smoothing))
         object.__setattr__(self, "offset", off)
+        load = tuple(float(x) for x in self.load) if len(self.load) else (0.0,) * len(fv)
+        if len(load) != len(fv) or not np.all(np.isfinite(load)) or min(load, default=0.0) < 0 or max(load, default=0.0) >= 1:
+            raise ValueError(f"friction: {len(load)} load coefficients for {len(fv)} joints (each in [0, 1))")
+        object.__setattr__(self, "load", load)
 
     @classmethod
     def none(cls, n: int) -> "JointFriction":
@@ -89,9 +101,22 @@ class JointFriction:
         out = np.asarray(self.viscous) * qd + np.asarray(self.coulomb) * np.tanh(qd / self.smoothing)
         return out + np.asarray(self.offset) if any(self.offset) else out
 
+    @property
+    def load_active(self) -> bool:
+        """Whether the model knows a load-dependent friction term."""
+        return any(self.load)
+
+    def transmitted(self, tau_m: np.ndarray, qd: np.ndarray) -> np.ndarray:
+        """The measured motor torque less the load-dependent friction it causes, tau_m - load |tau_m|
+        tanh(q_dot / smoothing); shape like ``tau_m`` (..., n), N m (``tau_m`` itself without a load term)."""
+        if not self.load_active:
+            return tau_m
+        tau_m = np.asarray(tau_m, dtype=float)
+        return tau_m - np.asarray(self.load) * np.abs(tau_m) * np.tanh(np.asarray(qd, dtype=float) / self.smoothing)
+
     def as_array(self) -> np.ndarray:
         """Viscous (n), Coulomb (n), smoothing, offset (n) as one array of shape (3 n + 1,), for compiled
-        kernels."""
+        kernels (the load term is applied to the torque, see :meth:`transmitted`)."""
         return np.array([*self.viscous, *self.coulomb, self.smoothing, *self.offset])
 
     def to_dict(self) -> dict[str, Any]:
@@ -99,6 +124,8 @@ class JointFriction:
         out: dict[str, Any] = {"viscous": list(self.viscous), "coulomb": list(self.coulomb), "smoothing": self.smoothing}
         if any(self.offset):
             out["offset"] = list(self.offset)
+        if any(self.load):
+            out["load"] = list(self.load)
         return out
 
     @classmethod
@@ -108,11 +135,11 @@ class JointFriction:
             return cls.none(n)
         if not isinstance(data, dict):
             raise ValueError("model 'friction' must be a table with viscous, coulomb and smoothing")
-        unknown = sorted(set(data) - {"viscous", "coulomb", "smoothing", "offset"})
+        unknown = sorted(set(data) - {"viscous", "coulomb", "smoothing", "offset", "load"})
         if unknown:
             raise ValueError(f"unknown friction key {unknown[0]!r}")
         out = {}
-        for key in ("viscous", "coulomb", "offset"):
+        for key in ("viscous", "coulomb", "offset", "load"):
             value = data.get(key, [0.0] * n)
             if not (isinstance(value, list) and len(value) == n and all(_is_number(v) for v in value)):
                 raise ValueError(f"model friction {key!r} must be a list of {n} numbers")
@@ -120,7 +147,8 @@ class JointFriction:
         smoothing = data.get("smoothing", 0.01)
         if not _is_number(smoothing):
             raise ValueError("model friction 'smoothing' must be a number")
-        return cls(viscous=out["viscous"], coulomb=out["coulomb"], smoothing=float(smoothing), offset=out["offset"])
+        return cls(viscous=out["viscous"], coulomb=out["coulomb"], smoothing=float(smoothing), offset=out["offset"],
+                   load=out["load"])
 
 
 def _is_number(x: Any) -> bool:

@@ -6,9 +6,10 @@ measures the torque the way the robot does:
 
 * ``motor-current`` (the planar arm, UR): tau_m = K_i i_m with noise on i_m; the joint friction of the
   plant acts between motor and link, so it is inside the measurement and unknown to the model.  The
-  planar ``realistic`` preset also measures the current the way a drive does and a model cannot
-  represent: through a 300 Hz first-order filter, one tick late, with an offset drifting as a random walk
-  (0.005 A per square-root second);
+  planar ``realistic`` preset also measures the current the way a drive does: through a 300 Hz
+  first-order filter, one tick late (no model represents them; calibration and the offline smoothers can
+  undo them when told the drive's data), with an offset drifting as a random walk (0.005 A per
+  square-root second);
 * ``joint-torque`` (iiwa, Panda): a strain-gauge sensor on the link side reads the torque after
   friction, with white noise and a constant offset per joint (drawn per run).
 
@@ -189,10 +190,12 @@ class Friction:
 
     tau_f = viscous q_dot + [coulomb + stribeck exp(-(q_dot / stribeck_velocity)^2) + load |tau|] tanh(q_dot / smoothing)
 
-    opposing the motion.  The first two terms are what impactid's models can represent (viscous and
-    tanh-Coulomb, :class:`impactid.model.base.JointFriction`); the Stribeck rise of static friction
-    (Armstrong-Helouvry's model) and a load-dependent term that grows with the transmitted torque (as in
-    harmonic drives; e.g. Wolf et al., IROS 2018) are not, so a calibrated model keeps a measurable floor.
+    opposing the motion.  The first two terms are what impactid's models represent exactly (viscous and
+    tanh-Coulomb, :class:`impactid.model.base.JointFriction`).  The load-dependent term, which grows with
+    the transmitted torque (as in harmonic drives; Hamon et al., ICRA 2011; Wolf et al., IROS 2018), a
+    model can approximate only from the *measured* torque (filtered, late, noisy; ``JointFriction.load``);
+    the Stribeck rise of static friction (Armstrong-Helouvry's model) no model here represents.  So a
+    calibrated model keeps a measurable floor.
 
     Parameters
     ----------
@@ -255,7 +258,8 @@ class Friction:
 
     @property
     def in_model_class(self) -> bool:
-        """Whether a calibrated model can represent this friction exactly (viscous and tanh-Coulomb only)."""
+        """Whether a calibrated model can represent this friction exactly: viscous and tanh-Coulomb only (a
+        model's load term acts on the measured torque, the plant's on the true one; Stribeck is in no model)."""
         return not (any(self.stribeck) or any(self.load))
 
     def to_dict(self) -> dict[str, object]:
