@@ -198,6 +198,17 @@ class ThresholdBand:
         """Thresholds (N, m) along a log's motion."""
         return self.at(*motion_features(log.qd, log.dt))
 
+    def error_level(self, log: Any) -> np.ndarray:
+        """The residual's free-motion error level along a log's motion, (N, m): the envelope over the
+        two-sided normal quantile of :data:`BAND_QUANTILE` (2.58), the standard deviation a zero-mean
+        normal error with that envelope has; it grows with speed and acceleration as the envelope does (the
+        shared stage propagates it into each identified force)."""
+        from scipy.stats import norm
+
+        v, a = motion_features(log.qd, log.dt)
+        env = np.asarray(self.base) + np.asarray(self.speed) * v[:, None] + np.asarray(self.accel) * a[:, None]
+        return env / float(norm.ppf(0.5 + 0.5 * BAND_QUANTILE))
+
     def at_rest(self) -> np.ndarray:
         """Thresholds (m,) of an arm at rest."""
         return self.at(np.zeros(1), np.zeros(1))[0]

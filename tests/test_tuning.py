@@ -72,6 +72,13 @@ def test_a_band_is_tight_at_rest_and_wide_in_motion():
     doc = band.to_dict()
     again = ThresholdBand.from_dict(json.loads(json.dumps(doc)), 1, "band.json")
     np.testing.assert_array_equal(again.level, band.level)
+    # the error level the band implies follows the true standard deviation (0.05 at rest, 1.05 at 2 rad/s)
+    from types import SimpleNamespace
+
+    level = band.error_level(SimpleNamespace(qd=qd, dt=dt))[:, 0]
+    rest_rows, fast_rows = qd[:, 0] == 0, qd[:, 0] > 1.9
+    assert 0.5 < np.median(level[rest_rows]) / 0.05 < 2.0
+    assert 0.5 < np.median(level[fast_rows]) / np.median(scale[fast_rows]) < 2.0
 
 
 TINY = '''

@@ -117,9 +117,10 @@ def identify_log(
         (:class:`impactid.tuning.ThresholdBand`, evaluated along the log).
     config, prior
         See :func:`impactid.identification.stage.analyze`.
-    residual_std : numpy.ndarray of shape (m,) or None
-        The residual's free-motion error level per channel, for the events' uncertainty; by default the
-        rms of the residual over the threshold window (none when ``thresholds`` are given).
+    residual_std : numpy.ndarray of shape (m,) or (N, m), or None
+        The residual's free-motion error level per channel (per sample for a state-dependent one), for the
+        events' uncertainty; by default the rms of the residual over the threshold window, or with a band
+        of thresholds the band's error level along the motion (none with explicit thresholds).
     """
     config = config or StageConfig()
     measured, glitches = repair_glitches(log.without_truth())
@@ -143,6 +144,8 @@ def identify_log(
             residual_std = np.sqrt(np.mean(residual[:n_cal] ** 2, axis=0))
     else:
         if hasattr(thresholds, "along"):  # a state-dependent band (impactid.tuning.ThresholdBand)
+            if residual_std is None:
+                residual_std = thresholds.error_level(measured)
             thresholds = thresholds.along(measured)
         thresholds = np.asarray(thresholds, dtype=float)
         shape_ok = thresholds.shape in ((residual.shape[1],), residual.shape)

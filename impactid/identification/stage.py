@@ -303,9 +303,9 @@ def analyze(
         residual sample is solved with the pose that long before it.
     identify_with : numpy.ndarray of shape (N, m) or None
         An offline (non-causal, lag-free) estimate to identify from instead of ``residual``.
-    residual_std : numpy.ndarray of shape (m,) or None
-        The residual's error level per channel in free motion (rms, the residual's units): model error
-        and noise.  The planar arm's identified events carry it propagated into the force, angle and
+    residual_std : numpy.ndarray of shape (m,) or (N, m), or None
+        The residual's error level per channel in free motion (rms, the residual's units; per sample for
+        one that depends on the motion, e.g. a threshold band's): model error and noise.  The planar arm's identified events carry it propagated into the force, angle and
         d_c (``force_std`` ...); None gives no uncertainty.
 
     Returns
@@ -334,8 +334,10 @@ def analyze(
                              f"{residual.shape} (or is not finite)")
     if residual_std is not None:
         residual_std = np.asarray(residual_std, dtype=float)
-        if residual_std.shape != (residual.shape[1],) or not np.all(np.isfinite(residual_std)) or np.any(residual_std < 0):
-            raise ValueError(f"residual_std must be {residual.shape[1]} non-negative numbers, got shape {residual_std.shape}")
+        if residual_std.shape not in ((residual.shape[1],), residual.shape) or not np.all(np.isfinite(residual_std)) \
+                or np.any(residual_std < 0):
+            raise ValueError(f"residual_std must be {residual.shape[1]} non-negative numbers (or one row per sample), "
+                             f"got shape {residual_std.shape}")
     events = [_one(found_k, residual, q, model, t, thresholds, kind, config, prior, lag, identify_with, residual_std)
               for found_k in found]
     return [e if len(events) == 1 else _with_count(e, len(events)) for e in events]
@@ -435,7 +437,8 @@ def _one(
         result = solve(tau_rows, f_rows)
         spread: dict[str, Any] = {}
         if result.status == "identified" and residual_std is not None:
-            level = residual_std
+            # a state-dependent level: its median over the samples the window describes
+            level = np.median(residual_std[np.maximum(rows - lag, 0)], axis=0) if residual_std.ndim == 2 else residual_std
             if identify_with is None and 0 < lag < len(rows):
                 # a causal residual trails a changing force by its delay: over the window that is a bias of
                 # about how much the residual moves in one delay (zero for an offline estimate: no lag)
