@@ -250,6 +250,23 @@ def run_cli(*args):
     return proc.returncode, proc.stdout, proc.stderr
 
 
+def test_a_threshold_band_gives_error_bars_that_follow_the_motion():
+    """With a band of thresholds, identify_log propagates the band's error level along the window (its
+    envelope / 2.58), the same as giving that level by hand; a band twice as wide in motion gives wider
+    bars on a moving arm."""
+    from impactid.tuning import ThresholdBand
+
+    log = simulated(5, 3, "realistic")
+    slow = ThresholdBand(base=np.full(3, 0.3), speed=np.full(3, 0.2), accel=np.zeros(3), level=np.full(3, 5.0), floor=1.0)
+    fast = ThresholdBand(base=np.full(3, 0.3), speed=np.full(3, 0.6), accel=np.zeros(3), level=np.full(3, 5.0), floor=1.0)
+    a = identify_log(log, make("momentum"), MODEL, thresholds=slow).events[0]
+    b = identify_log(log, make("momentum"), MODEL, thresholds=slow, residual_std=slow.error_level(log)).events[0]
+    assert a.status == "identified" and a.magnitude_std > 0 and a.magnitude_std == b.magnitude_std
+    c = identify_log(log, make("momentum"), MODEL, thresholds=slow,
+                     residual_std=fast.error_level(log)).events[0]
+    assert c.magnitude_std > a.magnitude_std
+
+
 def test_identify_json_has_the_documented_fields(tmp_path):
     path = tmp_path / "run.csv"
     simulated(3).save(path)

@@ -444,7 +444,7 @@ def _one(
                 # about how much the residual moves in one delay (zero for an offline estimate: no lag)
                 used = tau_rows if f_rows is None else np.column_stack([tau_rows, f_rows])
                 moved = np.median(np.abs(used[lag:] - used[:-lag]), axis=0)
-                level = np.sqrt(residual_std**2 + moved[:residual_std.size] ** 2)
+                level = np.sqrt(level**2 + moved[:level.size] ** 2)
             spread = _planar_uncertainty(solve, result, tau_rows, f_rows, level)
         return Event(link=link, status=result.status, reason=result.reason, force=result.force, d_c=result.d_c,
                      d_c_on_link=result.d_c_on_link, point=result.point, method=result.method, **common, **spread)
