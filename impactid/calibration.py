@@ -58,6 +58,10 @@ MAX_FRICTION_ERROR = 0.05
 """Largest standard error of a friction coefficient before it counts as poorly excited, N m (s/rad)."""
 MAX_LOAD_ERROR = 0.002
 """The same for a load-dependent friction coefficient (a fraction of the transmitted torque)."""
+MAX_LOAD = 0.1
+"""Largest plausible load-dependent friction coefficient (a gear losing 10 % of its torque to the load
+term); a larger fitted value is the term soaking up rigid-body model error (it scales with |tau_m|, as
+gravity does), not friction: it counts as not determined."""
 FRICTION_RELATIVE_ERROR = 0.3
 """With ``fit="auto"`` or ``"friction"``: a friction coefficient whose standard error exceeds this fraction
 of its value (and :data:`MAX_FRICTION_ERROR`) is not determined by the data; it is left at zero and named."""
@@ -380,6 +384,11 @@ def calibrate(
                 "--fit friction)"
             )
         values, std, condition, resid = fitted.values, fitted.std, fitted.condition, fitted.resid
+        loads = [(name, v) for name, v in zip(names, values) if name.startswith("fl") and abs(v) > MAX_LOAD]
+        if loads:
+            raise CalibrationError(
+                f"the load-dependent friction {loads[0][0]} = {loads[0][1]:.3g} is not physical (> {MAX_LOAD:g}): it is "
+                "absorbing rigid-body model error; fit without --load-friction, or with --fit auto")
     else:
         if not friction:
             raise CalibrationError(f"--fit {fit} fits the friction: it cannot be combined with --no-friction")
@@ -473,6 +482,8 @@ def _determined_friction(a: np.ndarray, b: np.ndarray, names: Sequence[str], can
         values, std = fitted.values[:len(cols)], fitted.std[:len(cols)]
         bound = np.maximum([floor_of[i] for i in cols], FRICTION_RELATIVE_ERROR * np.abs(values))
         excess = std / bound
+        implausible = np.array([names[i].startswith("fl") and abs(v) > MAX_LOAD for i, v in zip(cols, values)])
+        excess = np.where(implausible, np.inf, excess)
         if not np.isfinite(fitted.condition) or fitted.condition > MAX_CONDITION:
             excess = np.where(np.isfinite(excess), excess, np.inf)
         worst = int(np.argmax(excess))

@@ -228,3 +228,24 @@ def test_replay_on_the_real_ur10_logs(tmp_path, capsys):
     written = sorted(p.name for p in out.iterdir())
     assert {"replay.md", "replay.json", "figures"} <= set(written)
     assert "Free-motion residual floor" in (out / "replay.md").read_text()
+
+
+@needs_data
+def test_load_friction_is_not_claimed_where_it_only_absorbs_model_error():
+    """On the real UR10's 5.7 s with the nominal rigid body, a load term fits values near 1 (it scales with
+    |tau_m|, as the nominal model's gravity error does): every load coefficient is named as not determined
+    and the model equals the fit without it; --fit all refuses with the reason."""
+    from impactid.calibration import CalibrationError, calibrate, free_motion_floor
+    from impactid.robots import get_robot
+
+    log = load_foreign(DATA / "no_torque.csv", columns="ur10_ext_observer", robot="ur10").resampled()
+    model = get_robot("ur10").model()
+    half = [log.slice(0, log.n_samples // 2)]
+    plain = calibrate(half, model, window_s=0.05, fit="friction")
+    loaded = calibrate(half, model, window_s=0.05, fit="friction", load=True)
+    assert {f"fl{j}" for j in range(1, 7)} <= set(loaded.kept_nominal)
+    assert not loaded.model.friction.load_active
+    test = log.slice(log.n_samples // 2, log.n_samples)
+    np.testing.assert_allclose(free_motion_floor(loaded.model, test, 0.05), free_motion_floor(plain.model, test, 0.05))
+    with pytest.raises(CalibrationError, match="not physical|cannot determine"):
+        calibrate([log], model, window_s=0.05, fit="all", load=True)
