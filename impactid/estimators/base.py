@@ -118,6 +118,7 @@ class Estimator:
             raise TypeError(f"{self.id}: reset needs an impactid.model.RobotModel, got {type(model).__name__}")
         self.model_ = model
         self.dt_ = float(dt)
+        self._load_friction = model.friction if model.friction.load_active else None  # checked once per run
         self._delay_cache: float | None = None
         self._reset_state()
         return self
@@ -173,10 +174,10 @@ class Estimator:
             External joint torques in N m (or the scalar residual in W for a scalar estimator).
         """
         self._require_reset()
-        if self.model_.friction.load_active:
-            sample = dataclasses.replace(sample, tau_m=self.model_.friction.transmitted(sample.tau_m, sample.qd))
+        if self._load_friction is not None:
+            sample = dataclasses.replace(sample, tau_m=self._load_friction.transmitted(sample.tau_m, sample.qd))
         out = self._update(sample)
-        if not math.isfinite(float(out.sum())):
+        if not math.isfinite(sum(out.tolist())):  # 0.2 µs; numpy's sum on a few entries costs 0.9
             self._raise_non_finite(sample)
         return out
 
