@@ -30,6 +30,20 @@ def _plugin_source():
     return re.search(r"```python\n(.*?)```", guide, re.S).group(1)
 
 
+def test_the_reports_the_readme_cites_are_in_the_repository():
+    """The README's measured tables come from committed result files (a clean clone has them)."""
+    import re
+
+    text = (ROOT / "README.md").read_text()
+    cited = set(re.findall(r"`(reports/[\w./-]+)`", text)) - {"reports/bench/"}  # bench: the user's own output
+    assert cited and all((ROOT / c).exists() for c in cited), sorted(c for c in cited if not (ROOT / c).exists())
+    for robot in ("iiwa", "panda", "ur5"):
+        results = ROOT / "reports" / "robots" / robot / "results.json"
+        assert results.is_file() and (results.parent / "report.md").is_file(), robot
+    assert (ROOT / "reports" / "real-ur10" / "replay.json").is_file()
+    assert (ROOT / "reports" / "reference" / "results.json").is_file()
+
+
 def test_the_worked_plugin_typed_from_the_readme_passes_conformance_and_runs_in_bench(tmp_path, monkeypatch):
     import json
     import subprocess
