@@ -24,6 +24,18 @@ def test_readme_table3_is_the_committed_reference_run():
     assert block.group(1) == reference, "README's Table 3 differs from reports/reference/table3.md"
 
 
+def test_every_generated_readme_block_equals_its_committed_report():
+    """Table 3, the robots table and the real-UR10 section are what tools/readme_blocks.py makes of the
+    committed reports (run it after regenerating one)."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("readme_blocks", ROOT / "tools" / "readme_blocks.py")
+    tool = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(tool)
+    text = (ROOT / "README.md").read_text()
+    assert tool.filled(text, tool.blocks(ROOT)) == text, "a README block differs: run python tools/readme_blocks.py"
+
+
 def _plugin_source():
     text = (ROOT / "README.md").read_text()
     guide = text[text.index("## Writing an estimator"):]
