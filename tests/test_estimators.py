@@ -344,3 +344,29 @@ def test_rts_smoother_beats_the_causal_observer_on_changing_forces(exact):
             errors[name].append(abs(event.magnitude - np.linalg.norm(np.median(log.force[described], axis=0))))
             assert event.to_dict()["identified_offline"] == name.endswith("-rts")
     assert np.mean(errors["base-wrench-rts"]) < 0.5 * np.mean(errors["base-wrench"]), errors
+
+
+@pytest.mark.parametrize("name", ["momentum-rts", "base-wrench-rts"])
+@pytest.mark.parametrize("params,needle", [({"disturbance_rate": -1.0}, "disturbance_rate"),
+                                           ({"torque_delay_s": 1.0}, "torque_delay_s"),
+                                           ({"torque_bandwidth_hz": -2.0}, "torque_bandwidth_hz")])
+def test_smoother_hyperparameters_are_checked_at_reset(name, params, needle, exact):
+    with pytest.raises(ValueError, match=needle):
+        make(name, **params).reset(exact, 1e-3)
+
+
+def test_smoother_undoes_a_known_current_filter_and_delay_exactly(exact):
+    """tau_m logged through a first-order filter one tick late: with the drive's bandwidth and delay the
+    offline residual equals the one on the unfiltered log (to the first samples the inversion cannot know)."""
+    from impactid.signals import first_order
+
+    log = simulated(2, 3, "ideal")
+    pole = np.exp(-2 * np.pi * 300.0 * log.dt)
+    filtered = first_order(log.tau_m - log.tau_m[0], pole, 1.0 - pole) + log.tau_m[0]
+    late = np.vstack([filtered[:1], filtered[:-1]])
+    import dataclasses
+
+    measured = dataclasses.replace(log, tau_m=late)
+    clean = make("momentum-rts").reset(exact, log.dt).identification_residual(log)
+    undone = make("momentum-rts", torque_delay_s=log.dt, torque_bandwidth_hz=300.0).reset(exact, log.dt)
+    np.testing.assert_allclose(undone.identification_residual(measured)[5:-5], clean[5:-5], atol=1e-6)

@@ -82,12 +82,21 @@ def _shift(dy: np.ndarray, dt: float) -> np.ndarray:
 
 
 class _Smoothed:
-    """Mixin: the identification residual and its declared non-causal reach."""
+    """Mixin: the smoother's hyperparameters, the identification residual and its declared non-causal reach
+    (the parameters are documented on each estimator)."""
 
-    disturbance_rate: float
-    torque_delay_s: float
-    torque_bandwidth_hz: float
     dt_: float
+
+    def __init__(self, gain: float = 100.0, disturbance_rate: float = 100.0, torque_delay_s: float = 0.0,
+                 torque_bandwidth_hz: float = 0.0) -> None:
+        super().__init__(gain=gain)  # type: ignore[call-arg]
+        self.disturbance_rate = disturbance_rate
+        self.torque_delay_s = torque_delay_s
+        self.torque_bandwidth_hz = torque_bandwidth_hz
+
+    def _reset_state(self) -> None:
+        self._check_rate()
+        super()._reset_state()  # type: ignore[misc]
 
     def _check_rate(self) -> None:
         rate, delay = self.disturbance_rate, self.torque_delay_s
@@ -120,11 +129,6 @@ class _Smoothed:
         smoothed, _ = rts_smooth(self._z(self.transmitted(log)), self.disturbance_rate, self.dt_)  # type: ignore[attr-defined]
         return smoothed
 
-    def identification_std(self, log: Log) -> np.ndarray:
-        """Posterior standard deviation per sample of :meth:`identification_residual`, (n_outputs,)."""
-        _, std = rts_smooth(self._z(self.transmitted(log)), self.disturbance_rate, self.dt_)  # type: ignore[attr-defined]
-        return std
-
     def _z(self, log: Log) -> np.ndarray:  # pragma: no cover - defined by each estimator
         raise NotImplementedError
 
@@ -149,17 +153,6 @@ class MomentumSmoother(_Smoothed, MomentumObserver):
     id = "momentum-rts"
     method = "Momentum observer detects; RTS smoother identifies offline (fixed-interval, non-causal)"
 
-    def __init__(self, gain: float = 100.0, disturbance_rate: float = 100.0, torque_delay_s: float = 0.0,
-                 torque_bandwidth_hz: float = 0.0) -> None:
-        super().__init__(gain=gain)
-        self.disturbance_rate = disturbance_rate
-        self.torque_delay_s = torque_delay_s
-        self.torque_bandwidth_hz = torque_bandwidth_hz
-
-    def _reset_state(self) -> None:
-        self._check_rate()
-        super()._reset_state()
-
     def _z(self, log: Log) -> np.ndarray:
         return _shift(self._joint_increments(log, self), self.dt_)
 
@@ -182,17 +175,6 @@ class BaseWrenchSmoother(_Smoothed, BaseWrenchObserver):
 
     id = "base-wrench-rts"
     method = "Base-wrench observers detect; RTS smoothers identify offline (fixed-interval, non-causal)"
-
-    def __init__(self, gain: float = 100.0, disturbance_rate: float = 100.0, torque_delay_s: float = 0.0,
-                 torque_bandwidth_hz: float = 0.0) -> None:
-        super().__init__(gain=gain)
-        self.disturbance_rate = disturbance_rate
-        self.torque_delay_s = torque_delay_s
-        self.torque_bandwidth_hz = torque_bandwidth_hz
-
-    def _reset_state(self) -> None:
-        self._check_rate()
-        super()._reset_state()
 
     def _z(self, log: Log) -> np.ndarray:
         assert log.base_wrench is not None
