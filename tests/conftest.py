@@ -33,3 +33,15 @@ def simulated_robot(robot: str, link: int | None, seed: int = 0, sensors: str = 
 def exact_model() -> Planar3Model:
     """The model with the plant's exact parameters (Table 2)."""
     return Planar3Model.from_params(RobotParams(), source="exact")
+
+
+def call(capsys, *args):
+    """Run the impactid CLI in-process: (exit code, stdout, stderr)."""
+    from impactid.cli import main
+
+    try:
+        code = main(list(args))
+    except SystemExit as exc:  # argparse's own errors
+        code = exc.code
+    out = capsys.readouterr()
+    return code, out.out, out.err

@@ -10,22 +10,12 @@ import pytest
 
 from impactid.cli import main
 
-from conftest import simulated
+from conftest import call, simulated
 
 
 def run_cli(*args, **kw):
     proc = subprocess.run([sys.executable, "-m", "impactid", *args], capture_output=True, text=True, **kw)
     return proc.returncode, proc.stdout, proc.stderr
-
-
-def call(capsys, *args):
-    """Run the CLI in-process: (exit code, stdout, stderr)."""
-    try:
-        code = main(list(args))
-    except SystemExit as exc:  # argparse's own errors
-        code = exc.code
-    out = capsys.readouterr()
-    return code, out.out, out.err
 
 
 def one_line(err):

@@ -9,11 +9,12 @@ import numpy as np
 import pytest
 
 from impactid._names import PRESET_NAMES, ROBOT_PRESETS
-from impactid.cli import main
 from impactid.comparison import report as report_mod
 from impactid.comparison.metrics import error_stats, per_hour, rate
 from impactid.comparison.scenarios import ConfigError, parse_config, preset
 from impactid.comparison.table3 import needed_measurements
+
+from conftest import call
 
 GOOD = '''
 [[set]]
@@ -33,15 +34,6 @@ PLUGINS = Path(__file__).parent / "plugins"
 def run_cli(*args, cwd=None, env=None):
     proc = subprocess.run([sys.executable, "-m", "impactid", *args], capture_output=True, text=True, cwd=cwd, env=env)
     return proc.returncode, proc.stdout, proc.stderr
-
-
-def call(capsys, *args):
-    try:
-        code = main(list(args))
-    except SystemExit as exc:
-        code = exc.code
-    out = capsys.readouterr()
-    return code, out.out, out.err
 
 
 def test_presets_load_and_cover_the_issue():

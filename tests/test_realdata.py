@@ -6,11 +6,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from impactid.cli import main
 from impactid.log import Log
 from impactid.realdata import ColumnMapError, load_column_map, load_foreign, parse_column_map
 
-from conftest import simulated_robot
+from conftest import call, simulated_robot
 
 def _find_data() -> Path:
     """The real UR10 logs: $IMPACTID_SHARED_DATA, else a ``shared/data`` beside any parent of this checkout."""
@@ -28,15 +27,6 @@ def _find_data() -> Path:
 DATA = _find_data()
 K = np.array([10.0, 10.6956, 8.4566, 9.0029, 9.48, 10.1232])
 needs_data = pytest.mark.skipif(not (DATA / "no_torque.csv").is_file(), reason="the real UR10 logs are not here")
-
-
-def call(capsys, *args):
-    try:
-        code = main(list(args))
-    except SystemExit as exc:
-        code = exc.code
-    out = capsys.readouterr()
-    return code, out.out, out.err
 
 
 def one_line(err):

@@ -8,21 +8,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from impactid.cli import main
 from impactid.comparison.executors import Executor
 from impactid.identification.detect import DetectorConfig, detect
 from impactid.tuning import ThresholdBand, fit_band, threshold_for_rate
 
-from conftest import simulated
-
-
-def call(capsys, *args):
-    try:
-        code = main(list(args))
-    except SystemExit as exc:
-        code = exc.code
-    out = capsys.readouterr()
-    return code, out.out, out.err
+from conftest import call, simulated
 
 
 def _ar_noise(rng, n, dt=1e-3, tau=0.02, sigma=0.3):
