@@ -134,8 +134,10 @@ def prepare_log(log: Any, spec: Any, model: Any) -> tuple[Any, str | None]:
     check_log(log, model, spec.limits())
     note = None
     if not log.uniform:
-        note = (f"the clock jitters by up to {100 * log.jitter:.0f} % of its {1e3 * log.dt:.3g} ms period: "
-                "resampled onto a uniform grid on the log's own clock (linear interpolation)")
+        drops, longest = log.drops
+        note = (f"the clock jitters by up to {100 * log.jitter:.0f} % of its {1e3 * log.dt:.3g} ms period"
+                + (f" and drops {drops} stretch(es) of up to {1e3 * longest:.3g} ms" if drops else "")
+                + ": resampled onto a uniform grid on the log's own clock (linear interpolation)")
         log = log.resampled()
     return log, note
 

@@ -13,16 +13,17 @@ from impactid.model.regressor import PARAMETER_NAMES, increment_regressor, regre
 from impactid.plant import Scenario, TrapezoidalTrajectory, excitation_scenario, simulate
 from impactid.robots.planar_arm import RobotParams
 
-from conftest import simulated
+from conftest import DRIVE, joint_torque_test_preset, simulated, with_plant
 
 TRUE = RobotParams()
 
 
 @pytest.fixture(scope="module")
 def excitation():
-    """10 s collision-free excitation runs of the plant, ideal and realistic."""
-    return {s: simulate(excitation_scenario(np.random.default_rng(0), sensors=s), np.random.default_rng(1))
-            for s in ("ideal", "realistic")}
+    """10 s collision-free excitation runs of the plant: ideal, and on the drive-effects test plant."""
+    ideal = excitation_scenario(np.random.default_rng(0))
+    return {"ideal": simulate(ideal, np.random.default_rng(1)),
+            "drive": simulate(with_plant(ideal, DRIVE), np.random.default_rng(1))}
 
 
 @pytest.fixture(scope="module")
@@ -60,16 +61,16 @@ def test_ten_seconds_of_ideal_data_give_the_true_parameters(excitation, nominal)
     assert np.abs(result.model.friction.viscous).max() < 1e-9 and result.condition_number < 1000
 
 
-def test_realistic_calibration_drops_the_free_motion_floor_but_not_to_zero(excitation, nominal):
-    """The realistic plant has friction outside the model class (Stribeck, load-dependent) and a filtered,
+def test_drive_effects_calibration_drops_the_free_motion_floor_but_not_to_zero(excitation, nominal):
+    """The drive-effects test plant has friction outside the model class (Stribeck, load-dependent) and a filtered,
     delayed, drifting current: calibration (``fit="auto"``: one viscous coefficient is not determined by
     10 s of motion) lowers the floor pooled over eight held-out runs about 3x (measured 3.2x; each run 2.4-5x),
     and a floor remains (measured 0.27 / 0.14 / 0.03 N m)."""
-    result = calibrate([excitation["realistic"]], nominal, fit="auto")
+    result = calibrate([excitation["drive"]], nominal, fit="auto")
     assert result.kept_nominal == ("fv2",)
     before, after = [], []
     for seed in range(30, 38):
-        held_out = simulated(seed, None, "realistic")
+        held_out = simulated(seed, None, "drive")
         before.append(free_motion_floor(nominal, held_out))
         after.append(free_motion_floor(result.model, held_out))
     before, after = np.array(before), np.array(after)
@@ -79,14 +80,14 @@ def test_realistic_calibration_drops_the_free_motion_floor_but_not_to_zero(excit
     assert after.mean(axis=0)[0] > 0.1  # the floor the model class cannot remove
 
 
-def test_load_friction_and_the_torque_path_recovered_from_realistic_data(excitation, nominal):
-    """The realistic plant's gears lose 0.5 % of the transmitted torque (plus Stribeck friction, a 300 Hz
+def test_load_friction_and_the_torque_path_recovered_from_drive_effects_data(excitation, nominal):
+    """The test plant's gears lose 0.5 % of the transmitted torque (plus Stribeck friction, a 300 Hz
     current filter one tick late, a drifting offset).  Told the drive's filter and delay, the fit undoes
     them and finds the load term (measured fl1 0.00499 +- 0.00014, fl2 0.00481 +- 0.00027, fl3 0.0049 +-
     0.0007 against 0.005); the held-out floor then drops 7.3x pooled against 3.2x without (measured), and a
     floor remains (0.12 / 0.05 / 0.02 N m)."""
-    plain = calibrate([excitation["realistic"]], nominal, fit="auto")
-    full = calibrate([excitation["realistic"]], nominal, fit="auto", load=True, torque_delay_s=0.001,
+    plain = calibrate([excitation["drive"]], nominal, fit="auto")
+    full = calibrate([excitation["drive"]], nominal, fit="auto", load=True, torque_delay_s=0.001,
                      torque_bandwidth_hz=300.0)
     found = dict(zip(full.names, full.values))
     std = dict(zip(full.names, full.std_errors))
@@ -95,7 +96,7 @@ def test_load_friction_and_the_torque_path_recovered_from_realistic_data(excitat
     assert full.model.friction.load_active and not plain.model.friction.load_active
     before, plain_after, full_after = [], [], []
     for seed in range(30, 36):
-        held_out = simulated(seed, None, "realistic")
+        held_out = simulated(seed, None, "drive")
         before.append(free_motion_floor(nominal, held_out))
         plain_after.append(free_motion_floor(plain.model, held_out))
         full_after.append(free_motion_floor(full.model, held_out))
@@ -103,7 +104,7 @@ def test_load_friction_and_the_torque_path_recovered_from_realistic_data(excitat
     assert np.sqrt((before**2).sum() / (full_after**2).sum()) > 1.3 * np.sqrt((before**2).sum() / (plain_after**2).sum())
     assert full_after.mean(axis=0)[0] > 0.02  # Stribeck, the current path, noise: still a floor
     with pytest.raises(CalibrationError, match="torque_bandwidth_hz"):
-        calibrate([excitation["realistic"]], nominal, torque_bandwidth_hz=-1.0)
+        calibrate([excitation["drive"]], nominal, torque_bandwidth_hz=-1.0)
 
 
 def test_a_model_with_load_friction_takes_it_off_the_measured_torque(excitation, nominal):
@@ -112,7 +113,7 @@ def test_a_model_with_load_friction_takes_it_off_the_measured_torque(excitation,
     friction = JointFriction(viscous=(0.2, 0.1, 0.05), coulomb=(0.3, 0.2, 0.1), load=(0.005, 0.004, 0.0))
     with_load = nominal.with_friction(friction)
     without = nominal.with_friction(dataclasses.replace(friction, load=()))
-    log = simulated(1, 3, "realistic")
+    log = simulated(1, 3, "drive")
     corrected = dataclasses.replace(log, tau_m=friction.transmitted(log.tau_m, log.qd))
     assert not np.allclose(corrected.tau_m, log.tau_m)
     for name in ("momentum", "kalman", "direct", "momentum-rts"):
@@ -130,8 +131,8 @@ def test_a_model_with_load_friction_takes_it_off_the_measured_torque(excitation,
 
 
 def test_calibrated_model_is_accepted_by_every_estimator(excitation, nominal):
-    model = calibrate([excitation["realistic"]], nominal, fit="auto").model
-    log = simulated(1, 3, "realistic")
+    model = calibrate([excitation["drive"]], nominal, fit="auto").model
+    log = simulated(1, 3, "drive")
     for name in available():
         est = make(name).reset(model, log.dt)
         batch = est.run(log)
@@ -143,9 +144,9 @@ def test_calibrated_model_is_accepted_by_every_estimator(excitation, nominal):
 @pytest.mark.parametrize("case", ["too short", "under-excited", "at rest"])
 def test_too_little_or_unexciting_data_is_refused(case, excitation, nominal):
     if case == "too short":
-        logs, needle = [excitation["realistic"].slice(0, 300)], "too little collision-free data"
+        logs, needle = [excitation["drive"].slice(0, 300)], "too little collision-free data"
     elif case == "under-excited":
-        logs, needle = [simulated(31, None, "realistic")], "cannot determine"
+        logs, needle = [simulated(31, None, "drive")], "cannot determine"
     else:
         hold = Scenario(trajectory=TrapezoidalTrajectory(start=(0.3, 1.0, -0.4), moves=(), delay=3.0))
         logs, needle = [simulate(hold, np.random.default_rng(0))], "does not excite"
@@ -176,7 +177,7 @@ def test_calibrate_cli_writes_a_model_identify_uses(tmp_path):
     doc = json.loads(model.read_text())
     assert set(doc) == {"model", "calibration"} and doc["model"]["source"] == "calibrated"
     assert doc["calibration"]["condition_number"] < 1000
-    simulated(3, 3, "realistic").save(run)
+    simulated(3, 3, "drive").save(run)
     code, out, err = run_cli("identify", str(run), "--model", str(model), "--json")
     assert code == 0, err
     assert json.loads(out)["status"] == "identified"
@@ -196,16 +197,18 @@ def test_calibrate_cli_refuses_bad_data_and_writes_nothing(tmp_path):
 # ------------------------------------------------------------------------------------ 7-DoF robot
 @pytest.fixture(scope="module")
 def iiwa_runs():
-    """Two 10 s excitation runs and a 10 s point-to-point test run of the iiwa, ideal and realistic."""
+    """Two 10 s excitation runs and a 10 s point-to-point test run of the iiwa: ideal, and on a torque-sensed
+    test plant whose effects are all in the model class (``noisy``: sensor noise and offsets, viscous and
+    Coulomb friction)."""
     from impactid.plant import free_scenario
 
     out = {}
-    for sensors in ("ideal", "realistic"):
-        out[sensors] = (
-            [simulate(excitation_scenario(np.random.default_rng(s), robot="iiwa", sensors=sensors), np.random.default_rng(s + 10))
+    for kind in ("ideal", "noisy"):
+        plant = (lambda s: s) if kind == "ideal" else (lambda s: with_plant(s, joint_torque_test_preset(7)))
+        out[kind] = (
+            [simulate(plant(excitation_scenario(np.random.default_rng(s), robot="iiwa")), np.random.default_rng(s + 10))
              for s in range(2)],
-            simulate(free_scenario(np.random.default_rng(7), robot="iiwa", sensors=sensors, duration=10.0),
-                     np.random.default_rng(8)),
+            simulate(plant(free_scenario(np.random.default_rng(7), robot="iiwa", duration=10.0)), np.random.default_rng(8)),
         )
     return out
 
@@ -225,12 +228,12 @@ def test_seven_dof_base_parameters_from_ideal_data(iiwa_runs):
     np.testing.assert_allclose(result.model.gravity_torque(q), true.gravity_torque(q), atol=1e-8)
 
 
-def test_seven_dof_realistic_calibration_reaches_the_exact_models_floor(iiwa_runs):
+def test_seven_dof_noisy_calibration_reaches_the_exact_models_floor(iiwa_runs):
     from impactid.model import nominal_model
 
     true = nominal_model("iiwa")
     nominal = true.perturbed(np.random.default_rng(2))
-    logs, test = iiwa_runs["realistic"]
+    logs, test = iiwa_runs["noisy"]
     result = calibrate(logs, nominal, fit="auto")
     biases = np.array([v for k, v in zip(result.names, result.values) if k.startswith("bias")]).reshape(2, 7)
     assert np.abs(biases).max() < 0.12  # the sensors' offsets are drawn within +-0.1 N m per run
@@ -246,7 +249,7 @@ def test_auto_fit_keeps_what_the_motion_cannot_determine_nominal(iiwa_runs):
     from impactid.model import nominal_model
 
     nominal = nominal_model("iiwa").perturbed(np.random.default_rng(2))
-    short = iiwa_runs["realistic"][0][0].slice(0, 3000)
+    short = iiwa_runs["noisy"][0][0].slice(0, 3000)
     with pytest.raises(CalibrationError, match="cannot determine"):
         calibrate([short], nominal)
     result = calibrate([short], nominal, fit="auto")

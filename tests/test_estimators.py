@@ -13,7 +13,7 @@ from impactid.plant import Impact, Scenario, TrapezoidalTrajectory, random_scena
 from impactid.robots.planar_arm import RobotParams
 from impactid.testing import CHECKS, ROBOTS, check_estimator, robot_model, synthetic_log
 
-from conftest import simulated, simulated_robot
+from conftest import DRIVE, simulated, simulated_robot, with_plant
 
 EXAMPLE_SRC = Path(__file__).resolve().parents[1] / "examples" / "impactid_lowpass_direct" / "src"
 
@@ -206,13 +206,12 @@ def test_trapezoidal_momentum_sees_only_the_integrators_first_order_error(exact)
 
 @pytest.fixture(scope="module")
 def realistic_runs():
-    """150 N rectangular impacts roughly normal to link 3 at five poses, realistic sensors."""
+    """150 N rectangular impacts roughly normal to link 3 at five poses, on the drive-effects test plant."""
     runs = []
     for seed in range(5):
-        scen = random_scenario(
-            np.random.default_rng(seed), sensors="realistic", profiles=("rectangular",),
-            contact_time=(0.2, 0.25), force_range=(150.0, 150.0),
-        )
+        scen = with_plant(random_scenario(
+            np.random.default_rng(seed), profiles=("rectangular",), contact_time=(0.2, 0.25), force_range=(150.0, 150.0),
+        ), DRIVE)
         runs.append(simulate(scen, np.random.default_rng(100 + seed)))
     return runs
 
@@ -231,8 +230,8 @@ def _errors(est, runs, exact):
     return np.array(band), np.array(peak_err)
 
 
-def test_realistic_sensors_observers_hold_the_friction_floor_direct_does_not(realistic_runs, exact):
-    # the realistic plant's Stribeck and load-dependent friction and its filtered, delayed, drifting current
+def test_drive_effects_observers_hold_the_friction_floor_direct_does_not(realistic_runs, exact):
+    # the test plant's Stribeck and load-dependent friction and its filtered, delayed, drifting current
     # are outside every model here: the observers keep within that floor (a few %), direct without a filter
     # adds its differentiation noise on top
     for name in ("momentum", "kalman"):
@@ -246,7 +245,7 @@ def test_realistic_sensors_observers_hold_the_friction_floor_direct_does_not(rea
 
 
 def test_kinematic_kalman_lags_at_phase_changes_disturbance_kalman_does_not(exact):
-    log = simulated(11, None, "realistic")
+    log = simulated(11, None, "drive")
     kin = make("kalman", design="kinematic").reset(exact, log.dt).run(log)
     dist = make("kalman").reset(exact, log.dt).run(log)
     later = slice(300, None)
@@ -329,13 +328,13 @@ def test_rts_smoother_returns_the_exact_increments_on_ideal_data(exact):
 
 
 def test_rts_smoother_beats_the_causal_observer_on_changing_forces(exact):
-    """Half-sine contacts on realistic sensors: the offline force of base-wrench-rts has a smaller error than
+    """Half-sine contacts on the drive-effects test plant: the offline force of base-wrench-rts has a smaller error than
     base-wrench's (its first-order lag attenuates a changing force)."""
     from impactid.identification import identify_log
 
     errors = {"base-wrench": [], "base-wrench-rts": []}
     for seed in range(6):
-        scen = random_scenario(np.random.default_rng(seed), sensors="realistic", profiles=("half-sine",))
+        scen = with_plant(random_scenario(np.random.default_rng(seed), profiles=("half-sine",)), DRIVE)
         log = simulate(scen, np.random.default_rng(200 + seed))
         for name in errors:
             event = identify_log(log, make(name), exact, thresholds=np.array([2.0, 1.0, 1.0, 5.0, 5.0, 5.0])).first

@@ -15,7 +15,7 @@ from impactid.model import Planar3Model
 from impactid.plant import random_scenario, simulate
 from impactid.robots.planar_arm import RobotParams
 
-from conftest import simulated
+from conftest import DRIVE, simulated, with_plant
 
 MODEL = Planar3Model.from_params(RobotParams())
 LENGTHS = np.asarray(MODEL.lengths)
@@ -187,14 +187,14 @@ def test_ideal_logs_exact_model_momentum_settled_on_rectangular_impacts(seed):
 def realistic_rectangular():
     runs = []
     for seed in range(6):
-        scen = random_scenario(np.random.default_rng(seed), sensors="realistic", profiles=("rectangular",))
+        scen = with_plant(random_scenario(np.random.default_rng(seed), profiles=("rectangular",)), DRIVE)
         runs.append(simulate(scen, np.random.default_rng(100 + seed)))
     return runs
 
 
 @pytest.mark.parametrize("name", ["momentum", "kalman"])
-def test_realistic_logs_identified_within_the_friction_floor(name, realistic_rectangular):
-    # the realistic plant's static (Stribeck) friction holds part of a push that stops the arm: up to 8.5 %
+def test_drive_effects_logs_identified_within_the_friction_floor(name, realistic_rectangular):
+    # the test plant's static (Stribeck) friction holds part of a push that stops the arm: up to 8.5 %
     # of |F| with the rigid-body model (3 % without that friction; tests of the plant measure both)
     for log in realistic_rectangular:
         event = identify_log(log, make(name), MODEL).first
@@ -224,10 +224,11 @@ def test_link2_impact_is_isolated_not_claimed_identified():
 
 
 @pytest.mark.parametrize("link", [1, 2])
-@pytest.mark.parametrize("sensors", ["ideal", "realistic"])
+@pytest.mark.parametrize("sensors", ["ideal", "drive"])
 def test_base_wrench_identifies_links_1_and_2(link, sensors):
     for seed in range(3):
-        scen = random_scenario(np.random.default_rng(seed), sensors=sensors, link=link, profiles=("rectangular",))
+        scen = random_scenario(np.random.default_rng(seed), link=link, profiles=("rectangular",))
+        scen = with_plant(scen, DRIVE) if sensors == "drive" else scen
         log = simulate(scen, np.random.default_rng(100 + seed))
         event = identify_log(log, make("base-wrench"), MODEL).first
         assert event.status == "identified" and event.link == link, event
@@ -286,9 +287,9 @@ def test_identify_json_has_the_documented_fields(tmp_path):
     assert 0 <= event["angle_std_deg"] <= 1e-6
     code, out, _ = run_cli("identify", str(path))
     assert code == 0 and "1 collision event(s)" in out and "link 3" in out
-    # realistic sensors: the error bars come from the threshold window's noise, at its scale
+    # noisy sensors: the error bars come from the threshold window's noise, at its scale
     noisy = tmp_path / "noisy.csv"
-    simulated(3, sensors="realistic").save(noisy)
+    simulated(3, sensors="drive").save(noisy)
     code, out, err = run_cli("identify", str(noisy), "--json", "--estimator", "direct")
     assert code == 0, err
     event = json.loads(out)["events"][0]

@@ -43,7 +43,7 @@ def test_model_equals_pybullet_at_200_random_states(robot):
 
 def _run(robot, link, seed, sensors="ideal", force=(50.0, 50.0)):
     rng_s, rng_n = (np.random.default_rng(s) for s in np.random.SeedSequence([seed, link or 0, 11]).spawn(2))
-    return simulate(random_scenario(rng_s, link=link, sensors=sensors, robot=robot, force_range=force), rng_n)
+    return simulate(random_scenario(rng_s, link=link, sensors=sensors, robot=robot, force_range=force), rng_n).resampled()
 
 
 @pytest.mark.parametrize("robot", ROBOTS)
@@ -65,7 +65,7 @@ def test_oracle_residual_and_logged_torque_on_ideal_logs(robot):
 def _thresholds(robot, model, sensors, estimator="momentum", runs=3):
     """Thresholds from collision-free runs of 20 s (the bench's rule: margin x the largest residual)."""
     logs = [simulate(free_scenario(np.random.default_rng([s, 5]), robot=robot, sensors=sensors, duration=20.0),
-                     np.random.default_rng([s, 6])) for s in range(runs)]
+                     np.random.default_rng([s, 6])).resampled() for s in range(runs)]
     res = [make(estimator).reset(model, lg.dt).run(lg.readonly()) for lg in logs]
     return calibrate_thresholds(res, DetectorConfig())
 
@@ -79,7 +79,7 @@ def iiwa_nominal():
 def test_no_false_alarm_over_a_minute_of_motion(sensors, iiwa_nominal):
     thr = _thresholds("iiwa", iiwa_nominal, sensors)
     log = simulate(free_scenario(np.random.default_rng(99), robot="iiwa", sensors=sensors, duration=60.5),
-                   np.random.default_rng(98))
+                   np.random.default_rng(98)).resampled()
     result = identify_log(log, make("momentum"), iiwa_nominal, thresholds=thr)
     assert log.t[-1] >= 60.0 and result.collisions == []
 

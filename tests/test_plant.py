@@ -102,10 +102,11 @@ def test_realistic_sensors_quantize_add_noise_and_drop_qdd():
     step = 2 * np.pi / 2**20
     np.testing.assert_allclose(real.q / step, np.round(real.q / step), atol=1e-6)
     # the plant has friction, so the true motions differ slightly; the noise is of the preset's size
-    sensors, friction = sensor_preset("realistic")
-    assert friction.active
+    preset = sensor_preset("realistic")
+    assert preset.friction.active
     dq = real.qd - ideal.qd
-    assert 0.5 * sensors.velocity_noise < np.std(dq[:300]) < 2 * sensors.velocity_noise
+    sigma = np.asarray(preset.sensors.velocity_noise)
+    assert np.all(0.5 * sigma < np.std(dq[:300], axis=0)) and np.all(np.std(dq[:300], axis=0) < 2 * sigma)
 
 
 def test_friction_appears_as_unmodelled_torque(exact_model):

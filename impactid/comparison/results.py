@@ -73,8 +73,9 @@ def _plant_structure(s: ScenarioSet) -> dict[str, Any]:
     from impactid.plant.scenario import sensor_preset
     from impactid.robots import get_robot
 
-    sensors, friction = sensor_preset(s.sensors, get_robot(s.robot))
-    return {"plant_friction": friction.to_dict(), "plant_sensors": sensors.to_dict()}
+    preset = sensor_preset(s.sensors, get_robot(s.robot))
+    return {"plant_friction": preset.friction.to_dict(), "plant_sensors": preset.sensors.to_dict(),
+            "plant": preset.to_dict()}
 
 
 def structure_match(s: ScenarioSet, variant: str) -> bool:
@@ -87,11 +88,10 @@ def structure_match(s: ScenarioSet, variant: str) -> bool:
     from impactid.plant.scenario import sensor_preset
     from impactid.robots import get_robot
 
-    _, friction = sensor_preset(s.sensors, get_robot(s.robot))
-    in_class = getattr(friction, "in_model_class", True)
+    preset = sensor_preset(s.sensors, get_robot(s.robot))
     if variant == "calibrated":
-        return bool(in_class)
-    return bool(s.exact_model and not friction.active)
+        return bool(preset.in_model_class)
+    return bool(s.exact_model and not preset.active)
 
 
 def build_results(raw: dict[str, Any], seed: int, quick: bool, workers: int, speed: dict[str, Any]) -> dict[str, Any]:

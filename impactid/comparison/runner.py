@@ -150,7 +150,7 @@ def run_excitation(task: Task) -> dict[str, Any]:
 
     scenario_rng, noise_rng, model_rng = task.generators()
     s = task.scenario_set
-    log = simulate(excitation_scenario(scenario_rng, sensors=s.sensors, robot=s.robot), noise_rng)
+    log = simulate(excitation_scenario(scenario_rng, sensors=s.sensors, robot=s.robot), noise_rng).resampled()
     try:
         # one run does not determine every parameter (a URDF robot's inertias, a friction coefficient of a
         # joint that moves little): those keep the values of a nominal model as wrong as the runs' (never
@@ -346,7 +346,7 @@ def run_task(task: Task) -> dict[str, Any]:
     t0 = time.perf_counter()
     scenario, noise_rng, nominal = _scenario_and_model(task)
     models = _models(task, nominal)
-    log = simulate(scenario, noise_rng)
+    log = simulate(scenario, noise_rng).resampled()  # a robot whose log jitters is read as its real logs are
     t_sim = time.perf_counter() - t0
     measured = log.without_truth().readonly()
     out: dict[str, Any] = {"set": task.scenario_set.name, "kind": task.kind, "index": task.index, "cost": {},

@@ -26,7 +26,7 @@ def simulated_run(task: Any) -> dict[str, Any]:
     from impactid.plant import simulate
 
     scenario, noise_rng, nominal = _scenario_and_model(task)
-    log = simulate(scenario, noise_rng)
+    log = simulate(scenario, noise_rng).resampled()  # a robot whose log jitters is read as its real logs are
     measured = log.without_truth().readonly()
     out: dict[str, Any] = {"kind": task.kind, "dt": log.dt, "qd": np.asarray(log.qd, dtype=np.float32), "residuals": {},
                            "failed": {}, "impact": scenario.impacts[0].to_dict() if scenario.impacts else None,

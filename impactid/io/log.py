@@ -15,10 +15,13 @@ decimal number, time that does not increase, a gap in time, or an empty file is 
 :class:`LogError` whose one-line message names the problem.
 
 Time is the log's own clock.  Real controllers sample with jitter (the UR10 logs in shared/data step
-10 and 12 ms): every step within ``[MIN_STEP_RATIO, MAX_STEP_RATIO]`` times the median step is
-accepted; a longer step is a gap and an error.  Steps within ``UNIFORM_TOLERANCE`` of the median
-(floating-point rounding of epoch timestamps) count as uniform; a log with more jitter is resampled
-onto a uniform grid on its own clock by :meth:`Log.resampled`, which records that it did.
+10 and 12 ms; a Panda's real-time log steps 0.7-1.6 ms) and drop packets now and then (the Panda's: 2-9
+ms): every step within ``[MIN_STEP_RATIO, MAX_STEP_RATIO]`` times the median step is jitter; a step up
+to ``MAX_DROP_RATIO`` times the median is a drop, counted (:attr:`Log.drops`) and interpolated over
+when the log is resampled; a longer step is a gap and an error.  Steps within ``UNIFORM_TOLERANCE`` of
+the median (floating-point rounding of epoch timestamps) count as uniform; a log with more jitter or with
+drops is resampled onto a uniform grid on its own clock by :meth:`Log.resampled`, which records that it
+did.
 """
 
 from __future__ import annotations
@@ -41,6 +44,8 @@ UNIFORM_TOLERANCE = 1e-3
 MIN_STEP_RATIO = 0.4
 """Shortest accepted time step, as a fraction of the median step."""
 MAX_STEP_RATIO = 1.6
+MAX_DROP_RATIO = 20.0
+"""Longest step accepted as a dropped stretch (times the median step): 20 ms at 1 kHz, 0.2 s at 100 Hz."""
 """Longest accepted time step, as a multiple of the median step (a longer one is a gap)."""
 MAX_NPZ_BYTES = 8 * 1024**3
 """Largest uncompressed NPZ content accepted."""
@@ -205,9 +210,15 @@ class Log:
         return self._clock[1]
 
     @property
+    def drops(self) -> tuple[int, float]:
+        """Dropped stretches of the clock: (count, longest step in s); steps longer than
+        ``MAX_STEP_RATIO`` times the period (see the module docstring)."""
+        return self._clock[2], self._clock[3]
+
+    @property
     def uniform(self) -> bool:
-        """Whether the clock is uniform within :data:`UNIFORM_TOLERANCE`."""
-        return self.jitter <= UNIFORM_TOLERANCE
+        """Whether the clock is uniform within :data:`UNIFORM_TOLERANCE` and drops nothing."""
+        return self.jitter <= UNIFORM_TOLERANCE and self._clock[2] == 0
 
     @property
     def has_truth(self) -> bool:
@@ -293,6 +304,7 @@ class Log:
         nearest = np.clip(np.searchsorted(self.t, grid - 0.5 * dt), 0, self.n_samples - 1)
         meta = dict(self.meta)
         meta["resampled"] = {"from_samples": self.n_samples, "jitter": round(self.jitter, 6), "dt": dt,
+                             "drops": self.drops[0], "longest_drop_s": round(self.drops[1], 6),
                              "method": "linear interpolation onto t0 + k dt"}
         return Log(
             t=grid, q=lerp(self.q), qd=lerp(self.qd), tau_m=lerp(self.tau_m), qdd=lerp(self.qdd),
@@ -552,10 +564,11 @@ def _check_finite(arr: np.ndarray, name: str) -> None:
         raise LogError(f"{name} has a non-finite value at sample {int(idx[0])}")
 
 
-def _check_time(t: np.ndarray) -> tuple[float, float]:
-    """Check the clock; return (period, jitter) (see :attr:`Log.dt` and :attr:`Log.jitter`)."""
+def _check_time(t: np.ndarray) -> tuple[float, float, int, float]:
+    """Check the clock; return (period, jitter, drops, longest drop in s) (see :attr:`Log.dt`,
+    :attr:`Log.jitter` and :attr:`Log.drops`)."""
     if t.size < 2:
-        return 1e-3, 0.0
+        return 1e-3, 0.0, 0, 0.0
     steps = np.diff(t)
     bad = np.flatnonzero(steps <= 0)
     if bad.size:
@@ -563,17 +576,21 @@ def _check_time(t: np.ndarray) -> tuple[float, float]:
         raise LogError(f"time does not increase at sample {k} (t={float(t[k])!r} after {float(t[k - 1])!r})")
     dt = float(np.median(steps))
     ratio = steps / dt
-    off = np.flatnonzero((ratio > MAX_STEP_RATIO) | (ratio < MIN_STEP_RATIO))
+    off = np.flatnonzero((ratio > MAX_DROP_RATIO) | (ratio < MIN_STEP_RATIO))
     if off.size:
         k = int(off[0]) + 1
-        kind = "a gap" if ratio[k - 1] > MAX_STEP_RATIO else "a step too short"
+        kind = "a gap" if ratio[k - 1] > MAX_DROP_RATIO else "a step too short"
         raise LogError(
             f"time has {kind} at sample {k} (step {float(steps[k - 1]):.6g} s, median {dt:.6g} s; steps within "
-            f"{MIN_STEP_RATIO:g}-{MAX_STEP_RATIO:g} x the median are accepted)"
+            f"{MIN_STEP_RATIO:g}-{MAX_STEP_RATIO:g} x the median are jitter, up to {MAX_DROP_RATIO:g} x a dropped "
+            "stretch)"
         )
-    jitter = float(np.max(np.abs(ratio - 1.0))) if t.size >= 3 else 0.0
+    dropped = ratio > MAX_STEP_RATIO
+    kept = ratio[~dropped]
+    jitter = float(np.max(np.abs(kept - 1.0))) if t.size >= 3 and kept.size else 0.0
     regular = steps[np.abs(ratio - 1.0) <= 0.05]
-    return float(regular.mean()) if regular.size else dt, jitter
+    longest = float(steps[dropped].max()) if dropped.any() else 0.0
+    return float(regular.mean()) if regular.size else dt, jitter, int(dropped.sum()), longest
 
 
 def atomic_write_bytes(path: str | os.PathLike[str], data: bytes) -> None:

@@ -4,12 +4,13 @@ from impactid.plant.impacts import PROFILES, Impact
 from impactid.plant.scenario import (
     Scenario, draw_contact, excitation_scenario, free_scenario, random_scenario, sensor_preset, two_contact_scenario,
 )
-from impactid.plant.sensors import FRICTION_PRESETS, SENSOR_PRESETS, Friction, SensorModel, robot_sensor_preset
+from impactid.plant.presets import PlantPreset, plant_preset
+from impactid.plant.sensors import Clock, Friction, SensorModel
 from impactid.plant.sim import BulletArm, BulletRobot, simulate
 from impactid.plant.trajectory import Move, SinusoidTrajectory, TrapezoidalTrajectory
 
 __all__ = [
-    "PROFILES", "Impact", "Scenario", "draw_contact", "free_scenario", "two_contact_scenario", "random_scenario", "sensor_preset", "FRICTION_PRESETS",
-    "SENSOR_PRESETS", "Friction", "SensorModel", "robot_sensor_preset", "BulletArm", "BulletRobot", "simulate", "Move",
-    "TrapezoidalTrajectory", "SinusoidTrajectory", "excitation_scenario",
+    "PROFILES", "Impact", "Scenario", "draw_contact", "free_scenario", "two_contact_scenario", "random_scenario",
+    "sensor_preset", "PlantPreset", "plant_preset", "Clock", "Friction", "SensorModel", "BulletArm", "BulletRobot",
+    "simulate", "Move", "TrapezoidalTrajectory", "SinusoidTrajectory", "excitation_scenario",
 ]

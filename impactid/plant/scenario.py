@@ -2,12 +2,13 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
 from impactid.plant.impacts import PROFILES, Impact
-from impactid.plant.sensors import FRICTION_PRESETS, SENSOR_PRESETS, Friction, SensorModel, robot_sensor_preset
+from impactid.plant.presets import PlantPreset, plant_preset
+from impactid.plant.sensors import Friction, SensorModel
 from impactid.plant.trajectory import Move, SinusoidTrajectory, TrapezoidalTrajectory
 from impactid.robots.planar_arm import RobotParams
 from impactid.robots import RobotSpec, get_robot
@@ -40,7 +41,14 @@ class Scenario:
     sensors : SensorModel
         Measurement model.
     friction : Friction
-        Unmodelled joint friction of the plant.
+        Unmodelled joint friction of the plant on the motor side of any joint-torque sensor (motor currents
+        see it).
+    link_friction : Friction
+        Unmodelled friction on the link side (a joint-torque sensor sees it too).
+    armature : tuple of float
+        Reflected rotor inertia per joint, kg m^2 (the models lack it; empty: none).
+    plant_without : tuple of str
+        URDF links whose inertia the plant leaves out (the estimators' nominal model keeps them).
     duration : float or None
         Length of the run in s; None runs to the end of the trajectory.
     dt : float
@@ -57,6 +65,9 @@ class Scenario:
     plant_params: RobotParams = field(default_factory=RobotParams)
     sensors: SensorModel = field(default_factory=SensorModel)
     friction: Friction = field(default_factory=Friction)
+    link_friction: Friction = field(default_factory=Friction)
+    armature: tuple[float, ...] = ()
+    plant_without: tuple[str, ...] = ()
     duration: float | None = None
     dt: float = 1e-3
     kp: float = 400.0
@@ -99,6 +110,9 @@ class Scenario:
             "kd": self.kd,
             "sensors": self.sensors.to_dict(),
             "friction": self.friction.to_dict(),
+            "link_friction": self.link_friction.to_dict(),
+            "armature": list(self.armature),
+            "plant_without": list(self.plant_without),
             "trajectory": self.trajectory.to_dict(),
             "impacts": [imp.to_dict() for imp in self.impacts],
         }
@@ -107,13 +121,15 @@ class Scenario:
         return out
 
 
-def sensor_preset(name: str, robot: RobotSpec | None = None) -> tuple[SensorModel, Friction]:
-    """Sensor model and plant friction of a named preset (``ideal`` or ``realistic``) for ``robot``."""
-    if robot is None or robot.planar:
-        if name not in SENSOR_PRESETS:
-            raise ValueError(f"unknown sensor preset {name!r}; known: {', '.join(SENSOR_PRESETS)}")
-        return SENSOR_PRESETS[name], FRICTION_PRESETS[name]
-    return robot_sensor_preset(name, robot.sensing, robot.n_joints)
+def sensor_preset(name: str, robot: RobotSpec | None = None) -> PlantPreset:
+    """The plant preset ``name`` (``ideal`` or ``realistic``) of ``robot`` (default the planar arm): sensors,
+    friction, reflected inertia and their sources (:mod:`impactid.plant.presets`)."""
+    return plant_preset(name, robot if robot is not None else _planar())
+
+
+def _parts(preset: PlantPreset) -> dict[str, object]:
+    return {"sensors": preset.sensors, "friction": preset.friction, "link_friction": preset.link_friction,
+            "armature": preset.armature, "plant_without": preset.plant_without}
 
 
 def random_scenario(
@@ -164,7 +180,7 @@ def random_scenario(
     if not spec.planar:
         return _spatial_scenario(rng, spec, link, sensors, force_range, profiles, delay, move_time, dwell,
                                  contact_time, name)
-    sensor_model, friction = sensor_preset(sensors)
+    preset = sensor_preset(sensors)
     start = np.array([rng.uniform(-0.4, 0.9), rng.uniform(0.5, 2.0), rng.uniform(-1.6, 1.2)])
     goal = start + rng.uniform(-0.8, 0.8, 3)
     goal[1] = np.clip(goal[1], 0.45, 2.2)
@@ -196,7 +212,7 @@ def random_scenario(
                 profile=str(profiles[int(rng.integers(len(profiles)))]),
             ),
         )
-    return Scenario(trajectory=trajectory, impacts=impacts, sensors=sensor_model, friction=friction, name=name)
+    return Scenario(trajectory=trajectory, impacts=impacts, **_parts(preset), name=name)
 
 
 def _joint_box(spec: RobotSpec) -> tuple[np.ndarray, np.ndarray]:
@@ -235,7 +251,7 @@ def _spatial_scenario(
     profiles: tuple[str, ...], delay: float, move_time: tuple[float, float], dwell: float,
     contact_time: tuple[float, float], name: str,
 ) -> Scenario:
-    sensor_model, friction = sensor_preset(sensors, spec)
+    preset = sensor_preset(sensors, spec)
     n = spec.n_joints
     lower, upper = _joint_box(spec)
     start = np.clip(spec.home_pose() + rng.uniform(-0.5, 0.5, n), lower, upper)
@@ -257,7 +273,7 @@ def _spatial_scenario(
                    magnitude=float(rng.uniform(*force_range)), t_start=float(t_start), duration=float(duration),
                    profile=str(profiles[int(rng.integers(len(profiles)))])),
         )
-    return Scenario(trajectory=trajectory, impacts=impacts, robot=spec, sensors=sensor_model, friction=friction, name=name)
+    return Scenario(trajectory=trajectory, impacts=impacts, robot=spec, **_parts(preset), name=name)
 
 
 EXCITATION_BASE_HZ = 0.2
@@ -291,7 +307,7 @@ def excitation_scenario(
         The robot.
     """
     spec = get_robot(robot) if isinstance(robot, str) else robot
-    sensor_model, friction = sensor_preset(sensors, spec)
+    preset = sensor_preset(sensors, spec)
     weights = np.array([1.0, 0.8, 0.6, 0.45, 0.35])
     freqs = tuple((0.1 if spec.planar else EXCITATION_BASE_HZ) * k for k in range(1, 6))
     if spec.planar:
@@ -309,7 +325,7 @@ def excitation_scenario(
         start=tuple(float(x) for x in center), amplitudes=amplitudes, frequencies_hz=freqs, phases=phases,
         duration=duration,
     )
-    return Scenario(trajectory=trajectory, robot=spec, sensors=sensor_model, friction=friction, name="excitation")
+    return Scenario(trajectory=trajectory, robot=spec, **_parts(preset), name="excitation")
 
 
 def free_scenario(
@@ -323,7 +339,7 @@ def free_scenario(
     counted over.
     """
     spec = get_robot(robot) if isinstance(robot, str) else robot
-    sensor_model, friction = sensor_preset(sensors, spec)
+    preset = sensor_preset(sensors, spec)
     n = spec.n_joints
     if spec.planar:
         lower, upper = np.array([-0.4, 0.45, -1.6]), np.array([0.9, 2.2, 1.2])
@@ -340,8 +356,7 @@ def free_scenario(
         elapsed += t_move + dwell
         here = goal
     trajectory = TrapezoidalTrajectory(start=tuple(float(x) for x in start), moves=tuple(moves), delay=delay)
-    return Scenario(trajectory=trajectory, robot=spec, sensors=sensor_model, friction=friction, duration=duration,
-                    name=name)
+    return Scenario(trajectory=trajectory, robot=spec, **_parts(preset), duration=duration, name=name)
 
 
 def two_contact_scenario(
@@ -368,5 +383,4 @@ def two_contact_scenario(
         impacts.append(Impact(link=link, point=tuple(float(x) for x in point), direction=tuple(float(x) for x in direction),
                               magnitude=float(rng.uniform(*force_range)), t_start=t_start, duration=duration,
                               profile="rectangular"))
-    return Scenario(trajectory=base.trajectory, impacts=tuple(impacts), robot=spec, sensors=base.sensors,
-                    friction=base.friction, name=name)
+    return replace(base, impacts=tuple(impacts), name=name)

@@ -4,16 +4,16 @@
 quantizes q like an absolute encoder, adds white noise to the velocity, reports no acceleration, and
 measures the torque the way the robot does:
 
-* ``motor-current`` (the planar arm, UR): tau_m = K_i i_m with noise on i_m; the joint friction of the
-  plant acts between motor and link, so it is inside the measurement and unknown to the model.  The
-  planar ``realistic`` preset also measures the current the way a drive does: through a 300 Hz
-  first-order filter, one tick late (no model represents them; calibration and the offline smoothers can
-  undo them when told the drive's data), with an offset drifting as a random walk (0.005 A per
-  square-root second);
-* ``joint-torque`` (iiwa, Panda): a strain-gauge sensor on the link side reads the torque after
-  friction, with white noise and a constant offset per joint (drawn per run).
+* ``motor-current`` (the planar arm, UR): tau_m = K_i i_m with noise on i_m (white, growing in motion),
+  optionally through a first-order current filter, late by whole ticks, with a drifting offset, and
+  quantized; all joint friction of the plant is inside the measurement and unknown to the model;
+* ``joint-torque`` (iiwa, Panda): a strain-gauge sensor between gear and link reads the torque after the
+  gear's friction and the rotor's inertia (but before the link-side friction), with white noise and a
+  constant offset per joint (drawn per run).
 
-Unmodelled joint friction lives in the plant (:class:`Friction`), not here.
+Velocities carry white or band-limited noise; a :class:`Clock` says how the log samples the control loop.
+Unmodelled friction lives in the plant (:class:`Friction`); which robot gets which sensors and friction,
+with their sources, is :mod:`impactid.plant.presets`.
 """
 
 from __future__ import annotations
@@ -26,6 +26,95 @@ import numpy as np
 TORQUE_SENSING = ("motor-current", "joint-torque")
 
 
+Number = float | tuple[float, ...]
+"""One value for every joint, or one per joint."""
+
+
+def per_joint(value: Number, n: int, what: str = "value") -> np.ndarray:
+    """``value`` as an (n,) array: one number broadcast, or exactly n numbers."""
+    arr = np.atleast_1d(np.asarray(value, dtype=float))
+    if arr.size == 1:
+        return np.full(n, float(arr[0]))
+    if arr.size != n:
+        raise ValueError(f"{what}: expected 1 or {n} values, got {arr.size}")
+    return arr
+
+
+@dataclass(frozen=True)
+class Clock:
+    """How a robot's log samples its control loop (the plant runs at its own period ``dt``).
+
+    Each logged sample is one control tick; consecutive samples are ``steps`` ticks apart, drawn with
+    ``shares`` (UR10 over its real-time interface: 10 or 12 ms at a 1 ms tick); a sample may repeat the
+    previous tick's values (``repeat``, a packet sent twice) or skip ahead (``drop_per_s`` drops of up to
+    ``drop_max`` ticks, a packet lost); each timestamp is late by a latency drawn uniformly in
+    ``[0, jitter_s]`` (the logging computer receives the packet a little after the tick).
+
+    Parameters
+    ----------
+    steps : tuple of int
+        Ticks between samples.
+    shares : tuple of float
+        Probability of each step (sums to 1).
+    jitter_s : float
+        Largest latency of a timestamp, s.
+    repeat : float
+        Probability that a sample repeats the previous one's values.
+    drop_per_s : float
+        Rate of dropped stretches, per s.
+    drop_max : int
+        Longest drop, ticks.
+    """
+
+    steps: tuple[int, ...] = (1,)
+    shares: tuple[float, ...] = (1.0,)
+    jitter_s: float = 0.0
+    repeat: float = 0.0
+    drop_per_s: float = 0.0
+    drop_max: int = 1
+
+    def __post_init__(self) -> None:
+        if len(self.steps) != len(self.shares) or not self.steps or min(self.steps) < 1:
+            raise ValueError("clock: steps (ticks >= 1) and shares must pair up")
+        if abs(sum(self.shares) - 1.0) > 1e-9:
+            raise ValueError("clock: shares must sum to 1")
+
+    def sample(self, rng: np.random.Generator, n_ticks: int, dt: float) -> tuple[np.ndarray, np.ndarray]:
+        """The ticks a log of ``n_ticks`` control ticks keeps, and their timestamps.
+
+        Returns
+        -------
+        ticks : numpy.ndarray of int, shape (N,)
+            Index of the control tick whose values each sample carries (non-decreasing).
+        t : numpy.ndarray, shape (N,)
+            Timestamps, s (strictly increasing).
+        """
+        mean_step = float(np.dot(self.steps, self.shares))
+        count = int(n_ticks / mean_step) + 16
+        steps = rng.choice(np.asarray(self.steps), size=count, p=np.asarray(self.shares))
+        if self.drop_per_s > 0:
+            drops = rng.random(count) < self.drop_per_s * mean_step * dt
+            steps = steps + np.where(drops, rng.integers(1, self.drop_max + 1, count), 0)
+        stamps = np.concatenate([[0], np.cumsum(steps)])
+        ticks = stamps.copy()
+        if self.repeat > 0:
+            again = np.concatenate([[False], rng.random(count) < self.repeat])
+            ticks = np.where(again, np.concatenate([[0], ticks[:-1]]), ticks)
+        keep = stamps < n_ticks
+        ticks, stamps = ticks[keep], stamps[keep]
+        t = stamps * dt
+        if self.jitter_s > 0:
+            t = t + self.jitter_s * rng.random(t.size)
+            t = t - t[0]
+            t = np.maximum(t, np.maximum.accumulate(t)) + 1e-9 * dt * np.arange(t.size)  # strictly increasing
+        return ticks, t
+
+    def to_dict(self) -> dict[str, object]:
+        """Plain-data form."""
+        return {"steps": list(self.steps), "shares": list(self.shares), "jitter_s": self.jitter_s,
+                "repeat": self.repeat, "drop_per_s": self.drop_per_s, "drop_max": self.drop_max}
+
+
 @dataclass(frozen=True)
 class SensorModel:
     """How measurements are derived from the true motion.
@@ -36,18 +125,26 @@ class SensorModel:
         Preset name, for reports.
     encoder_bits : int or None
         Resolution of the joint encoders in bits per revolution; None for exact positions.
-    velocity_noise : float
-        Standard deviation of white noise on the joint velocities, in rad/s.
+    velocity_noise : float or tuple of float
+        Standard deviation of the noise on the joint velocities, rad/s (per joint, or one for all).
+    velocity_noise_bandwidth_hz : float or None
+        None: the velocity noise is white; else it is white noise through a first-order low-pass of this
+        bandwidth, scaled to ``velocity_noise`` (a velocity differentiated and filtered by the drive).
     torque_sensing : str
         ``"motor-current"`` or ``"joint-torque"`` (see the module docstring).
-    current_noise : float
-        Standard deviation of white noise on the motor currents, in A (motor-current sensing).
+    current_noise : float or tuple of float
+        Standard deviation of white noise on the motor currents at rest, A (motor-current sensing).
+    current_noise_motion : float or tuple of float
+        Extra current noise in motion, A: the noise grows to ``current_noise + current_noise_motion``
+        as tanh(|q_dot| / 0.2 rad/s) (a drive's current ripples more when it commutates).
+    current_resolution : float
+        Quantization step of the logged current, A (0: none).
     torque_constant : tuple of float
         Torque constants K_i of the motors (referred to the joint), in N m / A; one value is used for
         every joint.
-    torque_noise : float
+    torque_noise : float or tuple of float
         Standard deviation of white noise of a joint torque sensor, N m (joint-torque sensing).
-    torque_offset : float
+    torque_offset : float or tuple of float
         Largest constant offset of a joint torque sensor, N m, drawn uniformly per joint and run.
     measure_qdd : bool
         Whether the log carries the joint accelerations.
@@ -63,21 +160,27 @@ class SensorModel:
     offset_drift : float
         Motor-current sensing: a slowly drifting current offset, a random walk of this many A per
         square-root second.
+    clock : Clock or None
+        How the log samples the control loop; None logs every tick on a uniform clock.
     """
 
     name: str = "ideal"
     encoder_bits: int | None = None
-    velocity_noise: float = 0.0
+    velocity_noise: Number = 0.0
     torque_sensing: str = "motor-current"
-    current_noise: float = 0.0
+    current_noise: Number = 0.0
     torque_constant: tuple[float, ...] = (1.0, 1.0, 1.0)
-    torque_noise: float = 0.0
-    torque_offset: float = 0.0
+    torque_noise: Number = 0.0
+    torque_offset: Number = 0.0
     measure_qdd: bool = True
     base_wrench_noise: tuple[float, ...] = (0.0, 0.0, 0.0)
     current_bandwidth_hz: float | None = None
     delay_ticks: int = 0
     offset_drift: float = 0.0
+    velocity_noise_bandwidth_hz: float | None = None
+    current_noise_motion: Number = 0.0
+    current_resolution: float = 0.0
+    clock: Clock | None = None
 
     def __post_init__(self) -> None:
         if self.torque_sensing not in TORQUE_SENSING:
@@ -85,7 +188,7 @@ class SensorModel:
 
     @property
     def friction_in_measurement(self) -> bool:
-        """Whether the plant's joint friction shows in the measured torque (motor-current sensing)."""
+        """Whether the plant's gear friction shows in the measured torque (motor-current sensing)."""
         return self.torque_sensing == "motor-current"
 
     def _constants(self, n: int) -> np.ndarray:
@@ -100,6 +203,20 @@ class SensorModel:
             return np.array([noise[0]] * 3 + [noise[-1]] * 3)
         return np.array([noise[0], noise[0], noise[-1]])
 
+    def _velocity_noise(self, rng: np.random.Generator, shape: tuple[int, int], dt: float) -> np.ndarray | float:
+        sigma = per_joint(self.velocity_noise, shape[1], "velocity_noise")
+        if not sigma.any():
+            return 0.0
+        white = rng.standard_normal(shape)
+        if self.velocity_noise_bandwidth_hz:
+            from impactid.util.signals import first_order
+
+            pole = float(np.exp(-2 * np.pi * self.velocity_noise_bandwidth_hz * dt))
+            # stationary first-order noise: y = pole y + sqrt(1 - pole^2) w has unit variance
+            white[0] = white[0] / np.sqrt(1.0 - pole**2)
+            white = first_order(white, pole, np.sqrt(1.0 - pole**2))
+        return sigma * white
+
     def measure(
         self,
         rng: np.random.Generator,
@@ -111,7 +228,7 @@ class SensorModel:
         tau_joint: np.ndarray | None = None,
         dt: float = 1e-3,
     ) -> dict[str, np.ndarray | None]:
-        """Measurements of the true signals.
+        """Measurements of the true signals (at every control tick; :attr:`clock` is applied by the plant).
 
         Parameters
         ----------
@@ -124,9 +241,10 @@ class SensorModel:
         base_wrench : numpy.ndarray, shape (N, 3) or (N, 6)
             True base wrench.
         tau_joint : numpy.ndarray of shape (N, n) or None
-            Link-side joint torque (tau_m minus the plant's friction), N m; default ``tau_m``.
+            Torque at a joint-torque sensor (tau_m minus the rotor's inertia and the gear friction),
+            N m; default ``tau_m``.
         dt : float
-            Sample period, s (for the current bandwidth and the offset drift).
+            Sample period, s (for the bandwidths and the offset drift).
 
         Returns
         -------
@@ -138,13 +256,16 @@ class SensorModel:
         if self.encoder_bits is not None:
             step = 2 * np.pi / 2**self.encoder_bits
             q_meas = np.round(q / step) * step
-        qd_meas = qd + self.velocity_noise * rng.standard_normal((n_samples, n)) if self.velocity_noise else qd.copy()
+        qd_meas = qd + self._velocity_noise(rng, (n_samples, n), dt)
         if self.torque_sensing == "joint-torque":
             link_side = tau_m if tau_joint is None else tau_joint
-            offset = rng.uniform(-self.torque_offset, self.torque_offset, n) if self.torque_offset else np.zeros(n)
-            noise = self.torque_noise * rng.standard_normal((n_samples, n)) if self.torque_noise else 0.0
+            top = per_joint(self.torque_offset, n, "torque_offset")
+            offset = rng.uniform(-top, top) if top.any() else np.zeros(n)
+            sigma = per_joint(self.torque_noise, n, "torque_noise")
+            noise = sigma * rng.standard_normal((n_samples, n)) if sigma.any() else 0.0
             tau_meas = link_side + offset + noise
-        elif self.current_noise or self.current_bandwidth_hz or self.delay_ticks or self.offset_drift:
+        elif (self.current_noise or self.current_bandwidth_hz or self.delay_ticks or self.offset_drift
+              or self.current_noise_motion or self.current_resolution):
             k_i = self._constants(n)
             current = tau_m / k_i
             if self.current_bandwidth_hz:
@@ -157,8 +278,13 @@ class SensorModel:
             if self.offset_drift:
                 steps = self.offset_drift * np.sqrt(dt) * rng.standard_normal((n_samples, n))
                 current = current + np.cumsum(steps, axis=0)
-            if self.current_noise:
-                current = current + self.current_noise * rng.standard_normal((n_samples, n))
+            sigma = per_joint(self.current_noise, n, "current_noise")
+            extra = per_joint(self.current_noise_motion, n, "current_noise_motion")
+            if sigma.any() or extra.any():
+                level = sigma + extra * np.tanh(np.abs(qd) / 0.2) if extra.any() else sigma
+                current = current + level * rng.standard_normal((n_samples, n))
+            if self.current_resolution:
+                current = np.round(current / self.current_resolution) * self.current_resolution
             tau_meas = k_i * current
         else:
             tau_meas = tau_m.copy()
@@ -174,13 +300,19 @@ class SensorModel:
 
     def to_dict(self) -> dict[str, object]:
         """Plain-data form."""
+        def plain(x: Number) -> object:
+            return list(x) if isinstance(x, tuple) else x
+
         return {
-            "name": self.name, "encoder_bits": self.encoder_bits, "velocity_noise": self.velocity_noise,
-            "torque_sensing": self.torque_sensing, "current_noise": self.current_noise,
-            "torque_constant": list(self.torque_constant), "torque_noise": self.torque_noise,
-            "torque_offset": self.torque_offset, "measure_qdd": self.measure_qdd,
+            "name": self.name, "encoder_bits": self.encoder_bits, "velocity_noise": plain(self.velocity_noise),
+            "torque_sensing": self.torque_sensing, "current_noise": plain(self.current_noise),
+            "torque_constant": list(self.torque_constant), "torque_noise": plain(self.torque_noise),
+            "torque_offset": plain(self.torque_offset), "measure_qdd": self.measure_qdd,
             "base_wrench_noise": list(self.base_wrench_noise), "current_bandwidth_hz": self.current_bandwidth_hz,
             "delay_ticks": self.delay_ticks, "offset_drift": self.offset_drift,
+            "velocity_noise_bandwidth_hz": self.velocity_noise_bandwidth_hz,
+            "current_noise_motion": plain(self.current_noise_motion), "current_resolution": self.current_resolution,
+            "clock": None if self.clock is None else self.clock.to_dict(),
         }
 
 
@@ -189,8 +321,10 @@ class Friction:
     """Joint friction in the plant that the nominal model does not know.
 
     tau_f = viscous q_dot + [coulomb + stribeck exp(-(q_dot / stribeck_velocity)^2) + load |tau|] tanh(q_dot / smoothing)
+            + phi1 / (1 + exp(-phi2 (q_dot + phi3))) - phi1 / (1 + exp(-phi2 phi3))
 
-    opposing the motion.  The first two terms are what impactid's models represent exactly (viscous and
+    opposing the motion.  The last line is the sigmoid model identified on the Franka Emika Panda (Gaz et
+    al., IEEE RA-L 2019, eq. 9; ``sigmoid = (phi1, phi2, phi3)`` per joint, zero at rest).  The first two terms are what impactid's models represent exactly (viscous and
     tanh-Coulomb, :class:`impactid.model.base.JointFriction`).  The load-dependent term, which grows with
     the transmitted torque (as in harmonic drives; Hamon et al., ICRA 2011; Wolf et al., IROS 2018), a
     model can approximate only from the *measured* torque (filtered, late, noisy; ``JointFriction.load``);
@@ -211,6 +345,8 @@ class Friction:
         Velocity scale of the Stribeck decay, rad/s.
     load : tuple of float
         Friction per N m of transmitted (motor) torque, dimensionless (empty: none).
+    sigmoid : tuple of three tuples of float
+        (phi1 in N m, phi2 in s/rad, phi3 in rad/s) per joint of the sigmoid term (empty: none).
     """
 
     viscous: tuple[float, ...] = (0.0, 0.0, 0.0)
@@ -219,9 +355,15 @@ class Friction:
     stribeck: tuple[float, ...] = ()
     stribeck_velocity: float = 0.05
     load: tuple[float, ...] = ()
+    sigmoid: tuple[tuple[float, ...], ...] = ()
 
     def __post_init__(self) -> None:
         # the plant evaluates this every control tick: keep the coefficients as arrays once
+        if self.sigmoid and (len(self.sigmoid) != 3 or any(len(s) != len(self.viscous) for s in self.sigmoid)):
+            raise ValueError("friction: sigmoid must be (phi1, phi2, phi3), each one value per joint")
+        sig = np.asarray(self.sigmoid, dtype=float) if self.sigmoid else None
+        object.__setattr__(self, "_sig", sig)
+        object.__setattr__(self, "_sig0", None if sig is None else sig[0] / (1.0 + np.exp(-sig[1] * sig[2])))
         object.__setattr__(self, "_fv", np.asarray(self.viscous, dtype=float))
         object.__setattr__(self, "_fc", np.asarray(self.coulomb, dtype=float))
         object.__setattr__(self, "_fs", np.asarray(self.stribeck, dtype=float) if any(self.stribeck) else None)
@@ -238,7 +380,11 @@ class Friction:
             level = level + self._fs * np.exp(-np.square(qd / self.stribeck_velocity))
         if self._fl is not None and tau is not None:
             level = level + self._fl * np.abs(tau)
-        return self._fv * qd + level * np.tanh(qd / self.smoothing)
+        out = self._fv * qd + level * np.tanh(qd / self.smoothing)
+        if self._sig is not None:
+            phi1, phi2, phi3 = self._sig
+            out = out + phi1 / (1.0 + np.exp(-phi2 * (qd + phi3))) - self._sig0
+        return out
 
     def _tick(self, qd: list[float], tau: list[float] | None) -> list[float]:
         out = []
@@ -248,73 +394,26 @@ class Friction:
                 level += self.stribeck[i] * math.exp(-(v / self.stribeck_velocity) ** 2)
             if self.load and tau is not None:
                 level += self.load[i] * abs(tau[i])
-            out.append(self.viscous[i] * v + level * math.tanh(v / self.smoothing))
+            value = self.viscous[i] * v + level * math.tanh(v / self.smoothing)
+            if self.sigmoid:
+                phi1, phi2, phi3 = self.sigmoid[0][i], self.sigmoid[1][i], self.sigmoid[2][i]
+                value += phi1 / (1.0 + math.exp(-phi2 * (v + phi3))) - float(self._sig0[i])
+            out.append(value)
         return out
 
     @property
     def active(self) -> bool:
         """Whether any friction is present."""
-        return any(self.viscous) or any(self.coulomb) or any(self.stribeck) or any(self.load)
+        return any(self.viscous) or any(self.coulomb) or any(self.stribeck) or any(self.load) or bool(self.sigmoid)
 
     @property
     def in_model_class(self) -> bool:
         """Whether a calibrated model can represent this friction exactly: viscous and tanh-Coulomb only (a
         model's load term acts on the measured torque, the plant's on the true one; Stribeck is in no model)."""
-        return not (any(self.stribeck) or any(self.load))
+        return not (any(self.stribeck) or any(self.load) or self.sigmoid)
 
     def to_dict(self) -> dict[str, object]:
         """Plain-data form."""
         return {"viscous": list(self.viscous), "coulomb": list(self.coulomb), "smoothing": self.smoothing,
-                "stribeck": list(self.stribeck), "stribeck_velocity": self.stribeck_velocity, "load": list(self.load)}
-
-
-SENSOR_PRESETS: dict[str, SensorModel] = {
-    "ideal": SensorModel(),
-    "realistic": SensorModel(
-        name="realistic",
-        encoder_bits=20,
-        velocity_noise=2e-4,
-        current_noise=0.02,
-        torque_constant=(2.0, 1.2, 0.6),
-        measure_qdd=False,
-        base_wrench_noise=(0.3, 0.3, 0.1),
-        current_bandwidth_hz=300.0,
-        delay_ticks=1,
-        offset_drift=0.005,
-    ),
-}
-"""Sensor presets of the planar arm by name."""
-
-FRICTION_PRESETS: dict[str, Friction] = {
-    "ideal": Friction(),
-    "realistic": Friction(viscous=(0.2, 0.1, 0.05), coulomb=(0.3, 0.2, 0.1), stribeck=(0.1, 0.06, 0.03),
-                          stribeck_velocity=0.05, load=(0.005, 0.005, 0.005)),
-}
-"""Plant friction of the planar arm that goes with each sensor preset."""
-
-UR10_TORQUE_CONSTANTS = (10.0, 10.6956, 8.4566, 9.0029, 9.48, 10.1232)
-"""N m / A, joints 1..6: the constants of the ext_observer project's UR10 logs (shared/data)."""
-
-
-def robot_sensor_preset(preset: str, sensing: str, n: int) -> tuple[SensorModel, Friction]:
-    """Sensor model and plant friction of preset ``preset`` for a robot of ``n`` joints.
-
-    ``realistic`` on an n-DoF robot: 20-bit encoders, 2e-4 rad/s velocity noise, no q_ddot; with
-    motor-current sensing the UR10's torque constants and 0.02 A of current noise, with joint-torque
-    sensing 0.05 N m of noise and offsets up to 0.1 N m; plant friction of 0.3 N m s/rad + 0.6 N m
-    on the first four joints and 0.08 N m s/rad + 0.2 N m on the wrist joints.
-    """
-    if preset == "ideal":
-        return replace(SENSOR_PRESETS["ideal"], torque_constant=(1.0,) * n), Friction((0.0,) * n, (0.0,) * n)
-    if preset != "realistic":
-        raise ValueError(f"unknown sensor preset {preset!r}; known: ideal, realistic")
-    viscous = tuple(0.3 if i < 4 else 0.08 for i in range(n))
-    coulomb = tuple(0.6 if i < 4 else 0.2 for i in range(n))
-    common = dict(name="realistic", encoder_bits=20, velocity_noise=2e-4, measure_qdd=False,
-                  base_wrench_noise=(0.5, 0.5, 0.1), torque_sensing=sensing)
-    if sensing == "joint-torque":
-        model = SensorModel(torque_noise=0.05, torque_offset=0.1, torque_constant=(1.0,) * n, **common)
-    else:
-        constants = UR10_TORQUE_CONSTANTS[:n] if n <= 6 else (10.0,) * n
-        model = SensorModel(current_noise=0.02, torque_constant=tuple(constants), **common)
-    return model, Friction(viscous, coulomb)
+                "stribeck": list(self.stribeck), "stribeck_velocity": self.stribeck_velocity, "load": list(self.load),
+                "sigmoid": [list(s) for s in self.sigmoid]}

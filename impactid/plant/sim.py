@@ -194,8 +194,32 @@ class _ClientCache:
 _CLIENTS = _ClientCache()
 
 
+def _without(urdf: str, links: tuple[str, ...]) -> str:
+    """URDF text with the inertia of ``links`` removed (mass 0, zero inertia: a link without an ``<inertial>``
+    would get PyBullet's default of 1 kg)."""
+    import xml.etree.ElementTree as ET
+
+    root = ET.fromstring(urdf)
+    found = set()
+    for link in root.findall("link"):
+        if link.get("name") in links:
+            found.add(link.get("name"))
+            for inertial in link.findall("inertial"):
+                mass = inertial.find("mass")
+                if mass is not None:
+                    mass.set("value", "0")
+                inertia = inertial.find("inertia")
+                if inertia is not None:
+                    for key in ("ixx", "ixy", "ixz", "iyy", "iyz", "izz"):
+                        inertia.set(key, "0")
+    missing = sorted(set(links) - found)
+    if missing:
+        raise ValueError(f"the plant leaves out links the URDF does not have: {', '.join(missing)}")
+    return ET.tostring(root, encoding="unicode")
+
+
 def _plant_parts(scenario: Scenario) -> tuple[str, Any, Any]:
-    """(plant URDF, exact model of the plant, the controller's nominal model)."""
+    """(plant URDF, exact model of the plant, the controller's model: the plant's own)."""
     spec = scenario.robot
     if spec.planar:
         from impactid.model.planar3 import Planar3Model
@@ -204,6 +228,13 @@ def _plant_parts(scenario: Scenario) -> tuple[str, Any, Any]:
                 Planar3Model.from_params(RobotParams(), source="nominal"))
     from impactid.model import nominal_model
 
+    if scenario.plant_without:
+        from impactid.model.urdf import URDFModel
+        from impactid.robots.registry import plant_urdf
+
+        text = _without(spec.urdf(), scenario.plant_without)
+        exact = URDFModel(text, spec.name, source="plant")
+        return plant_urdf(text), exact, exact
     exact = nominal_model(spec, "exact")
     return spec.plant_urdf(), exact, exact
 
@@ -211,10 +242,11 @@ def _plant_parts(scenario: Scenario) -> tuple[str, Any, Any]:
 def simulate(scenario: Scenario, rng: np.random.Generator, *, fresh_client: bool = False) -> Log:
     """Run ``scenario`` in PyBullet and return its log (measurements and truth).
 
-    The controller is computed torque with PD feedback built on the nominal model:
-    tau_m = M(q) (qdd_ref + kp e + kd e_dot) + C(q, qd) qd + g(q).  The plant receives tau_m minus its
-    friction; the log records tau_m as the motors' command, measured through the sensor model (a
-    joint-torque sensor reads the link side, after friction).
+    The controller is the robot's own: computed torque with PD feedback on the plant's model, its
+    reflected rotor inertia and its friction, tau_m = (M(q) + A) v + C(q, qd) qd + g(q) + tau_f(qd), with
+    v = qdd_ref + kp e + kd e_dot.  The link receives tau_m minus the friction and minus the rotors' A q_ddot;
+    the log records tau_m as the motors' command, measured through the sensor model (a joint-torque sensor
+    reads between gear and link), at the ticks its clock keeps.
 
     Parameters
     ----------
@@ -259,9 +291,14 @@ def simulate(scenario: Scenario, rng: np.random.Generator, *, fresh_client: bool
     q_true = np.empty((n_samples + 1, n))
     qd_true = np.empty((n_samples + 1, n))
     tau_m = np.empty((n_samples, n))
+    rotor = np.zeros((n_samples, n))
     points = np.zeros((len(scenario.impacts), n_samples, 3))
     kp, kd = scenario.kp, scenario.kd
     friction = scenario.friction if scenario.friction.active else None
+    link_friction = scenario.link_friction if scenario.link_friction.active else None
+    armature = np.asarray(scenario.armature, dtype=float) if any(scenario.armature) else None
+    if armature is not None and armature.shape != (n,):
+        raise ValueError(f"armature for {armature.size} joints, {spec.name} has {n}")
     locals_ = [imp.local_point for imp in scenario.impacts]
     with contextlib.ExitStack() as stack:
         robot = stack.enter_context(BulletRobot(plant_urdf, dt)) if fresh_client else _CLIENTS.get(plant_urdf, dt)
@@ -274,13 +311,30 @@ def simulate(scenario: Scenario, rng: np.random.Generator, *, fresh_client: bool
             q_true[k], qd_true[k] = q_k, qd_k
             v = qdd_ref[k] + kp * (q_ref[k] - q_k) + kd * (qd_ref[k] - qd_k)
             m, h = controller.mass_and_bias(q_k, qd_k)
-            tau = m @ v + h
+            tau = (m @ v if armature is None else m @ v + armature * v) + h
+            # the robot's own controller compensates its friction (as a real one does): the motor torque, and
+            # so the measured current, carries it
+            lost = np.zeros(n)
+            if friction is not None:
+                lost = lost + friction.torque(qd_k, tau)
+            if link_friction is not None:
+                lost = lost + link_friction.torque(qd_k)
+            tau = tau + lost
             tau_m[k] = tau
-            applied = tau - friction.torque(qd_k, tau) if friction is not None else tau
+            applied = tau - lost
+            external = np.zeros(n) if armature is not None else None
             for i, imp in enumerate(scenario.impacts):
                 if forces[i, k].any():
                     points[i, k] = exact.world_point(q_k, imp.link, locals_[i])
                     robot.apply_force(imp.link, forces[i, k], points[i, k])
+                    if external is not None:
+                        external += exact.point_jacobian(q_k, imp.link, points[i, k]).T @ forces[i, k]
+            if armature is not None:
+                # the rotors take A q_ddot of the drive torque: (M + A) q_ddot = applied - h + J^T F, with the
+                # plant's own M and h (the controller's model is the plant's)
+                qdd_k = np.linalg.solve(m + np.diag(armature), applied - h + external)
+                rotor[k] = armature * qdd_k
+                applied = applied - rotor[k]
             robot.step(applied.tolist())
         q_list, qd_list = robot.state()
         q_true[n_samples], qd_true[n_samples] = q_list, qd_list
@@ -298,7 +352,8 @@ def simulate(scenario: Scenario, rng: np.random.Generator, *, fresh_client: bool
     for i in range(len(scenario.impacts)):
         rows = primary == i
         contact_point[rows] = points[i, rows]
-    tau_joint = tau_m - friction.torque(qd, tau_m) if friction is not None else tau_m
+    # a joint-torque sensor sits between gear and link: after the rotor's inertia and the gear's friction
+    tau_joint = tau_m - rotor - (friction.torque(qd, tau_m) if friction is not None else 0.0)
     if spec.planar:
         wrench = planar_base_wrench(scenario.plant_params, q, qd, qdd, force, contact_point)
     else:
@@ -309,7 +364,9 @@ def simulate(scenario: Scenario, rng: np.random.Generator, *, fresh_client: bool
     meas = scenario.sensors.measure(rng, q, qd, qdd, tau_m, wrench, tau_joint=tau_joint, dt=dt)
     meta: dict[str, Any] = {"dt": dt, "robot": spec.name, "scenario": scenario.to_dict()}
     if not spec.planar:
-        meta["urdf_sha256"] = exact.urdf_sha256
+        from impactid.model import nominal_model
+
+        meta["urdf_sha256"] = nominal_model(spec).urdf_sha256  # the robot's description (the plant may differ)
     truth: dict[str, Any] = {"tau_ext": tau_ext, "force": force, "contact_link": contact_link}
     if spec.planar:
         d = np.zeros(n_samples)
@@ -318,5 +375,12 @@ def simulate(scenario: Scenario, rng: np.random.Generator, *, fresh_client: bool
         truth["contact_d"] = d
     else:
         truth["contact_point"] = contact_point
+    clock = scenario.sensors.clock
+    if clock is not None:
+        # the log keeps the ticks its clock samples, stamped by the logging computer (see Clock)
+        ticks, t = clock.sample(rng, n_samples, dt)
+        meas = {k: None if v is None else v[ticks] for k, v in meas.items()}
+        truth = {k: v[ticks] for k, v in truth.items()}
+        meta["clock"] = clock.to_dict()
     return Log(t=t, q=meas["q"], qd=meas["qd"], qdd=meas["qdd"], tau_m=meas["tau_m"], base_wrench=meas["base_wrench"],
                meta=meta, **truth)

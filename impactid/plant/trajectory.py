@@ -10,6 +10,7 @@ piecewise polynomials.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 from functools import lru_cache
 
 import numpy as np
@@ -207,3 +208,54 @@ class SinusoidTrajectory:
             "frequencies_hz": list(self.frequencies_hz), "phases": [list(p) for p in self.phases],
             "duration": self.duration, "fade": self.fade,
         }
+
+
+@dataclass(frozen=True)
+class RecordedTrajectory:
+    """A real robot's recorded joint motion as a reference: a cubic smoothing spline through its samples.
+
+    The spline (``scipy.interpolate.make_smoothing_spline``, its smoothing chosen by generalized
+    cross-validation per joint) passes near the recorded positions without their quantization, so its
+    velocity and acceleration are smooth enough for a computed-torque controller to track.  Time starts at
+    the first sample (0 s); past the last sample the reference holds still.
+
+    Parameters
+    ----------
+    t : tuple of float
+        Sample times, s, strictly increasing (any clock; shifted to start at 0).
+    q : tuple of tuple of float
+        Recorded positions, rad, one row per sample.
+    """
+
+    t: tuple[float, ...]
+    q: tuple[tuple[float, ...], ...]
+
+    @property
+    def end_time(self) -> float:
+        """Duration of the recording, s."""
+        return float(self.t[-1] - self.t[0])
+
+    def _splines(self) -> tuple[Any, ...]:
+        return _recorded_splines(self.t, self.q)
+
+    def evaluate(self, t: np.ndarray | float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Reference q, q_dot, q_ddot at times ``t`` (each (N, n)); held at the last sample after the end."""
+        t = np.clip(np.atleast_1d(np.asarray(t, dtype=float)), 0.0, self.end_time)
+        splines = self._splines()
+        q = np.column_stack([s(t) for s in splines])
+        qd = np.column_stack([s.derivative(1)(t) for s in splines])
+        qdd = np.column_stack([s.derivative(2)(t) for s in splines])
+        return q, qd, qdd
+
+    def to_dict(self) -> dict[str, object]:
+        """Plain-data form (the samples themselves)."""
+        return {"kind": "recorded", "t": list(self.t), "q": [list(row) for row in self.q]}
+
+
+@lru_cache(maxsize=8)
+def _recorded_splines(t: tuple[float, ...], q: tuple[tuple[float, ...], ...]) -> tuple[Any, ...]:
+    from scipy.interpolate import make_smoothing_spline
+
+    times = np.asarray(t, dtype=float) - t[0]
+    values = np.asarray(q, dtype=float)
+    return tuple(make_smoothing_spline(times, values[:, j]) for j in range(values.shape[1]))

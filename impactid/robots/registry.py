@@ -125,7 +125,7 @@ class RobotSpec:
 
     def plant_urdf(self) -> str:
         """URDF text for the PyBullet plant (see the module docstring)."""
-        return _plant_urdf(self.urdf())
+        return plant_urdf(self.urdf())
 
     def limits(self) -> tuple[np.ndarray, np.ndarray]:
         """Joint position limits (lower, upper), rad; the planar arm's are its scenarios' ranges."""
@@ -330,7 +330,8 @@ def _model_urdf(spec: RobotSpec) -> str:
 
 
 @functools.lru_cache(maxsize=16)
-def _plant_urdf(model_urdf: str) -> str:
+def plant_urdf(model_urdf: str) -> str:
+    """The PyBullet plant's URDF text from a model URDF text (see the module docstring)."""
     root = ET.fromstring(model_urdf)
     for link in root.findall("link"):
         for tag in ("visual", "collision"):
