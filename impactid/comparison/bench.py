@@ -107,6 +107,7 @@ def run_bench(inputs: BenchInputs, executor: Any, *, seed: int = 0, quick: bool 
     time_limit_s : float
         Per run and estimator.
     """
+    from impactid.comparison.anchors import anchors_for
     from impactid.comparison.results import build_results
     from impactid.comparison.runner import run_benchmark
     from impactid.comparison.speed import measure_speed
@@ -127,6 +128,9 @@ def run_bench(inputs: BenchInputs, executor: Any, *, seed: int = 0, quick: bool 
         speed[robot] = measure_speed(entries, repeats=1 if quick else 3, stream_samples=300 if quick else 2000,
                                      robot=robot, duration=2.0 if quick else 10.0, time_limit_s=time_limit_s)
     raw["phases_s"]["speed"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    raw["anchors"] = anchors_for(sets, seed)
+    raw["phases_s"]["anchors"] = time.perf_counter() - t0
     raw["executor"] = {"kind": executor.describe, "workers": workers, "retried": executor.retried,
                        "failed_chunks": executor.failed_chunks}
     return build_results(raw, seed=seed, quick=quick, workers=workers, speed=speed)

@@ -104,6 +104,10 @@ def estimator_metrics(
     alarms = sum(int(r.get("false_alarms", 0)) for r in free_records)
     out["false_alarms"] = {**per_hour(alarms, free_hours),
                            "runs": rate(sum(bool(r.get("detected")) for r in free_records), len(free_records))}
+    if any("region" in r for r in impact_records):
+        out["body_contacts"] = body_contact_metrics(impact_records, rng)
+    if any("min_detectable_n" in r or r.get("alarm_without_contact") for r in impact_records):
+        out["detectability"] = detectability_metrics(impact_records, rng)
     statuses: dict[str, int] = {}
     for r in impact_records:
         statuses[r.get("status", "none")] = statuses.get(r.get("status", "none"), 0) + 1
@@ -130,6 +134,7 @@ def estimator_metrics(
         out["error_bars"] = _coverage(valid)
         return out
     out["force_error_abs_pct"] = spread_stats([abs(r["force_error_pct"]) for r in valid if "force_error_pct" in r], rng)
+    out["points_claimed"] = rate(sum(r.get("point_error_m") is not None for r in valid), len(impact_records))
     per_link: dict[str, Any] = {}
     links = sorted({int(r["impact_link"]) for r in impact_records if "impact_link" in r})
     for link in links:
@@ -145,13 +150,59 @@ def estimator_metrics(
             **_guaranteed(detectable_here),
             "isolation_observable": rate(sum(bool(r.get("isolated_correctly")) for r in obs), len(obs)),
             "unobservable": len(val) - len(obs),
-            "claimed": rate(len(claimed), len(val)),
+            "claimed": rate(len(claimed), len(recs)),
+            "isolation": rate(sum(bool(r.get("isolated_correctly")) for r in val), len(val)),
             "point_error_m": spread_stats([r["point_error_m"] for r in claimed], rng),
             "force_error_abs_pct": spread_stats([abs(r["force_error_pct"]) for r in claimed], rng),
             "direction_error_deg": spread_stats([r["direction_error_deg"] for r in claimed], rng),
             "statuses": _counts([r.get("status", "none") for r in recs]),
         }
     out["per_link"] = per_link
+    return out
+
+
+def detectability_metrics(records: list[dict[str, Any]], rng: np.random.Generator) -> dict[str, Any]:
+    """Per link hit (and ``all``): the force detected with 95 % probability at the thresholds for one false
+    alarm per hour (:mod:`impactid.comparison.detectability`), from the runs' smallest detected forces."""
+    from impactid.comparison.detectability import force_detected_95
+
+    usable = [r for r in records if "min_detectable_n" in r or r.get("alarm_without_contact")]
+
+    def value(r: dict[str, Any]) -> float:
+        if r.get("alarm_without_contact"):
+            return math.nan
+        return math.inf if r["min_detectable_n"] is None else r["min_detectable_n"]  # null: never detected
+
+    out: dict[str, Any] = {}
+    for link in sorted({int(r["impact_link"]) for r in usable}):
+        out[str(link)] = force_detected_95([value(r) for r in usable if r["impact_link"] == link], rng)
+    out["all"] = force_detected_95([value(r) for r in usable], rng)
+    return out
+
+
+def body_contact_metrics(records: list[dict[str, Any]], rng: np.random.Generator) -> dict[str, Any]:
+    """Per body region and contact kind (ISO/TS 15066): contacts, peak force (median, p95), the region's
+    limit, how many reach it, how many of those are detected before the force does, detection overall and
+    its delay; ``all`` pools the regions."""
+    groups: dict[str, list[dict[str, Any]]] = {}
+    for r in records:
+        if "region" in r:
+            groups.setdefault(f"{r['region']} · {r['contact_kind']}", []).append(r)
+    out: dict[str, Any] = {}
+    for key, recs in sorted(groups.items()) + [("all", [r for r in records if "region" in r])]:
+        reached = [r for r in recs if r.get("limit_reached")]
+        valid = [r for r in recs if r.get("valid_detection")]
+        out[key] = {
+            "contacts": len(recs),
+            "limit_n": recs[0]["limit_n"] if key != "all" else None,
+            "peak_force_n": spread_stats([r["peak_force_n"] for r in recs], rng),
+            "contact_ms": spread_stats([r["contact_ms"] for r in recs], rng),
+            "limit_reached": rate(len(reached), len(recs)),
+            "detected_before_limit": rate(sum(bool(r.get("detected_before_limit")) for r in reached), len(reached)),
+            "limit_ms": spread_stats([r["limit_ms"] for r in reached], rng),
+            "detection": rate(len(valid), len(recs)),
+            "detection_delay_ms": spread_stats([r["detection_delay_ms"] for r in valid], rng),
+        }
     return out
 
 

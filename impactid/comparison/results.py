@@ -73,9 +73,30 @@ def _plant_structure(s: ScenarioSet) -> dict[str, Any]:
     from impactid.plant.scenario import sensor_preset
     from impactid.robots import get_robot
 
-    preset = sensor_preset(s.sensors, get_robot(s.robot))
+    spec = get_robot(s.robot)
+    preset = sensor_preset(s.sensors, spec)
     return {"plant_friction": preset.friction.to_dict(), "plant_sensors": preset.sensors.to_dict(),
-            "plant": preset.to_dict()}
+            "plant": preset.to_dict(), "links_home": link_segments(spec)}
+
+
+def link_segments(spec: Any) -> list[list[list[float]]]:
+    """Each link at the robot's home pose as a segment (start, end) in the world, m, for figures: from its
+    joint to the next one (the last link: twice its collision surface's centroid)."""
+    from impactid.model import nominal_model
+    from impactid.model.geometry import robot_surfaces
+
+    model = nominal_model(spec)
+    q = spec.home_pose()
+    poses = [model.link_pose(q, k) for k in range(1, spec.n_joints + 1)]
+    starts = [np.asarray(p, dtype=float) for _, p in poses]
+    if spec.planar:
+        ends = starts[1:] + [model.world_point(q, spec.n_joints, np.array([model.lengths[-1], 0.0, 0.0]))]
+    else:
+        last = robot_surfaces(spec)[-1]
+        centroid = np.zeros(3) if last is None else np.asarray(last.vertices, dtype=float).mean(axis=0)
+        rot, origin = poses[-1]
+        ends = starts[1:] + [np.asarray(origin) + 2.0 * (np.asarray(rot) @ centroid)]
+    return [[np.round(a, 6).tolist(), np.round(b, 6).tolist()] for a, b in zip(starts, ends)]
 
 
 def structure_match(s: ScenarioSet, variant: str) -> bool:
@@ -170,6 +191,8 @@ def build_results(raw: dict[str, Any], seed: int, quick: bool, workers: int, spe
         "estimators": estimators,
         "examples": examples,
         "frequency_response": _frequency_responses(estimators),
+        "anchors": raw.get("anchors", {}),
+        "tuned_thresholds": raw.get("tuned", {}),
         "failed_tasks": raw.get("failed_tasks", 0),
         "timing": {"wall_s": raw["wall_s"], "workers": workers, "executor": raw.get("executor", {}),
                    "phases_s": dict(raw["phases_s"]), "cpu_s": phase_cpu, "cost_us_per_sample": cost,

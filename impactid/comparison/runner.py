@@ -72,6 +72,9 @@ class Task:
         Longest run of one estimator on one log before it counts as failed, s.
     quick : bool
         A ``--quick`` benchmark (shorter collision-free runs).
+    tuned : tuple or None
+        Per-estimator thresholds for one false alarm per hour (label, channels), from the calibration runs:
+        the impact runs measure the smallest force detected at them (:mod:`impactid.comparison.detectability`).
     """
 
     set_index: int
@@ -86,6 +89,7 @@ class Task:
     nominal_override: Any = None
     time_limit_s: float = 120.0
     quick: bool = False
+    tuned: tuple[tuple[str, tuple[float, ...]], ...] | None = None
 
     def generators(self) -> tuple[np.random.Generator, np.random.Generator, np.random.Generator]:
         """Independent streams for the scenario, the sensor noise and the model error."""
@@ -123,6 +127,13 @@ def _scenario_and_model(task: Task) -> tuple[Any, np.random.Generator, Any]:
         if task.kind == "calibration":
             duration = min(duration, CALIBRATION_RUN_S)
         scenario = free_scenario(scenario_rng, duration=duration, sensors=s.sensors, robot=s.robot, name=s.name)
+    elif task.kind == "impact" and s.contact == "body":
+        from impactid.plant.scenario import human_contact_scenario
+
+        link = int(scenario_rng.choice(s.links))
+        kind = str(s.contact_kinds[int(scenario_rng.integers(len(s.contact_kinds)))])
+        scenario = human_contact_scenario(scenario_rng, link=link, kind=kind, regions=s.body_regions or None,
+                                          sensors=s.sensors, robot=s.robot, name=s.name)
     else:
         link = int(scenario_rng.choice(s.links)) if task.kind == "impact" else None
         scenario = random_scenario(
@@ -243,9 +254,12 @@ def _score_impact(label: str, kind: str, residual: np.ndarray, log: Any, events:
     early = [e for e in events if e.t_detect < imp.t_start]
     hits = [e for e in events if imp.t_start <= e.t_detect <= t_end]
     event = hits[0] if hits else None
+    peak = float(np.linalg.norm(log.force, axis=1).max()) if log.force is not None else 0.0
     rec: dict[str, Any] = {"label": label, "detected": event is not None, "early": bool(early),
                            "valid_detection": event is not None, "n_events": len(events), "impact_link": imp.link,
-                           "impact_magnitude": imp.magnitude}
+                           "impact_magnitude": imp.magnitude if imp.magnitude > 0 else peak}
+    if getattr(imp, "region", None) is not None:
+        rec.update(_body_contact(imp, log, event))
     n = log.n_joints
     contact = log.contact_link == imp.link
     own = float(np.median(np.abs(log.tau_ext[contact, imp.link - 1]))) if contact.any() else 0.0
@@ -292,6 +306,51 @@ def _score_impact(label: str, kind: str, residual: np.ndarray, log: Any, events:
                 rec["point_error_m"] = float(np.linalg.norm(event.point - log.contact_point[event.point_sample]))
                 rec["spread_m"] = event.spread_m
     return rec
+
+
+def _body_contact(imp: Any, log: Any, event: Any) -> dict[str, Any]:
+    """A body region's contact against ISO/TS 15066's limit: the peak force, whether and when (ms after
+    the contact began) the force first exceeds the region's limit, and whether detection came first."""
+    magnitude = np.linalg.norm(log.force, axis=1)
+    touching = np.flatnonzero(magnitude > 0)
+    limit = imp.body.limit_n(imp.kind)
+    over = np.flatnonzero(magnitude > limit)
+    t0 = float(log.t[touching[0]]) if touching.size else imp.t_start
+    t_limit = float(log.t[over[0]]) if over.size else None
+    out: dict[str, Any] = {
+        "region": imp.region, "contact_kind": imp.kind, "peak_force_n": float(magnitude.max()), "limit_n": limit,
+        "limit_reached": t_limit is not None,
+        "limit_ms": None if t_limit is None else 1e3 * (t_limit - t0),
+        "contact_ms": 1e3 * float(log.t[touching[-1]] - log.t[touching[0]] + log.dt) if touching.size else 0.0,
+    }
+    if t_limit is not None:
+        out["detected_before_limit"] = bool(event is not None and event.t_detect <= t_limit)
+    return out
+
+
+def _smallest_force(est: Any, residual: np.ndarray, log: Any, scenario: Any, thresholds: np.ndarray) -> float | None:
+    """The run's smallest detected force at ``thresholds``, N (:mod:`impactid.comparison.detectability`);
+    ``inf`` when not even a thousand times the run's force is detected, None when the estimator declares no
+    linear residual dynamics."""
+    from impactid.comparison.detectability import PRE_S, response, smallest_force
+
+    matrices = est.residual_matrices()
+    if matrices is None or est.output == "scalar" or log.tau_ext is None:
+        return None
+    n = log.n_joints
+    width = matrices[1].shape[1]
+    if width not in (n, n + 3) or matrices[2].shape[0] != residual.shape[1]:
+        return None
+    imp = scenario.impacts[0]
+    a = max(0, int(np.searchsorted(log.t, imp.t_start - PRE_S)))
+    b = min(log.n_samples, int(np.searchsorted(log.t, imp.t_start + imp.duration + DETECTION_HORIZON_S)))
+    u = log.tau_ext[a:b] if width == n else np.hstack([log.tau_ext[a:b], log.force[a:b]])
+    ext = response(matrices, u)
+    start = int(np.searchsorted(log.t[a:b], imp.t_start))
+    peak = float(np.linalg.norm(log.force[a:b], axis=1).max())
+    if peak <= 0:
+        return None
+    return smallest_force(residual[a:b], ext, thresholds, log.dt, start, b - a, peak)
 
 
 def _example(log: Any, scenario: Any, results: list[tuple[str, np.ndarray, Any, np.ndarray]], model: Any) -> dict[str, Any]:
@@ -352,11 +411,14 @@ def run_task(task: Task) -> dict[str, Any]:
     out: dict[str, Any] = {"set": task.scenario_set.name, "kind": task.kind, "index": task.index, "cost": {},
                            "failed": {}, "duration_s": float(log.n_samples * log.dt)}
     thresholds = dict(task.thresholds or ())
+    tuned = dict(task.tuned or ())
     floors = dict(task.floors or ())
     levels = dict(task.levels or ())
     if task.kind == "calibration":
         out["peaks"] = {}
         out["mean_square"] = {}
+        out["residuals"] = {}
+        out["dt"] = log.dt
     else:
         out["records"] = []
         if scenario.impacts:
@@ -382,6 +444,7 @@ def run_task(task: Task) -> dict[str, Any]:
         if task.kind == "calibration":
             out["peaks"][label] = np.abs(residual).max(axis=0).tolist()
             out["mean_square"][label] = np.mean(residual**2, axis=0).tolist()
+            out["residuals"][label] = residual.astype(np.float32)
             continue
         thr = np.asarray(thresholds[label])
         t2 = time.perf_counter()
@@ -397,6 +460,12 @@ def run_task(task: Task) -> dict[str, Any]:
         if scenario.impacts:
             floor = np.asarray(floors[label]) if label in floors else None
             rec = _score_impact(label, est.output, residual, log, events, scenario, thr, model.planar, offline, floor)
+            if label in tuned and getattr(scenario.impacts[0], "region", None) is None:  # a force profile scales
+                smallest = _smallest_force(est, residual, log, scenario, np.asarray(tuned[label]))
+                if smallest is not None and np.isnan(smallest):
+                    rec["alarm_without_contact"] = True  # the model's error alone crosses the 1/h thresholds here
+                elif smallest is not None:  # JSON has no infinity: a contact never detected at any scale is null
+                    rec["min_detectable_n"] = smallest if np.isfinite(smallest) else None
             event = next((e for e in events if e.t_detect >= scenario.impacts[0].t_start), None)
         else:
             rec = {"label": label, "detected": bool(events), "false_alarms": len(events)}
@@ -467,8 +536,10 @@ def run_benchmark(
     thresholds: dict[str, dict[str, list[float] | None]] = {}
     floors: dict[str, dict[str, list[float]]] = {}
     levels: dict[str, dict[str, list[float]]] = {}
+    tuned: dict[str, dict[str, list[float]]] = {}
     for s in sets:
         floors[s.name], levels[s.name] = {}, {}
+        tuned[s.name] = _tuned(s, [r for r in cal_results if r["set"] == s.name])
         if thresholds_override and s.name in thresholds_override:
             thresholds[s.name] = dict(thresholds_override[s.name])
             continue
@@ -490,7 +561,8 @@ def run_benchmark(
         thr = tuple((label, tuple(v)) for label, v in thresholds[s.name].items() if v is not None)
         flo = tuple((label, tuple(v)) for label, v in floors[s.name].items())
         lev = tuple((label, tuple(v)) for label, v in levels[s.name].items())
-        evaluation += [Task(i, s, "impact", k, seed, thr, flo, lev, calibrated=cal_model.get(s.name), **common)
+        tun = tuple((label, tuple(v)) for label, v in tuned[s.name].items())
+        evaluation += [Task(i, s, "impact", k, seed, thr, flo, lev, calibrated=cal_model.get(s.name), tuned=tun, **common)
                        for k in range(n_impact)]
         evaluation += [Task(i, s, "free", k, seed, thr, calibrated=cal_model.get(s.name), **common)
                        for k in range(n_free)]
@@ -501,10 +573,25 @@ def run_benchmark(
     eval_results = [r for r in eval_results if r is not None]
     runs: dict[str, list[dict[str, Any]]] = {s.name: [] for s in sets}
     for r in cal_results + eval_results:
+        r.pop("residuals", None)  # only the tuned thresholds keep what they said
         runs[r["set"]].append(r)
     calibrated = {
         name: ({"model": r["model"].to_dict(), "fit": r["fit"]} if r.get("model") is not None else {"error": r["error"]})
         for name, r in fitted.items()
     }
-    return {"sets": sets, "thresholds": thresholds, "runs": runs, "calibrated": calibrated, "failed_tasks": failed_tasks,
-            "phases_s": phases, "wall_s": time.perf_counter() - t_start}
+    return {"sets": sets, "thresholds": thresholds, "tuned": tuned, "runs": runs, "calibrated": calibrated,
+            "failed_tasks": failed_tasks, "phases_s": phases, "wall_s": time.perf_counter() - t_start}
+
+
+def _tuned(s: ScenarioSet, cal_results: list[dict[str, Any]]) -> dict[str, list[float]]:
+    """Per label of ``s``: the thresholds for one false alarm per hour, from its calibration runs'
+    residuals (:func:`impactid.tuning.threshold_for_rate`; none without calibration runs)."""
+    from impactid.comparison.detectability import TARGET_PER_HOUR
+    from impactid.tuning import threshold_for_rate
+
+    out: dict[str, list[float]] = {}
+    for _, _, label in s.labels():
+        runs = [np.asarray(r["residuals"][label], dtype=float) for r in cal_results if label in r.get("residuals", {})]
+        if runs:
+            out[label] = [c.value for c in threshold_for_rate(runs, cal_results[0]["dt"], TARGET_PER_HOUR)]
+    return out

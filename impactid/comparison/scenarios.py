@@ -26,6 +26,10 @@ A benchmark file holds one or more ``[[set]]`` tables::
     calibrate_load_friction = false   # calibration fits load-dependent friction too (a fraction of |tau_m|)
     drive_torque_delay_s = 0.0        # the drive's data sheet: how late tau_m is logged (calibration undoes it)
     drive_torque_bandwidth_hz = 0.0   # ... and the bandwidth of its current filter (0: none)
+    contact = "profile"               # profile: forces of the drawn profiles; body: a person's body region met at
+                                      # the arm's own speed (ISO/TS 15066 Annex A; the force emerges)
+    contact_kinds = ["transient", "clamping"]   # body contacts: free body region, or held against a surface
+    body_regions = ["hands and fingers", "chest"]  # body contacts: regions drawn (default: all a link can meet)
 
 Unknown keys are errors that name the key; so are unknown robots, sensors, profiles and links, values
 of the wrong type, non-finite numbers and run counts beyond :data:`MAX_RUNS`.
@@ -44,6 +48,8 @@ from impactid.util.names import PRESET_NAMES, ROBOT_PRESETS, SENSOR_NAMES
 from impactid.io.outputs import OutputError, check_name
 
 PROFILES = ("rectangular", "half-sine", "ramp")
+CONTACTS = ("profile", "body")
+"""How impacts are made: force profiles applied to a point, or a body region's spring met by the link."""
 MODEL_VARIANTS = ("nominal", "calibrated")
 """What model the estimators get: the nominal one (off by the set's model errors) and/or the one
 calibrated from a collision-free excitation run of the set's plant and sensors."""
@@ -109,6 +115,9 @@ class ScenarioSet:
     calibrate_load_friction: bool = False
     drive_torque_delay_s: float = 0.0
     drive_torque_bandwidth_hz: float = 0.0
+    contact: str = "profile"
+    contact_kinds: tuple[str, ...] = ("transient", "clamping")
+    body_regions: tuple[str, ...] = ()
 
     def labels(self) -> list[tuple[EstimatorSpec, str, str]]:
         """(spec, model variant, label) of every column this set produces."""
@@ -292,6 +301,19 @@ def parse_set(data: dict[str, Any], where: str) -> ScenarioSet:
             if not (_number(data[key]) and 0 <= data[key] <= top):
                 raise _fail(where, f"{key!r} must be a number in 0..{top:g}")
             kw[key] = float(data[key])
+    if "contact" in data:
+        if not isinstance(data["contact"], str) or data["contact"] not in CONTACTS:
+            raise _fail(where, f"'contact' must be one of {', '.join(CONTACTS)}")
+        kw["contact"] = data["contact"]
+    from impactid.plant.human import BODY_REGIONS, CONTACT_KINDS
+
+    for key, known in (("contact_kinds", CONTACT_KINDS), ("body_regions", tuple(BODY_REGIONS))):
+        if key in data:
+            value = data[key]
+            if not (isinstance(value, list) and value and all(isinstance(v, str) and v in known for v in value)) \
+                    or len(set(value)) != len(value):
+                raise _fail(where, f"{key!r} must be a list of distinct names from: {', '.join(known)}")
+            kw[key] = tuple(value)
     return ScenarioSet(**kw)
 
 

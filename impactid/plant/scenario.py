@@ -384,3 +384,105 @@ def two_contact_scenario(
                               magnitude=float(rng.uniform(*force_range)), t_start=t_start, duration=duration,
                               profile="rectangular"))
     return replace(base, impacts=tuple(impacts), name=name)
+
+
+CONTACT_CONE_HUMAN_DEG = 15.0
+"""Half-angle of the cone about the inward surface normal in which a body region's force is drawn."""
+MIN_CONTACT_SPEED = 0.05
+"""Slowest approach of a link point into a body region that counts as a collision, m/s."""
+
+
+def human_contact_scenario(
+    rng: np.random.Generator,
+    *,
+    link: int,
+    kind: str = "transient",
+    regions: tuple[str, ...] | None = None,
+    sensors: str = "ideal",
+    robot: str | RobotSpec = "planar3",
+    clamp_s: tuple[float, float] = (0.15, 0.3),
+    name: str = "contact",
+    attempts: int = 40,
+) -> Scenario:
+    """A move that meets a person's body region (ISO/TS 15066 Annex A, :mod:`impactid.plant.human`).
+
+    The move is drawn like :func:`random_scenario`'s; the contact begins in the middle of it, at a point of
+    link ``link``'s surface whose outward normal faces the point's own motion (within 60 degrees; the
+    planar arm: d in [0.1, 0.9] of the link, the side the link moves toward), with the force along the
+    inward normal (within :data:`CONTACT_CONE_HUMAN_DEG`).  A transient contact parts by itself; a clamping
+    one holds the region against a fixed surface for a time drawn from ``clamp_s``.  The region is drawn
+    uniformly from ``regions`` (default :data:`impactid.plant.human.DRAWN_REGIONS`).
+    """
+    from impactid.plant.human import DRAWN_REGIONS, HumanContact
+
+    spec = get_robot(robot) if isinstance(robot, str) else robot
+    regions = tuple(regions or DRAWN_REGIONS)
+    from impactid.model import nominal_model
+
+    model = nominal_model(spec)
+    for _ in range(attempts):
+        base = random_scenario(rng, link=None, sensors=sensors, robot=spec, name=name)
+        t_move = base.trajectory.moves[0].duration
+        t_start = base.trajectory.delay + float(rng.uniform(0.3, 0.6)) * t_move
+        q, qd, _ = (x[0] for x in base.trajectory.evaluate(t_start))
+        region = str(regions[int(rng.integers(len(regions)))])
+        hold = float(rng.uniform(*clamp_s)) if kind == "clamping" else 0.25
+        contact = _facing_point(rng, spec, model, link, q, qd)
+        if contact is None:
+            continue
+        where, direction = contact
+        if spec.planar:
+            angle = float(np.degrees(np.arctan2(direction[2], direction[0])))
+            human = HumanContact(link=link, region=region, kind=kind, t_start=float(t_start), duration=hold,
+                                 d=float(where), angle_deg=angle)
+        else:
+            human = HumanContact(link=link, region=region, kind=kind, t_start=float(t_start), duration=hold,
+                                 point=tuple(float(x) for x in where), direction=tuple(float(x) for x in direction))
+        return replace(base, impacts=(human,))
+    raise ValueError(f"{spec.name}: link {link} does not move toward anything in {attempts} drawn moves")
+
+
+def _facing_point(rng: np.random.Generator, spec: RobotSpec, model: object, link: int, q: np.ndarray,
+                  qd: np.ndarray) -> tuple[object, np.ndarray] | None:
+    """A point of ``link`` whose outward normal faces its own velocity, and the force direction there (the
+    inward normal, tilted within the cone); None when the link barely moves."""
+    def tilted(inward: np.ndarray) -> np.ndarray:
+        helper = np.array([1.0, 0.0, 0.0]) if abs(inward[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+        e1 = np.cross(inward, helper)
+        e1 /= np.linalg.norm(e1)
+        e2 = np.cross(inward, e1)
+        cos_t = rng.uniform(np.cos(np.radians(CONTACT_CONE_HUMAN_DEG)), 1.0)
+        phi = rng.uniform(0.0, 2 * np.pi)
+        out = cos_t * inward + np.sqrt(max(0.0, 1.0 - cos_t**2)) * (np.cos(phi) * e1 + np.sin(phi) * e2)
+        return out / np.linalg.norm(out)
+
+    if spec.planar:
+        length = RobotParams().lengths[link - 1]
+        d = float(rng.uniform(0.1, 0.9) * length)
+        point = model.world_point(q, link, np.array([d, 0.0, 0.0]))  # type: ignore[attr-defined]
+        velocity = model.point_jacobian(q, link, point) @ qd  # type: ignore[attr-defined]
+        if np.linalg.norm(velocity) < MIN_CONTACT_SPEED:
+            return None
+        axis = float(np.sum(q[:link]))
+        normal = np.array([-np.sin(axis), 0.0, np.cos(axis)])  # perpendicular to the link, in the plane
+        normal = normal if normal @ velocity > 0 else -normal
+        tilt = np.radians(rng.uniform(-CONTACT_CONE_HUMAN_DEG, CONTACT_CONE_HUMAN_DEG))
+        inward = -normal
+        c, s = np.cos(tilt), np.sin(tilt)
+        direction = np.array([c * inward[0] - s * inward[2], 0.0, s * inward[0] + c * inward[2]])
+        return d, direction
+    from impactid.model.geometry import robot_surfaces
+
+    surface = robot_surfaces(spec)[link - 1]
+    if surface is None:
+        raise ValueError(f"{spec.name}: link {link} has no collision surface to meet")
+    points, normals, _ = surface.sample(rng, 64)
+    rot, _ = model.link_pose(q, link)  # type: ignore[attr-defined]
+    for k in rng.permutation(len(points)):
+        world = model.world_point(q, link, points[k])  # type: ignore[attr-defined]
+        velocity = model.point_jacobian(q, link, world) @ qd  # type: ignore[attr-defined]
+        speed = float(np.linalg.norm(velocity))
+        outward = rot @ normals[k]
+        if speed >= MIN_CONTACT_SPEED and outward @ velocity >= 0.5 * speed:
+            return points[k], tilted(-outward)
+    return None

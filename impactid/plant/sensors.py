@@ -19,7 +19,7 @@ with their sources, is :mod:`impactid.plant.presets`.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 

@@ -33,6 +33,7 @@ import numpy as np
 from impactid.io.log import Log
 from impactid.model.base import GRAVITY
 from impactid.plant.base_sensor import base_wrench as planar_base_wrench
+from impactid.plant.human import ContactState, HumanContact
 from impactid.plant.scenario import Scenario
 from impactid.robots.planar_arm import RobotParams, urdf_text
 
@@ -272,21 +273,11 @@ def simulate(scenario: Scenario, rng: np.random.Generator, *, fresh_client: bool
         raise ValueError(f"the trajectory has {q_ref.shape[1]} joints, {spec.name} has {n}")
     plant_urdf, exact, controller = _plant_parts(scenario)
 
-    force = np.zeros((n_samples, 3))
     forces = np.zeros((len(scenario.impacts), n_samples, 3))
-    contact_link = np.zeros(n_samples, dtype=np.int64)
-    primary = np.full(n_samples, -1)
     for i, imp in enumerate(scenario.impacts):
         forces[i] = imp.force(t)
-    if scenario.impacts:
-        magnitude = np.linalg.norm(forces, axis=2)
-        strongest = np.argmax(magnitude, axis=0)
-        on = magnitude.max(axis=0) > 0
-        primary[on] = strongest[on]
-        for i, imp in enumerate(scenario.impacts):
-            rows = primary == i
-            force[rows] = forces[i, rows]
-            contact_link[rows] = imp.link
+    # a body region's force emerges in the loop (impactid.plant.human); a force profile is given
+    springs = {i: ContactState(imp, dt) for i, imp in enumerate(scenario.impacts) if isinstance(imp, HumanContact)}
 
     q_true = np.empty((n_samples + 1, n))
     qd_true = np.empty((n_samples + 1, n))
@@ -323,6 +314,9 @@ def simulate(scenario: Scenario, rng: np.random.Generator, *, fresh_client: bool
             tau_m[k] = tau
             applied = tau - lost
             external = np.zeros(n) if armature is not None else None
+            for i, spring in springs.items():
+                if not spring.done and t[k] >= spring.contact.t_start - 1e-12:
+                    forces[i, k] = spring.force(t[k], exact.world_point(q_k, spring.contact.link, locals_[i]))
             for i, imp in enumerate(scenario.impacts):
                 if forces[i, k].any():
                     points[i, k] = exact.world_point(q_k, imp.link, locals_[i])
@@ -339,6 +333,18 @@ def simulate(scenario: Scenario, rng: np.random.Generator, *, fresh_client: bool
         q_list, qd_list = robot.state()
         q_true[n_samples], qd_true[n_samples] = q_list, qd_list
 
+    force = np.zeros((n_samples, 3))
+    contact_link = np.zeros(n_samples, dtype=np.int64)
+    primary = np.full(n_samples, -1)
+    if scenario.impacts:
+        magnitude = np.linalg.norm(forces, axis=2)
+        strongest = np.argmax(magnitude, axis=0)
+        on = magnitude.max(axis=0) > 0
+        primary[on] = strongest[on]
+        for i, imp in enumerate(scenario.impacts):
+            rows = primary == i
+            force[rows] = forces[i, rows]
+            contact_link[rows] = imp.link
     q = q_true[:-1]
     qd = qd_true[:-1]
     qdd = np.diff(qd_true, axis=0) / dt

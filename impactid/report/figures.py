@@ -22,21 +22,45 @@ from impactid.comparison.scenarios import CALIBRATED_SUFFIX  # noqa: E402
 DPI = 110
 
 
-def styles(labels: list[str]) -> dict[str, dict[str, Any]]:
-    """One colour and line style per estimator label, the same in every figure."""
-    palette = list(plt.get_cmap("tab20").colors)
-    palette = palette[0::2] + palette[1::2]  # the ten strong colours first
-    bases: list[str] = []
+FAMILIES = ("direct", "momentum", "kalman", "energy", "base-wrench", "zurlo", "iskandar")
+"""Estimator families, one colour each (a plugin's family is its own id)."""
+_FAMILY_COLORS = ("#4c72b0", "#dd8452", "#55a868", "#8172b3", "#c44e52", "#937860", "#da8bc3", "#8c8c8c", "#ccb974",
+                  "#64b5cd")
+_MARKERS = ("o", "^", "D", "v", "P", "X")
+
+
+def family(estimator_id: str) -> str:
+    """The family of an estimator id: ``momentum-rts`` is a momentum observer, ``base-wrench-rts`` a
+    base-wrench pipeline; a plugin is its own family."""
+    for name in FAMILIES:
+        if estimator_id == name or estimator_id.startswith(name + "-"):
+            return name
+    return estimator_id
+
+
+def styles(labels: list[str], ids: dict[str, str] | None = None) -> dict[str, dict[str, Any]]:
+    """One colour per estimator family, a marker per variant within it, a solid line for the nominal model
+    and a dashed one for the calibrated, the same in every figure.  ``ids`` maps a label to its estimator id
+    (default: the label itself)."""
+    ids = ids or {}
+    families: list[str] = []
+    variants: dict[str, list[str]] = {}
     for label in labels:
         base = label.split(CALIBRATED_SUFFIX)[0]
-        if base not in bases:
-            bases.append(base)
+        fam = family(ids.get(label, base))
+        if fam not in families:
+            families.append(fam)
+        if base not in variants.setdefault(fam, []):
+            variants[fam].append(base)
     out = {}
     for label in labels:
         base = label.split(CALIBRATED_SUFFIX)[0]
-        color = palette[bases.index(base) % len(palette)]
+        fam = family(ids.get(label, base))
+        known = FAMILIES.index(fam) if fam in FAMILIES else len(FAMILIES) + families.index(fam)
+        color = _FAMILY_COLORS[known % len(_FAMILY_COLORS)]
         calibrated = label.endswith(CALIBRATED_SUFFIX)
-        out[label] = {"color": color, "ls": "--" if calibrated else "-", "marker": "s" if calibrated else "o"}
+        out[label] = {"color": color, "ls": "--" if calibrated else "-", "family": fam,
+                      "marker": _MARKERS[variants[fam].index(base) % len(_MARKERS)], "filled": not calibrated}
     return out
 
 
@@ -244,65 +268,148 @@ def replay_static(trace: dict[str, Any], path: Path, title: str) -> Path:
     return _save(fig, path)
 
 
-def error_distributions(records: dict[str, list[dict[str, Any]]], path: Path, title: str,
-                        style: dict[str, dict[str, Any]], planar: bool = True) -> Path:
-    """Box plots of the identification errors per estimator."""
+def error_dots(metrics: dict[str, dict[str, Any]], path: Path, title: str, style: dict[str, dict[str, Any]],
+               planar: bool = True, bands: dict[str, float] | None = None) -> Path:
+    """Errors at a glance: per estimator (rows, sorted) one dot with its 95 % interval per error, and the
+    paper's like-for-like band as a vertical line where the paper gives one.
+
+    Planar arm: |mean| + 1.96 sigma (the paper's figure) of |F|, α, d_c and the worst joint's τ_ext; 3-D:
+    the median (and p95, a cross) of |F| error, direction error and point error.
+    """
+    bands = bands or {}
     if planar:
-        keys = (("force_error_n", "|F| error [N]"), ("angle_error_deg", "α error [°]"),
-                ("d_c_error_m", "d_c error [m]"), ("tau_ext_error_nm", "τ_ext error [N·m]"))
+        keys = (("force_error_n", "|F| [N], |mean| + 1.96σ"), ("angle_error_deg", "α [°], |mean| + 1.96σ"),
+                ("d_c_error_m", "d_c [m], |mean| + 1.96σ"), ("tau_ext_error_nm", "τ_ext [N·m], worst joint"))
     else:
-        keys = (("force_error_pct", "|F| error [%]"), ("direction_error_deg", "direction error [°]"),
-                ("point_error_m", "point error [m]"), ("tau_ext_error_nm", "τ_ext error [N·m]"))
-    fig, axes = plt.subplots(1, len(keys), figsize=(14, 4.0))
-    labels = list(records)
-    for ax, (key, name) in zip(axes, keys):
-        data, names, colors = [], [], []
+        keys = (("force_error_abs_pct", "|F| error [%]"), ("direction_error_deg", "direction error [°]"),
+                ("point_error_m", "point error [cm]"))
+    labels = [k for k, m in metrics.items() if not m.get("failed") and not m.get("structure_match")]
+    fig, axes = plt.subplots(1, len(keys), figsize=(3.3 * len(keys) + 1.5, 0.34 * max(len(labels), 4) + 1.6))
+    for ax, (key, name) in zip(np.atleast_1d(axes), keys):
+        rows = []
         for label in labels:
-            values = []
-            for r in records[label]:
-                v = r.get(key)
-                if isinstance(v, list):
-                    values.extend(v)
-                elif v is not None:
-                    values.append(v)
-            if values:
-                data.append(values)
-                names.append(label)
-                colors.append(style.get(label, {"color": "C0"})["color"])
-        if data:
-            parts = ax.boxplot(data, showfliers=True, flierprops=dict(ms=3), patch_artist=True)
-            for patch, color in zip(parts["boxes"], colors):
-                patch.set_facecolor(color)
-                patch.set_alpha(0.55)
-            ax.set_xticks(range(1, len(names) + 1), names, rotation=40, ha="right", fontsize=7)
-        ax.axhline(0, color="k", lw=0.6)
+            m = metrics[label].get(key)
+            if isinstance(m, list):
+                m = max((x for x in m if x.get("paper_score") is not None), key=lambda x: x["paper_score"], default=None)
+            if not m or not m.get("n"):
+                continue
+            if planar:
+                value, (lo, hi) = m["paper_score"], m["paper_score_ci95"]
+                extra = None
+            else:
+                scale = 100.0 if key == "point_error_m" else 1.0
+                value, (lo, hi), extra = (scale * m["median"], [scale * x for x in m["median_ci95"]], scale * m["p95"])
+            rows.append((value, lo, hi, extra, label))
+        rows.sort()
+        for y, (value, lo, hi, extra, label) in enumerate(rows):
+            st = style.get(label, {"color": "C0", "marker": "o", "filled": True})
+            ax.errorbar([value], [y], xerr=[[value - lo], [hi - value]], fmt=st["marker"], color=st["color"],
+                        mfc=st["color"] if st.get("filled", True) else "white", ms=6, capsize=2, lw=1)
+            if extra is not None:
+                ax.plot([extra], [y], "x", color=st["color"], ms=5)
+        ax.set_yticks(range(len(rows)), [r[4] for r in rows], fontsize=7)
+        if key in bands:
+            ax.axvline(bands[key], color="k", ls=":", lw=1.2)
+            ax.text(bands[key], -0.6, " paper", fontsize=7, va="bottom")
         ax.set_title(name, fontsize=9)
-        ax.grid(alpha=0.3)
-    fig.suptitle(title)
+        ax.grid(alpha=0.3, axis="x")
+        ax.set_xlim(left=0)
+    note = "dot: estimate with its 95 % bootstrap interval" + ("" if planar else "; ×: p95") + \
+        ("; dotted: the paper's ideal-sensor figure" if bands else "") + "; hollow: calibrated model"
+    fig.suptitle(f"{title} ({note})", fontsize=9)
     fig.tight_layout()
     return _save(fig, path)
 
 
-def delay_vs_force(records: dict[str, list[dict[str, Any]]], path: Path, impacts: list[dict[str, Any]], title: str,
-                   style: dict[str, dict[str, Any]]) -> Path:
-    """Detection delay against the impact's peak force, per estimator."""
-    fig, ax = plt.subplots(figsize=(10, 4.4))
+def delay_ecdf(records: dict[str, list[dict[str, Any]]], path: Path, title: str, style: dict[str, dict[str, Any]]) -> Path:
+    """Detection delay as empirical distributions over *all* impacts: each curve rises to the share detected
+    (misses never count as detected, whatever the delay), so a late curve and a low plateau both show."""
+    fig, ax = plt.subplots(figsize=(9, 4.2))
     for label, recs in records.items():
-        xs, ys = [], []
-        for rec, imp in zip(recs, impacts):
-            if rec.get("detection_delay_ms") is not None:
-                xs.append(imp["magnitude"])
-                ys.append(rec["detection_delay_ms"])
-        if xs:
-            st = style.get(label, {"color": "C0", "marker": "o"})
-            ax.scatter(xs, ys, s=14, color=st["color"], marker=st["marker"], label=label, alpha=0.8)
-    ax.set_xlabel("peak force of the impact [N]")
-    ax.set_ylabel("detection delay [ms]")
-    ax.set_yscale("symlog", linthresh=1.0)
+        if not recs:
+            continue
+        delays = np.sort([r["detection_delay_ms"] for r in recs if r.get("detection_delay_ms") is not None])
+        share = np.arange(1, delays.size + 1) / len(recs)
+        st = style.get(label, {"color": "C0", "ls": "-"})
+        missed = len(recs) - delays.size
+        ax.step(np.concatenate([[0.0], delays]), np.concatenate([[0.0], share]), where="post", color=st["color"],
+                ls=st["ls"], lw=1.4, label=f"{label} ({missed} of {len(recs)} missed)")
+    ax.set_xscale("symlog", linthresh=1.0)
+    ax.set_xlabel("detection delay [ms]")
+    ax.set_ylabel("share of all impacts detected")
+    ax.set_ylim(0, 1.02)
     ax.grid(alpha=0.3)
-    ax.set_title(title)
-    fig.tight_layout(rect=(0, 0, 0.74, 1))
-    fig.legend(*ax.get_legend_handles_labels(), fontsize=7, loc="center left", bbox_to_anchor=(0.74, 0.5))
+    ax.set_title(title, fontsize=10)
+    handles, texts = ax.get_legend_handles_labels()
+    ax.legend(handles, texts, fontsize=7, loc="upper left", ncol=1 + len(texts) // 9, frameon=False)
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def detectability_map(data: dict[str, Any], path: Path, title: str, style: dict[str, dict[str, Any]]) -> Path:
+    """The robot at its home pose, each link coloured by the force detected there with 95 % probability (one
+    panel per estimator; dark grey: not detected with 95 % at any force; light grey: no impact on that link)."""
+    import matplotlib.colors as mcolors
+
+    segments = np.asarray(data["links_home"], dtype=float)  # (n, 2, 3)
+    labels = list(data["estimators"])
+    values = [x for lab in labels for x in data["estimators"][lab].values() if x is not None]
+    norm = mcolors.LogNorm(vmin=max(min(values, default=1.0), 1.0), vmax=max(max(values, default=10.0), 10.0))
+    cmap = plt.get_cmap("viridis")
+    planar = bool(data.get("planar"))
+    fig = plt.figure(figsize=(3.6 * len(labels) + 1.2, 3.8))
+    lo, hi = segments.reshape(-1, 3).min(axis=0), segments.reshape(-1, 3).max(axis=0)
+    for i, label in enumerate(labels):
+        ax = fig.add_subplot(1, len(labels), i + 1) if planar else fig.add_subplot(1, len(labels), i + 1, projection="3d")
+        forces = data["estimators"][label]
+        for link, (a, b) in enumerate(segments, start=1):
+            f = forces.get(str(link))
+            drawn = str(link) in forces
+            color = "0.85" if not drawn else ("0.45" if f is None else cmap(norm(f)))
+            text = "" if not drawn else ("never" if f is None else f"{f:.0f} N")
+            mid = 0.5 * (a + b)
+            if planar:
+                ax.plot([a[0], b[0]], [a[2], b[2]], color=color, lw=7, solid_capstyle="round")
+                ax.text(mid[0], mid[2] + 0.06, text, fontsize=7, ha="center")
+            else:
+                ax.plot([a[0], b[0]], [a[1], b[1]], [a[2], b[2]], color=color, lw=6)
+                if text:
+                    ax.text(mid[0], mid[1], mid[2], f"{link}: {text}", fontsize=6)
+        ax.set_title(label, fontsize=9)
+        if planar:
+            ax.set_aspect("equal")
+            ax.set_xlabel("x [m]")
+            ax.set_ylabel("z [m]")
+        else:
+            ax.set_box_aspect(tuple(np.maximum(hi - lo, 0.05)))
+            ax.set_xlabel("x", fontsize=7)
+            ax.set_ylabel("y", fontsize=7)
+            ax.set_zlabel("z", fontsize=7)
+            ax.tick_params(labelsize=6)
+    mappable = plt.cm.ScalarMappable(norm=norm, cmap=cmap)
+    fig.colorbar(mappable, ax=fig.axes, shrink=0.8, label="force detected with 95 % probability [N]")
+    fig.suptitle(title, fontsize=10)
+    return _save(fig, path)
+
+
+def anchor_traces(anchor: dict[str, Any], path: Path, title: str) -> Path:
+    """The real robot's and the simulated plant's residual per joint (nominal model), side by side in time."""
+    real, sim = anchor["real"], anchor["simulated"]
+    n = len(anchor["ratio"])
+    fig, axes = plt.subplots(n, 1, figsize=(10, 1.3 * n + 1), sharex=True)
+    for j, ax in enumerate(np.atleast_1d(axes)):
+        if "residual" in real:
+            ax.plot(real["t"], np.asarray(real["residual"])[:, j], color="k", lw=0.9, label="real")
+        ax.plot(sim["t"], np.asarray(sim["residual"])[:, j], color="#dd8452", lw=0.9, label="simulated")
+        ax.axhline(real["floor_p95_nm"][j], color="k", ls=":", lw=0.8)
+        ax.axhline(-real["floor_p95_nm"][j], color="k", ls=":", lw=0.8)
+        ax.set_ylabel(f"r{j + 1} [N·m]", fontsize=8)
+        ax.grid(alpha=0.3)
+        ax.text(1.0, 1.0, f"p95 ratio {anchor['ratio'][j]:.2f}", transform=ax.transAxes, fontsize=7, ha="right", va="top")
+    np.atleast_1d(axes)[0].legend(fontsize=7, loc="upper left", ncol=2)
+    np.atleast_1d(axes)[-1].set_xlabel("t [s]")
+    fig.suptitle(title + " (dotted: the real floor's p95)", fontsize=10)
+    fig.tight_layout()
     return _save(fig, path)
 
 

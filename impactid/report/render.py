@@ -108,36 +108,130 @@ def _paper_table(results: dict[str, Any], name: str) -> list[str]:
     return lines
 
 
-def _summary_table(results: dict[str, Any], name: str) -> list[str]:
+def _summary_table(results: dict[str, Any], name: str, checks: bool = False) -> list[str]:
+    """The set's headline table over every impact (``checks``: the rows whose model has the plant's exact
+    structure instead, which measure the simulator and are kept apart)."""
     sc = results["scenarios"][name]
     planar = sc.get("planar", True)
     if planar:
-        head = ("| estimator | detection | ≥ 50 N | false alarms | isolation | identification | delay median / p95 [ms] | "
-                "\\|F\\| error [N] | α error [°] | d_c error [m] |")
+        head = ("| estimator | detected / all impacts | ≥ 50 N | false alarms | isolated / detected | identified / all impacts "
+                "| delay median / p95 [ms] | \\|F\\| error [N] | α error [°] | d_c error [m] |")
     else:
-        head = ("| estimator | detection | detected: guaranteed · marginal · too weak | false alarms | isolation (observable) | point claimed | point error median / p95 [cm] | "
+        head = ("| estimator | detected / all impacts | of which guaranteed · marginal · too weak | false alarms | "
+                "isolated / detected | isolated / isolable | points claimed / all impacts | point error median / p95 [cm] | "
                 "\\|F\\| error median / p95 [%] | direction error median / p95 [°] | delay median / p95 [ms] |")
     lines = [head, "|---" * (head.replace("\\|", "").count("|") - 1) + "|"]
     for label in labels_of(results, sc["estimators"]):
         m = sc["estimators"][label]
-        mark = " ‡" if m.get("structure_match") else ""
+        if bool(m.get("structure_match")) != checks:
+            continue
         if m.get("failed"):
             lines.append(f"| {md(label)} | failed: {md(m['failed'])} |" + " |" * (head.count("|") - 3))
             continue
         delay = fmt_spread(m["detection_delay_ms"], 1.0, 1)
         if planar:
             lines.append(
-                f"| {md(label)}{mark} | {fmt_rate(m['detection'])} | {_k_of_n(m.get('detection_strong'))} | "
+                f"| {md(label)} | {fmt_rate(m['detection'])} | {_k_of_n(m.get('detection_strong'))} | "
                 f"{fmt_alarms(m['false_alarms'])} | {fmt_rate(m['isolation'])} | {fmt_rate(m['identification'])} | {delay} | "
                 f"{fmt_error(m.get('force_error_n'), 2)} | {fmt_error(m.get('angle_error_deg'), 2)} | "
                 f"{fmt_error(m.get('d_c_error_m'), 4)} |")
         else:
             lines.append(
-                f"| {md(label)}{mark} | {fmt_rate(m['detection'])} | {_detectable_cell(m)} | {fmt_alarms(m['false_alarms'])} | "
-                f"{fmt_rate(m.get('isolation_observable'))} | {fmt_rate(m.get('identification'))} | "
+                f"| {md(label)} | {fmt_rate(m['detection'])} | {_detectable_cell(m)} | {fmt_alarms(m['false_alarms'])} | "
+                f"{fmt_rate(m.get('isolation'))} | {fmt_rate(m.get('isolation_observable'))} | "
+                f"{fmt_rate(m.get('points_claimed'))} | "
                 f"{fmt_spread(m.get('point_error_m'), 100.0, 2)} | {fmt_spread(m.get('force_error_abs_pct'), 1.0, 1)} | "
                 f"{fmt_spread(m.get('direction_error_deg'), 1.0, 1)} | {delay} |")
+    return lines if len(lines) > 2 else []
+
+
+RESTRICTIONS_PLANAR = (
+    "Scenario restrictions (they condition the planar problem): the pose keeps q2 within [0.45, 2.2] rad (away from "
+    "the q2 = 0 singularity of Eq. 9), a force profile's direction lies 40-140° from the contact link's axis (so "
+    "the point is observable), the point d within [0.1, 0.9] of the link; a body contact meets the link where it "
+    "moves, its force within 15° of the link's normal.")
+RESTRICTIONS_SPATIAL = (
+    "Scenario restrictions: start and goal within the joint limits (0.2 rad inside), a force profile's point "
+    "uniform over the link's collision surface with its direction within 30° of the inward normal (a friction "
+    "coefficient of 0.58); a body contact meets the link where its outward normal faces its own motion, its force "
+    "within 15° of the inward normal.")
+
+
+def _plant_lines(sc: dict[str, Any]) -> list[str]:
+    plant = sc.get("plant") or {}
+    sources = plant.get("sources") or []
+    if not sources:
+        return []
+    return [f"Plant ({md(sc['sensors'])}): " + "; ".join(md(s) for s in sources) + "."]
+
+
+def _body_contact_table(results: dict[str, Any], name: str) -> list[str]:
+    """ISO/TS 15066 per body region and contact kind: the force against the region's limit, and whether each
+    estimator detected the contact before the force reached it."""
+    sc = results["scenarios"][name]
+    labels = [k for k in labels_of(results, sc["estimators"]) if sc["estimators"][k].get("body_contacts")]
+    if not labels:
+        return []
+    first = sc["estimators"][labels[0]]["body_contacts"]
+    head = ("| region · contact | contacts | limit [N] | peak force median / p95 [N] | contact [ms] | reached the limit | "
+            "time to the limit median [ms] | " + " | ".join(f"{md(k)}: detected before the limit" for k in labels) + " |")
+    lines = [head, "|---" * (7 + len(labels)) + "|"]
+    for key, row in first.items():
+        limit = "—" if row["limit_n"] is None else f"{row['limit_n']:.0f}"
+        cells = [fmt_rate(sc["estimators"][k]["body_contacts"][key]["detected_before_limit"]) for k in labels]
+        lines.append(f"| {md(key)} | {row['contacts']} | {limit} | {fmt_spread(row['peak_force_n'], 1.0, 0)} | "
+                     f"{fmt_spread(row['contact_ms'], 1.0, 0)} | {fmt_rate(row['limit_reached'])} | "
+                     f"{'—' if not row['limit_ms']['n'] else format(row['limit_ms']['median'], '.0f')} | " + " | ".join(cells) + " |")
     return lines
+
+
+def _detectability_table(results: dict[str, Any], name: str) -> list[str]:
+    """Per link and estimator: the force detected with 95 % probability at the thresholds for 1 false alarm/h."""
+    sc = results["scenarios"][name]
+    labels = [k for k in labels_of(results, sc["estimators"]) if sc["estimators"][k].get("detectability")
+              and not sc["estimators"][k].get("structure_match")]
+    if not labels:
+        return []
+    links = sorted({k for lab in labels for k in sc["estimators"][lab]["detectability"] if k != "all"}, key=int)
+    head = "| estimator | " + " | ".join(f"link {k}" for k in links) + " | all links |"
+    lines = [head, "|---" * (len(links) + 2) + "|"]
+    for label in labels:
+        d = sc["estimators"][label]["detectability"]
+        cells = [_force95(d.get(k)) for k in links + ["all"]]
+        lines.append(f"| {md(label)} | " + " | ".join(cells) + " |")
+    return lines
+
+
+def _force95(x: dict[str, Any] | None) -> str:
+    if not x or not x.get("n"):
+        return "—"
+    if x["force_n"] is None:
+        return f"never ({x['never_detected']}/{x['n']} runs undetectable)"
+    lo, hi = x["ci95"]
+    hi_text = "∞" if hi is None else f"{hi:.0f}"
+    return f"{x['force_n']:.0f} N [{lo:.0f}, {hi_text}] (n {x['n']})"
+
+
+def _anchor_lines(results: dict[str, Any]) -> list[str]:
+    anchors = results.get("anchors") or {}
+    out: list[str] = []
+    for robot, a in anchors.items():
+        n = len(a["ratio"])
+        head = "| | " + " | ".join(f"joint {j + 1}" for j in range(n)) + " |"
+        rows = [head, "|---" * (n + 1) + "|",
+                "| real [N·m] | " + " | ".join(f"{x:.2f}" for x in a["real"]["floor_p95_nm"]) + " |",
+                "| simulated [N·m] | " + " | ".join(f"{x:.2f}" for x in a["simulated"]["floor_p95_nm"]) + " |",
+                "| simulated ÷ real | " + " | ".join(f"{x:.2f}" for x in a["ratio"]) + " |"]
+        if a["real"].get("friction_fitted_floor_p95_nm") and a["simulated"].get("friction_fitted_floor_p95_nm"):
+            rows += ["| real, friction fitted [N·m] | " + " | ".join(f"{x:.2f}" for x in a["real"]["friction_fitted_floor_p95_nm"]) + " |",
+                     "| simulated, friction fitted [N·m] | "
+                     + " | ".join(f"{x:.2f}" for x in a["simulated"]["friction_fitted_floor_p95_nm"]) + " |"]
+        band = a["ratio_band"]
+        verdict = "within" if a["within_band"] else "NOT within"
+        out += [f"### {md(robot)}: the simulated plant against the real robot", "",
+                f"{md(a['what'])}; real: {md(a['source'])}. The simulated floor is {verdict} {band[0]:g}-{band[1]:g}× "
+                "of the real one on every joint.", ""] + rows + [""]
+    return out
 
 
 def _k_of_n(r: dict[str, Any] | None) -> str:
@@ -176,18 +270,22 @@ def _per_link_table(results: dict[str, Any], name: str) -> list[str]:
     sc = results["scenarios"][name]
     if sc.get("planar", True):
         return []
-    lines = ["| estimator | link | impacts | isolation (observable) | unobservable | point claimed | point error median / p95 [cm] | "
-             "\\|F\\| error median [%] | statuses |", "|---|---|---|---|---|---|---|---|---|"]
+    lines = ["| estimator | link | impacts | detected / impacts | isolated / detected | isolated / isolable | "
+             "points claimed / impacts | point error median / p95 [cm] | \\|F\\| error median [%] | statuses |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
     for label in labels_of(results, sc["estimators"]):
         m = sc["estimators"][label]
+        if m.get("structure_match"):
+            continue
         for link, row in (m.get("per_link") or {}).items():
             statuses = ", ".join(f"{k} {v}" for k, v in row["statuses"].items())
             force = row["force_error_abs_pct"]
             force_text = "—" if not force["n"] else f"{force['median']:.1f}"
-            lines.append(f"| {md(label)} | {link} | {row['impacts']} | {fmt_rate(row['isolation_observable'])} | "
-                         f"{row['unobservable']} | {fmt_rate(row['claimed'])} | {fmt_spread(row['point_error_m'], 100.0, 2)} | "
+            lines.append(f"| {md(label)} | {link} | {row['impacts']} | {fmt_rate(row['detection'], short=True)} | "
+                         f"{fmt_rate(row.get('isolation'), short=True)} | {fmt_rate(row['isolation_observable'], short=True)} | "
+                         f"{fmt_rate(row['claimed'], short=True)} | {fmt_spread(row['point_error_m'], 100.0, 2)} | "
                          f"{force_text} | {md(statuses)} |")
-    return lines
+    return lines if len(lines) > 2 else []
 
 
 def _calibration_table(results: dict[str, Any]) -> list[str]:
@@ -309,13 +407,34 @@ def sections(results: dict[str, Any], figure_paths: dict[str, tuple[str, str]]) 
             f"({60 * sc['free_motion_hours']:.1f} min of motion, so zero false alarms bound the rate below "
             f"{3.0 / max(sc['free_motion_hours'], 1e-9):.3g}/h at 95 %); {runs['calibration']} calibration runs (thresholds).", "",
         ]
-        out += _summary_table(results, name) + [""]
+        out += _plant_lines(sc) + [""] if sc.get("plant") else []
+        out += [RESTRICTIONS_PLANAR if sc.get("planar", True) else RESTRICTIONS_SPATIAL, ""]
+        headline = _summary_table(results, name)
+        if headline:
+            out += ["Every rate is over all impacts (detection, identification, points claimed) or over all detected "
+                    "contacts (isolation); the subsets are extra columns beside them.", ""] + headline + [""]
         if not sc.get("planar", True):
             out += ["*Guaranteed*: contacts whose torque exceeds threshold + free-motion floor (the largest calibration-run "
                     "residual) on some joint, which the model's error cannot hide (robust fault detection's minimum "
                     "detectable fault); *marginal*: above the threshold only, where the model's error at that moment "
                     "decides; *too weak*: below the threshold on every joint (a push through the axes upstream, or a "
-                    "weak one), counted apart.", ""]
+                    "weak one). *Isolable*: detected contacts whose torque on the contact link's own joint exceeds its "
+                    "threshold.", ""]
+        checks = _summary_table(results, name, checks=True)
+        if checks:
+            out += ["Simulator checks (‡: the estimators' model has exactly the plant's structure, so these rows measure "
+                    "the simulator, not the method; never headlined):", ""] + checks + [""]
+        body = _body_contact_table(results, name)
+        if body:
+            out += ["ISO/TS 15066 Annex A: each body region's permissible force (transient: twice the quasi-static) "
+                    "against the peak force that emerged, and the share of the contacts that reach the limit which "
+                    "each estimator detected before the force did:", ""] + body + [""]
+        detect95 = _detectability_table(results, name)
+        if detect95:
+            out += ["Detectability: the force detected with 95 % probability on each link (and its bootstrap 95 % "
+                    "interval), at the thresholds for one false alarm per hour (tuned on the calibration runs, "
+                    "extrapolated from the tail of their excursions); from each run's smallest detected force (its "
+                    "contact scaled through the estimator's residual dynamics):", ""] + detect95 + [""]
         paper = _paper_table(results, name)
         if paper:
             out += ["Like for like with the paper (|mean| + 1.96σ, ours [95 % bootstrap interval] and the ratio to the "
@@ -330,10 +449,17 @@ def sections(results: dict[str, Any], figure_paths: dict[str, tuple[str, str]]) 
         if per_link:
             out += ["Per link (points are claimed only where the line of action or the particle filter determines "
                     "them; the other contacts carry a status and its reason):", ""] + per_link + [""]
-        for key in (f"snapshot_{name}", f"residuals_{name}", f"errors_{name}", f"delay_{name}", f"links_{name}"):
+        for key in (f"snapshot_{name}", f"residuals_{name}", f"errors_{name}", f"delay_{name}", f"links_{name}",
+                    f"detectability_{name}"):
             if key in figure_paths:
                 path, caption = figure_paths[key]
                 out += [f"![{md(caption)}]({path})", "", f"*{md(caption)}*", ""]
+    anchors = _anchor_lines(results)
+    if anchors:
+        out += ["## The simulated robot against the real one", ""] + anchors
+        for key in [k for k in figure_paths if k.startswith("anchor_")]:
+            path, caption = figure_paths[key]
+            out += [f"![{md(caption)}]({path})", "", f"*{md(caption)}*", ""]
     calib = _calibration_table(results)
     if calib:
         out += ["## Self-calibrated model", "",
@@ -377,7 +503,8 @@ def figure_jobs(results: dict[str, Any]) -> list[tuple[str, str, str, str, tuple
     data, so that a pool of workers can draw them side by side."""
     from impactid.report import figures
 
-    styles = figures.styles(results["order"]["estimators"])
+    ids = {label: info.get("id", label) for label, info in results.get("estimators", {}).items()}
+    styles = figures.styles(results["order"]["estimators"], ids)
     jobs: list[tuple[str, str, str, str, tuple[Any, ...]]] = []
     for name in set_names(results):
         try:
@@ -405,14 +532,31 @@ def figure_jobs(results: dict[str, Any]) -> list[tuple[str, str, str, str, tuple
                          "thresholds (dotted); the impact is shaded.",
                          "residual_traces", (example, f"{name}: residuals of the first impact run", styles)))
         if sc["impacts"] and records:
-            jobs.append((f"errors_{name}", f"figures/errors_{name}.png", "Error distributions over the impact runs.",
-                         "error_distributions", (records, f"{name}: errors (estimate − truth)", styles, planar)))
-            jobs.append((f"delay_{name}", f"figures/delay_{name}.png", "Detection delay against the impact's peak force.",
-                         "delay_vs_force", (records, sc["impacts"], f"{name}: detection delay", styles)))
+            metrics = {k: sc["estimators"][k] for k in keep}
+            bands = {k: paper_score(k) for k in ("force_error_n", "angle_error_deg", "d_c_error_m", "tau_ext_error_nm")} \
+                if planar else {}
+            jobs.append((f"errors_{name}", f"figures/errors_{name}.png",
+                         "Identification errors per estimator (sorted), each with its 95 % interval; the paper's band "
+                         "where it gives one.", "error_dots", (metrics, f"{name}: errors", styles, planar, bands)))
+            jobs.append((f"delay_{name}", f"figures/delay_{name}.png",
+                         "Detection delay over all impacts (each curve tops out at the share detected; misses counted).",
+                         "delay_ecdf", (records, f"{name}: detection delay", styles)))
+            detect = {k: {link: v["force_n"] for link, v in sc["estimators"][k]["detectability"].items() if link != "all"}
+                      for k in keep if sc["estimators"][k].get("detectability") and not sc["estimators"][k].get("structure_match")}
+            if detect and sc.get("links_home"):
+                jobs.append((f"detectability_{name}", f"figures/detectability_{name}.png",
+                             "The force detected with 95 % probability on each link, at the thresholds for one false "
+                             "alarm per hour (the robot at its home pose).", "detectability_map",
+                             ({"links_home": sc["links_home"], "planar": planar, "estimators": detect},
+                              f"{name}: force detected with 95 % probability", styles)))
             if not planar:
                 jobs.append((f"links_{name}", f"figures/links_{name}.png",
                              "Isolation rate (observable contacts) and point error per link.",
                              "error_vs_link", ({k: sc["estimators"][k] for k in keep}, f"{name}: per link", styles)))
+    for robot, anchor in (results.get("anchors") or {}).items():
+        jobs.append((f"anchor_{robot}", f"figures/anchor_{robot}.png",
+                     f"{robot}: the nominal model's momentum residual on the real robot and on the simulated plant.",
+                     "anchor_traces", (anchor, f"{robot}: real and simulated residual floor")))
     if results.get("frequency_response"):
         responses = {k: results["frequency_response"][k] for k in labels_of(results, results["frequency_response"])}
         jobs.append(("frequency", "figures/frequency_response.png",

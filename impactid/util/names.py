@@ -4,9 +4,9 @@ The modules that own these names check against them (tests hold them equal).
 """
 
 ROBOT_NAMES = ("planar3", "panda", "iiwa", "ur5", "ur10")
-PRESET_NAMES = ("ideal", "realistic", "links12")
+PRESET_NAMES = ("ideal", "realistic", "links12", "contact")
 """Built-in scenario sets of the default benchmark, in order."""
-ROBOT_PRESETS = ("panda", "iiwa", "ur5")
+ROBOT_PRESETS = ("panda", "iiwa", "ur5", "ur10")
 """Built-in n-DoF scenario sets (``impactid bench --preset panda``)."""
 SENSOR_NAMES = ("ideal", "realistic")
 SCENARIO_NAMES = ("paper", "link1", "link2", "impact", "two-contact", "free", "excitation")
