@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import Any
 
 ROOT = Path(__file__).resolve().parents[1]
-ROBOTS = ("panda", "iiwa", "ur5")
+ROBOTS = ("panda", "iiwa", "ur5", "ur10")
 
 
 def _rate(m: dict[str, Any], key: str) -> str:
@@ -36,28 +36,101 @@ def _joined(values: list[float], digits: int = 1) -> str:
     return " / ".join(f"{x:.{digits}f}" for x in values)
 
 
+def _robot_results(root: Path, robot: str) -> dict[str, Any]:
+    return json.loads((root / "reports" / "robots" / robot / "results.json").read_text())
+
+
+def _subsets(m: dict[str, Any]) -> str:
+    sure, marginal = m.get("detection_guaranteed"), m.get("detection_marginal")
+    if not sure:
+        return "–"
+    margin = f"{marginal['k']}/{marginal['n']}" if marginal and marginal["n"] else "none"
+    return f"{sure['k']}/{sure['n']} · {margin} · {m.get('undetectable_contacts', 0)}"
+
+
 def robots_block(root: Path) -> str:
-    """The robots table, from ``reports/robots/<robot>/results.json``."""
-    rows = ["| set | estimator | detected: guaranteed · marginal | isolated (isolable) | false alarms | points claimed | "
-            "point error median / p95 [cm] | \\|F\\| error median / p95 [%] | direction median / p95 [°] | delay median [ms] |",
-            "|---|---|---|---|---|---|---|---|---|---|"]
+    """The robots table over every impact (no row whose model has the plant's exact structure), from
+    ``reports/robots/<robot>/results.json``."""
+    rows = ["| set | estimator | detected / all impacts | of which guaranteed · marginal · too weak | isolated / detected | "
+            "isolated / isolable | points claimed / all impacts | point error median / p95 [cm] | "
+            "\\|F\\| error median / p95 [%] | false alarms | delay median [ms] |",
+            "|---|---|---|---|---|---|---|---|---|---|---|"]
     for robot in ROBOTS:
-        results = json.loads((root / "reports" / "robots" / robot / "results.json").read_text())
-        for name, s in results["scenarios"].items():
-            labels = (["momentum", "momentum · calibrated"] if name == robot
-                      else ["direct", "momentum"] if name.endswith("exact") else ["momentum"])
-            for label in labels:
-                m = s["estimators"][label]
+        results = _robot_results(root, robot)
+        for name in results["order"]["sets"]:
+            s = results["scenarios"][name]
+            if s.get("structure_match", {}).get("nominal") or s.get("contact") == "body" or name.endswith("-contact"):
+                continue
+            for label in ("momentum", "momentum · calibrated"):
+                m = s["estimators"].get(label)
+                if m is None or m.get("failed") or m.get("structure_match"):
+                    continue
                 alarms = m["false_alarms"]
-                claimed = sum(v["claimed"]["k"] for v in m["per_link"].values())
-                sure, marginal = m["detection_guaranteed"], m["detection_marginal"]
-                detected = f"{sure['k']}/{sure['n']} · " + (f"{marginal['k']}/{marginal['n']}" if marginal["n"] else "none")
                 rows.append(
-                    f"| `{name}` | {label} | {detected} | {_rate(m, 'isolation_observable')} | "
+                    f"| `{name}` | {label} | {_rate(m, 'detection')} | {_subsets(m)} | {_rate(m, 'isolation')} | "
+                    f"{_rate(m, 'isolation_observable')} | {_rate(m, 'points_claimed')} | "
+                    f"{_median_p95(m, 'point_error_m', 100, 2)} | {_median_p95(m, 'force_error_abs_pct', 1, 1)} | "
                     f"{alarms['k']} in {alarms['hours'] * 60:.0f} min (≤ {alarms['per_hour_ci95_high']:.0f}/h) | "
-                    f"{claimed}/{m['detection']['k']} | {_median_p95(m, 'point_error_m', 100, 2)} | "
-                    f"{_median_p95(m, 'force_error_abs_pct', 1, 1)} | {_median_p95(m, 'direction_error_deg', 1, 2)} | "
-                    f"{m['detection_delay_ms']['median']:.1f} |")
+                    + ("–" if m["detection_delay_ms"]["median"] is None else f"{m['detection_delay_ms']['median']:.1f}")
+                    + " |")
+    return "\n".join(rows) + "\n"
+
+
+def anchors_block(root: Path) -> str:
+    """The simulated robots against the real ones (the robot reports' anchors)."""
+    out = []
+    for robot in ROBOTS:
+        anchor = (_robot_results(root, robot).get("anchors") or {}).get(robot)
+        if not anchor:
+            continue
+        n = len(anchor["ratio"])
+        out += [f"{robot} ({anchor['what']}; real: {anchor['source']}):", "",
+                "| | " + " | ".join(f"joint {j + 1}" for j in range(n)) + " |", "|---" * (n + 1) + "|",
+                "| real [N·m] | " + " | ".join(f"{x:.2f}" for x in anchor["real"]["floor_p95_nm"]) + " |",
+                "| simulated [N·m] | " + " | ".join(f"{x:.2f}" for x in anchor["simulated"]["floor_p95_nm"]) + " |",
+                "| simulated ÷ real | " + " | ".join(f"{x:.2f}" for x in anchor["ratio"]) + " |", ""]
+    return "\n".join(out)
+
+
+def contact_block(root: Path) -> str:
+    """ISO/TS 15066: per robot, body contacts reaching their region's limit and those detected before it."""
+    rows = ["| robot | contacts | reached the region's limit | detected before the limit: momentum | kalman | direct |",
+            "|---|---|---|---|---|---|"]
+    for robot in ROBOTS:
+        results = _robot_results(root, robot)
+        s = results["scenarios"].get(f"{robot}-contact")
+        if not s:
+            continue
+        cells = []
+        first = None
+        for label in ("momentum", "kalman", "direct"):
+            m = s["estimators"].get(label, {})
+            body = (m.get("body_contacts") or {}).get("all")
+            if body is None:
+                cells.append("–")
+                continue
+            first = first or body
+            cells.append(_rate(body, "detected_before_limit"))
+        if first is None:
+            continue
+        rows.append(f"| `{robot}-contact` | {first['contacts']} | {_rate(first, 'limit_reached')} | " + " | ".join(cells) + " |")
+    return "\n".join(rows) + "\n"
+
+
+def detectability_block(root: Path) -> str:
+    """The force detected with 95 % probability per link (momentum observer, nominal model, realistic set),
+    at the thresholds for one false alarm per hour."""
+    table: list[tuple[str, list[str]]] = []
+    for robot in ROBOTS:
+        s = _robot_results(root, robot)["scenarios"].get(robot)
+        d = (s or {}).get("estimators", {}).get("momentum", {}).get("detectability")
+        if not d:
+            continue
+        links = sorted((k for k in d if k != "all"), key=int)
+        table.append((robot, ["never" if d[k]["force_n"] is None else f"{d[k]['force_n']:.0f}" for k in links]))
+    width = max((len(cells) for _, cells in table), default=0)
+    rows = ["| set | " + " | ".join(f"link {j + 1} [N]" for j in range(width)) + " |", "|---" * (width + 1) + "|"]
+    rows += [f"| `{robot}` | " + " | ".join(cells + ["–"] * (width - len(cells))) + " |" for robot, cells in table]
     return "\n".join(rows) + "\n"
 
 
@@ -94,7 +167,8 @@ def real_block(root: Path) -> str:
 def blocks(root: Path = ROOT) -> dict[str, str]:
     """Every generated block by its marker name."""
     return {"table3": (root / "reports" / "reference" / "table3.md").read_text(), "robots": robots_block(root),
-            "real": real_block(root)}
+            "real": real_block(root), "anchors": anchors_block(root), "contact": contact_block(root),
+            "detectability": detectability_block(root)}
 
 
 def filled(readme: str, generated: dict[str, str]) -> str:

@@ -200,9 +200,11 @@ def cmd_estimators(args: argparse.Namespace) -> int:
 
 def cmd_robots(args: argparse.Namespace) -> int:
     """List the robots known by name."""
+    from impactid.plant.presets import plant_preset
     from impactid.robots import available
 
-    rows = {spec.name: spec.to_dict() for spec in available()}
+    rows = {spec.name: {**spec.to_dict(), "realistic_plant": list(plant_preset("realistic", spec).sources)}
+            for spec in available()}
     if args.json:
         print(_json(rows))
         return 0
@@ -210,6 +212,8 @@ def cmd_robots(args: argparse.Namespace) -> int:
     for name, row in rows.items():
         print(f"{name:<{width}}  {row['dof']} DoF  {row['sensing']:<13}  {row['description']}")
         print(f"{'':<{width}}  source: {row['source']}; licence: {row['licence']}")
+        for line in row["realistic_plant"]:
+            print(f"{'':<{width}}  realistic plant: {line}")
     return 0
 
 

@@ -194,7 +194,7 @@ def _planar_realistic() -> PlantPreset:
         "realistic", sensors, friction, Friction(_zeros(3), _zeros(3)), armature=pick(UR10_ARMATURE),
         sources=("friction, reflected inertia, torque noise: the UR10 anchor's ratios to its peak gravity torque "
                  "(joint 1 as the UR10 shoulder, joints 2-3 as its elbow), times the planar arm's",
-                 "velocity noise and clock: the UR10 anchor's; current filter (300 Hz) and one-tick delay: a typical "
+                 "velocity noise: the UR10 anchor's; current filter (300 Hz) and one-tick delay: a typical "
                  "drive's current loop (not anchored: the UR10's 100 Hz log cannot show them)") + UR10_SOURCES)
 
 

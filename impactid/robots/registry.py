@@ -5,7 +5,7 @@ name       DoF   source                                                    licen
 =========  ====  ========================================================  ===============  =============
 planar3    3     generated from the paper's Table 2 (:mod:`impactid.robots.planar_arm`)  MIT (impactid)   motor current
 panda      7     example-robot-data ``panda_description`` (franka_ros)      Apache-2.0       joint torque
-iiwa       7     pybullet_data ``kuka_iiwa/model.urdf``                      zlib (bullet3)   joint torque
+iiwa       7     pybullet_data ``kuka_iiwa/model.urdf`` (a demo model)      zlib (bullet3)   joint torque
 ur5        6     example-robot-data ``ur_description`` (ros-industrial)     BSD-3-Clause     motor current
 ur10       6     example-robot-data ``ur_description`` (ros-industrial)     BSD-3-Clause     motor current
 =========  ====  ========================================================  ===============  =============
@@ -155,7 +155,8 @@ def _registry() -> dict[str, RobotSpec]:
             urdf_file=f"@erd/{erd}/panda_description/urdf/panda.urdf",
             locked=("panda_finger_joint1", "panda_finger_joint2")),
         "iiwa": RobotSpec(
-            name="iiwa", description="KUKA LBR iiwa 14 (pybullet_data model, round-number inertias)",
+            name="iiwa", description="KUKA LBR iiwa: pybullet_data's demo model (moving masses 4/4/3/2.7/1.7/1.8/0.3 kg, "
+                                     "17.5 kg in all, round diagonal inertias: not a real iiwa 14's inertias, about 30 kg)",
             source="pybullet_data kuka_iiwa/model.urdf", licence="zlib (bullet3 / pybullet_data)",
             sensing="joint-torque", home=(0.0, 0.6, 0.0, -1.3, 0.0, 0.9, 0.0),
             urdf_file="@pybullet_data/kuka_iiwa/model.urdf"),
