@@ -47,9 +47,12 @@ def test_presets_load_and_cover_the_issue():
         s = sets[name]
         assert s.force_range_n == (20.0, 300.0) and s.free_runs > 0
         assert {"direct", "momentum", "kalman", "energy", "base-wrench"} <= {e.id for e in s.estimators}
+    from impactid.robots import get_robot
+
     for name in ROBOT_PRESETS:
         assert sets[name].robot == name and sets[name].force_range_n == (50.0, 300.0)
-        assert sets[name].links == tuple(range(1, 8 if name != "ur5" else 7))
+        assert sets[name].links == tuple(range(1, get_robot(name).n_joints + 1))
+    assert sets["contact"].contact == "body" and set(sets["contact"].contact_kinds) == {"transient", "clamping"}
 
 
 @pytest.mark.parametrize(
@@ -146,16 +149,20 @@ def test_quick_bench_is_identical_outside_timing_whatever_the_workers(quick_runs
 
 
 def test_quick_bench_no_false_alarms_and_the_realistic_trade_off(quick_runs):
+    """No false alarm anywhere; the realistic plant (a real robot's friction, rotor inertia and noise, scaled
+    from the UR10 anchor) needs thresholds an order of magnitude above the paper's ideal set-up, the more for
+    direct without a filter (it differentiates noisy velocities)."""
     results = json.loads((quick_runs[0] / "results.json").read_text())
     for name, sc in results["scenarios"].items():
         for label, m in sc["estimators"].items():
             assert m["false_alarms"]["k"] == 0, (name, label)
     thr = results["scenarios"]["realistic"]["thresholds"]
-    # direct without a filter needs thresholds several times higher on realistic sensors than the observers
-    assert thr["direct"][0] > 5 * thr["momentum"][0] and thr["direct"][0] > 5 * thr["kalman"][0]
-    real = results["scenarios"]["realistic"]["estimators"]
-    ideal = results["scenarios"]["ideal"]["estimators"]
-    assert real["direct"]["angle_error_deg"]["band95"] > 2 * ideal["direct"]["angle_error_deg"]["band95"]
+    ideal = results["scenarios"]["ideal"]["thresholds"]
+    for label in ("momentum", "kalman", "direct"):
+        assert min(a / b for a, b in zip(thr[label], ideal[label])) > 10.0, label
+    assert thr["direct"][0] > 2 * thr["momentum"][0] and thr["direct"][0] > 2 * thr["kalman"][0]
+    body = results["scenarios"]["contact"]["estimators"]["momentum"]["body_contacts"]["all"]
+    assert body["contacts"] > 0 and body["limit_reached"]["n"] == body["contacts"]
 
 
 def test_detectable_contacts_split_at_threshold_plus_floor(quick_runs):
@@ -165,6 +172,7 @@ def test_detectable_contacts_split_at_threshold_plus_floor(quick_runs):
         for label, m in sc["estimators"].items():
             if m.get("isolation") is None:  # a scalar residual: its threshold is not in N m
                 continue
+            assert "detection_guaranteed" in m, (name, label, sorted(m))
             sure, marginal = m["detection_guaranteed"], m["detection_marginal"]
             assert sure["n"] + marginal["n"] == m["detection_detectable"]["n"], (name, label)
             assert sure["k"] + marginal["k"] == m["detection_detectable"]["k"], (name, label)

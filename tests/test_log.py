@@ -10,7 +10,7 @@ from hypothesis import strategies as st
 
 from impactid.io.log import Log, LogError
 
-from conftest import simulated, simulated_robot
+from conftest import call, simulated, simulated_robot
 
 
 def _csv(log=None):
@@ -71,6 +71,13 @@ def _drop_cols(text, name):
 
 
 def _gap(text):
+    """30 samples missing: longer than a dropped stretch (20 periods)."""
+    lines = text.splitlines()
+    return "\n".join(lines[:10] + lines[41:]) + "\n"
+
+
+def _drop(text):
+    """3 samples missing: a dropped stretch, interpolated over."""
     lines = text.splitlines()
     return "\n".join(lines[:10] + lines[13:]) + "\n"
 
@@ -144,6 +151,25 @@ def test_jittered_clocks_are_accepted_and_resampled_on_their_own_clock():
     # epoch timestamps with float rounding count as uniform
     epoch = Log(t=1.7e9 + np.arange(600) * 1e-3, q=log.q, qd=log.qd, tau_m=log.tau_m)
     assert epoch.uniform and epoch.resampled() is epoch
+
+
+def test_a_dropped_stretch_is_counted_and_interpolated_a_longer_gap_is_refused(tmp_path, capsys):
+    """A real-time log drops packets (a Panda's: 2-9 ms at 1 kHz): up to 20 periods the log loads, the drop is
+    counted and resampled over on the log's own clock (the original samples kept); beyond, it is a gap."""
+    log = simulated(0).slice(0, 600)
+    keep = np.r_[0:100, 105:300, 307:600]  # two drops: steps of 6 and 8 periods
+    dropped = Log(t=log.t[keep], q=log.q[keep], qd=log.qd[keep], tau_m=log.tau_m[keep])
+    assert not dropped.uniform and dropped.drops[0] == 2 and abs(dropped.drops[1] - 0.008) < 1e-9
+    grid = dropped.resampled()
+    assert grid.uniform and grid.n_samples == 600 and grid.meta["resampled"]["drops"] == 2
+    np.testing.assert_array_equal(grid.q[keep], log.q[keep])  # the samples it had are kept as they were
+    path = tmp_path / "dropped.csv"
+    path.write_text(_drop(_csv()))
+    code, out, err = call(capsys, "identify", str(path))
+    assert code == 0 and "drops 1 stretch(es) of up to" in out, err
+    far = np.r_[0:100, 125:600]
+    with pytest.raises(LogError, match="time has a gap at sample 100"):
+        Log(t=log.t[far], q=log.q[far], qd=log.qd[far], tau_m=log.tau_m[far])
 
 
 def _npz(arrays, compressed=False):

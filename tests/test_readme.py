@@ -118,3 +118,53 @@ def test_the_readme_api_snippet_runs_and_prints_the_events(capsys, monkeypatch):
     assert out[0].startswith("ur10 4544 samples; the clock jitters")
     events = out[1:]
     assert events and all(" s  " in line and "link " in line and "|F| = " in line for line in events)
+
+
+def _robots_rows():
+    text = (ROOT / "README.md").read_text()
+    block = re.search(r"<!-- robots:begin -->\n(.*?)<!-- robots:end -->", text, re.S).group(1)
+    rows = [line.split(" | ") for line in block.splitlines()[2:] if line.startswith("| `")]
+    return [([c.strip(" |`") for c in row]) for row in rows]
+
+
+def test_the_readme_robot_table_counts_every_impact_and_no_simulator_check():
+    """Headlines over every impact: each row's detection and points-claimed denominators are the set's impact
+    runs, its isolation denominator the detected ones; no row whose model has the plant's exact structure."""
+    import json
+
+    rows = _robots_rows()
+    assert rows
+    for name, label, detected, _, isolated, _, claimed, *_ in rows:
+        robot = name.split("-")[0]
+        s = json.loads((ROOT / "reports" / "robots" / robot / "results.json").read_text())["scenarios"][name]
+        m = s["estimators"][label]
+        k, n = (int(x) for x in detected.split(" ")[0].split("/"))
+        assert n == s["runs"]["impact"] == m["detection"]["n"] and k == m["detection"]["k"], (name, label)
+        assert int(claimed.split(" ")[0].split("/")[1]) == s["runs"]["impact"], (name, label)
+        assert int(isolated.split(" ")[0].split("/")[1]) == k, (name, label)
+        assert not m.get("structure_match") and not name.endswith("exact"), (name, label)
+
+
+_UNITS = r"(?:\s?(?:N·m|N\b|%|ms\b|µs|s\b|cm\b|mm\b|×|Hz\b|kg\b|rad\b|°|dB))"
+
+
+def _prose(text):
+    """The README without code blocks, generated blocks and inline code."""
+    text = re.sub(r"```.*?```", "", text, flags=re.S)
+    text = re.sub(r"<!-- (\w+):begin -->.*?<!-- \1:end -->", "", text, flags=re.S)
+    return re.sub(r"`[^`]*`", "", text)
+
+
+def test_every_measured_figure_in_the_readme_prose_is_held_by_a_report_or_the_code():
+    """A number with a unit or a decimal point in the README's prose (outside the generated blocks, which
+    tools/readme_blocks.py writes from the committed reports) must appear in a committed report, the
+    package's source (a preset's or the paper's figure) or the paper: prose cannot drift from the reports."""
+    sources = []
+    for pattern in ("reports/**/*.md", "impactid/**/*.py", "impactid/**/*.toml", "pyproject.toml"):
+        sources += [p.read_text(errors="ignore") for p in ROOT.glob(pattern)]
+    paper = ROOT.parent / "shared" / "paper"
+    sources += [p.read_text(errors="ignore") for p in paper.glob("*.md")] if paper.is_dir() else []
+    corpus = "\n".join(sources)
+    found = re.findall(r"(?<![\w.])(\d+\.\d+|\d+(?=" + _UNITS + "))", _prose((ROOT / "README.md").read_text()))
+    missing = sorted({x for x in found if x not in corpus})
+    assert not missing, f"README prose figures no report or source holds: {missing[:20]}"

@@ -87,6 +87,8 @@ def estimator_metrics(
 ) -> dict[str, Any]:
     """Metrics of one estimator over one set's impact and collision-free runs (see the module docstring)."""
     rng = _rng(seed, name)
+    no_contact = sum(bool(r.get("no_contact")) for r in impact_records)
+    impact_records = [r for r in impact_records if not r.get("no_contact")]  # nothing touched: not an impact
     valid = [r for r in impact_records if r.get("valid_detection")]
     isolates = output != "scalar"
     detectable = [r for r in impact_records if r.get("detectable", True)]
@@ -99,6 +101,7 @@ def estimator_metrics(
         "early_detection": rate(sum(bool(r.get("early")) for r in impact_records), len(impact_records)),
         "detection_delay_ms": spread_stats([r["detection_delay_ms"] for r in valid], rng),
         "impact_runs": len(impact_records),
+        "runs_without_contact": no_contact,
         "free_runs": len(free_records),
     }
     alarms = sum(int(r.get("false_alarms", 0)) for r in free_records)
@@ -238,7 +241,7 @@ def _coverage(valid: list[dict[str, Any]]) -> dict[str, Any] | None:
 def _guaranteed(detectable: list[dict[str, Any]]) -> dict[str, Any]:
     """Detection among detectable contacts split at threshold + free-motion floor (``guaranteed``: the
     model's error cannot hide them; ``marginal``: it may); empty when the runs carry no floor."""
-    if not detectable or any("guaranteed" not in r for r in detectable):
+    if any("guaranteed" not in r for r in detectable):
         return {}
     sure = [r for r in detectable if r["guaranteed"]]
     marginal = [r for r in detectable if not r["guaranteed"]]

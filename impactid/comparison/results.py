@@ -135,6 +135,7 @@ def build_results(raw: dict[str, Any], seed: int, quick: bool, workers: int, spe
             for k, v in r.get("phase_s", {}).items():
                 phase_cpu[k] = phase_cpu.get(k, 0.0) + v
         impact_runs = [r for r in runs if r["kind"] == "impact"]
+        untouched = sum(any(x.get("no_contact") for x in r.get("records", [])) for r in impact_runs)
         free_runs = [r for r in runs if r["kind"] == "free"]
         free_hours = sum(r["duration_s"] for r in free_runs) / 3600.0
         n_joints = get_robot(s.robot).n_joints
@@ -163,8 +164,8 @@ def build_results(raw: dict[str, Any], seed: int, quick: bool, workers: int, spe
             "links": list(s.links),
             "model_error": ({"length_m": s.length_error_m, "mass_kg": s.mass_error_kg} if s.planar else
                             {"mass_rel": s.mass_error_rel, "com_m": s.com_error_m, "inertia_rel": s.inertia_error_rel}),
-            "runs": {"impact": len(impact_runs), "free": len(free_runs),
-                     "calibration": sum(r["kind"] == "calibration" for r in runs)},
+            "runs": {"impact": len(impact_runs) - untouched, "free": len(free_runs),
+                     "calibration": sum(r["kind"] == "calibration" for r in runs), "without_contact": untouched},
             "free_motion_hours": free_hours,
             "thresholds": raw["thresholds"][s.name],
             "models": list(s.models),

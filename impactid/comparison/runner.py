@@ -262,6 +262,9 @@ def _score_impact(label: str, kind: str, residual: np.ndarray, log: Any, events:
         rec.update(_body_contact(imp, log, event))
     n = log.n_joints
     contact = log.contact_link == imp.link
+    if not contact.any():  # a body region the link turned away from before it pressed: no impact happened
+        rec.update(no_contact=True, detectable=False, guaranteed=False, status="none")
+        return rec
     own = float(np.median(np.abs(log.tau_ext[contact, imp.link - 1]))) if contact.any() else 0.0
     rec["link_observable"] = bool(kind == "scalar" or own > thresholds[min(imp.link, n) - 1])
     # detectable: the contact's torque exceeds a threshold on some joint (a push through the axes of every

@@ -388,8 +388,9 @@ def two_contact_scenario(
 
 CONTACT_CONE_HUMAN_DEG = 15.0
 """Half-angle of the cone about the inward surface normal in which a body region's force is drawn."""
-MIN_CONTACT_SPEED = 0.05
-"""Slowest approach of a link point into a body region that counts as a collision, m/s."""
+MIN_CONTACT_SPEED = 0.1
+"""Slowest approach of a link point into a body region that counts as a collision, m/s (the plant lags its
+reference a little: a slower one may turn away before it presses)."""
 
 
 def human_contact_scenario(

@@ -125,19 +125,20 @@ def _summary_table(results: dict[str, Any], name: str, checks: bool = False) -> 
         m = sc["estimators"][label]
         if bool(m.get("structure_match")) != checks:
             continue
+        mark = " ‡" if checks else ""
         if m.get("failed"):
             lines.append(f"| {md(label)} | failed: {md(m['failed'])} |" + " |" * (head.count("|") - 3))
             continue
         delay = fmt_spread(m["detection_delay_ms"], 1.0, 1)
         if planar:
             lines.append(
-                f"| {md(label)} | {fmt_rate(m['detection'])} | {_k_of_n(m.get('detection_strong'))} | "
+                f"| {md(label)}{mark} | {fmt_rate(m['detection'])} | {_k_of_n(m.get('detection_strong'))} | "
                 f"{fmt_alarms(m['false_alarms'])} | {fmt_rate(m['isolation'])} | {fmt_rate(m['identification'])} | {delay} | "
                 f"{fmt_error(m.get('force_error_n'), 2)} | {fmt_error(m.get('angle_error_deg'), 2)} | "
                 f"{fmt_error(m.get('d_c_error_m'), 4)} |")
         else:
             lines.append(
-                f"| {md(label)} | {fmt_rate(m['detection'])} | {_detectable_cell(m)} | {fmt_alarms(m['false_alarms'])} | "
+                f"| {md(label)}{mark} | {fmt_rate(m['detection'])} | {_detectable_cell(m)} | {fmt_alarms(m['false_alarms'])} | "
                 f"{fmt_rate(m.get('isolation'))} | {fmt_rate(m.get('isolation_observable'))} | "
                 f"{fmt_rate(m.get('points_claimed'))} | "
                 f"{fmt_spread(m.get('point_error_m'), 100.0, 2)} | {fmt_spread(m.get('force_error_abs_pct'), 1.0, 1)} | "
@@ -155,6 +156,31 @@ RESTRICTIONS_SPATIAL = (
     "uniform over the link's collision surface with its direction within 30° of the inward normal (a friction "
     "coefficient of 0.58); a body contact meets the link where its outward normal faces its own motion, its force "
     "within 15° of the inward normal.")
+
+
+def _paper_setup_lines(results: dict[str, Any]) -> list[str]:
+    """The paper's own set-up (the ``ideal`` set: ideal sensors, its model errors) against its figures, like for
+    like: |mean| + 1.96 sigma of the paper's direct method (Eq. 3) beside the paper's band, each with the ratio."""
+    sc = results["scenarios"].get("ideal")
+    m = (sc or {}).get("estimators", {}).get("direct")
+    if not m or m.get("failed"):
+        return []
+    parts = []
+    for key, name, digits in (("tau_ext_error_nm", "τ_ext", 3), ("force_error_n", "|F|", 2), ("angle_error_deg", "α", 2),
+                              ("d_c_error_m", "d_c", 4)):
+        metric = m.get(key)
+        if isinstance(metric, list):
+            metric = max((x for x in metric if x.get("paper_score") is not None), key=lambda x: x["paper_score"], default=None)
+        if not metric or metric.get("paper_score") is None:
+            continue
+        ref = paper_score(key)
+        parts.append(f"{md(name)} {metric['paper_score']:.{digits}f} against the paper's {ref:.{digits}f} "
+                     f"({metric['paper_score'] / ref:.2g}×)")
+    if not parts:
+        return []
+    return ["The paper's bands are read as it gives them: mean and 1.96σ of the errors on ideal sensors, compared like "
+            "for like as |mean| + 1.96σ on both sides. On the paper's own set-up (the `ideal` set: ideal q, q̇, q̈, τ_m "
+            "and its model errors), the paper's direct method (Eq. 3) gives " + "; ".join(parts) + ".", ""]
 
 
 def _plant_lines(sc: dict[str, Any]) -> list[str]:
@@ -394,6 +420,7 @@ def sections(results: dict[str, Any], figure_paths: dict[str, tuple[str, str]]) 
         "simulator, not the method, and are not headlined.", "",
         "## Table 3, generated", "",
     ]
+    out += _paper_setup_lines(results)
     out += table3.render(results).strip().splitlines() + [""]
     failures = _failures(results)
     if failures:
@@ -403,7 +430,9 @@ def sections(results: dict[str, Any], figure_paths: dict[str, tuple[str, str]]) 
         runs = sc["runs"]
         out += [
             f"## Scenario set `{md(name)}` ({md(sc['robot'])})", "",
-            f"{md(sc['description'])}. {runs['impact']} impact runs; {runs['free']} collision-free runs "
+            f"{md(sc['description'])}. {runs['impact']} impact runs"
+            + (f" ({runs['without_contact']} more in which the link turned away before it pressed, left out)"
+               if runs.get("without_contact") else "") + f"; {runs['free']} collision-free runs "
             f"({60 * sc['free_motion_hours']:.1f} min of motion, so zero false alarms bound the rate below "
             f"{3.0 / max(sc['free_motion_hours'], 1e-9):.3g}/h at 95 %); {runs['calibration']} calibration runs (thresholds).", "",
         ]
