@@ -22,6 +22,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from impactid.plant.impacts import ContactGeometry
+
 TRANSIENT_FACTOR = 2.0
 """A transient contact may reach this multiple of the quasi-static limit (ISO/TS 15066, A.3.2)."""
 
@@ -95,7 +97,7 @@ CONTACT_KINDS = ("transient", "clamping")
 
 
 @dataclass(frozen=True)
-class HumanContact:
+class HumanContact(ContactGeometry):
     """A body region met by a link at the arm's own speed; the force emerges in the plant.
 
     Parameters
@@ -144,26 +146,6 @@ class HumanContact:
     def body(self) -> BodyRegion:
         """The body region."""
         return BODY_REGIONS[self.region]
-
-    @property
-    def planar(self) -> bool:
-        """Whether the contact is given the planar way (d, angle)."""
-        return self.d is not None
-
-    @property
-    def local_point(self) -> np.ndarray:
-        """Contact point in the link's frame, shape (3,), m."""
-        if self.planar:
-            return np.array([float(self.d), 0.0, 0.0])  # type: ignore[arg-type]
-        return np.asarray(self.point, dtype=float)
-
-    @property
-    def unit_direction(self) -> np.ndarray:
-        """Unit vector of the force on the link, world frame, shape (3,)."""
-        if self.planar:
-            a = np.deg2rad(float(self.angle_deg))  # type: ignore[arg-type]
-            return np.array([np.cos(a), 0.0, np.sin(a)])
-        return np.asarray(self.direction, dtype=float)
 
     def force(self, t: np.ndarray | float) -> np.ndarray:
         """Zero: the force emerges in the plant (:class:`ContactState`); shape ``np.shape(t) + (3,)``."""

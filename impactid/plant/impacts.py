@@ -16,8 +16,38 @@ PROFILES = ("rectangular", "half-sine", "ramp")
 """Known impact time profiles."""
 
 
+class ContactGeometry:
+    """Where a contact is and how its force points: ``d`` and ``angle_deg`` on the planar arm, a link-frame
+    ``point`` and a world ``direction`` on an n-DoF robot (the fields of the dataclasses that use it)."""
+
+    d: float | None
+    angle_deg: float | None
+    point: tuple[float, float, float] | None
+    direction: tuple[float, float, float] | None
+
+    @property
+    def planar(self) -> bool:
+        """Whether the contact is given the planar way (d, angle)."""
+        return self.d is not None
+
+    @property
+    def local_point(self) -> np.ndarray:
+        """Contact point in the link's frame, shape (3,), m."""
+        if self.planar:
+            return np.array([float(self.d), 0.0, 0.0])  # type: ignore[arg-type]
+        return np.asarray(self.point, dtype=float)
+
+    @property
+    def unit_direction(self) -> np.ndarray:
+        """Unit vector of the force on the link, world frame, shape (3,)."""
+        if self.planar:
+            a = np.deg2rad(float(self.angle_deg))  # type: ignore[arg-type]
+            return np.array([np.cos(a), 0.0, np.sin(a)])
+        return np.asarray(self.direction, dtype=float)
+
+
 @dataclass(frozen=True)
-class Impact:
+class Impact(ContactGeometry):
     """A contact force on one link.
 
     Parameters
@@ -70,26 +100,6 @@ class Impact:
             u = np.asarray(self.direction, dtype=float)
             if u.shape != (3,) or abs(np.linalg.norm(u) - 1.0) > 1e-9:
                 raise ValueError("impact direction must be a unit 3-vector")
-
-    @property
-    def planar(self) -> bool:
-        """Whether the impact is given the planar way (d, angle)."""
-        return self.d is not None
-
-    @property
-    def local_point(self) -> np.ndarray:
-        """Contact point in the link's frame, shape (3,), m."""
-        if self.planar:
-            return np.array([float(self.d), 0.0, 0.0])  # type: ignore[arg-type]
-        return np.asarray(self.point, dtype=float)
-
-    @property
-    def unit_direction(self) -> np.ndarray:
-        """Unit vector of the force in the world frame, shape (3,)."""
-        if self.planar:
-            a = np.deg2rad(float(self.angle_deg))  # type: ignore[arg-type]
-            return np.array([np.cos(a), 0.0, np.sin(a)])
-        return np.asarray(self.direction, dtype=float)
 
     def scale(self, t: np.ndarray | float) -> np.ndarray:
         """Profile value in [0, 1] at times ``t`` (s); shape like ``t``."""

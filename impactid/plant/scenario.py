@@ -234,16 +234,20 @@ def draw_contact(
         raise ValueError(f"{spec.name}: link {link} has no collision surface to hit")
     point, normal, _ = surface.sample(rng, 1)
     rot, _ = nominal_model(spec).link_pose(q, link)
-    inward = -(rot @ normal[0])
-    helper = np.array([1.0, 0.0, 0.0]) if abs(inward[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
-    e1 = np.cross(inward, helper)
+    return point[0], in_cone(rng, -(rot @ normal[0]), cone_deg)
+
+
+def in_cone(rng: np.random.Generator, axis: np.ndarray, cone_deg: float) -> np.ndarray:
+    """A unit direction drawn uniformly (in solid angle) within ``cone_deg`` of the unit vector ``axis``."""
+    helper = np.array([1.0, 0.0, 0.0]) if abs(axis[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    e1 = np.cross(axis, helper)
     e1 /= np.linalg.norm(e1)
-    e2 = np.cross(inward, e1)
+    e2 = np.cross(axis, e1)
     cos_t = rng.uniform(np.cos(np.radians(cone_deg)), 1.0)
     phi = rng.uniform(0.0, 2 * np.pi)
     sin_t = np.sqrt(max(0.0, 1.0 - cos_t**2))
-    direction = cos_t * inward + sin_t * (np.cos(phi) * e1 + np.sin(phi) * e2)
-    return point[0], direction / np.linalg.norm(direction)
+    direction = cos_t * axis + sin_t * (np.cos(phi) * e1 + np.sin(phi) * e2)
+    return direction / np.linalg.norm(direction)
 
 
 def _spatial_scenario(
@@ -447,16 +451,6 @@ def _facing_point(rng: np.random.Generator, spec: RobotSpec, model: object, link
                   qd: np.ndarray) -> tuple[object, np.ndarray] | None:
     """A point of ``link`` whose outward normal faces its own velocity, and the force direction there (the
     inward normal, tilted within the cone); None when the link barely moves."""
-    def tilted(inward: np.ndarray) -> np.ndarray:
-        helper = np.array([1.0, 0.0, 0.0]) if abs(inward[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
-        e1 = np.cross(inward, helper)
-        e1 /= np.linalg.norm(e1)
-        e2 = np.cross(inward, e1)
-        cos_t = rng.uniform(np.cos(np.radians(CONTACT_CONE_HUMAN_DEG)), 1.0)
-        phi = rng.uniform(0.0, 2 * np.pi)
-        out = cos_t * inward + np.sqrt(max(0.0, 1.0 - cos_t**2)) * (np.cos(phi) * e1 + np.sin(phi) * e2)
-        return out / np.linalg.norm(out)
-
     if spec.planar:
         length = RobotParams().lengths[link - 1]
         d = float(rng.uniform(0.1, 0.9) * length)
@@ -485,5 +479,5 @@ def _facing_point(rng: np.random.Generator, spec: RobotSpec, model: object, link
         speed = float(np.linalg.norm(velocity))
         outward = rot @ normals[k]
         if speed >= MIN_CONTACT_SPEED and outward @ velocity >= 0.5 * speed:
-            return points[k], tilted(-outward)
+            return points[k], in_cone(rng, -outward, CONTACT_CONE_HUMAN_DEG)
     return None
