@@ -99,19 +99,26 @@ def read_log(path: str | Path, *, robot: str | None = None, columns: str | None 
     return Log.load(path)
 
 
-def robot_of(log: Any, robot: str | None = None, ee: str | None = None) -> Any:
+def robot_of(log: Any, robot: str | None = None, ee: str | None = None, source: str | Path | None = None) -> Any:
     """The robot of ``log``: ``robot`` (a name or a URDF path), else the log's metadata, else planar3;
-    the two must agree when both are known (InputError otherwise)."""
+    the two must agree when both are known (InputError otherwise, naming ``source``, the log's path, when
+    the log's own metadata is at fault)."""
     from impactid.model import nominal_model
     from impactid.robots import get_robot
 
     named = log.robot
-    spec = get_robot(robot or named or "planar3", ee)
+    try:
+        spec = get_robot(robot or named or "planar3", ee)
+    except ValueError as exc:
+        if robot or source is None:
+            raise
+        raise _naming(source, exc) from exc  # the log's metadata names an unknown robot
+    where = f"{source}: " if source is not None else ""
     if robot and named and spec.name != named:
-        raise InputError(f"the log was recorded on {named!r}, not on --robot {robot!r}")
+        raise InputError(f"{where}the log was recorded on {named!r}, not on --robot {robot!r}")
     digest = log.meta.get("urdf_sha256")
     if digest and not spec.planar and digest != nominal_model(spec).urdf_sha256:
-        raise InputError(f"the log was recorded with another URDF of {spec.name} (urdf_sha256 differs)")
+        raise InputError(f"{where}the log was recorded with another URDF of {spec.name} (urdf_sha256 differs)")
     return spec
 
 
@@ -126,12 +133,24 @@ def model_for(spec: Any, model_file: str | Path | None = None) -> Any:
     return nominal_model(spec)
 
 
-def prepare_log(log: Any, spec: Any, model: Any) -> tuple[Any, str | None]:
+def _naming(source: str | Path, exc: BaseException) -> InputError:
+    """``exc`` as a one-line :class:`InputError` that names ``source`` (a file), unless it already does."""
+    text = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+    return InputError(text if str(source) in text else f"{source}: {text}")
+
+
+def prepare_log(log: Any, spec: Any, model: Any, source: str | Path | None = None) -> tuple[Any, str | None]:
     """Check the log's units against the robot (:mod:`impactid.io.plausibility`) and put it on a uniform
-    clock; returns (log, note), the note saying what was resampled (None when nothing was)."""
+    clock; returns (log, note), the note saying what was resampled (None when nothing was).  A refusal
+    names ``source`` (the log's path), when given."""
     from impactid.io.plausibility import check_log
 
-    check_log(log, model, spec.limits())
+    try:
+        check_log(log, model, spec.limits())
+    except ValueError as exc:
+        if source is None:
+            raise
+        raise _naming(source, exc) from exc
     note = None
     if not log.uniform:
         note = (f"the clock jitters by up to {100 * log.jitter:.0f} % of its {1e3 * log.dt:.3g} ms period: "
@@ -145,9 +164,9 @@ def open_log(path: str | Path, *, robot: str | None = None, ee: str | None = Non
     """Read a log, resolve its robot and model, check it and put it on a uniform clock (see
     :func:`read_log`, :func:`robot_of`, :func:`model_for`, :func:`prepare_log`)."""
     raw = read_log(path, robot=robot, columns=columns, topic=topic)
-    spec = robot_of(raw, robot, ee)
+    spec = robot_of(raw, robot, ee, path)
     model = model_for(spec, model_file)
-    log, note = prepare_log(raw, spec, model)
+    log, note = prepare_log(raw, spec, model, path)
     return RobotLog(log=log, robot=spec, model=model, note=note, source=str(path))
 
 
@@ -259,7 +278,10 @@ def identify(run: RobotLog | str | Path, *, estimator: Any = "momentum", thresho
         raise InputError("--prior-d, --prior-angle and --prior-normal apply to the planar arm only")
     if isinstance(thresholds, str):
         thresholds = thresholds_from(thresholds, est, run.robot)
-    return identify_log(run.log, est, run.model, calibrate_s=threshold_window, thresholds=thresholds, prior=prior)
+    try:
+        return identify_log(run.log, est, run.model, calibrate_s=threshold_window, thresholds=thresholds, prior=prior)
+    except ValueError as exc:  # the stage refuses this log's content: say which log
+        raise _naming(run.source, exc) from exc
 
 
 # ----------------------------------------------------------------------------------------- calibrate
@@ -286,11 +308,11 @@ def open_logs(paths: Sequence[str | Path], *, robot: str | None = None, ee: str 
     """Several logs of one robot: the first log decides the robot and the model, every log is read, checked
     and put on a uniform clock (see :func:`open_log`)."""
     raws = [read_log(p, robot=robot, columns=columns, topic=topic) for p in paths]
-    spec = robot_of(raws[0], robot, ee)
+    spec = robot_of(raws[0], robot, ee, paths[0])
     model = model_for(spec, model_file)
     out = []
     for path, raw in zip(paths, raws):
-        log, note = prepare_log(raw, spec, model)
+        log, note = prepare_log(raw, spec, model, path)
         out.append(RobotLog(log=log, robot=spec, model=model, note=note, source=str(path)))
     return out
 
@@ -313,12 +335,12 @@ def replay(paths: Sequence[str | Path], *, free: Sequence[str | Path] = (), robo
     names = tuple(estimators or DEFAULT_ESTIMATORS)
     for est in names:
         get_class(est)
-    loaded = [NamedLog(Path(p).name, read_log(p, robot=robot, columns=columns, topic=topic)) for p in paths]
-    extra = [NamedLog(Path(p).name, read_log(p, robot=robot, columns=columns, topic=topic)) for p in free]
-    spec = robot_of(loaded[0].log, robot, ee)
+    loaded = [(p, NamedLog(Path(p).name, read_log(p, robot=robot, columns=columns, topic=topic))) for p in paths]
+    extra = [(p, NamedLog(Path(p).name, read_log(p, robot=robot, columns=columns, topic=topic))) for p in free]
+    spec = robot_of(loaded[0][1].log, robot, ee, loaded[0][0])
     model = model_for(spec, model_file)
-    prepared = [NamedLog(x.name, prepare_log(x.log, spec, model)[0]) for x in loaded]
-    free_logs = [NamedLog(x.name, prepare_log(x.log, spec, model)[0]) for x in extra] or prepared[:1]
+    prepared = [NamedLog(x.name, prepare_log(x.log, spec, model, p)[0]) for p, x in loaded]
+    free_logs = [NamedLog(x.name, prepare_log(x.log, spec, model, p)[0]) for p, x in extra] or prepared[:1]
     if len({x.name for x in prepared}) != len(prepared):
         raise InputError("two logs have the same file name; rename one")
     results = replay_logs(prepared, free_logs, spec, model, names, false_alarms_per_hour)
@@ -372,7 +394,13 @@ def bench(out: str | Path = "reports/bench", *, sets: Sequence[Any] | None = Non
     check_output_folder(out)  # before any work
     if sets is None:
         sets = scenario_sets(config, presets)
-    inputs = prepare_bench(sets, model_file, thresholds_file)
+    try:
+        inputs = prepare_bench(sets, model_file, thresholds_file)
+    except ValueError as exc:  # an estimator of the sets, or the model or thresholds file, is refused
+        named = [str(x) for x in (model_file, thresholds_file) if x]
+        if not config or any(x in str(exc) for x in named):
+            raise
+        raise _naming(config, exc) from exc  # the benchmark file names that estimator
     kind = "dask" if scheduler else executor
     workers = workers or default_workers()
     t_start = time.perf_counter()
@@ -430,11 +458,11 @@ def tune(*, preset: str = "realistic", config: str | Path | None = None, free_lo
         real_free = []
         for path in free_logs:
             raw = read_log(path, robot=robot or s.robot, columns=columns, topic=topic)
-            spec = robot_of(raw, robot, ee)
+            spec = robot_of(raw, robot, ee, path)
             if spec.name != s.robot:
                 raise InputError(f"{path}: recorded on {spec.name}, but the scenario set {s.name!r} runs {s.robot}")
             model = model_for(spec)
-            log, _ = prepare_log(raw, spec, model)
+            log, _ = prepare_log(raw, spec, model, path)
             real_free.append(log_run(log, model, s))
     t0 = time.perf_counter()
     n_free = 0 if real_free else max(1, int(math.ceil(free_hours * 3600 / FREE_RUN_S)))
@@ -487,7 +515,10 @@ def sweep(spec: str | Path, *, seed: int = 0, workers: int | None = None, execut
     path = Path(spec)
     points = parse_spec(read_text(path, "sweep spec", MAX_SPEC_BYTES, InputError), str(path), seed)
     sets = [s for _, s in points]
-    check_estimators(sets)
+    try:
+        check_estimators(sets)
+    except ValueError as exc:
+        raise _naming(path, exc) from exc
     out_dir = check_output_folder(out)
     kind = "dask" if scheduler else executor
     workers = workers or default_workers()

@@ -85,18 +85,32 @@ def _event_line(event: Any, planar: bool) -> str:
     return line
 
 
+def _prior(args: argparse.Namespace) -> Any:
+    """The planar prior of --prior-d, --prior-angle and --prior-normal; a refusal names the flag."""
+    from impactid.identification import Prior
+
+    for flag, kwargs in (("--prior-d", {"d": args.prior_d}), ("--prior-angle", {"angle_deg": args.prior_angle})):
+        try:
+            Prior(**kwargs)
+        except ValueError as exc:
+            raise CliError(f"{flag}: {exc}") from exc
+    try:
+        return Prior(d=args.prior_d, angle_deg=args.prior_angle, normal=args.prior_normal)
+    except ValueError as exc:
+        raise CliError(f"--prior-angle, --prior-normal: {exc}") from exc
+
+
 def cmd_identify(args: argparse.Namespace) -> int:
     """Detect, isolate and identify every collision in a log."""
     from impactid import api
     from impactid.estimators import make
-    from impactid.identification import Prior
 
     api.check_positive(args.threshold_window, "--threshold-window")
     run = api.open_log(args.log, robot=args.robot, ee=getattr(args, "ee", None), columns=args.columns,
                        topic=args.topic, model_file=args.model)
     log, spec, model, note = run.log, run.robot, run.model, run.note
     estimator = make(args.estimator)
-    prior = Prior(d=args.prior_d, angle_deg=args.prior_angle, normal=args.prior_normal)
+    prior = _prior(args)
     result = api.identify(run, estimator=estimator, threshold_window=args.threshold_window,
                           thresholds=args.thresholds, prior=prior)
     planar = spec.planar
