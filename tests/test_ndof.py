@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from impactid.estimators import make
+from impactid.io.log import Log
 from impactid.identification import analyze, calibrate_thresholds, identify_log
 from impactid.identification.detect import DetectorConfig
 from impactid.model import nominal_model
@@ -84,27 +85,41 @@ def test_no_false_alarm_over_a_minute_of_motion(sensors, iiwa_nominal):
     assert log.t[-1] >= 60.0 and result.collisions == []
 
 
-def test_50_newton_impacts_detected_and_isolated_on_every_link(iiwa_nominal):
+def test_50_newton_impacts_on_every_link_are_detected_and_isolated_as_far_as_their_torques_show(iiwa_nominal):
+    """Per link of the iiwa (three 50 N impacts each): a contact on link k leaves joints k+1.. without torque,
+    so what it shows is its settled |tau_ext| per joint against the thresholds.  Nothing is detected before
+    the contact; every contact whose torque exceeds a threshold on some joint is detected; the isolated link
+    is never beyond the contact's and never before the last joint whose torque exceeds its threshold (so a
+    contact that exceeds on its own joint is isolated exactly).  Measured: every link has a detectable
+    contact and links 1-6 an isolable one; link 7's own joint sees < 1 N m from 50 N (no isolable run)."""
     thr = _thresholds("iiwa", iiwa_nominal, "ideal")
-    detectable = isolable = detected = isolated = 0
+    per_link = {}
     for link in range(1, 8):
+        counts = dict(detectable=0, detected=0, isolable=0, isolated=0)
         for seed in range(3):
             log = _run("iiwa", link, seed)
-            settled = np.median(np.abs(log.tau_ext[log.contact_link == link]), axis=0)
+            on = log.contact_link == link
+            settled = np.median(np.abs(log.tau_ext[on]), axis=0)
+            assert np.all(np.abs(log.tau_ext[on, link:]) <= 1e-9)  # the physics the isolation rule rests on
             est = make("momentum").reset(iiwa_nominal, log.dt)
             r = est.run(log.without_truth().readonly())
             events = analyze(r, log.q, iiwa_nominal, log.t, thr, delay_s=est.residual_delay())
-            start = log.t[np.flatnonzero(log.contact_link == link)[0]]
+            start = log.t[np.flatnonzero(on)[0]]
             hit = next((e for e in events if start <= e.t_detect <= start + 0.8), None)
-            assert not [e for e in events if e.t_detect < start]  # nothing before the contact
-            if np.any(settled > thr):
-                detectable += 1
-                detected += hit is not None
-            if settled[link - 1] > thr[link - 1]:
-                isolable += 1
-                isolated += hit is not None and hit.link == link
-    assert detectable >= 12 and detected == detectable
-    assert isolable >= 5 and isolated == isolable
+            assert not [e for e in events if e.t_detect < start], (link, seed)  # nothing before the contact
+            above = np.flatnonzero(settled > thr)
+            if above.size:
+                counts["detectable"] += 1
+                assert hit is not None, (link, seed, settled / thr)
+                counts["detected"] += 1
+                assert above[-1] + 1 <= hit.link <= link, (link, seed, hit.link, settled / thr)
+                if above[-1] + 1 == link:
+                    counts["isolable"] += 1
+                    counts["isolated"] += hit.link == link
+        per_link[link] = counts
+    assert all(c["detectable"] >= 1 for c in per_link.values()), per_link
+    assert all(per_link[k]["isolable"] >= 1 for k in range(1, 7)) and per_link[7]["isolable"] == 0, per_link
+    assert all(c["isolated"] == c["isolable"] for c in per_link.values()), per_link
 
 
 @pytest.mark.parametrize("robot", ["iiwa", "panda"])
@@ -133,6 +148,12 @@ def test_line_of_action_is_exact_on_ideal_data_with_the_exact_model(robot):
 
 
 def test_two_simultaneous_contacts_are_never_one_confident_point():
+    """Contacts on links 7 and 4 at once: one event, flagged ambiguous because no single contact explains the
+    residual (never an empty answer, never one confident point).  The control: the link-7 contact alone, on the
+    same motion, is identified at its true point (so the flag comes from the second contact, and the branch
+    that checks a claimed point runs)."""
+    from dataclasses import replace
+
     spec = get_robot("iiwa")
     model = nominal_model(spec)
     for seed in range(3):
@@ -140,16 +161,19 @@ def test_two_simultaneous_contacts_are_never_one_confident_point():
         scenario = two_contact_scenario(rng, spec, links=(7, 4), force_range=(80.0, 150.0))
         log = simulate(scenario, np.random.default_rng([seed, 78]))
         result = identify_log(log, make("direct"), model, thresholds=np.ones(7))
-        for event in result.collisions:
-            if event.status == "identified":  # one point claimed: it must be one of the true ones
-                k = event.point_sample
-                true = []
-                for imp in scenario.impacts:
-                    rot, origin = model.link_pose(log.q[k], imp.link)
-                    true.append(origin + rot @ np.asarray(imp.point))
-                assert min(np.linalg.norm(event.point - p) for p in true) <= 0.01
-            else:
-                assert event.status in ("ambiguous", "unidentifiable", "isolated") and event.reason
+        assert len(result.collisions) == 1, (seed, result.collisions)
+        event = result.collisions[0]
+        assert event.status == "ambiguous" and "more than one contact" in event.reason, (seed, event.status, event.reason)
+        settled = np.median(np.abs(log.tau_ext[log.contact_link > 0]), axis=0)
+        assert event.link == np.flatnonzero(settled > 1.0)[-1] + 1  # the last joint the two contacts load
+        alone = replace(scenario, impacts=scenario.impacts[:1])
+        assert alone.impacts[0].link == 7
+        single = simulate(alone, np.random.default_rng([seed, 78]))
+        claimed = identify_log(single, make("direct"), model, thresholds=np.ones(7)).collisions
+        assert [e.status for e in claimed] == ["identified"], (seed, [(e.status, e.reason) for e in claimed])
+        k = claimed[0].point_sample
+        rot, origin = model.link_pose(single.q[k], 7)
+        assert np.linalg.norm(claimed[0].point - (origin + rot @ np.asarray(alone.impacts[0].point))) <= 1e-3
 
 
 def test_identify_json_per_event_fields_on_a_urdf_robot(tmp_path, capsys):
@@ -159,9 +183,20 @@ def test_identify_json_per_event_fields_on_a_urdf_robot(tmp_path, capsys):
     _run("iiwa", 7, 0, force=(150.0, 150.0)).save(path)
     assert main(["identify", str(path), "--robot", "iiwa", "--json"]) == 0
     data = json.loads(capsys.readouterr().out)
-    assert data["robot"] == "iiwa" and data["n_events"] >= 1
+    assert data["robot"] == "iiwa" and data["n_events"] == 1
     event = data["events"][0]
     for key in ("link", "point", "force", "magnitude", "method", "spread_m", "status", "reason", "t_detect"):
         assert key in event, key
-    if event["status"] == "identified":
-        assert len(event["point"]) == 3 and len(event["force"]) == 3
+    # the values, against the log's truth (momentum observer, thresholds from the first 0.25 s): a 150 N push
+    # on link 7, found within the observer's lag, at the point and with the force the window describes
+    log = Log.load(path)
+    on = np.flatnonzero(log.contact_link == 7)
+    assert event["status"] == "identified" and event["link"] == 7 and event["method"] == "line of action", event
+    assert log.t[on[0]] <= event["t_detect"] <= log.t[on[0]] + 0.05
+    a, b = (int(np.searchsorted(log.t, x - 0.5 * log.dt)) for x in event["describes_s"])
+    f_true = np.median(log.force[a:b], axis=0)
+    force = np.asarray(event["force"])
+    assert abs(event["magnitude"] - np.linalg.norm(f_true)) <= 0.05 * np.linalg.norm(f_true)
+    assert np.degrees(np.arccos(force @ f_true / (np.linalg.norm(force) * np.linalg.norm(f_true)))) <= 5.0
+    assert np.linalg.norm(np.asarray(event["point"]) - log.contact_point[event["point_sample"]]) <= 0.03
+    assert 0 <= event["spread_m"] <= 0.03
