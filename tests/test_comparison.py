@@ -1,4 +1,5 @@
 import json
+import math
 import re
 import subprocess
 import sys
@@ -137,6 +138,58 @@ def test_quick_bench_writes_everything_with_intervals(quick_runs):
     assert {"per_hour", "per_hour_ci95_high", "hours", "k"} <= set(m["false_alarms"])
     assert set(results["timing"]["phases_s"]) >= {"excitation", "calibration", "evaluation", "speed", "report"}
     assert results["timing"]["cpu_s"]["simulate"] > 0
+    checked = 0
+    for sc in results["scenarios"].values():  # every interval of every set and estimator holds its value
+        for label, m in sc["estimators"].items():
+            for key in ("detection", "detection_detectable", "early_detection", "isolation", "identification"):
+                if m.get(key) is not None:
+                    _check_rate(m[key], f"{label} {key}")
+                    checked += 1
+            for key in ("tau_ext_error_nm", "force_error_n", "angle_error_deg", "d_c_error_m"):
+                for e in (m[key] if isinstance(m.get(key), list) else [m.get(key)]):
+                    if e is not None and e["n"]:
+                        _check_error(e, f"{label} {key}")
+                        checked += 1
+            _check_per_hour(m["false_alarms"], label)
+    assert checked > 100
+
+
+def _check_rate(r, what):
+    """k of n, its rate, and the exact (Clopper-Pearson) interval, recomputed from the beta quantiles."""
+    from scipy.stats import beta
+
+    k, n = r["k"], r["n"]
+    assert isinstance(k, int) and isinstance(n, int) and 0 <= k <= n, (what, r)
+    if n == 0:
+        assert r["rate"] is None and r["ci95_low"] is None and r["ci95_high"] is None, (what, r)
+        return
+    low = 0.0 if k == 0 else beta.ppf(0.025, k, n - k + 1)
+    high = 1.0 if k == n else beta.ppf(0.975, k + 1, n - k)
+    assert r["rate"] == pytest.approx(k / n, rel=1e-12), (what, r)
+    assert 0.0 <= r["ci95_low"] <= r["rate"] <= r["ci95_high"] <= 1.0, (what, r)
+    assert r["ci95_low"] == pytest.approx(low, abs=1e-9) and r["ci95_high"] == pytest.approx(high, abs=1e-9), (what, r)
+
+
+def _check_error(e, what):
+    """An error's spread band, the interval of its mean (holding the mean) and |mean| + band95."""
+    assert e["n"] >= 1 and math.isfinite(e["mean"]) and e["std"] >= 0, (what, e)
+    assert e["band95"] == pytest.approx(1.96 * e["std"], rel=1e-12, abs=1e-300), (what, e)
+    low, high = e["mean_ci95"]
+    assert low <= e["mean"] <= high, (what, e)
+    if e["n"] > 1 and e["std"] > 0:  # a bootstrap interval of the mean spans about 2 x 1.96 sigma / sqrt(n)
+        assert 0 < high - low <= 4 * 1.96 * e["std"] / math.sqrt(e["n"]), (what, e)
+    assert e["paper_score"] == pytest.approx(abs(e["mean"]) + e["band95"], rel=1e-12, abs=1e-300), (what, e)
+
+
+def _check_per_hour(f, what):
+    """k false alarms in T hours: k / T and the exact Poisson interval, recomputed from the gamma quantiles."""
+    from scipy.stats import gamma
+
+    k, hours = f["k"], f["hours"]
+    assert k >= 0 and hours > 0, (what, f)
+    assert f["per_hour"] == pytest.approx(k / hours, rel=1e-12), (what, f)
+    assert f["per_hour_ci95_high"] == pytest.approx(gamma.ppf(0.975, k + 1) / hours, rel=1e-9), (what, f)
+    assert f["per_hour_ci95_low"] <= f["per_hour"] <= f["per_hour_ci95_high"], (what, f)
 
 
 def test_quick_bench_is_identical_outside_timing_whatever_the_workers(quick_runs):
@@ -232,15 +285,34 @@ def test_html_report_parses_embeds_every_figure_and_does_not_overflow(quick_runs
 
 
 def test_report_rerenders_from_results_without_simulating(quick_runs, tmp_path, monkeypatch):
+    """Rendering reads results.json only: no PyBullet client is opened (whatever name a caller binds the
+    simulation by, it must connect) and no estimator is reset.  The counters are shown to see a simulation
+    and an estimator first, so the guard can trigger."""
     import shutil
+
+    import pybullet
+
+    import impactid.plant
+    from impactid.estimators import make
+    from impactid.estimators.base import Estimator
+    from impactid.model import Planar3Model
+    from impactid.robots.planar_arm import RobotParams
+
+    work: list[str] = []
+    connect, reset = pybullet.connect, Estimator.reset
+    monkeypatch.setattr(pybullet, "connect", lambda *a, **k: work.append("pybullet.connect") or connect(*a, **k))
+    monkeypatch.setattr(Estimator, "reset", lambda self, *a, **k: work.append(f"{self.id}.reset") or reset(self, *a, **k))
+    log = impactid.plant.simulate(impactid.plant.free_scenario(np.random.default_rng(0), duration=0.05),
+                                  np.random.default_rng(1))
+    make("momentum").reset(Planar3Model.from_params(RobotParams()), log.dt)
+    assert work == ["pybullet.connect", "momentum.reset"]  # the counters see a simulation and an estimator
+    work.clear()
 
     folder = tmp_path / "copy"
     shutil.copytree(quick_runs[0], folder)
     (folder / "report.md").unlink()
-    import impactid.plant.sim as sim
-
-    monkeypatch.setattr(sim, "simulate", lambda *a, **k: (_ for _ in ()).throw(AssertionError("simulated")))
     report_mod.render(folder)
+    assert work == []
     assert (folder / "report.md").read_text() == (quick_runs[0] / "report.md").read_text()
 
 
