@@ -254,8 +254,27 @@ def test_kinematic_kalman_lags_at_phase_changes_disturbance_kalman_does_not(exac
 
 
 # ------------------------------------------------------------------------- residual dynamics
+def _centroid_delay(t, u, y):
+    """How far y (N,) trails u (N,) in time, s: the shift of its time centroid (the low-frequency group delay
+    of a unit-gain LTI system from u to y, computed from the signals, not from the system)."""
+    return float(np.sum(t * y) / np.sum(y) - np.sum(t * u) / np.sum(u))
+
+
+def _declared_delays(matrices, dt):
+    """Per-channel low-frequency delays (m,) of a declared residual system, s; ``residual_delay`` is their mean."""
+    from impactid.estimators.base import frequency_response
+
+    omega = 1e-3 / dt
+    return -np.angle(np.diagonal(frequency_response(matrices, dt, np.array([omega]))[0])) / omega
+
+
 @pytest.mark.parametrize("params", [{}, {"discretization": "trapezoidal"}, {"gain": (50.0, 80.0, 120.0)}])
 def test_momentum_residual_system_reproduces_the_observer(params, exact):
+    """The declared system, driven by the plant's tau_ext, gives the observer's residual on the plant's log:
+    exactly for the semi-implicit form; within the trapezoidal integrator's own first-order error (0.2 % of
+    the peak torque; it shows up to 0.1 N m in free motion, see above) for the trapezoidal one.  And each
+    joint's residual trails its tau_ext by that joint's declared delay (1/K; the centroid shift of the actual
+    signals), whose mean is ``residual_delay``."""
     import control
 
     log = simulated(2)
@@ -263,19 +282,62 @@ def test_momentum_residual_system_reproduces_the_observer(params, exact):
     sys_ = est.residual_system()
     assert sys_.ninputs == 3 and sys_.noutputs == 3 and sys_.dt == log.dt
     np.testing.assert_allclose(np.diag(control.dcgain(sys_)), 1.0, atol=1e-12)
-    if params.get("discretization") != "trapezoidal":
-        resp = control.forced_response(sys_, T=log.t, U=log.tau_ext.T)
-        np.testing.assert_allclose(resp.outputs.T, est.run(log), atol=1e-9)
+    resp = control.forced_response(sys_, T=log.t, U=log.tau_ext.T).outputs.T
+    r = est.run(log)
+    peak = np.abs(log.tau_ext).max()
+    trapezoidal = params.get("discretization") == "trapezoidal"
+    assert np.abs(resp - r).max() <= (2e-3 if trapezoidal else 1e-9) * peak
+    declared = _declared_delays(est.residual_matrices(), log.dt)
+    assert est.residual_delay() == pytest.approx(declared.mean(), rel=1e-9)
+    if not trapezoidal:  # (1 - a) / (z - a), a = exp(-K dt): 1 / (1 - a) samples, about 1/K + dt/2
+        np.testing.assert_allclose(declared, log.dt / (1 - np.exp(-np.broadcast_to(est.gain, 3) * log.dt)), rtol=1e-3)
+        for j in range(3):
+            assert abs(_centroid_delay(log.t, log.tau_ext[:, j], r[:, j]) - declared[j]) <= 0.01 * log.dt
 
 
-def test_residual_systems_of_the_other_estimators(exact):
+def test_residual_systems_of_the_other_estimators_reproduce_their_response_on_the_plant(exact):
+    """Each declared system (the one ``residual_delay`` is computed from), driven by the plant's contact, gives
+    the estimator's actual residual on the plant's log, and that residual trails its input by
+    ``residual_delay``:
+
+    * direct (Eq. 3 is exact on ideal data), direct low-passed, base-wrench (joint and force channels):
+      exact (1e-9 of the peak) and, per channel, the centroid delay to 1 % of a sample;
+    * kalman (disturbance design), time-varying with M(q): its system linearized at the contact's pose, to
+      2 % of the peak torque; the declared delay (at the default pose) is the per-joint mean delay at the
+      contact's pose to 10 %;
+    * energy, whose input is the power of the contact over each step: to 10 % of the peak power and a third
+      of a sample in delay (the plant's semi-implicit integrator does not conserve energy exactly while
+      forces act; in free motion the residual shows 0.03 W).
+    """
     import control
 
-    for name, params in (("kalman", {}), ("energy", {}), ("direct", {}), ("direct", {"cutoff_hz": 20.0}), ("base-wrench", {})):
-        est = make(name, **params).reset(exact, 1e-3)
-        sys_ = est.residual_system()
-        gain = np.atleast_2d(control.dcgain(sys_))
-        np.testing.assert_allclose(np.diag(gain), 1.0, atol=1e-6, err_msg=name)
+    log = simulated(2)
+    dt = log.dt
+    on = np.flatnonzero(log.contact_link)
+    mid = on[len(on) // 2]
+    power = np.zeros(log.n_samples)  # the work of tau_ext over the step that follows each sample, per second
+    power[:-1] = np.einsum("ni,ni->n", log.tau_ext[:-1], np.diff(log.q, axis=0)) / dt
+    cases = (("direct", {}, log.tau_ext, 1e-9, 0.01), ("direct", {"cutoff_hz": 20.0}, log.tau_ext, 1e-9, 0.01),
+             ("base-wrench", {}, np.hstack([log.tau_ext, log.force]), 1e-9, 0.01),
+             ("energy", {}, power[:, None], 0.1, 1 / 3), ("kalman", {}, log.tau_ext, 0.02, None))
+    for name, params, u, tol, delay_tol in cases:
+        est = make(name, **params).reset(exact, dt)
+        np.testing.assert_allclose(np.diag(np.atleast_2d(control.dcgain(est.residual_system()))), 1.0, atol=1e-6,
+                                   err_msg=name)
+        matrices = est.residual_matrices(log.q[mid]) if name == "kalman" else est.residual_matrices()
+        sys_ = control.ss(*matrices, dt=dt)
+        resp = np.atleast_2d(control.forced_response(sys_, T=log.t, U=u.T).outputs).reshape(sys_.noutputs, -1).T
+        r = est.run(log)
+        assert np.abs(resp - r).max() <= tol * np.abs(u).max(), (name, params, np.abs(resp - r).max())
+        declared = _declared_delays(matrices, dt)
+        if delay_tol is not None:
+            assert est.residual_delay() == pytest.approx(declared.mean(), rel=1e-9, abs=1e-12)
+            for j in np.flatnonzero(np.abs(u).max(axis=0) > 0.01 * np.abs(u).max()):
+                got = _centroid_delay(log.t, u[:, j], r[:, j])
+                assert abs(got - declared[j]) <= delay_tol * dt, (name, params, j, got, declared[j])
+        else:  # one delay for every joint: the mean of the per-joint delays, nearly the same at any pose
+            at_contact = float(declared.mean())
+            assert abs(at_contact - est.residual_delay()) <= 0.1 * est.residual_delay(), (at_contact, est.residual_delay())
     assert make("kalman", design="kinematic").reset(exact, 1e-3).residual_system() is None
 
 
