@@ -260,8 +260,16 @@ def test_a_threshold_band_gives_error_bars_that_follow_the_motion():
     slow = ThresholdBand(base=np.full(3, 0.3), speed=np.full(3, 0.2), accel=np.zeros(3), level=np.full(3, 5.0), floor=1.0)
     fast = ThresholdBand(base=np.full(3, 0.3), speed=np.full(3, 0.6), accel=np.zeros(3), level=np.full(3, 5.0), floor=1.0)
     a = identify_log(log, make("momentum"), MODEL, thresholds=slow).events[0]
-    b = identify_log(log, make("momentum"), MODEL, thresholds=slow, residual_std=slow.error_level(log)).events[0]
-    assert a.status == "identified" and a.magnitude_std > 0 and a.magnitude_std == b.magnitude_std
+    # the level by hand, from the band's definition (no acceleration term here): (base + speed |q_dot|) / z_0.995
+    speed = np.sqrt(np.sum(log.qd**2, axis=1))
+    by_hand = (0.3 + 0.2 * speed)[:, None] * np.ones(3) / 2.5758293035489004
+    b = identify_log(log, make("momentum"), MODEL, thresholds=slow, residual_std=by_hand).events[0]
+    assert a.status == "identified" and a.magnitude_std > 0.01 and a.angle_std_deg > 0.01
+    assert a.magnitude_std == pytest.approx(b.magnitude_std, rel=1e-6)
+    assert a.angle_std_deg == pytest.approx(b.angle_std_deg, rel=1e-6) and a.d_c_std == pytest.approx(b.d_c_std, rel=1e-6)
+    # the arm moves during the contact: the band's level there exceeds its level at rest, and so do the bars
+    at_rest = identify_log(log, make("momentum"), MODEL, thresholds=slow, residual_std=np.full(3, 0.3 / 2.5758293035489004))
+    assert at_rest.events[0].magnitude_std < a.magnitude_std
     c = identify_log(log, make("momentum"), MODEL, thresholds=slow,
                      residual_std=fast.error_level(log)).events[0]
     assert c.magnitude_std > a.magnitude_std

@@ -1,6 +1,7 @@
 """Threshold tuning, sweeps and the executors: rates that hold, bands that help, the same rows anywhere."""
 
 import json
+import math
 import os
 import signal
 from pathlib import Path
@@ -23,18 +24,35 @@ def _ar_noise(rng, n, dt=1e-3, tau=0.02, sigma=0.3):
     return first_order(rng.normal(0, sigma * np.sqrt(1 - a * a), (n, 1)), a, 1.0)
 
 
+def _count_bounds(target: float, fresh_hours: float, choice, p: float = 1e-3) -> tuple[int, int]:
+    """The alarms a threshold tuned for ``target`` per hour may give in ``fresh_hours`` (two-sided, ``p`` out).
+
+    Upper: the Poisson quantile of the expected count target x T (the tuner promises at most the target; its
+    exponential tail errs towards fewer).  Lower: the same quantile of the count at the fit's lower bound:
+    with n excursion peaks over tau hours and L = ln(n / (tau target)), the fitted rate at the threshold,
+    (n / tau) exp(-L), has a log-standard error sqrt((1 + L^2) / n) (the count n and the mean excess, each
+    1/sqrt(n) relative), so the true rate may be exp(-z sqrt((1 + L^2) / n)) of the target.
+    """
+    from scipy.stats import norm, poisson
+
+    expected = target * fresh_hours
+    log_rate = math.log(choice.n_peaks / (choice.hours * target))
+    sigma = math.sqrt((1.0 + log_rate**2) / choice.n_peaks)
+    low = poisson.ppf(p / 2, expected * math.exp(-norm.ppf(1 - p / 2) * sigma))
+    return int(low), int(poisson.ppf(1 - p / 2, expected))
+
+
 def test_extrapolated_thresholds_keep_their_rate_on_fresh_data():
     rng = np.random.default_rng(0)
     dt = 1e-3
     short = [_ar_noise(rng, 180_000)]  # 3 min to tune on
     fresh = _ar_noise(rng, 7_200_000)  # 2 h to check on
-    counts = {}
     for target in (1.0, 100.0):
         (choice,) = threshold_for_rate(short, dt, target, DetectorConfig(floor=1e-6))
         assert choice.method == "extrapolated" and choice.n_peaks >= 10
-        counts[target] = len(detect(fresh, np.array([choice.value]), dt, DetectorConfig(floor=1e-6)))
-    assert counts[1.0] <= 8          # 1/h asked: a handful in 2 h at most (exponential tail errs high)
-    assert 20 <= counts[100.0] <= 400  # 100/h asked: of the order of 200 in 2 h
+        count = len(detect(fresh, np.array([choice.value]), dt, DetectorConfig(floor=1e-6)))
+        low, high = _count_bounds(target, 2.0, choice)
+        assert low <= count <= high, (target, count, low, high)  # 1/h: 0..8 of 2 expected; 100/h: 51..248 of 200
     (counted,) = threshold_for_rate([fresh], dt, 100.0, DetectorConfig(floor=1e-6))
     assert counted.method == "counted"
     assert 150 <= len(detect(fresh, np.array([counted.value]), dt, DetectorConfig(floor=1e-6))) <= 200
