@@ -97,6 +97,56 @@ def test_rates_have_exact_intervals_and_errors_bands_and_mean_intervals():
     assert alarms["per_hour"] == 0 and alarms["per_hour_ci95_high"] == pytest.approx(2 * 3.689, rel=1e-3)
 
 
+def _scored_runs(sensors, estimator, seeds=(1, 2, 3)):
+    """Records of impacts on link 3 (the plant's own model), as the bench scores them."""
+    from impactid.comparison.runner import _score_impact
+    from impactid.estimators import make
+    from impactid.identification import identify_log
+    from impactid.model import Planar3Model
+    from impactid.plant import random_scenario, simulate
+    from impactid.robots.planar_arm import RobotParams
+
+    model = Planar3Model.from_params(RobotParams(), source="exact")
+    records = []
+    for seed in seeds:
+        scenario_rng, noise_rng = (np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(2))
+        scenario = random_scenario(scenario_rng, link=3, sensors=sensors)
+        log = simulate(scenario, noise_rng)
+        found = identify_log(log, make(estimator), model)
+        records.append(_score_impact(estimator, "joint_torque", found.residual, log, found.collisions, scenario,
+                                     found.thresholds, True))
+    return records
+
+
+def test_error_bar_coverage_never_counts_bars_at_rounding_level():
+    """Ideal sensors and the plant's own model, direct estimation (no lag): the residual, and so every error bar
+    and every error, is rounding; coverage is then not applicable (never a k/n that another machine's
+    arithmetic changes).  On realistic sensors (momentum observer) the bars are physical and counted.  Each
+    side is orders of magnitude from the floor."""
+    from impactid.comparison.metrics import ERROR_BAR_FLOOR, _coverage, has_error_bar
+    from impactid.report.render import _error_bar_table
+
+    ideal, realistic = _scored_runs("ideal", "direct"), _scored_runs("realistic", "momentum")
+    assert all("magnitude_std" in r for r in ideal + realistic)
+    assert all(r["magnitude_std"] <= 1e-3 * ERROR_BAR_FLOOR * r["true_magnitude"] for r in ideal)
+    assert all(r["magnitude_std"] >= 1e3 * ERROR_BAR_FLOOR * r["true_magnitude"] for r in realistic)
+    assert not any(has_error_bar(r) for r in ideal) and all(has_error_bar(r) for r in realistic)
+    none = _coverage(ideal)
+    assert none["applicable"] is False and none["rounding_level"] == 3
+    assert all(none[q]["n"] == 0 and none[q]["rate"] is None and none[q]["median_std"] is None
+               for q in ("magnitude", "angle", "d_c"))
+    counted = _coverage(realistic)
+    assert counted["applicable"] and counted["rounding_level"] == 0 and counted["magnitude"]["n"] == 3
+    assert counted["magnitude"]["median_std"] > 0.01
+    mixed = _coverage(ideal + realistic)
+    assert mixed["rounding_level"] == 3 and mixed["magnitude"]["n"] == 3
+    assert mixed["magnitude"]["k"] == counted["magnitude"]["k"]
+    results = {"scenarios": {"s": {"planar": True, "estimators": {"direct": {"error_bars": none, "structure_match": True}}}},
+               "order": {"estimators": ["direct"]}}
+    table = _error_bar_table(results, "s")
+    assert "n/a: σ at rounding level (3 contacts)" in table[-1] and not re.search(r"\d+/\d+", table[-1])
+
+
 def test_needed_measurements_follow_the_declarations():
     assert needed_measurements(["q", "qd", "tau_m"], ["qdd"]) == "τ_m, Q, Q̇ (Q̈ if measured)"
     assert needed_measurements(["q", "qd", "tau_m", "base_wrench"], []) == "τ_m, Q, Q̇, F_base, T_base"

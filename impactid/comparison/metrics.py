@@ -11,7 +11,9 @@
   with none seen in T hours the upper bound is 3.0 / T.
 * A **delay** or a point error has its median, p95 and a bootstrap interval of the median.
 * **Error bars** (planar arm): how often the truth lies within +-1.96 of the identified contact's own
-  standard uncertainty (``error_bars``: a rate per quantity, and the median uncertainty).
+  standard uncertainty (``error_bars``: a rate per quantity, and the median uncertainty), over the contacts
+  whose bars are physical; bars at rounding level (ideal data, a structure-matched model) are counted apart
+  and make the coverage not applicable, never a k/n decided by rounding (:data:`ERROR_BAR_FLOOR`).
 * ``detection_strong``: detection among impacts of at least 50 N.
 * **Detectable contacts** split at threshold + free-motion floor: ``detection_guaranteed`` (the model's
   error cannot hide them) and ``detection_marginal`` (above the threshold only).
@@ -169,19 +171,48 @@ def _strong(records: list[dict[str, Any]]) -> dict[str, Any]:
 
 COVERAGE_Z = 1.96
 """Error bars are checked at +-1.96 standard uncertainties (95 % if the errors were normal)."""
+ERROR_BAR_FLOOR = 1e-6
+"""Smallest physical error bar: a |F| standard uncertainty below this fraction of the true |F| is no error bar.
+Ideal sensors with a model of the plant's own structure leave a residual at rounding level (1e-15 N m); its
+bars, and the errors they would cover, are rounding too (about 1e-13 of |F|), and whether one covers the other
+is decided by the machine's arithmetic (56/60 on one machine, 54/60 on another), not by the estimator.  Any
+physical uncertainty (a sensor's resolution, a model's error) is orders of magnitude above this floor."""
+
+
+def has_error_bar(record: dict[str, Any]) -> bool:
+    """Whether an identified contact's record carries a physical error bar (see :data:`ERROR_BAR_FLOOR`).
+
+    The three bars of a contact come from one propagation of one residual level, so the |F| bar decides for
+    all three."""
+    std = record.get("magnitude_std")
+    if std is None:
+        return False
+    scale = record.get("true_magnitude")
+    if scale is None:  # a record without the truth's magnitude: the identified one
+        scale = abs(float(record.get("magnitude") or 0.0))
+    return bool(std >= ERROR_BAR_FLOOR * scale and std > 0)
 
 
 def _coverage(valid: list[dict[str, Any]]) -> dict[str, Any] | None:
-    """How often the truth lies within +-1.96 of each identified contact's own standard uncertainty."""
+    """How often the truth lies within +-1.96 of each identified contact's own standard uncertainty.
+
+    Only contacts with a physical error bar count (:func:`has_error_bar`); ``rounding_level`` says how many
+    identified contacts had bars at rounding level instead, and ``applicable`` is False when no contact had
+    a physical one (coverage then has no meaning: never a k/n decided by rounding).
+    """
     pairs = {"magnitude": ("force_error_n", "magnitude_std"), "angle": ("angle_error_deg", "angle_std_deg"),
              "d_c": ("d_c_error_m", "d_c_std")}
-    out: dict[str, Any] = {}
+    with_bars = [r for r in valid if r.get("magnitude_std") is not None]
+    if not with_bars:
+        return None
+    physical = [r for r in with_bars if has_error_bar(r)]
+    out: dict[str, Any] = {"applicable": bool(physical), "rounding_level": len(with_bars) - len(physical)}
     for name, (error, std) in pairs.items():
-        recs = [r for r in valid if r.get(error) is not None and r.get(std) is not None]
+        recs = [r for r in physical if r.get(error) is not None and r.get(std) is not None]
         inside = sum(abs(r[error]) <= COVERAGE_Z * r[std] for r in recs)
         out[name] = rate(inside, len(recs))
         out[name]["median_std"] = float(np.median([r[std] for r in recs])) if recs else None
-    return out if any(v["n"] for v in out.values()) else None
+    return out
 
 
 def _guaranteed(detectable: list[dict[str, Any]]) -> dict[str, Any]:

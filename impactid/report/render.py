@@ -154,10 +154,15 @@ def _error_bar_table(results: dict[str, Any], name: str) -> list[str]:
         bars = sc["estimators"][label].get("error_bars")
         if not bars:
             continue
+        mark = " ‡" if sc["estimators"][label].get("structure_match") else ""
+        if bars.get("applicable") is False:  # every bar at rounding level: no coverage to measure
+            na = f"n/a: σ at rounding level ({bars['rounding_level']} contacts)"
+            lines.append(f"| {md(label)}{mark} | {na} | n/a | n/a | — |")
+            continue
         sigma = ", ".join("—" if bars[k]["median_std"] is None else f"{bars[k]['median_std']:.{d}f}"
                           for k, d in (("magnitude", 2), ("angle", 2), ("d_c", 4)))
-        mark = " ‡" if sc["estimators"][label].get("structure_match") else ""
-        lines.append(f"| {md(label)}{mark} | {fmt_rate(bars['magnitude'])} | {fmt_rate(bars['angle'])} | "
+        apart = f" ({bars['rounding_level']} at rounding level, not counted)" if bars.get("rounding_level") else ""
+        lines.append(f"| {md(label)}{mark} | {fmt_rate(bars['magnitude'])}{apart} | {fmt_rate(bars['angle'])} | "
                      f"{fmt_rate(bars['d_c'])} | {sigma} |")
     return lines if len(lines) > 2 else []
 
@@ -325,7 +330,8 @@ def sections(results: dict[str, Any], figure_paths: dict[str, tuple[str, str]]) 
             out += ["Error bars: each identified contact carries a standard uncertainty σ (the free-motion residual "
                     "level, plus a causal residual's lag times its slope, propagated through the identification); "
                     "the share whose truth lies within ±1.96σ (95 % if the bars were right and the errors normal), "
-                    "and the median σ:", ""] + bars + [""]
+                    "and the median σ; a σ at rounding level (below 1e-6 of |F|: ideal data with a model of the "
+                    "plant's own structure) is no error bar and is not counted:", ""] + bars + [""]
         per_link = _per_link_table(results, name)
         if per_link:
             out += ["Per link (points are claimed only where the line of action or the particle filter determines "
