@@ -12,24 +12,47 @@ from impactid.io.columnmap import ColumnMapError, load_column_map, parse_column_
 
 from conftest import call, simulated_robot
 
-def _find_data() -> Path:
-    """The real UR10 logs: $IMPACTID_SHARED_DATA, else a ``shared/data`` beside any parent of this checkout,
-    else the copy kept with the tests (``tests/data``, MIT licence, see its README)."""
+KEPT = Path(__file__).resolve().parent / "data" / "ur10-ext_observer"
+"""The copy kept with the tests (MIT licence, see its README): every checkout has the real logs."""
+
+
+def _data_candidates() -> list[Path]:
+    """Where the real UR10 logs are looked for, first first: $IMPACTID_SHARED_DATA, a ``shared/data`` beside
+    any parent of this checkout, the copy kept with the tests."""
     import os
 
-    if os.environ.get("IMPACTID_SHARED_DATA"):
-        return Path(os.environ["IMPACTID_SHARED_DATA"]) / "ur10-ext_observer"
-    for parent in Path(__file__).resolve().parents:
-        candidate = parent / "shared" / "data" / "ur10-ext_observer"
-        if candidate.is_dir():
+    found = [Path(os.environ["IMPACTID_SHARED_DATA"]) / "ur10-ext_observer"] if os.environ.get("IMPACTID_SHARED_DATA") else []
+    found += [parent / "shared" / "data" / "ur10-ext_observer" for parent in Path(__file__).resolve().parents]
+    return found + [KEPT]
+
+
+def _find_data() -> Path:
+    """The first candidate that holds both logs (the kept copy when none does, so a skip names it)."""
+    for candidate in _data_candidates():
+        if (candidate / "no_torque.csv").is_file() and (candidate / "ur-static.csv").is_file():
             return candidate
-    return Path(__file__).resolve().parent / "data" / "ur10-ext_observer"
+    return KEPT
 
 
 DATA = _find_data()
 K = np.array([10.0, 10.6956, 8.4566, 9.0029, 9.48, 10.1232])
-needs_data = pytest.mark.skipif(not (DATA / "no_torque.csv").is_file(),
-                                reason=f"the real UR10 logs are not in {DATA} ($IMPACTID_SHARED_DATA)")
+needs_data = pytest.mark.skipif(
+    not (DATA / "no_torque.csv").is_file(),
+    reason=f"the real UR10 logs are in none of: {', '.join(map(str, dict.fromkeys(_data_candidates())))}")
+
+
+def test_the_real_logs_are_there_so_no_real_data_test_skips():
+    """The copy kept with the tests holds both logs, so the real-data tests run in every checkout (a skip would
+    name where it looked); $IMPACTID_SHARED_DATA, when set, must hold them (a wrong path is an error, not a
+    silent fallback to the copy)."""
+    import os
+
+    assert (KEPT / "no_torque.csv").is_file() and (KEPT / "ur-static.csv").is_file() and (KEPT / "LICENSE").is_file()
+    assert (DATA / "no_torque.csv").is_file() and (DATA / "ur-static.csv").is_file()
+    shared = os.environ.get("IMPACTID_SHARED_DATA")
+    if shared:
+        assert DATA == Path(shared) / "ur10-ext_observer", f"$IMPACTID_SHARED_DATA={shared} holds no ur10-ext_observer logs"
+    assert len((DATA / "no_torque.csv").read_text().splitlines()) == 531
 
 
 def one_line(err):
@@ -200,27 +223,86 @@ def test_bag_errors_are_one_line(tmp_path, capsys):
 
 
 # ------------------------------------------------------------------------------------ replay
+def _replay(capsys, *logs, free=None, out=None):
+    """``impactid replay`` of ``logs`` (momentum observer) as JSON; ``free``: the collision-free log to tune on."""
+    args = ["replay", *map(str, logs), "--columns", "ur10_ext_observer", "--robot", "ur10", "--estimator", "momentum",
+            "--json"] + (["--free", str(free)] if free else []) + (["--out", str(out)] if out else [])
+    code, stdout, err = call(capsys, *args)
+    assert code == 0, err
+    return json.loads(stdout)["per_estimator"]["momentum"]
+
+
+def _static_events(band: dict) -> list[tuple[float, int]]:
+    """What the static log itself shows, without any estimator: the events of the direct static estimate
+    g(q) - tau_m at the replay's band of thresholds, each as (start on the log's clock, the link it points to:
+    the last joint whose static torque exceeds its threshold at the event's peak, as a contact on link k loads
+    joints 1..k only)."""
+    from impactid import api
+    from impactid.identification.detect import DetectorConfig, detect
+    from impactid.tuning import ThresholdBand
+
+    run = api.open_log(DATA / "ur-static.csv", robot="ur10", columns="ur10_ext_observer")
+    log = run.log
+    direct = run.model.gravity_torque(log.q) - log.tau_m
+    thr = ThresholdBand.from_dict(band, 6, "replay").along(log)
+    out = []
+    for ev in detect(direct, thr, log.dt, DetectorConfig()):
+        ratio = np.abs(direct[ev.start:ev.stop]) / thr[ev.start:ev.stop]
+        score = ratio.max(axis=1)
+        peak = ratio[score >= 0.9 * score.max()]
+        loaded = np.flatnonzero(np.median(peak, axis=0) > 1.0)
+        if loaded.size == 0:
+            loaded = np.flatnonzero(ratio.max(axis=0) > 1.0)
+        out.append((float(log.t[ev.start]), int(loaded[-1]) + 1))
+    return out
+
+
 @needs_data
 def test_replay_on_the_real_ur10_logs(tmp_path, capsys):
+    """Friction explains most of the free-motion floor (held-out half); at rest the residual equals the static
+    estimate within twice the at-rest floor (the measured torque's own spread, well under a N m, not the
+    floor in motion); the band's detections on the static log are the events the static estimate shows, when
+    it shows them (within the observer's lag) and on the link it points to."""
     out = tmp_path / "replay"
-    code, stdout, err = call(capsys, "replay", str(DATA / "no_torque.csv"), str(DATA / "ur-static.csv"),
-                             "--columns", "ur10_ext_observer", "--robot", "ur10", "--estimator", "momentum",
-                             "--out", str(out), "--json")
-    assert code == 0, err
-    res = json.loads(stdout)
-    est = res["per_estimator"]["momentum"]
-    assert res["friction"]["fitted"]
+    est = _replay(capsys, DATA / "no_torque.csv", DATA / "ur-static.csv", out=out)
     nominal, fitted = np.array(est["floor_nominal"]["p95"]), np.array(est["floor_friction"]["p95"])
     assert np.all(fitted[:3] < 0.6 * nominal[:3])  # fitted friction explains most of joints 1-3's floor
-    free = est["logs"]["no_torque.csv"]
-    assert free["constant"]["n_detections"] == 0 and free["band"]["n_detections"] == 0
     static = est["logs"]["ur-static.csv"]
-    assert static["static_check"]["within_floor"] and static["band"]["n_detections"] >= 1
-    first = static["band"]["detections"][0]
-    assert 333.4 < first["t_detect"] < 378.9 and 1 <= first["link"] <= 6  # on the log's own clock
+    check = static["static_check"]
+    rest, motion = np.array(check["floor_p95"]), np.array(check["floor_motion_p95"])
+    assert np.all(rest < 1.0) and np.all(rest < 0.2 * motion)  # the at-rest floor, not the one in motion
+    assert check["within_floor"] and np.all(np.array(check["diff_p95"]) <= 2 * rest), check
+    shown = _static_events(est["band"])
+    found = static["band"]["detections"]
+    assert len(shown) >= 3 and len(found) == len(shown), (found, shown)
+    lag = 3 * check["aligned_by_s"] + 0.02  # the observer's delay, and two samples of confirmation
+    for ev, (t_data, link) in zip(found, shown):
+        assert t_data <= ev["t_detect"] <= t_data + lag, (ev["t_detect"], t_data)  # on the log's own clock
+        assert ev["link"] == link, (ev, link)
     written = sorted(p.name for p in out.iterdir())
     assert {"replay.md", "replay.json", "figures"} <= set(written)
-    assert "Free-motion residual floor" in (out / "replay.md").read_text()
+    text = (out / "replay.md").read_text()
+    assert "Free-motion residual floor" in text and "at-rest floor" in text
+    assert "0 (in-sample)" in text  # no_torque.csv's own detections: its thresholds were tuned on it
+
+
+@needs_data
+def test_false_alarms_held_out_on_the_half_of_the_free_motion_the_thresholds_did_not_see(tmp_path, capsys):
+    """On the log that tuned them, thresholds cannot show a false alarm (none is below that log's largest
+    excursion): replay's 0 on no_torque.csv is in-sample.  Held out, both ways: thresholds (and friction) from
+    one half of no_torque.csv, detections counted on the other.  Tuned on the second half (joints 2-4 reverse
+    8-12 times there), the first (2-4 reversals) shows none; tuned on the first, the second half's reversals
+    exceed them (its residual peaks at 2-5 times the first's): 2.8 s of motion does not support 1 alarm per
+    hour, and the README says so."""
+    rows = (DATA / "no_torque.csv").read_text().splitlines()
+    half = len(rows) // 2
+    first, second = tmp_path / "first_half.csv", tmp_path / "second_half.csv"
+    first.write_text("\n".join(rows[:half]) + "\n")
+    second.write_text("\n".join(rows[half:]) + "\n")
+    held_first = _replay(capsys, first, free=second)["logs"]["first_half.csv"]
+    held_second = _replay(capsys, second, free=first)["logs"]["second_half.csv"]
+    assert held_first["constant"]["n_detections"] == 0 and held_first["band"]["n_detections"] == 0
+    assert held_second["constant"]["n_detections"] >= 1 and held_second["band"]["n_detections"] >= 1
 
 
 @needs_data

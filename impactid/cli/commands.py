@@ -328,7 +328,8 @@ def cmd_replay(args: argparse.Namespace) -> int:
         if "floor_friction" in e:
             print(f"    floor p95, with friction:  {_row(e['floor_friction']['p95'])} N m  (friction explains "
                   + " / ".join(f"{100 * x:.0f}%" for x in e["friction_explains"]) + ")")
-        print(f"    thresholds for {target:g}/h: {_row(e['thresholds'], 1)} N m ({', '.join(e['threshold_method'])})")
+        print(f"    thresholds for {target:g}/h: {_row(e['thresholds'], 1)} N m ({', '.join(e['threshold_method'])}; "
+              f"tuned on {', '.join(results['free_logs'])}, whose own detections below are in-sample)")
         band = e["band"]
         print(f"    band for {target:g}/h: at rest " + _row([lv * b for lv, b in zip(band["level"], band["base"])], 1)
               + " N m, + " + _row([lv * k for lv, k in zip(band["level"], band["speed"])], 1) + " N m per rad/s, + "
@@ -337,12 +338,14 @@ def cmd_replay(args: argparse.Namespace) -> int:
             for kind in ("constant", "band"):
                 found = d[kind]
                 shown = ", ".join(f"{ev['t_detect']:.2f} s link {ev['link']}" for ev in found["detections"][:6])
+                in_sample = " (in-sample: these thresholds were tuned on this log)" if name in results["free_logs"] else ""
                 print(f"    {name}, {kind} thresholds: {found['n_detections']} detection(s)" + (f": {shown}" if shown else "")
-                      + (" ..." if found["n_detections"] > 6 else ""))
+                      + (" ..." if found["n_detections"] > 6 else "") + in_sample)
             if d["static_check"]:
                 s = d["static_check"]
                 print(f"      at rest vs g(q) - tau_m: p95 difference {_row(s['diff_p95'])} N m "
-                      f"({'within' if s['within_floor'] else 'NOT within'} the floor)")
+                      f"({'within' if s['within_floor'] else 'NOT within'} twice the at-rest floor, "
+                      f"{_row(s['floor_p95'])} N m)")
     if args.out:
         print(f"wrote {Path(args.out).expanduser()}/replay.md, replay.json and figures/")
     return 0

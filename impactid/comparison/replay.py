@@ -13,8 +13,9 @@ Real logs have no ground truth, so replay reports what they can tell:
   a speed-dependent band (:class:`impactid.tuning.ThresholdBand`, tight at rest, wider in fast motion)
   tuned to the same target;
 * for a log at rest (|q_dot| < :data:`STATIC_QD` nearly everywhere) **the direct static estimate**
-  g(q) - tau_m beside each estimator's residual: at rest every estimator must agree with it to within
-  its own free-motion floor.
+  g(q) - tau_m beside each estimator's residual: at rest every estimator must agree with it (delayed by the
+  estimator's declared delay) to within twice the at-rest floor, the static estimate's own spread at rest
+  (:func:`static_check`).
 
 The results go to ``replay.json``, a Markdown section ``replay.md`` and figures, in an output folder
 (:func:`impactid.api.replay`; the report is :mod:`impactid.report.replay`).
@@ -148,12 +149,9 @@ def replay(logs: Sequence[NamedLog], free: Sequence[NamedLog], spec: Any, model:
             static = None
             if np.percentile(np.abs(log.qd), 99) < STATIC_QD:
                 direct = model.gravity_torque(log.q) - log.tau_m  # at rest: tau_ext = g(q) - tau_m
-                settle = log.t >= log.t[0] + max(SETTLE_S, 5 * _make(est).reset(use, log.dt).residual_delay())
-                diff = np.abs(result.residual[settle, :log.n_joints] - direct[settle])
-                floor = np.asarray(entry["floor_nominal"]["p95"])
-                static = {"diff_p95": np.percentile(diff, 95, axis=0).tolist(), "diff_max": diff.max(axis=0).tolist(),
-                          "floor_p95": floor.tolist(),
-                          "within_floor": bool(np.all(np.percentile(diff, 95, axis=0) <= floor))}
+                delay = _make(est).reset(use, log.dt).residual_delay()
+                static = static_check(log.t, result.residual[:, :log.n_joints], direct, delay,
+                                      entry["floor_nominal"]["p95"])
                 out["traces"][est].setdefault("_static", {})[item.name] = {
                     "t": log.t, "residual": result.residual[:, :log.n_joints], "direct": direct,
                     "band": found["band"].thresholds[:, :log.n_joints] if found["band"].thresholds.ndim == 2 else None,
@@ -168,6 +166,49 @@ def replay(logs: Sequence[NamedLog], free: Sequence[NamedLog], spec: Any, model:
     return out
 
 
+STATIC_TOLERANCE = 2.0
+"""At rest a residual agrees with the static estimate when their difference (p95) is within this many at-rest
+floors: each of the two is within one floor of the true torque."""
+
+
+def static_check(t: np.ndarray, residual: np.ndarray, direct: np.ndarray, delay_s: float,
+                 motion_floor: Sequence[float]) -> dict[str, Any]:
+    """A residual at rest against the direct static estimate g(q) - tau_m, within the at-rest floor.
+
+    Parameters
+    ----------
+    t : numpy.ndarray, shape (N,)
+        The log's clock, s (uniform).
+    residual : numpy.ndarray, shape (N, n)
+        The estimator's residual, N m.
+    direct : numpy.ndarray, shape (N, n)
+        The direct static estimate g(q) - tau_m, N m.
+    delay_s : float
+        The estimator's declared delay, s: a causal residual trails the static estimate by that much, so it
+        is compared with the static estimate that long before.
+    motion_floor : sequence of n floats
+        The free-motion floor p95 per joint, N m (reported beside, not compared with: in motion the floor
+        holds the model's and friction's errors, 20-40 times what rest shows).
+
+    Returns
+    -------
+    dict
+        ``diff_p95`` and ``diff_max`` of |residual - static estimate| per joint (N m) after the observers
+        settle (:data:`SETTLE_S`, at least 5 delays); ``floor_p95``, the at-rest floor: the spread of the
+        static estimate from one sample to the next (p95 of |d[k] - d[k-1]| / sqrt 2 per joint, the white part
+        of the measured torque's noise, which every estimator reads; slow external torques hardly move it
+        between samples); ``within_floor``: every joint's difference within :data:`STATIC_TOLERANCE` floors.
+    """
+    settle = t >= t[0] + max(SETTLE_S, 5 * delay_s)
+    aligned = np.column_stack([np.interp(t - delay_s, t, direct[:, j]) for j in range(direct.shape[1])])
+    diff = np.abs(residual[settle] - aligned[settle])
+    floor = np.percentile(np.abs(np.diff(direct[settle], axis=0)), 95, axis=0) / np.sqrt(2.0)
+    p95 = np.percentile(diff, 95, axis=0)
+    return {"diff_p95": p95.tolist(), "diff_max": diff.max(axis=0).tolist(), "floor_p95": floor.tolist(),
+            "floor_motion_p95": [float(x) for x in motion_floor], "aligned_by_s": float(delay_s),
+            "tolerance": STATIC_TOLERANCE, "within_floor": bool(np.all(p95 <= STATIC_TOLERANCE * floor))}
+
+
 def _make(estimator_id: str) -> Any:
     from impactid.estimators import make
 
@@ -178,4 +219,4 @@ def jsonable(results: dict[str, Any]) -> dict[str, Any]:
     return {k: v for k, v in results.items() if k != "traces"}
 
 
-__all__ = ["DEFAULT_ESTIMATORS", "NamedLog", "fit_friction", "jsonable", "replay"]
+__all__ = ["DEFAULT_ESTIMATORS", "NamedLog", "fit_friction", "jsonable", "replay", "static_check"]

@@ -48,17 +48,25 @@ def markdown(results: dict[str, Any], figures: dict[str, str]) -> str:
                 d = e["logs"][x["name"]][kind]
                 shown = "; ".join(f"{ev['t_detect']:.2f} s link {ev['link']}" for ev in d["detections"][:4])
                 more = f" (+{d['n_detections'] - 4})" if d["n_detections"] > 4 else ""
-                cells.append(f"{d['n_detections']}" + (f": {shown}{more}" if shown else ""))
+                in_sample = " (in-sample)" if x["name"] in results["free_logs"] else ""
+                cells.append(f"{d['n_detections']}" + (f": {shown}{more}" if shown else "") + in_sample)
             lines.append(f"| {est} | {kind} | {shown_thr} | {how} | " + " | ".join(cells) + " |")
     hours = results["free_hours"]
-    lines += ["", f"The thresholds rest on {hours * 3600:.1f} s of collision-free motion: zero alarms there bound the "
-              f"false-alarm rate only below {3.0 / hours:.0f} per hour (95 %, Poisson), so the target is reached by "
-              "extrapolating the tail of the residual's excursions (see impactid.tuning), not by counting."]
+    lines += ["", f"The thresholds rest on {hours * 3600:.1f} s of collision-free motion ({', '.join(results['free_logs'])}): "
+              f"zero alarms there bound the false-alarm rate only below {3.0 / hours:.0f} per hour (95 %, Poisson), so "
+              "the target is reached by extrapolating the tail of the residual's excursions (see impactid.tuning), not "
+              "by counting.  The detections on those logs themselves are in-sample: while the target allows less than "
+              "one alarm in that time, no threshold is below the largest excursion of the data it was tuned on, so "
+              "they cannot show a false alarm; only a log the thresholds have not seen can (replay one half of a "
+              "free log with --free set to the other)."]
     statics = [(est, name, d["static_check"]) for est, e in results["per_estimator"].items()
                for name, d in e["logs"].items() if d["static_check"]]
     if statics:
         lines += ["", "### At rest: each residual against the direct static estimate g(q) - tau_m", "",
-                  "| estimator | log | difference p95 (N m) | its floor p95 (N m) | within |", "|---|---|---|---|---|"]
+                  "Delayed by the estimator's declared delay; the at-rest floor is the static estimate's own spread "
+                  "from one sample to the next (p95 of |Δd| / √2: the measured torque's noise); within: a difference "
+                  "of at most twice that floor (each estimate within one floor of the truth).", "",
+                  "| estimator | log | difference p95 (N m) | at-rest floor p95 (N m) | within |", "|---|---|---|---|---|"]
         for est, name, s in statics:
             lines.append(f"| {est} | {name} | {row(s['diff_p95'])} | {row(s['floor_p95'])} | "
                          f"{'yes' if s['within_floor'] else 'no'} |")
