@@ -335,10 +335,12 @@ def test_html_report_parses_embeds_every_figure_and_does_not_overflow(quick_runs
 
 
 def test_report_rerenders_from_results_without_simulating(quick_runs, tmp_path, monkeypatch):
-    """Rendering reads results.json only: no PyBullet client is opened (whatever name a caller binds the
-    simulation by, it must connect) and no estimator is reset.  The counters are shown to see a simulation
-    and an estimator first, so the guard can trigger."""
+    """Rendering reads results.json only: PyBullet never steps (whatever name a caller binds the simulation
+    by, and though the plant reuses an open client, every simulated sample is a stepSimulation) and no
+    estimator is reset.  The counters are shown to see a simulation and an estimator first, so the guard can
+    trigger."""
     import shutil
+    from collections import Counter
 
     import pybullet
 
@@ -348,21 +350,31 @@ def test_report_rerenders_from_results_without_simulating(quick_runs, tmp_path, 
     from impactid.model import Planar3Model
     from impactid.robots.planar_arm import RobotParams
 
-    work: list[str] = []
-    connect, reset = pybullet.connect, Estimator.reset
-    monkeypatch.setattr(pybullet, "connect", lambda *a, **k: work.append("pybullet.connect") or connect(*a, **k))
-    monkeypatch.setattr(Estimator, "reset", lambda self, *a, **k: work.append(f"{self.id}.reset") or reset(self, *a, **k))
-    log = impactid.plant.simulate(impactid.plant.free_scenario(np.random.default_rng(0), duration=0.05),
-                                  np.random.default_rng(1))
+    work: Counter[str] = Counter()
+    step, reset = pybullet.stepSimulation, Estimator.reset
+
+    def counted_step(*a, **k):
+        work["pybullet.stepSimulation"] += 1
+        return step(*a, **k)
+
+    def counted_reset(self, *a, **k):
+        work[f"{self.id}.reset"] += 1
+        return reset(self, *a, **k)
+
+    monkeypatch.setattr(pybullet, "stepSimulation", counted_step)
+    monkeypatch.setattr(Estimator, "reset", counted_reset)
+    for _ in range(2):  # the second run reuses the process's open client: still counted
+        log = impactid.plant.simulate(impactid.plant.free_scenario(np.random.default_rng(0), duration=0.05),
+                                      np.random.default_rng(1))
     make("momentum").reset(Planar3Model.from_params(RobotParams()), log.dt)
-    assert work == ["pybullet.connect", "momentum.reset"]  # the counters see a simulation and an estimator
+    assert work["pybullet.stepSimulation"] >= 2 * log.n_samples and work["momentum.reset"] == 1, work  # they see both
     work.clear()
 
     folder = tmp_path / "copy"
     shutil.copytree(quick_runs[0], folder)
     (folder / "report.md").unlink()
     report_mod.render(folder)
-    assert work == []
+    assert not work, work
     assert (folder / "report.md").read_text() == (quick_runs[0] / "report.md").read_text()
 
 
