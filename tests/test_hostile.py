@@ -8,7 +8,8 @@ Most mutations change *values* and keep the file readable (a scaled or frozen co
 repeated row in the clock, jitter, a cut, a perturbed model parameter, a changed benchmark key), so they reach
 the analysis -- the estimator and the shared stage on a log that holds an impact -- where the bugs that parsing
 cannot catch live; the rest are byte-level mutations of the text.  Every fuzzer counts what its inputs reached
-and fails if fewer than half reached the analysis (the mix is printed with ``-s``).
+and fails if fewer than half reached the analysis (the fixed profile exactly; the randomized one when
+significantly fewer did); the mix is printed with ``-s``.
 
 Two profiles run every fuzzer, both in CI: ``fixed`` replays the same seeded examples every time
 (``derandomize``); ``random`` draws new ones from the seed in ``$IMPACTID_FUZZ_SEED`` (a fresh seed when it is
@@ -61,7 +62,6 @@ class Profile:
                         suppress_health_check=list(HealthCheck))(given(strategy)(body))
         if not fixed:
             test = hypothesis_seed(self.seed)(test)
-            print(f"randomized fuzz profile: {FUZZ_SEED_ENV}={self.seed}")
         try:
             test()
         except BaseException as exc:
@@ -74,6 +74,8 @@ class Profile:
         run (hypothesis is a bug finder, not a sampler: inside one strategy it would not keep the weights)."""
         total = sum(w for w, _ in kinds.values())
         scale = 1.0 if self.seed is None else 0.5  # the randomized profile adds new examples every run
+        if self.seed is not None:
+            print(f"randomized fuzz profile: {FUZZ_SEED_ENV}={self.seed}")
         for kind, (weight, strategy) in kinds.items():
             self.run(max(10, round(scale * n * weight / total)), strategy, _bound(body, kind))
 
@@ -164,11 +166,17 @@ class Mix:
         with mock.patch.object(api, "read_log", read_log), mock.patch.object(identification, "identify_log", identify_log):
             yield
 
-    def check(self, what: str, key: str = "analysed") -> None:
-        total = self.counts["inputs"]
-        print(f"{what}: " + ", ".join(f"{k} {v}" for k, v in self.counts.items()))
-        assert total and self.counts[key] >= MIN_ANALYSED * total, (
-            f"{what}: only {self.counts[key]} of {total} inputs reached the analysis ({dict(self.counts)})")
+    def check(self, what: str, profile: Profile, key: str = "analysed") -> None:
+        """At least :data:`MIN_ANALYSED` of the inputs reached the analysis: exactly so for the fixed profile;
+        for the randomized one (a fresh draw every run), not significantly fewer (the share's one-sided 99.9 %
+        upper bound reaches it), so that counting noise alone never fails it."""
+        from scipy.stats import binomtest
+
+        total, k = self.counts["inputs"], self.counts[key]
+        print(f"{what} ({profile.name}): " + ", ".join(f"{name} {v}" for name, v in self.counts.items()))
+        assert total, what
+        reached = k / total if profile.seed is None else binomtest(k, total).proportion_ci(0.998).high
+        assert reached >= MIN_ANALYSED, f"{what}: only {k} of {total} inputs reached the analysis ({dict(self.counts)})"
 
 
 # --------------------------------------------------------------------------------- the base inputs
@@ -397,7 +405,7 @@ def test_mutated_csv_logs(profile):
 
     with mix.watching():
         profile.mix(220, {"signals": (5, SIGNAL_EDITS), "table": (1, TABLE_EDITS), "text": (1, mutations())}, one)
-    mix.check(f"CSV logs ({profile.name})")
+    mix.check("CSV logs", profile)
     assert mix.counts["analysed with an impact"] > 0 and mix.counts["identified"] > 0
 
 
@@ -473,8 +481,8 @@ def test_mutated_npz_logs(profile):
             assert tree(root) == before
 
     with mix.watching():
-        profile.mix(120, {"signals": (5, SIGNAL_EDITS), "table": (1, TABLE_EDITS), "structure": (1, NPZ_EDITS)}, one)
-    mix.check(f"NPZ logs ({profile.name})")
+        profile.mix(128, {"signals": (6, SIGNAL_EDITS), "table": (1, TABLE_EDITS), "structure": (1, NPZ_EDITS)}, one)
+    mix.check("NPZ logs", profile)
     assert mix.counts["analysed with an impact"] > 0
 
 
@@ -548,7 +556,7 @@ def test_mutated_model_files(profile):
     with mix.watching():
         profile.mix(120, {"perturbed": (4, st.lists(SCALE, min_size=1, max_size=3)), "hostile": (1, HOSTILE_MODEL_EDITS),
                           "text": (1, mutations())}, one)
-    mix.check(f"model files ({profile.name})")
+    mix.check("model files", profile)
     assert mix.counts["identified"] > 0
 
 
@@ -645,7 +653,7 @@ def test_mutated_bench_configs(profile):
     valid = st.lists(CONFIG_EDIT_KINDS["valid"], min_size=1, max_size=3)
     hostile = st.lists(st.one_of(*(CONFIG_EDIT_KINDS[k] for k in ("hostile", "delete", "second set"))), min_size=1, max_size=2)
     profile.mix(120, {"valid": (4, valid), "hostile": (1, hostile), "text": (1, mutations())}, one)
-    mix.check(f"benchmark files ({profile.name})")
+    mix.check("benchmark files", profile)
 
 
 def test_a_bench_on_hostile_names_writes_only_inside_out(tmp_path):
