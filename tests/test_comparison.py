@@ -1,4 +1,5 @@
 import json
+import math
 import re
 import subprocess
 import sys
@@ -99,6 +100,56 @@ def test_rates_have_exact_intervals_and_errors_bands_and_mean_intervals():
     assert alarms["per_hour"] == 0 and alarms["per_hour_ci95_high"] == pytest.approx(2 * 3.689, rel=1e-3)
 
 
+def _scored_runs(sensors, estimator, seeds=(1, 2, 3)):
+    """Records of impacts on link 3 (the plant's own model), as the bench scores them."""
+    from impactid.comparison.runner import _score_impact
+    from impactid.estimators import make
+    from impactid.identification import identify_log
+    from impactid.model import Planar3Model
+    from impactid.plant import random_scenario, simulate
+    from impactid.robots.planar_arm import RobotParams
+
+    model = Planar3Model.from_params(RobotParams(), source="exact")
+    records = []
+    for seed in seeds:
+        scenario_rng, noise_rng = (np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(2))
+        scenario = random_scenario(scenario_rng, link=3, sensors=sensors)
+        log = simulate(scenario, noise_rng)
+        found = identify_log(log, make(estimator), model)
+        records.append(_score_impact(estimator, "joint_torque", found.residual, log, found.collisions, scenario,
+                                     found.thresholds, True))
+    return records
+
+
+def test_error_bar_coverage_never_counts_bars_at_rounding_level():
+    """Ideal sensors and the plant's own model, direct estimation (no lag): the residual, and so every error bar
+    and every error, is rounding; coverage is then not applicable (never a k/n that another machine's
+    arithmetic changes).  On realistic sensors (momentum observer) the bars are physical and counted.  Each
+    side is orders of magnitude from the floor."""
+    from impactid.comparison.metrics import ERROR_BAR_FLOOR, _coverage, has_error_bar
+    from impactid.report.render import _error_bar_table
+
+    ideal, realistic = _scored_runs("ideal", "direct"), _scored_runs("realistic", "momentum")
+    assert all("magnitude_std" in r for r in ideal + realistic)
+    assert all(r["magnitude_std"] <= 1e-3 * ERROR_BAR_FLOOR * r["true_magnitude"] for r in ideal)
+    assert all(r["magnitude_std"] >= 1e3 * ERROR_BAR_FLOOR * r["true_magnitude"] for r in realistic)
+    assert not any(has_error_bar(r) for r in ideal) and all(has_error_bar(r) for r in realistic)
+    none = _coverage(ideal)
+    assert none["applicable"] is False and none["rounding_level"] == 3
+    assert all(none[q]["n"] == 0 and none[q]["rate"] is None and none[q]["median_std"] is None
+               for q in ("magnitude", "angle", "d_c"))
+    counted = _coverage(realistic)
+    assert counted["applicable"] and counted["rounding_level"] == 0 and counted["magnitude"]["n"] == 3
+    assert counted["magnitude"]["median_std"] > 0.01
+    mixed = _coverage(ideal + realistic)
+    assert mixed["rounding_level"] == 3 and mixed["magnitude"]["n"] == 3
+    assert mixed["magnitude"]["k"] == counted["magnitude"]["k"]
+    results = {"scenarios": {"s": {"planar": True, "estimators": {"direct": {"error_bars": none, "structure_match": True}}}},
+               "order": {"estimators": ["direct"]}}
+    table = _error_bar_table(results, "s")
+    assert "n/a: σ at rounding level (3 contacts)" in table[-1] and not re.search(r"\d+/\d+", table[-1])
+
+
 def test_needed_measurements_follow_the_declarations():
     assert needed_measurements(["q", "qd", "tau_m"], ["qdd"]) == "τ_m, Q, Q̇ (Q̈ if measured)"
     assert needed_measurements(["q", "qd", "tau_m", "base_wrench"], []) == "τ_m, Q, Q̇, F_base, T_base"
@@ -140,6 +191,58 @@ def test_quick_bench_writes_everything_with_intervals(quick_runs):
     assert {"per_hour", "per_hour_ci95_high", "hours", "k"} <= set(m["false_alarms"])
     assert set(results["timing"]["phases_s"]) >= {"excitation", "calibration", "evaluation", "speed", "report"}
     assert results["timing"]["cpu_s"]["simulate"] > 0
+    checked = 0
+    for sc in results["scenarios"].values():  # every interval of every set and estimator holds its value
+        for label, m in sc["estimators"].items():
+            for key in ("detection", "detection_detectable", "early_detection", "isolation", "identification"):
+                if m.get(key) is not None:
+                    _check_rate(m[key], f"{label} {key}")
+                    checked += 1
+            for key in ("tau_ext_error_nm", "force_error_n", "angle_error_deg", "d_c_error_m"):
+                for e in (m[key] if isinstance(m.get(key), list) else [m.get(key)]):
+                    if e is not None and e["n"]:
+                        _check_error(e, f"{label} {key}")
+                        checked += 1
+            _check_per_hour(m["false_alarms"], label)
+    assert checked > 100
+
+
+def _check_rate(r, what):
+    """k of n, its rate, and the exact (Clopper-Pearson) interval, recomputed from the beta quantiles."""
+    from scipy.stats import beta
+
+    k, n = r["k"], r["n"]
+    assert isinstance(k, int) and isinstance(n, int) and 0 <= k <= n, (what, r)
+    if n == 0:
+        assert r["rate"] is None and r["ci95_low"] is None and r["ci95_high"] is None, (what, r)
+        return
+    low = 0.0 if k == 0 else beta.ppf(0.025, k, n - k + 1)
+    high = 1.0 if k == n else beta.ppf(0.975, k + 1, n - k)
+    assert r["rate"] == pytest.approx(k / n, rel=1e-12), (what, r)
+    assert 0.0 <= r["ci95_low"] <= r["rate"] <= r["ci95_high"] <= 1.0, (what, r)
+    assert r["ci95_low"] == pytest.approx(low, abs=1e-9) and r["ci95_high"] == pytest.approx(high, abs=1e-9), (what, r)
+
+
+def _check_error(e, what):
+    """An error's spread band, the interval of its mean (holding the mean) and |mean| + band95."""
+    assert e["n"] >= 1 and math.isfinite(e["mean"]) and e["std"] >= 0, (what, e)
+    assert e["band95"] == pytest.approx(1.96 * e["std"], rel=1e-12, abs=1e-300), (what, e)
+    low, high = e["mean_ci95"]
+    assert low <= e["mean"] <= high, (what, e)
+    if e["n"] > 1 and e["std"] > 0:  # a bootstrap interval of the mean spans about 2 x 1.96 sigma / sqrt(n)
+        assert 0 < high - low <= 4 * 1.96 * e["std"] / math.sqrt(e["n"]), (what, e)
+    assert e["paper_score"] == pytest.approx(abs(e["mean"]) + e["band95"], rel=1e-12, abs=1e-300), (what, e)
+
+
+def _check_per_hour(f, what):
+    """k false alarms in T hours: k / T and the exact Poisson interval, recomputed from the gamma quantiles."""
+    from scipy.stats import gamma
+
+    k, hours = f["k"], f["hours"]
+    assert k >= 0 and hours > 0, (what, f)
+    assert f["per_hour"] == pytest.approx(k / hours, rel=1e-12), (what, f)
+    assert f["per_hour_ci95_high"] == pytest.approx(gamma.ppf(0.975, k + 1) / hours, rel=1e-9), (what, f)
+    assert f["per_hour_ci95_low"] <= f["per_hour"] <= f["per_hour_ci95_high"], (what, f)
 
 
 def test_quick_bench_is_identical_outside_timing_whatever_the_workers(quick_runs):
@@ -240,15 +343,46 @@ def test_html_report_parses_embeds_every_figure_and_does_not_overflow(quick_runs
 
 
 def test_report_rerenders_from_results_without_simulating(quick_runs, tmp_path, monkeypatch):
+    """Rendering reads results.json only: PyBullet never steps (whatever name a caller binds the simulation
+    by, and though the plant reuses an open client, every simulated sample is a stepSimulation) and no
+    estimator is reset.  The counters are shown to see a simulation and an estimator first, so the guard can
+    trigger."""
     import shutil
+    from collections import Counter
+
+    import pybullet
+
+    import impactid.plant
+    from impactid.estimators import make
+    from impactid.estimators.base import Estimator
+    from impactid.model import Planar3Model
+    from impactid.robots.planar_arm import RobotParams
+
+    work: Counter[str] = Counter()
+    step, reset = pybullet.stepSimulation, Estimator.reset
+
+    def counted_step(*a, **k):
+        work["pybullet.stepSimulation"] += 1
+        return step(*a, **k)
+
+    def counted_reset(self, *a, **k):
+        work[f"{self.id}.reset"] += 1
+        return reset(self, *a, **k)
+
+    monkeypatch.setattr(pybullet, "stepSimulation", counted_step)
+    monkeypatch.setattr(Estimator, "reset", counted_reset)
+    for _ in range(2):  # the second run reuses the process's open client: still counted
+        log = impactid.plant.simulate(impactid.plant.free_scenario(np.random.default_rng(0), duration=0.05),
+                                      np.random.default_rng(1))
+    make("momentum").reset(Planar3Model.from_params(RobotParams()), log.dt)
+    assert work["pybullet.stepSimulation"] >= 2 * log.n_samples and work["momentum.reset"] == 1, work  # they see both
+    work.clear()
 
     folder = tmp_path / "copy"
     shutil.copytree(quick_runs[0], folder)
     (folder / "report.md").unlink()
-    import impactid.plant.sim as sim
-
-    monkeypatch.setattr(sim, "simulate", lambda *a, **k: (_ for _ in ()).throw(AssertionError("simulated")))
     report_mod.render(folder)
+    assert not work, work
     assert (folder / "report.md").read_text() == (quick_runs[0] / "report.md").read_text()
 
 

@@ -85,18 +85,32 @@ def _event_line(event: Any, planar: bool) -> str:
     return line
 
 
+def _prior(args: argparse.Namespace) -> Any:
+    """The planar prior of --prior-d, --prior-angle and --prior-normal; a refusal names the flag."""
+    from impactid.identification import Prior
+
+    for flag, kwargs in (("--prior-d", {"d": args.prior_d}), ("--prior-angle", {"angle_deg": args.prior_angle})):
+        try:
+            Prior(**kwargs)
+        except ValueError as exc:
+            raise CliError(f"{flag}: {exc}") from exc
+    try:
+        return Prior(d=args.prior_d, angle_deg=args.prior_angle, normal=args.prior_normal)
+    except ValueError as exc:
+        raise CliError(f"--prior-angle, --prior-normal: {exc}") from exc
+
+
 def cmd_identify(args: argparse.Namespace) -> int:
     """Detect, isolate and identify every collision in a log."""
     from impactid import api
     from impactid.estimators import make
-    from impactid.identification import Prior
 
     api.check_positive(args.threshold_window, "--threshold-window")
     run = api.open_log(args.log, robot=args.robot, ee=getattr(args, "ee", None), columns=args.columns,
                        topic=args.topic, model_file=args.model)
     log, spec, model, note = run.log, run.robot, run.model, run.note
     estimator = make(args.estimator)
-    prior = Prior(d=args.prior_d, angle_deg=args.prior_angle, normal=args.prior_normal)
+    prior = _prior(args)
     result = api.identify(run, estimator=estimator, threshold_window=args.threshold_window,
                           thresholds=args.thresholds, prior=prior)
     planar = spec.planar
@@ -318,7 +332,8 @@ def cmd_replay(args: argparse.Namespace) -> int:
         if "floor_friction" in e:
             print(f"    floor p95, with friction:  {_row(e['floor_friction']['p95'])} N m  (friction explains "
                   + " / ".join(f"{100 * x:.0f}%" for x in e["friction_explains"]) + ")")
-        print(f"    thresholds for {target:g}/h: {_row(e['thresholds'], 1)} N m ({', '.join(e['threshold_method'])})")
+        print(f"    thresholds for {target:g}/h: {_row(e['thresholds'], 1)} N m ({', '.join(e['threshold_method'])}; "
+              f"tuned on {', '.join(results['free_logs'])}, whose own detections below are in-sample)")
         band = e["band"]
         print(f"    band for {target:g}/h: at rest " + _row([lv * b for lv, b in zip(band["level"], band["base"])], 1)
               + " N m, + " + _row([lv * k for lv, k in zip(band["level"], band["speed"])], 1) + " N m per rad/s, + "
@@ -327,12 +342,14 @@ def cmd_replay(args: argparse.Namespace) -> int:
             for kind in ("constant", "band"):
                 found = d[kind]
                 shown = ", ".join(f"{ev['t_detect']:.2f} s link {ev['link']}" for ev in found["detections"][:6])
+                in_sample = " (in-sample: these thresholds were tuned on this log)" if name in results["free_logs"] else ""
                 print(f"    {name}, {kind} thresholds: {found['n_detections']} detection(s)" + (f": {shown}" if shown else "")
-                      + (" ..." if found["n_detections"] > 6 else ""))
+                      + (" ..." if found["n_detections"] > 6 else "") + in_sample)
             if d["static_check"]:
                 s = d["static_check"]
                 print(f"      at rest vs g(q) - tau_m: p95 difference {_row(s['diff_p95'])} N m "
-                      f"({'within' if s['within_floor'] else 'NOT within'} the floor)")
+                      f"({'within' if s['within_floor'] else 'NOT within'} twice the at-rest floor, "
+                      f"{_row(s['floor_p95'])} N m)")
     if args.out:
         print(f"wrote {Path(args.out).expanduser()}/replay.md, replay.json and figures/")
     return 0
