@@ -59,6 +59,36 @@ def seeded_streams(seed: int, n: int) -> list[np.random.Generator]:
     return [np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(n)]
 
 
+# ------------------------------------------------------------------------------------ output folders
+BENCH_FILES = ("results.json", "table3.md", "report.md", "report.html")
+REPLAY_FILES = ("replay.md", "replay.json")
+TUNE_FILES = ("thresholds.json", "tune.md", "tune.json", "figures/operating_curves.png")
+SWEEP_FILES = ("sweep.csv", "sweep.md", "sweep.json")
+"""The files each command always writes into its ``--out`` folder (checked before any work)."""
+
+
+def output_folder(out: str | Path | None, kind: str, writes: Sequence[str] = ()) -> Any:
+    """The locked output folder of a command (:class:`impactid.io.outputs.OutputFolder`), entered at the
+    command's start so that the lock covers all its work; a context giving None when ``out`` is None."""
+    from contextlib import nullcontext
+
+    from impactid.io.outputs import OutputFolder
+
+    return nullcontext() if out is None else OutputFolder(out, kind, writes)
+
+
+def default_bench_out(presets: Sequence[str] | None = None, config: str | Path | None = None) -> str:
+    """``reports/bench`` for the default sets; ``reports/bench-NAME`` after the presets (or the config
+    file) otherwise, so that ``bench --preset iiwa`` never replaces the planar arm's folder."""
+    from impactid.util.names import PRESET_NAMES
+
+    if config:
+        return f"reports/bench-{Path(config).stem}"
+    if presets and tuple(presets) != tuple(PRESET_NAMES):
+        return "reports/bench-" + "-".join(dict.fromkeys(presets))
+    return "reports/bench"
+
+
 # ---------------------------------------------------------------------------------------------- logs
 @dataclass(frozen=True)
 class RobotLog:
@@ -126,7 +156,7 @@ def model_for(spec: Any, model_file: str | Path | None = None) -> Any:
     return nominal_model(spec)
 
 
-def prepare_log(log: Any, spec: Any, model: Any) -> tuple[Any, str | None]:
+def prepare_log(log: Any, spec: Any, model: Any, source: str | Path | None = None) -> tuple[Any, str | None]:
     """Check the log's units against the robot (:mod:`impactid.io.plausibility`) and put it on a uniform
     clock; returns (log, note), the note saying what was resampled (None when nothing was)."""
     from impactid.io.plausibility import check_log
@@ -147,7 +177,7 @@ def open_log(path: str | Path, *, robot: str | None = None, ee: str | None = Non
     raw = read_log(path, robot=robot, columns=columns, topic=topic)
     spec = robot_of(raw, robot, ee)
     model = model_for(spec, model_file)
-    log, note = prepare_log(raw, spec, model)
+    log, note = prepare_log(raw, spec, model, path)
     return RobotLog(log=log, robot=spec, model=model, note=note, source=str(path))
 
 
@@ -290,7 +320,7 @@ def open_logs(paths: Sequence[str | Path], *, robot: str | None = None, ee: str 
     model = model_for(spec, model_file)
     out = []
     for path, raw in zip(paths, raws):
-        log, note = prepare_log(raw, spec, model)
+        log, note = prepare_log(raw, spec, model, path)
         out.append(RobotLog(log=log, robot=spec, model=model, note=note, source=str(path)))
     return out
 
@@ -305,27 +335,25 @@ def replay(paths: Sequence[str | Path], *, free: Sequence[str | Path] = (), robo
     traces."""
     from impactid.comparison.replay import DEFAULT_ESTIMATORS, NamedLog, jsonable, replay as replay_logs
     from impactid.estimators import get_class
-    from impactid.io.outputs import OutputFolder, check_output_folder
 
     if not (math.isfinite(false_alarms_per_hour) and false_alarms_per_hour > 0):
         raise InputError("--false-alarms-per-hour must be a positive finite number")
-    out_dir = check_output_folder(out) if out else None
-    names = tuple(estimators or DEFAULT_ESTIMATORS)
-    for est in names:
-        get_class(est)
-    loaded = [NamedLog(Path(p).name, read_log(p, robot=robot, columns=columns, topic=topic)) for p in paths]
-    extra = [NamedLog(Path(p).name, read_log(p, robot=robot, columns=columns, topic=topic)) for p in free]
-    spec = robot_of(loaded[0].log, robot, ee)
-    model = model_for(spec, model_file)
-    prepared = [NamedLog(x.name, prepare_log(x.log, spec, model)[0]) for x in loaded]
-    free_logs = [NamedLog(x.name, prepare_log(x.log, spec, model)[0]) for x in extra] or prepared[:1]
-    if len({x.name for x in prepared}) != len(prepared):
-        raise InputError("two logs have the same file name; rename one")
-    results = replay_logs(prepared, free_logs, spec, model, names, false_alarms_per_hour)
-    if out_dir is not None:
-        from impactid.report import replay as replay_report
+    with output_folder(out, "replay", REPLAY_FILES) as folder:  # locked before any work
+        names = tuple(estimators or DEFAULT_ESTIMATORS)
+        for est in names:
+            get_class(est)
+        loaded = [NamedLog(Path(p).name, read_log(p, robot=robot, columns=columns, topic=topic)) for p in paths]
+        extra = [NamedLog(Path(p).name, read_log(p, robot=robot, columns=columns, topic=topic)) for p in free]
+        spec = robot_of(loaded[0].log, robot, ee)
+        model = model_for(spec, model_file)
+        prepared = [NamedLog(x.name, prepare_log(x.log, spec, model, x.name)[0]) for x in loaded]
+        free_logs = [NamedLog(x.name, prepare_log(x.log, spec, model, x.name)[0]) for x in extra] or prepared[:1]
+        if len({x.name for x in prepared}) != len(prepared):
+            raise InputError("two logs have the same file name; rename one")
+        results = replay_logs(prepared, free_logs, spec, model, names, false_alarms_per_hour)
+        if folder is not None:
+            from impactid.report import replay as replay_report
 
-        with OutputFolder(out_dir, "replay") as folder:
             figs = replay_report.draw(results, folder)
             folder.write_text("replay.md", replay_report.markdown(results, figs))
             folder.write_text("replay.json", json.dumps(jsonable(results), indent=1, sort_keys=True, allow_nan=False) + "\n")
@@ -346,22 +374,21 @@ def scenario_sets(config: str | Path | None = None, presets: Sequence[str] | Non
     return tuple(s for n in (presets or PRESET_NAMES) for s in preset_sets(n))
 
 
-def bench(out: str | Path = "reports/bench", *, sets: Sequence[Any] | None = None, config: str | Path | None = None,
+def bench(out: str | Path | None = None, *, sets: Sequence[Any] | None = None, config: str | Path | None = None,
           presets: Sequence[str] | None = None, seed: int = 0, quick: bool = False, workers: int | None = None,
           executor: str = "local", scheduler: str | None = None, time_limit_s: float = 120.0,
           model_file: str | None = None, thresholds_file: str | None = None, progress: bool = True) -> dict[str, Any]:
     """Run a benchmark and write its folder ``out`` (results.json, table3.md, report.md, report.html,
-    figures/); returns the results document.
+    figures/; default :func:`default_bench_out`); returns the results document.
 
     The scenario sets are ``sets``, or those of a benchmark TOML file ``config``, or of built-in
-    ``presets`` (default: the planar arm's; see :func:`scenario_sets`).  Everything is checked before the
-    first simulation: the options, the output folder, the sets, every estimator, the model and thresholds
-    files.
+    ``presets`` (default: the planar arm's; see :func:`scenario_sets`).  The output folder is checked and
+    locked first, then everything else is checked before the first simulation: the options, the sets,
+    every estimator, the model and thresholds files.
     """
     from impactid.comparison.bench import default_workers, prepare_bench, run_bench
     from impactid.comparison.executors import Executor
     from impactid.comparison.results import dumps
-    from impactid.io.outputs import OutputFolder, check_output_folder
     from impactid.report.render import write_outputs
 
     if config and presets:
@@ -369,18 +396,19 @@ def bench(out: str | Path = "reports/bench", *, sets: Sequence[Any] | None = Non
     check_workers(workers)
     check_positive(time_limit_s, "--time-limit")
     seed = check_seed(seed)
-    check_output_folder(out)  # before any work
-    if sets is None:
-        sets = scenario_sets(config, presets)
-    inputs = prepare_bench(sets, model_file, thresholds_file)
-    kind = "dask" if scheduler else executor
-    workers = workers or default_workers()
-    t_start = time.perf_counter()
-    with OutputFolder(out, "bench") as folder, Executor(kind, workers, scheduler) as pool:
-        results = run_bench(inputs, pool, seed=seed, quick=quick, workers=workers, time_limit_s=time_limit_s,
-                            progress=progress)
-        t0 = time.perf_counter()
-        write_outputs(results, folder, pool)
+    out = out if out is not None else default_bench_out(presets, config)
+    with output_folder(out, "bench", BENCH_FILES) as folder:  # locked before any work
+        if sets is None:
+            sets = scenario_sets(config, presets)
+        inputs = prepare_bench(sets, model_file, thresholds_file)
+        kind = "dask" if scheduler else executor
+        workers = workers or default_workers()
+        t_start = time.perf_counter()
+        with Executor(kind, workers, scheduler) as pool:
+            results = run_bench(inputs, pool, seed=seed, quick=quick, workers=workers, time_limit_s=time_limit_s,
+                                progress=progress)
+            t0 = time.perf_counter()
+            write_outputs(results, folder, pool)
         results["timing"]["phases_s"]["report"] = time.perf_counter() - t0
         results["timing"]["wall_s"] = time.perf_counter() - t_start
         folder.write_text("results.json", dumps(results))  # with the report's own time
@@ -389,7 +417,8 @@ def bench(out: str | Path = "reports/bench", *, sets: Sequence[Any] | None = Non
 
 
 def render_report(folder: str | Path) -> None:
-    """Re-render a benchmark folder's table3.md, report.md, report.html and figures/ from its results.json."""
+    """Re-render a benchmark folder's table3.md, report.md, report.html and figures/ from its results.json
+    (the folder locked before it is read)."""
     from impactid.report.render import render
 
     render(Path(folder))
@@ -403,16 +432,8 @@ def tune(*, preset: str = "realistic", config: str | Path | None = None, free_lo
          out: str | Path = "reports/tune") -> dict[str, Any]:
     """Operating curves and thresholds for a false-alarm or delay target (:mod:`impactid.tuning.curves`),
     from simulated runs of a scenario set (or a robot's own collision-free logs) and simulated impacts;
-    writes thresholds.json, tune.json, tune.md and figures/ to ``out``.  Returns the results."""
-    from impactid.comparison.bench import default_workers
-    from impactid.comparison.executors import Executor
-    from impactid.comparison.runner import Task
-    from impactid.comparison.scenarios import load_config, preset as preset_set
-    from impactid.comparison.tune_runs import FREE_RUN_S, log_run, simulated_run
-    from impactid.io.outputs import OutputFolder, check_output_folder
-    from impactid.report import tune as tune_report
-    from impactid.tuning.curves import thresholds_document, tune as tune_curves
-
+    writes thresholds.json, tune.json, tune.md and figures/ to ``out`` (locked from the start).  Returns
+    the results."""
     for value, flag in ((false_alarms_per_hour, "--false-alarms-per-hour"), (max_delay_ms, "--max-delay-ms"),
                         (free_hours, "--free-hours")):
         if value is not None and not (math.isfinite(value) and value > 0):
@@ -423,7 +444,24 @@ def tune(*, preset: str = "realistic", config: str | Path | None = None, free_lo
         raise InputError("--impact-runs must be 1..10000")
     check_workers(workers)
     seed = check_seed(seed)
-    out_dir = check_output_folder(out)
+    with output_folder(out, "tune", TUNE_FILES) as folder:  # locked before any work
+        return _tune(folder, preset, config, free_logs, robot, ee, columns, topic, false_alarms_per_hour,
+                     max_delay_ms, free_hours, impact_runs, seed, workers)
+
+
+def _tune(folder: Any, preset: str, config: Any, free_logs: Sequence[str | Path], robot: str | None,
+          ee: str | None, columns: str | None, topic: str | None, false_alarms_per_hour: float | None,
+          max_delay_ms: float | None, free_hours: float, impact_runs: int, seed: int,
+          workers: int | None) -> dict[str, Any]:
+    """The work of :func:`tune` inside its locked output folder."""
+    from impactid.comparison.bench import default_workers
+    from impactid.comparison.executors import Executor
+    from impactid.comparison.runner import Task
+    from impactid.comparison.scenarios import load_config, preset as preset_set
+    from impactid.comparison.tune_runs import FREE_RUN_S, log_run, simulated_run
+    from impactid.report import tune as tune_report
+    from impactid.tuning.curves import thresholds_document, tune as tune_curves
+
     s = load_config(config)[0] if config else preset_set(preset)
     real_free = None
     if free_logs:
@@ -434,7 +472,7 @@ def tune(*, preset: str = "realistic", config: str | Path | None = None, free_lo
             if spec.name != s.robot:
                 raise InputError(f"{path}: recorded on {spec.name}, but the scenario set {s.name!r} runs {s.robot}")
             model = model_for(spec)
-            log, _ = prepare_log(raw, spec, model)
+            log, _ = prepare_log(raw, spec, model, str(path))
             real_free.append(log_run(log, model, s))
     t0 = time.perf_counter()
     n_free = 0 if real_free else max(1, int(math.ceil(free_hours * 3600 / FREE_RUN_S)))
@@ -456,14 +494,13 @@ def tune(*, preset: str = "realistic", config: str | Path | None = None, free_lo
         "estimators": tune_curves(runs, labels, false_alarms_per_hour, max_delay_ms),
     }
     results["wall_s"] = time.perf_counter() - t0
-    with OutputFolder(out_dir, "tune") as folder:
-        tune_report.figure(results, folder.path("figures/operating_curves.png"))
-        folder.write_text("tune.md", tune_report.markdown(results))
-        folder.write_text("tune.json", json.dumps(results, indent=1, sort_keys=True, allow_nan=False) + "\n")
-        folder.write_text("thresholds.json", json.dumps(thresholds_document(results), indent=1, sort_keys=True) + "\n")
-        folder.commit()
+    tune_report.figure(results, folder.path("figures/operating_curves.png"))
+    folder.write_text("tune.md", tune_report.markdown(results))
+    folder.write_text("tune.json", json.dumps(results, indent=1, sort_keys=True, allow_nan=False) + "\n")
+    folder.write_text("thresholds.json", json.dumps(thresholds_document(results), indent=1, sort_keys=True) + "\n")
+    folder.commit()
     results["labels"] = labels
-    results["out"] = str(out_dir)
+    results["out"] = str(folder.folder)
     return results
 
 
@@ -477,37 +514,36 @@ def sweep(spec: str | Path, *, seed: int = 0, workers: int | None = None, execut
     from impactid.comparison.runner import run_benchmark
     from impactid.comparison.sweep import MAX_SPEC_BYTES, parse_spec, rows_of, summary, to_csv, to_parquet
     from impactid.io.inputfiles import read_text
-    from impactid.io.outputs import OutputFolder, check_output_folder
     from impactid.report import sweep as sweep_report
 
     seed = check_seed(seed)
     check_workers(workers)
     if chunk is not None and not 1 <= chunk <= 100_000:
         raise InputError("--chunk must be 1..100000")
-    path = Path(spec)
-    points = parse_spec(read_text(path, "sweep spec", MAX_SPEC_BYTES, InputError), str(path), seed)
-    sets = [s for _, s in points]
-    check_estimators(sets)
-    out_dir = check_output_folder(out)
-    kind = "dask" if scheduler else executor
-    workers = workers or default_workers()
-    t0 = time.perf_counter()
-    with Executor(kind, workers, scheduler, chunk=chunk) as pool:
-        t_ready = time.perf_counter()
-        raw = run_benchmark(sets, seed=seed, quick=False, executor=pool)
-        wall = time.perf_counter() - t_ready
-        retried, failed_chunks, lost = pool.retried, pool.failed_chunks, pool.lost_workers
-        describe, cost = pool.describe, pool.overhead
-    rows = rows_of(points, raw)
-    table = summary(rows, points)
-    n_runs = int(cost["items"])
-    compute = cost["busy_s"]
-    meta = {"spec": path.name, "points": len(points), "estimators": len({r["estimator"] for r in rows}), "runs": n_runs,
-            "rows": len(rows), "executor": describe, "workers": workers, "seed": seed, "wall_s": wall,
-            "startup_s": t_ready - t0, "compute_s": compute, "cost_per_run_s": compute / max(n_runs, 1),
-            "overhead_fraction": cost["fraction"], "overhead_per_run_s": cost["per_item_s"], "retried": retried + lost,
-            "failed_tasks": raw["failed_tasks"] + failed_chunks, "lost_workers": lost}
-    with OutputFolder(out_dir, "sweep") as folder:
+    with output_folder(out, "sweep", SWEEP_FILES) as folder:  # locked before any work
+        path = Path(spec)
+        points = parse_spec(read_text(path, "sweep spec", MAX_SPEC_BYTES, InputError), str(path), seed)
+        sets = [s for _, s in points]
+        check_estimators(sets)
+        kind = "dask" if scheduler else executor
+        workers = workers or default_workers()
+        t0 = time.perf_counter()
+        with Executor(kind, workers, scheduler, chunk=chunk) as pool:
+            t_ready = time.perf_counter()
+            raw = run_benchmark(sets, seed=seed, quick=False, executor=pool)
+            wall = time.perf_counter() - t_ready
+            retried, failed_chunks, lost = pool.retried, pool.failed_chunks, pool.lost_workers
+            describe, cost = pool.describe, pool.overhead
+        rows = rows_of(points, raw)
+        table = summary(rows, points)
+        n_runs = int(cost["items"])
+        compute = cost["busy_s"]
+        meta = {"spec": path.name, "points": len(points), "estimators": len({r["estimator"] for r in rows}),
+                "runs": n_runs, "rows": len(rows), "executor": describe, "workers": workers, "seed": seed,
+                "wall_s": wall, "startup_s": t_ready - t0, "compute_s": compute,
+                "cost_per_run_s": compute / max(n_runs, 1), "overhead_fraction": cost["fraction"],
+                "overhead_per_run_s": cost["per_item_s"], "retried": retried + lost,
+                "failed_tasks": raw["failed_tasks"] + failed_chunks, "lost_workers": lost}
         folder.write_text("sweep.csv", to_csv(rows))
         parquet = to_parquet(rows)
         if parquet is not None:
@@ -517,9 +553,9 @@ def sweep(spec: str | Path, *, seed: int = 0, workers: int | None = None, execut
         folder.write_text("sweep.json", json.dumps({"meta": meta, "summary": table}, indent=1, sort_keys=True,
                                                    allow_nan=False) + "\n")
         folder.commit()
-    return {"meta": meta, "summary": table, "parquet": parquet is not None, "out": str(out_dir)}
+    return {"meta": meta, "summary": table, "parquet": parquet is not None, "out": str(folder.folder)}
 
 
-__all__ = ["InputError", "RobotLog", "bench", "calibrate", "identify", "model_for", "open_log", "open_logs",
+__all__ = ["InputError", "RobotLog", "bench", "calibrate", "default_bench_out", "output_folder", "identify", "model_for", "open_log", "open_logs",
            "prepare_log", "read_log", "render_report", "replay", "robot_of", "scenario_sets", "simulate", "sweep",
            "thresholds_from", "tune"]

@@ -486,17 +486,19 @@ def load_results(folder: Path) -> dict[str, Any]:
 
 
 def render(folder: Path) -> None:
-    """Re-render table3.md, report.md, report.html and the figures of ``folder`` from its results.json."""
+    """Re-render table3.md, report.md, report.html and the figures of ``folder`` from its results.json
+    (locked first; results.json itself is read, never rewritten)."""
     from impactid.io.outputs import owned_files
 
     folder = Path(folder)
-    results = load_results(folder)
-    if owned_files(folder) is None:
-        raise ResultsError(f"{folder}: has results.json but no impactid manifest; copy results.json into an empty "
-                           "folder and render there")
-    with OutputFolder(folder, "bench") as out:
+    if folder.is_dir() and owned_files(folder) is None:
+        raise ResultsError(f"{folder}: has no impactid manifest (not a folder impactid bench wrote); run impactid "
+                           "bench --out into a new folder")
+    if not (folder / "results.json").is_file():
+        raise ResultsError(f"{folder}: no results.json (run impactid bench first)")
+    with OutputFolder(folder, "bench", writes=("table3.md", "report.md", "report.html"), keep=("results.json",)) as out:
+        results = load_results(folder)
         render_into(results, out)
-        out.write_text("results.json", (folder / "results.json").read_text())
         out.commit()
 
 
