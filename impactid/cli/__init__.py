@@ -25,8 +25,17 @@ class _Parser(argparse.ArgumentParser):
         self.exit(EXIT_BAD_INPUT, f"{self.prog}: error: {message}\n")
 
 
-class _Help(argparse.ArgumentDefaultsHelpFormatter, argparse.RawDescriptionHelpFormatter):
-    pass
+class _Help(argparse.RawDescriptionHelpFormatter):
+    """Help with each option's default appended once: not for options without one (no "(default: None)"),
+    nor when the help text already says its default."""
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        text = action.help or ""
+        default = action.default
+        if (default is None or default is False or default is argparse.SUPPRESS or "default" in text
+                or not action.option_strings or action.nargs == 0):
+            return text
+        return f"{text} (default: {default})"
 
 
 def _commands() -> dict[str, Callable[[argparse.Namespace], int]]:
@@ -149,7 +158,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--scheduler", metavar="tcp://HOST:PORT", help="an existing Dask scheduler (implies --executor dask)")
     p.add_argument("--time-limit", type=float, default=120.0, metavar="S",
                    help="per run and estimator: longer marks the estimator failed")
-    p.add_argument("--out", default="reports/bench", help="output folder (new, empty, or written by impactid)")
+    p.add_argument("--out", help="output folder: new, empty, or written by impactid bench (default: reports/bench; "
+                                 "with --preset reports/bench-PRESET, with --config reports/bench-CONFIG)")
     p.add_argument("--model", help="model JSON to use instead of the perturbed nominal model")
     p.add_argument("--thresholds", metavar="FILE", help="thresholds file from impactid tune (instead of calibration runs)")
 
@@ -171,14 +181,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="reports/tune", help="output folder")
 
     p = add("sweep", "grid or random search over hyperparameters, noise, model error and forces",
-            "Runs a TOML sweep spec (one row per run and estimator in results.csv) with Pareto figures; "
+            "Runs a TOML sweep spec (one row per run and estimator in sweep.csv, and sweep.parquet with pyarrow) "
+            "with Pareto figures; "
             "scales out on a Dask cluster.")
     p.add_argument("spec", help="sweep TOML file")
     p.add_argument("--seed", type=int, default=0, help="seed")
     p.add_argument("--workers", type=int, help="workers (default: all cores)")
     p.add_argument("--executor", default="local", choices=EXECUTORS, help="local process pool, or a Dask cluster")
     p.add_argument("--scheduler", metavar="tcp://HOST:PORT", help="an existing Dask scheduler (implies --executor dask)")
-    p.add_argument("--chunk", type=int, help="runs per task (default: about 4 tasks per worker)")
+    p.add_argument("--chunk", type=int, help="runs per task (default: on Dask about 16 tasks per worker per phase, "
+                                             "on the local pool one run per task)")
     p.add_argument("--out", default="reports/sweep", help="output folder")
 
     p = add("report", "re-render a benchmark folder's report from its results.json",

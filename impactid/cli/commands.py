@@ -252,7 +252,8 @@ def cmd_bench(args: argparse.Namespace) -> int:
     """Run every estimator over the scenario sets and write results, Table 3 and the report."""
     from impactid import api
 
-    results = api.bench(args.out, config=args.config, presets=args.preset, seed=args.seed, quick=args.quick,
+    out = args.out or api.default_bench_out(args.preset, args.config)
+    results = api.bench(out, config=args.config, presets=args.preset, seed=args.seed, quick=args.quick,
                         workers=args.workers, executor=args.executor, scheduler=args.scheduler,
                         time_limit_s=args.time_limit, model_file=args.model, thresholds_file=args.thresholds)
     for name, sc in results["scenarios"].items():
@@ -273,7 +274,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
     for line in plugin_warnings(results):
         print(f"warning: {line}")
     timing = results["timing"]
-    print(f"wrote {args.out}/results.json, table3.md, report.md, report.html in {timing['wall_s']:.0f} s "
+    print(f"wrote {out}/results.json, table3.md, report.md, report.html in {timing['wall_s']:.0f} s "
           f"(" + ", ".join(f"{k} {v:.0f} s" for k, v in timing["phases_s"].items()) + ")")
     return 0
 
