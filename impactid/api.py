@@ -157,17 +157,24 @@ def model_for(spec: Any, model_file: str | Path | None = None) -> Any:
 
 
 def prepare_log(log: Any, spec: Any, model: Any, source: str | Path | None = None) -> tuple[Any, str | None]:
-    """Check the log's units against the robot (:mod:`impactid.io.plausibility`) and put it on a uniform
-    clock; returns (log, note), the note saying what was resampled (None when nothing was)."""
+    """Check the log's units, sign and robot against the model (:mod:`impactid.io.plausibility`) and put
+    it on a uniform clock; returns (log, note), the note saying what was resampled and what the data could
+    not tell (None when there is nothing to say).  A refusal names ``source`` (the log's file)."""
+    from impactid.io.log import LogError
     from impactid.io.plausibility import check_log
 
-    check_log(log, model, spec.limits())
-    note = None
+    try:
+        notes = check_log(log, model, spec.limits())
+    except LogError as exc:
+        text = str(exc)
+        if source is not None and not text.startswith(str(source)):
+            text = f"{source}: {text}"
+        raise LogError(text) from None
     if not log.uniform:
-        note = (f"the clock jitters by up to {100 * log.jitter:.0f} % of its {1e3 * log.dt:.3g} ms period: "
-                "resampled onto a uniform grid on the log's own clock (linear interpolation)")
+        notes.insert(0, f"the clock jitters by up to {100 * log.jitter:.0f} % of its {1e3 * log.dt:.3g} ms period: "
+                        "resampled onto a uniform grid on the log's own clock (linear interpolation)")
         log = log.resampled()
-    return log, note
+    return log, "; ".join(notes) or None
 
 
 def open_log(path: str | Path, *, robot: str | None = None, ee: str | None = None, columns: str | None = None,
