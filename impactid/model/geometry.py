@@ -130,7 +130,11 @@ def _shape(geometry: ET.Element) -> Any:
 
     mesh = geometry.find("mesh")
     if mesh is not None:
-        loaded = trimesh.load(mesh.get("filename", ""), force="mesh", process=True)
+        filename = mesh.get("filename", "")
+        try:
+            loaded = trimesh.load(filename, force="mesh", process=True)
+        except Exception as exc:  # noqa: BLE001 - trimesh raises many types for a file it cannot read
+            raise ValueError(f"mesh {filename!r} cannot be read ({type(exc).__name__}: {exc})") from None
         scale = np.array([float(x) for x in (mesh.get("scale") or "1 1 1").split()])
         loaded.vertices = np.asarray(loaded.vertices) * scale
         return _orient_outward(loaded)
@@ -187,7 +191,10 @@ def urdf_surfaces(urdf: str) -> tuple[LinkSurface | None, ...]:
     import pinocchio as pin
     import trimesh
 
-    pin_model = pin.buildModelFromXML(urdf)
+    from impactid.util.quiet import native_output_silenced
+
+    with native_output_silenced():
+        pin_model = pin.buildModelFromXML(urdf)
     root = ET.fromstring(urdf)
     n = pin_model.nv
     parts: dict[int, list[Any]] = {k: [] for k in range(1, n + 1)}

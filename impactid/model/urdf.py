@@ -63,7 +63,12 @@ class URDFModel(RobotModel):
         self._urdf = urdf
         self.robot = robot
         self.source = source
-        model = pin_model if pin_model is not None else pin.buildModelFromXML(urdf)
+        if pin_model is None:
+            from impactid.util.quiet import native_output_silenced
+
+            with native_output_silenced():  # urdfdom prints its complaints on stderr itself
+                pin_model = pin.buildModelFromXML(urdf)
+        model = pin_model
         if model.nq != model.nv or model.njoints - 1 != model.nv:
             raise ValueError(f"{robot}: only 1-DoF revolute joints are supported (nq={model.nq}, nv={model.nv})")
         for k in range(1, model.njoints):
@@ -154,7 +159,7 @@ class URDFModel(RobotModel):
         flat = [a.reshape(-1, a.shape[-1]) for a in arrays]
         out = np.empty((flat[0].shape[0],) + tail)
         for i in range(flat[0].shape[0]):
-            out[i] = fn(*(f[i] for f in flat))
+            out[i] = np.reshape(fn(*(f[i] for f in flat)), tail)  # a 1-DoF arm's matrices come as vectors
         return out.reshape(lead + tail)
 
     def _check(self, q: np.ndarray) -> np.ndarray:
@@ -169,7 +174,7 @@ class URDFModel(RobotModel):
         q = self._check(q)
         model, data, n = self._model, self.data, self.n_joints
         if q.ndim == 1:
-            return np.array(pin.crba(model, data, q))
+            return np.array(pin.crba(model, data, q)).reshape(n, n)
         return self._each(lambda x: pin.crba(model, data, x), (q,), (n, n))
 
     def rigid_bias(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
@@ -278,7 +283,8 @@ class URDFModel(RobotModel):
             pin.computeJointJacobians(model, data, a)
             return pin.getJointJacobian(model, data, link, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
 
-        return np.array(one(q)) if q.ndim == 1 else self._each(one, (q,), (6, self.n_joints))
+        n = self.n_joints
+        return np.array(one(q)).reshape(6, n) if q.ndim == 1 else self._each(one, (q,), (6, n))
 
     def joint_frames(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """World positions and axes of the joints, each (..., n, 3)."""
@@ -314,7 +320,8 @@ class URDFModel(RobotModel):
         def one(a: np.ndarray) -> np.ndarray:
             return mass * pin.jacobianCenterOfMass(model, data, a)
 
-        return one(q) if q.ndim == 1 else self._each(one, (q,), (3, self.n_joints))
+        n = self.n_joints
+        return np.reshape(one(q), (3, n)) if q.ndim == 1 else self._each(one, (q,), (3, n))
 
     def linear_momentum_bias(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
         """m dJ_com/dt q_dot (the centre of mass's acceleration at zero joint acceleration), N."""
@@ -364,7 +371,7 @@ class URDFModel(RobotModel):
             return pin.computeJointTorqueRegressor(model, data, a, b, c)
 
         if q.ndim == 1:
-            return np.array(one(q, np.asarray(qd, dtype=float), np.asarray(qdd, dtype=float)))
+            return np.array(one(q, np.asarray(qd, dtype=float), np.asarray(qdd, dtype=float))).reshape(n, 10 * n)
         return self._each(one, (q, qd, qdd), (n, 10 * n))
 
     def _with_pin_parameters(self, parameters: np.ndarray, source: str) -> "URDFModel":

@@ -26,7 +26,7 @@ import contextlib
 import os
 import tempfile
 from types import ModuleType
-from typing import Any, Iterator
+from typing import Any
 
 import numpy as np
 
@@ -35,25 +35,11 @@ from impactid.model.base import GRAVITY
 from impactid.plant.base_sensor import base_wrench as planar_base_wrench
 from impactid.plant.scenario import Scenario
 from impactid.robots.planar_arm import RobotParams, urdf_text
-
-
-@contextlib.contextmanager
-def _quiet_c_streams() -> Iterator[None]:
-    """Silence C-level writes to stdout and stderr (pybullet prints its build time on import)."""
-    saved = [os.dup(1), os.dup(2)]
-    try:
-        with open(os.devnull, "w") as devnull:
-            os.dup2(devnull.fileno(), 1)
-            os.dup2(devnull.fileno(), 2)
-            yield
-    finally:
-        for fd, target in zip(saved, (1, 2)):
-            os.dup2(fd, target)
-            os.close(fd)
+from impactid.util.quiet import native_output_silenced
 
 
 def _pybullet() -> ModuleType:
-    with _quiet_c_streams():
+    with native_output_silenced():  # pybullet prints its build time on import
         import pybullet
 
     return pybullet
@@ -86,7 +72,8 @@ class BulletRobot:
             path = os.path.join(tmp, "robot.urdf")
             with open(path, "w") as fh:
                 fh.write(self.urdf)
-            self.body = p.loadURDF(path, useFixedBase=True, flags=p.URDF_USE_INERTIA_FROM_FILE, physicsClientId=cid)
+            with native_output_silenced():  # Bullet prints its warnings (b3Warning) itself
+                self.body = p.loadURDF(path, useFixedBase=True, flags=p.URDF_USE_INERTIA_FROM_FILE, physicsClientId=cid)
         p.setGravity(0, 0, -GRAVITY, physicsClientId=cid)
         p.setTimeStep(self.dt, physicsClientId=cid)
         n_all = p.getNumJoints(self.body, physicsClientId=cid)

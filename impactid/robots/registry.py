@@ -18,11 +18,22 @@ knows), its movable joints in chain order and their limits.  The models built fr
 up (:func:`impactid.model.nominal_model`, :func:`impactid.model.geometry.robot_surfaces`).  Panda's two finger joints are locked (fixed at 0), so "link 7" is link 7 with the hand and
 fingers.  For a URDF given by path, every movable joint must lie on one chain from the root to the end
 link (``ee``, default: the chain's last link); movable joints off that chain are locked at 0.
+
+A URDF given by path is checked as XML before any library reads it, each problem one line naming the file:
+xacro (expand it first), duplicate links or joints, a joint whose parent or child link is not defined, a
+link with two parents or links that are not one tree, origins, axes, limits, masses and inertias that are
+not finite numbers (or an axis of zero length), unknown joint types, prismatic, floating and planar joints
+(only revolute and continuous joints are modelled; a prismatic joint is never dropped silently).  Mesh
+paths are resolved (relative to the URDF; ``package://pkg/...`` through ``ROS_PACKAGE_PATH``, the
+example-robot-data share, or the standard layout ``pkg/urdf/robot.urdf``) and refused by name when they
+lie outside the URDF's package or the package they name (``/etc/passwd``, ``../../../x``), are not mesh
+files, or, for collision meshes, do not exist.
 """
 
 from __future__ import annotations
 
 import functools
+import math
 import os
 import sys
 import xml.etree.ElementTree as ET
@@ -194,6 +205,8 @@ def get_robot(name: str, ee: str | None = None) -> RobotSpec:
         if ee is not None:
             raise RobotError(f"--ee applies to a URDF given by path, not to the named robot {name!r}")
         return registry[name]
+    if name.lower().endswith((".xacro", ".urdf.xacro")):
+        raise RobotError(f"{name}: is a xacro file; expand it to a URDF first (xacro {Path(name).name} > robot.urdf)")
     if not name.lower().endswith(".urdf"):
         raise RobotError(f"unknown robot {name!r}; known: {', '.join(ROBOT_NAMES)}, or a path to a .urdf file")
     path = Path(name)
@@ -201,19 +214,147 @@ def get_robot(name: str, ee: str | None = None) -> RobotSpec:
         raise RobotError(f"{name}: no such URDF file")
     text = _read_urdf(path)
     root = _parse(text, name)
-    movable = [j for j in root.findall("joint") if j.get("type") in ("revolute", "continuous", "prismatic")]
+    validate_urdf(root, name)
+    movable = [j for j in root.findall("joint") if j.get("type") in MOVABLE]
     if not movable:
         raise RobotError(f"{name}: the URDF has no movable joint")
     chain = _chain(root, ee, name)
     locked = tuple(j.get("name", "") for j in movable if j.get("name") not in chain)
     on_chain = [j for j in movable if j.get("name") in chain]
+    if not on_chain:
+        raise RobotError(f"{name}: no movable joint between the root link and --ee {ee!r} (the chain's end link must "
+                         "lie beyond at least one revolute joint)")
     prismatic = [j.get("name") for j in on_chain if j.get("type") == "prismatic"]
     if prismatic:
-        raise RobotError(f"{name}: joint {prismatic[0]!r} is prismatic; only revolute joints are supported")
-    return RobotSpec(
+        raise RobotError(f"{name}: joint {prismatic[0]!r} is prismatic; only revolute and continuous joints are "
+                         "supported (fix it in the URDF, or end the chain before it with --ee)")
+    spec = RobotSpec(
         name=str(path), description=f"URDF {path.name} ({len(on_chain)} joints)", source=str(path.resolve()),
         licence="the URDF's own", sensing="joint-torque", home=(), urdf_file=str(path.resolve()),
         locked=locked, ee=ee)
+    _model_urdf(spec)  # resolve and check the mesh paths now, naming the file
+    return spec
+
+
+MOVABLE = ("revolute", "continuous", "prismatic")
+JOINT_TYPES = ("revolute", "continuous", "prismatic", "fixed", "floating", "planar")
+XACRO_NS = "http://www.ros.org/wiki/xacro"
+MESH_SUFFIXES = (".stl", ".obj", ".dae", ".ply", ".off", ".glb", ".gltf")
+"""What a mesh file may be (the formats trimesh reads)."""
+
+
+def _numbers(text: str | None, count: int, default: str, what: str, where: str) -> list[float]:
+    """``count`` finite numbers from an attribute's text (``default`` when absent), else RobotError."""
+    parts = (default if text is None else text).split()
+    try:
+        values = [float(x) for x in parts]
+    except ValueError:
+        values = []
+    if len(values) != count or not all(math.isfinite(v) for v in values):
+        raise RobotError(f"{where}: {what} = {text!r} is not {count} finite number{'s' if count > 1 else ''}")
+    return values
+
+
+def validate_urdf(root: ET.Element, where: str) -> None:
+    """Refuse, with one line naming ``where``, a URDF that impactid (or the parsers below it) cannot read
+    as a fixed-base tree of revolute joints (see the module docstring)."""
+    if any(el.tag.startswith(f"{{{XACRO_NS}}}") for el in root.iter()) or any(
+            "${" in value or "$(" in value for el in root.iter() for value in el.attrib.values()):
+        raise RobotError(f"{where}: is a xacro file (xacro elements or ${{...}} expressions); expand it to a URDF "
+                         "first (xacro FILE > robot.urdf)")
+    links = [link.get("name") for link in root.findall("link")]
+    if any(not name for name in links):
+        raise RobotError(f"{where}: a <link> has no name")
+    seen: set[str] = set()
+    for name in links:
+        if name in seen:
+            raise RobotError(f"{where}: link {name!r} is defined twice")
+        seen.add(name)
+    for link in root.findall("link"):
+        _check_link(link, f"{where}: link {link.get('name')!r}")
+    joint_names: set[str] = set()
+    parent_of: dict[str, str] = {}
+    for joint in root.findall("joint"):
+        name = joint.get("name")
+        if not name:
+            raise RobotError(f"{where}: a <joint> has no name")
+        if name in joint_names:
+            raise RobotError(f"{where}: joint {name!r} is defined twice")
+        joint_names.add(name)
+        label = f"{where}: joint {name!r}"
+        kind = joint.get("type")
+        if kind not in JOINT_TYPES:
+            raise RobotError(f"{label} has type {kind!r}, not one of {', '.join(JOINT_TYPES)}")
+        if kind in ("floating", "planar"):
+            raise RobotError(f"{label} is {kind}; impactid models fixed-base arms of revolute joints")
+        ends = {}
+        for tag in ("parent", "child"):
+            element = joint.find(tag)
+            link = element.get("link") if element is not None else None
+            if not link:
+                raise RobotError(f"{label} has no {tag} link")
+            if link not in seen:
+                raise RobotError(f"{label} names {tag} link {link!r}, which the URDF does not define")
+            ends[tag] = link
+        if ends["child"] in parent_of:
+            raise RobotError(f"{where}: link {ends['child']!r} is the child of two joints ({parent_of[ends['child']]!r} "
+                             f"and {name!r})")
+        parent_of[ends["child"]] = name
+        origin = joint.find("origin")
+        if origin is not None:
+            _numbers(origin.get("xyz"), 3, "0 0 0", "origin xyz", label)
+            _numbers(origin.get("rpy"), 3, "0 0 0", "origin rpy", label)
+        if kind in MOVABLE:
+            axis = joint.find("axis")
+            xyz = _numbers(axis.get("xyz") if axis is not None else None, 3, "1 0 0", "axis xyz", label)
+            if math.sqrt(sum(v * v for v in xyz)) < 1e-9:
+                raise RobotError(f"{label} has axis {' '.join(f'{v:g}' for v in xyz)}: a joint axis needs a direction")
+        limit = joint.find("limit")
+        if limit is not None:
+            bounds = {}
+            for key in ("lower", "upper", "effort", "velocity"):
+                if limit.get(key) is not None:
+                    bounds[key] = _numbers(limit.get(key), 1, "0", f"limit {key}", label)[0]
+            if "lower" in bounds and "upper" in bounds and bounds["lower"] > bounds["upper"]:
+                raise RobotError(f"{label}: limit lower {bounds['lower']:g} > upper {bounds['upper']:g}")
+    roots = [name for name in links if name not in parent_of]
+    if len(roots) != 1:
+        raise RobotError(f"{where}: the links are not one tree ({len(roots)} root links"
+                         + (f": {', '.join(repr(r) for r in roots[:3])}" if roots else ", a loop") + ")")
+
+
+def _check_link(link: ET.Element, label: str) -> None:
+    inertial = link.find("inertial")
+    if inertial is not None:
+        origin = inertial.find("origin")
+        if origin is not None:
+            _numbers(origin.get("xyz"), 3, "0 0 0", "inertial origin xyz", label)
+            _numbers(origin.get("rpy"), 3, "0 0 0", "inertial origin rpy", label)
+        mass = inertial.find("mass")
+        value = _numbers(mass.get("value") if mass is not None else None, 1, "nan", "mass", label)[0]
+        if value < 0:
+            raise RobotError(f"{label} has mass {value:g} kg; a mass cannot be negative")
+        inertia = inertial.find("inertia")
+        if inertia is not None:
+            for key in ("ixx", "ixy", "ixz", "iyy", "iyz", "izz"):
+                _numbers(inertia.get(key), 1, "0", f"inertia {key}", label)
+    for tag in ("collision", "visual"):
+        for element in link.findall(tag):
+            origin = element.find("origin")
+            if origin is not None:
+                _numbers(origin.get("xyz"), 3, "0 0 0", f"{tag} origin xyz", label)
+                _numbers(origin.get("rpy"), 3, "0 0 0", f"{tag} origin rpy", label)
+            geometry = element.find("geometry")
+            if geometry is None:
+                continue
+            for shape, keys in (("box", {"size": 3}), ("cylinder", {"radius": 1, "length": 1}),
+                                ("sphere", {"radius": 1}), ("mesh", {"scale": 3})):
+                found = geometry.find(shape)
+                if found is None:
+                    continue
+                for key, count in keys.items():
+                    if found.get(key) is not None or shape != "mesh":
+                        _numbers(found.get(key), count, "1 1 1" if key == "scale" else "nan", f"{shape} {key}", label)
 
 
 def _read_urdf(path: Path) -> str:
@@ -246,7 +387,7 @@ def _chain(root: ET.Element, ee: str | None, where: str) -> set[str]:
         parent_of[child.get("link", "")] = (parent.get("link", ""), j.get("name", ""))
     links = [link.get("name", "") for link in root.findall("link")]
     if ee is None:
-        movable = {j.get("name") for j in root.findall("joint") if j.get("type") in ("revolute", "continuous")}
+        movable = {j.get("name") for j in root.findall("joint") if j.get("type") in MOVABLE}
         best: set[str] = set()
         for link in links:
             path = _path_to_root(link, parent_of)
@@ -273,7 +414,7 @@ def _path_to_root(link: str, parent_of: dict[str, tuple[str, str]]) -> list[str]
 
 
 def _resolve(spec: RobotSpec) -> tuple[str, Path]:
-    """The URDF text of ``spec`` and the folder its relative paths start from."""
+    """The URDF text of ``spec`` and its file."""
     assert spec.urdf_file is not None
     location = spec.urdf_file
     if location.startswith("@erd/"):
@@ -287,16 +428,90 @@ def _resolve(spec: RobotSpec) -> tuple[str, Path]:
         path = Path(location)
     if not path.is_file():
         raise RobotError(f"robot {spec.name!r}: URDF {path} is missing")
-    return _read_urdf(path), path.parent
+    return _read_urdf(path), path
+
+
+def package_root_of(urdf_path: Path) -> Path:
+    """The package a URDF file belongs to: the nearest folder above it with a ``package.xml``, else the
+    folder holding its ``urdf/`` folder (the standard layout ``pkg/urdf/robot.urdf``), else its own folder."""
+    folder = urdf_path.parent
+    for candidate in (folder, *list(folder.parents)[:3]):
+        if (candidate / "package.xml").is_file():
+            return candidate
+    if folder.name in ("urdf", "robots") and folder.parent != folder:
+        return folder.parent
+    return folder
+
+
+def _package_name(folder: Path) -> str | None:
+    manifest = folder / "package.xml"
+    if not manifest.is_file():
+        return None
+    try:
+        name = ET.fromstring(manifest.read_text()).findtext("name")
+    except (OSError, ET.ParseError, UnicodeDecodeError):
+        return None
+    return name.strip() if name else None
+
+
+def find_package(name: str, urdf_path: Path) -> Path | None:
+    """The folder of ROS package ``name``: the example-robot-data share, a ``ROS_PACKAGE_PATH`` entry (the
+    package itself, or a folder holding it one or two levels down), or a folder above the URDF named so (or
+    whose ``package.xml`` names it); None when none is found."""
+    share = _erd_share()
+    if name == "example-robot-data" and share is not None and (share / name).is_dir():
+        return share / name
+    for entry in filter(None, os.environ.get("ROS_PACKAGE_PATH", "").split(os.pathsep)):
+        base = Path(entry).expanduser()
+        if not base.is_dir():
+            continue
+        if base.name == name or _package_name(base) == name:
+            return base
+        for candidate in (base / name, *sorted(base.glob(f"*/{name}"))):
+            if candidate.is_dir():
+                return candidate
+    for folder in (urdf_path.parent, *urdf_path.parent.parents):
+        if folder.name == name or _package_name(folder) == name:
+            return folder
+    return None
+
+
+def _mesh_file(filename: str, urdf_path: Path, collision: bool, where: str) -> str:
+    """The absolute path of a mesh reference, checked (see the module docstring)."""
+    own = package_root_of(urdf_path).resolve()
+    if filename.startswith("package://"):
+        rest = filename[len("package://"):]
+        package, _, inner = rest.partition("/")
+        root = find_package(package, urdf_path)
+        if root is None and (urdf_path.parent / inner).exists():
+            root = urdf_path.parent  # a flat layout: robot.urdf beside meshes/
+        if root is None:
+            if collision:
+                raise RobotError(f"{where}: package {package!r} of mesh {filename!r} not found (set ROS_PACKAGE_PATH, "
+                                 f"or keep the URDF in {package}/urdf/)")
+            return filename  # a visual mesh nothing reads
+        candidate, allowed = root / inner, root.resolve()
+    else:
+        local = filename[len("file://"):] if filename.startswith("file://") else filename
+        candidate = Path(local) if os.path.isabs(local) else urdf_path.parent / local
+        allowed = own
+    resolved = Path(os.path.realpath(candidate))
+    if not resolved.is_relative_to(allowed):
+        raise RobotError(f"{where}: mesh {filename!r} lies outside the URDF's package ({allowed}); impactid reads "
+                         "meshes from the robot's own package only")
+    if resolved.suffix.lower() not in MESH_SUFFIXES:
+        raise RobotError(f"{where}: mesh {filename!r} is not a mesh file ({', '.join(MESH_SUFFIXES)})")
+    if collision and not resolved.is_file():
+        raise RobotError(f"{where}: collision mesh {filename!r} does not exist ({resolved})")
+    return str(candidate)
 
 
 @functools.lru_cache(maxsize=16)
 def _model_urdf(spec: RobotSpec) -> str:
     if spec.planar:
         return urdf_text(RobotParams())
-    text, folder = _resolve(spec)
+    text, urdf_path = _resolve(spec)
     root = _parse(text, spec.name)
-    share = _erd_share()
     for joint in root.findall("joint"):
         if joint.get("name") in spec.locked:
             joint.set("type", "fixed")
@@ -310,19 +525,11 @@ def _model_urdf(spec: RobotSpec) -> str:
                 limit = ET.SubElement(joint, "limit", effort="1e6", velocity="1e6")
             limit.set("lower", str(-4 * np.pi))
             limit.set("upper", str(4 * np.pi))
-    for mesh in root.iter("mesh"):
-        filename = mesh.get("filename", "")
-        if filename.startswith("package://"):
-            rest = filename[len("package://"):]
-            if share is not None and rest.startswith("example-robot-data/"):
-                filename = str(share / rest)
-            else:
-                filename = str(folder / rest.split("/", 1)[-1])
-        elif filename.startswith("file://"):
-            filename = filename[len("file://"):]
-        elif not os.path.isabs(filename):
-            filename = str(folder / filename)
-        mesh.set("filename", filename)
+    for link in root.findall("link"):
+        for tag in ("collision", "visual"):
+            for element in link.findall(tag):
+                for mesh in element.iter("mesh"):
+                    mesh.set("filename", _mesh_file(mesh.get("filename", ""), urdf_path, tag == "collision", spec.name))
     for tag in ("transmission", "gazebo"):
         for child in root.findall(tag):
             root.remove(child)
