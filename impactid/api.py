@@ -137,10 +137,13 @@ def robot_of(log: Any, robot: str | None = None, ee: str | None = None) -> Any:
 
     named = log.robot
     spec = get_robot(robot or named or "planar3", ee)
-    if robot and named and spec.name != named:
-        raise InputError(f"the log was recorded on {named!r}, not on --robot {robot!r}")
     digest = log.meta.get("urdf_sha256")
-    if digest and not spec.planar and digest != nominal_model(spec).urdf_sha256:
+    same_urdf = bool(digest) and not spec.planar and digest == nominal_model(spec).urdf_sha256
+    if robot and named and spec.name != named and not same_urdf:
+        # a URDF given by another path than the simulation's is the same robot when its hash matches
+        raise InputError(f"the log was recorded on {named!r}, not on --robot {robot!r}"
+                         + (" (and its urdf_sha256 differs)" if digest else ""))
+    if digest and not spec.planar and not same_urdf:
         raise InputError(f"the log was recorded with another URDF of {spec.name} (urdf_sha256 differs)")
     return spec
 
