@@ -12,6 +12,7 @@ from impactid.model import nominal_model
 
 from conftest import call, simulated_robot
 from test_realdata import DATA, needs_data, one_line
+from urdfs import chain_urdf
 
 
 
@@ -87,29 +88,9 @@ def test_the_wrong_robot_with_as_many_joints_is_named(recorded, claimed, tmp_pat
     assert f"{recorded}.csv" in err and f"looks like a log of {recorded}, not of {claimed}" in err, err
 
 
-SIX = """<robot name="six">
-  <link name="base"/>
-{links}
-</robot>"""
-
-
-def six_dof_urdf(mass: float = 3.0) -> str:
-    """A plausible 6-joint arm that is no robot impactid knows (alternating y and z axes, 0.3 m links)."""
-    parts, parent = [], "base"
-    for k in range(1, 7):
-        axis = "0 0 1" if k % 2 else "0 1 0"
-        parts.append(f'''  <link name="l{k}"><inertial><origin xyz="0 0 0.15"/><mass value="{mass}"/>
-    <inertia ixx="0.03" iyy="0.03" izz="0.005" ixy="0" ixz="0" iyz="0"/></inertial></link>
-  <joint name="j{k}" type="revolute"><parent link="{parent}"/><child link="l{k}"/>
-    <origin xyz="0 0 {0.1 if k == 1 else 0.3}"/><axis xyz="{axis}"/>
-    <limit lower="-3" upper="3" effort="300" velocity="3"/></joint>''')
-        parent = f"l{k}"
-    return SIX.format(links="\n".join(parts))
-
-
 def test_a_six_joint_log_against_any_six_joint_urdf_is_refused(tmp_path, capsys):
     urdf = tmp_path / "six.urdf"
-    urdf.write_text(six_dof_urdf())
+    urdf.write_text(chain_urdf(6))
     path = tmp_path / "ur10.csv"
     _without_meta(simulated_robot("ur10", None)).save(path)
     code, _, err = call(capsys, "identify", str(path), "--robot", str(urdf))

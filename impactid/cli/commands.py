@@ -241,9 +241,13 @@ def cmd_speed(args: argparse.Namespace) -> int:
               f"{row['update_us']:>10.2f} {row['batch_us_per_sample']:>18.3f} {'' if ref is None else f'{ref:.3f}':>16}")
     if "localization" in results:
         loc = results["localization"]
-        print(f"  line of action: {loc['line_of_action_ms']:.3f} ms per event; contact particle filter: "
-              f"{loc['cpf_tick_ms']:.3f} ms per tick with {loc['particles']} particles "
-              f"({loc['cpf_event_ms']:.1f} ms per event)")
+        parts = []
+        if loc["line_of_action_ms"] is not None:
+            parts.append(f"line of action: {loc['line_of_action_ms']:.3f} ms per event")
+        if loc["cpf_tick_ms"] is not None:
+            parts.append(f"contact particle filter: {loc['cpf_tick_ms']:.3f} ms per tick with {loc['particles']} "
+                         f"particles ({loc['cpf_event_ms']:.1f} ms per event)")
+        print("  " + "; ".join(parts + loc["notes"]))
     return 0
 
 

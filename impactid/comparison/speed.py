@@ -136,9 +136,11 @@ def _time_one(est: Any, model: Any, log: Log, samples: list[Any], repeats: int) 
     }
 
 
-def measure_localization(robot: str, repeats: int = 3, seed: int = 0) -> dict[str, float]:
+def measure_localization(robot: str, repeats: int = 3, seed: int = 0) -> dict[str, Any]:
     """Cost of 3-D localization on one simulated impact of ``robot``: the line of action per event (a
-    link-7/6 contact), one contact-particle-filter tick, and a whole CPF event."""
+    contact on the last link; it needs 6 joints upstream), one contact-particle-filter tick, and a whole
+    CPF event (a contact two links from the end).  A figure the robot cannot give is None, and
+    ``notes`` says why."""
     from impactid.estimators import make
     from impactid.identification import identify_log, spatial
     from impactid.model import nominal_model
@@ -149,13 +151,23 @@ def measure_localization(robot: str, repeats: int = 3, seed: int = 0) -> dict[st
     model = nominal_model(spec, "exact")
     config = spatial.SpatialConfig()
     n = spec.n_joints
-    out: dict[str, float] = {"particles": float(config.particles)}
-    for link, key in ((n, "line_of_action_ms"), (max(2, n - 2), "cpf_event_ms")):
+    out: dict[str, Any] = {"particles": config.particles, "line_of_action_ms": None, "cpf_event_ms": None,
+                           "cpf_tick_ms": None, "notes": []}
+    if n < 6:
+        out["notes"].append(f"no line of action: it needs a link with 6 joints upstream, {spec.name} has {n}")
+    surfaces = spatial.link_surfaces(model)
+    for link, key in ((n, "line_of_action_ms"), (min(n, max(2, n - 2)), "cpf_event_ms")):
+        if key == "line_of_action_ms" and n < 6:
+            continue
+        if surfaces[link - 1] is None:
+            out["notes"].append(f"no {key[:-3].replace('_', ' ')} timing: link {link} has no collision surface")
+            continue
         rng = [np.random.default_rng(s) for s in np.random.SeedSequence([seed, link]).spawn(2)]
         log = simulate(random_scenario(rng[0], link=link, robot=spec, force_range=(100.0, 200.0)), rng[1])
         res = identify_log(log, make("direct"), model)
         event = res.first
         if event.window is None:
+            out["notes"].append(f"no {key[:-3].replace('_', ' ')} timing: the impact on link {link} was not detected")
             continue
         rows = np.arange(*event.window)
         q_rows, tau_rows = log.q[rows], res.residual[rows]
