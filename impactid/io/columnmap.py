@@ -169,7 +169,7 @@ def _columns(table: dict[str, Any], key: str, source: str, header: bool, n: int 
 
 def _unit(table: dict[str, Any], key: str, units: dict[str, float], default: str, source: str) -> float:
     unit = table.get("unit", default)
-    if unit not in units:
+    if not isinstance(unit, str) or unit not in units:
         raise _fail(source, f"[{key}] unit {unit!r} is not one of {', '.join(units)}")
     return units[unit]
 
@@ -246,7 +246,7 @@ def parse_column_map(text: str, source: str) -> ColumnMap:
             raise _fail(source, "a column is used twice")
     n = len(pos_cols) or (len(joints) if joints else None)
     source_kind = torque.get("from", "torque")
-    if source_kind not in ("torque", "current"):
+    if not isinstance(source_kind, str) or source_kind not in ("torque", "current"):
         raise _fail(source, f"[torque] from must be 'torque' or 'current', got {source_kind!r}")
     scale = None
     if torque:
@@ -295,10 +295,10 @@ def load_column_map(name: str | Path) -> ColumnMap:
 
 # ------------------------------------------------------------------------------------------ CSV
 def _header_index(path: Path, cmap: ColumnMap) -> dict[str, int]:
-    with path.open("r", errors="replace") as fh:
+    with path.open("r", encoding="utf-8-sig", errors="replace") as fh:  # a byte-order mark is not part of a name
         for _ in range(cmap.skip_rows):
             fh.readline()
-        line = fh.readline(1_000_000).rstrip("\r\n")
+        line = fh.readline(1_000_000).lstrip("\ufeff").rstrip("\r\n")
     names = [n.strip() for n in line.split(cmap.delimiter)]
     index: dict[str, int] = {}
     for i, name in enumerate(names):
@@ -350,8 +350,9 @@ def read_mapped_csv(path: str | Path, cmap: ColumnMap, robot: str | None = None)
     v_cols = _resolve(cmap.velocity, index, path)
     m_cols = _resolve(cmap.torque, index, path)
     used = t_col + q_cols + v_cols + m_cols
+    _check_distinct(path, cmap, used)
     try:
-        with path.open("r", errors="strict") as fh:
+        with path.open("r", encoding="utf-8-sig", errors="strict") as fh:
             table = np.loadtxt(fh, delimiter=cmap.delimiter, skiprows=cmap.skip_rows + int(cmap.header),
                                usecols=used, ndmin=2, dtype=float, comments=None)
     except UnicodeDecodeError:
@@ -376,6 +377,20 @@ def read_mapped_csv(path: str | Path, cmap: ColumnMap, robot: str | None = None)
     tau = table[:, k:k + n] * scale
     meta = log_meta(cmap, robot, path, derived_velocity=not v_cols)
     return checked_log(path, t, q, qd, tau, meta)
+
+
+def _check_distinct(path: Path, cmap: ColumnMap, used: list[int]) -> None:
+    """Refuse one file column read as two quantities (a column named in one field and given by index in another)."""
+    fields = ([("[time] column", cmap.time)] + [(f"[position] columns[{i}]", c) for i, c in enumerate(cmap.position)]
+              + [(f"[velocity] columns[{i}]", c) for i, c in enumerate(cmap.velocity)]
+              + [(f"[torque] columns[{i}]", c) for i, c in enumerate(cmap.torque)])
+    first: dict[int, tuple[str, int | str]] = {}
+    for (field, given), index in zip(fields, used):
+        if index in first:
+            other, was = first[index]
+            raise ColumnMapError(f"{cmap.source}: {other} = {was!r} and {field} = {given!r} are the same column "
+                                 f"({index}) of {path.name}")
+        first[index] = (field, given)
 
 
 def derivative(t: np.ndarray, q: np.ndarray, path: Path) -> np.ndarray:

@@ -32,6 +32,7 @@ MAX_COLUMNS = 4096
 MAX_HEADER_BYTES = 1_000_000
 """Longest header line, bytes."""
 META_PREFIX = "# impactid "
+BOM = b"\xef\xbb\xbf"
 """Start of the metadata comment line."""
 
 _NUMBER = re.compile(r"\s*[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?\s*", re.ASCII)
@@ -102,7 +103,8 @@ def _read_prologue(fh: Any, source: str) -> tuple[dict[str, Any], int, int]:
     """Skip leading '#' lines; return (metadata, lines skipped, byte offset of the first other line)."""
     meta: dict[str, Any] = {}
     skipped = 0
-    offset = 0
+    offset = len(BOM) if fh.read(len(BOM)) == BOM else 0  # a byte-order mark is not part of the first line
+    fh.seek(offset)
     while True:
         line = fh.readline(MAX_HEADER_BYTES + 1)
         if not line.startswith(b"#"):
@@ -169,7 +171,7 @@ def _read_strict(path: Path, delimiter: str, header: bool, source: str) -> Table
     with open(path, "rb") as fh:
         meta, skipped, _ = _read_prologue(fh, source)
     with open(path, "rb") as raw:
-        text_stream = io.TextIOWrapper(raw, encoding="utf-8", errors="strict", newline=None)
+        text_stream = io.TextIOWrapper(raw, encoding="utf-8-sig", errors="strict", newline=None)
         try:
             for _ in range(skipped):
                 text_stream.readline()
@@ -280,6 +282,11 @@ def _count_lines(path: Path) -> int:
     return count + (last != b"\n")
 
 
+def _starts_with_bom(path: Path) -> bool:
+    with open(path, "rb") as fh:
+        return fh.read(len(BOM)) == BOM
+
+
 def _read_fast(path: Path, delimiter: str, header: bool, source: str) -> Table:
     try:
         import pandas as pd
@@ -295,7 +302,7 @@ def _read_fast(path: Path, delimiter: str, header: bool, source: str) -> Table:
     names = _split_header(first_text, delimiter, source) if header else None
     width = len(names) if names is not None else len(first_text.split(delimiter))
     n_rows = _count_lines(path) - skipped - (1 if header else 0)
-    if n_rows <= 0:
+    if n_rows <= 0 or (not header and not skipped and _starts_with_bom(path)):
         raise _FastFailed
     values = np.empty((n_rows, width))
     filled = 0

@@ -208,7 +208,8 @@ def fit_torque_scale(log: Log, model: RobotModel, angle_scale: float = 1.0) -> T
     of :data:`FIT_WINDOW_S` (see the module docstring); ``angle_scale`` multiplies q and q_dot first (to
     test a unit hypothesis)."""
     n = log.n_joints
-    width = max(2, int(round(FIT_WINDOW_S / log.dt)))
+    # windows of FIT_WINDOW_S, shorter on a short log so that it still gives 2 x MIN_FIT_WINDOWS of them
+    width = max(2, min(int(round(FIT_WINDOW_S / log.dt)), (log.n_samples - 1) // (2 * MIN_FIT_WINDOWS)))
     starts = _window_starts(log, width)
     if starts.size == 0:
         return TorqueFit(np.ones(n), np.full(n, np.inf), np.zeros(n), 0, 0.0, False, np.ones(n))
@@ -295,6 +296,9 @@ def check_physics(log: Log, model: RobotModel) -> str | None:
     return a note when the data cannot tell, else None."""
     fit = fit_torque_scale(log, model)
     judged = np.flatnonzero(fit.judged)
+    if fit.windows < MIN_FIT_WINDOWS:
+        return (f"sign, units and robot not checked physically: the log gives {fit.windows} usable windows "
+                f"(collision-free, without a gap), {MIN_FIT_WINDOWS} needed")
     if judged.size == 0:
         most = float(fit.level.max(initial=0.0))
         return (f"sign, units and robot not checked physically: the {model.robot} model predicts at most "
