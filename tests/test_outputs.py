@@ -219,3 +219,22 @@ def test_the_committed_reports_have_verifiable_manifests_and_no_lock_files():
         listed = json.loads(manifest.read_text())["files"]
         assert isinstance(listed, dict) and sorted(listed) == owned_files(manifest.parent), manifest
     assert not list(root.rglob(LOCK))
+
+
+def test_a_terminated_run_unwinds_and_leaves_no_trace(tmp_path):
+    import signal
+    import subprocess
+    import sys
+
+    spec = tmp_path / "spec.toml"
+    spec.write_text(SPEC.replace("impact_runs = 1", "impact_runs = 400"))
+    out = tmp_path / "out"
+    proc = subprocess.Popen([sys.executable, "-m", "impactid", "sweep", str(spec), "--workers", "1", "--out", str(out)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 60
+    while not any(p.name.startswith(".impactid-staging") for p in out.glob(".*")) and time.monotonic() < deadline:
+        time.sleep(0.1)  # wait until the run holds its folder
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130 and "interrupted" in err, err
+    assert not out.exists()

@@ -233,9 +233,28 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``impactid`` console script."""
     parser = build_parser()
     args = parser.parse_args(argv)
-    from impactid.util.errors import BAD_INPUT
-
     func = _commands()[args.command]
+    import signal
+    import threading
+
+    previous = None
+    if threading.current_thread() is threading.main_thread():
+        # a polite kill (SIGTERM) unwinds like Ctrl-C: staging folders, locks and clusters are cleaned up
+        previous = signal.signal(signal.SIGTERM, _terminated)
+    try:
+        return _run(func, args)
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
+
+
+def _terminated(signum: int, frame: object) -> None:
+    raise KeyboardInterrupt
+
+
+def _run(func: Callable[[argparse.Namespace], int], args: argparse.Namespace) -> int:
+    """Run one command with the error contract of :func:`main`."""
+    from impactid.util.errors import BAD_INPUT
     import warnings
 
     with warnings.catch_warnings():

@@ -5,6 +5,12 @@ Every task is a pure function of its own seed, so the results are the same bytes
 scheduling costs little beside a run; a chunk that fails (a worker killed, say) is retried once, then
 reported as failed (its tasks' results are None), never silently lost.
 
+Every wait on the network has a deadline: an existing scheduler (``--scheduler``) must be a ``tcp://`` or
+``tls://`` address and answer a Dask identity request within :data:`CONNECT_TIMEOUT_S` (a port that
+accepts and never answers, or answers with something else than Dask, is refused with one line), setting
+up the workers must finish within :data:`SETUP_TIMEOUT_S`, and a map whose scheduler stops answering for
+:data:`LOST_SCHEDULER_S` is abandoned with one line instead of waiting for ever.
+
 Local workers start with one BLAS thread each (on 2 cores, one OpenBLAS pool per worker stalls small
 solves by milliseconds: measured 2.9-6.7 ms per DARE with two workers, 0.56 ms alone) and die with
 their parent (Linux ``PR_SET_PDEATHSIG``), so a killed benchmark leaves no orphan workers.
@@ -12,9 +18,12 @@ their parent (Linux ``PR_SET_PDEATHSIG``), so a killed benchmark leaves no orpha
 
 from __future__ import annotations
 
+import asyncio
 import functools
 import os
+import re
 import signal
+import threading
 import time
 from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
@@ -23,9 +32,113 @@ from typing import Any, Callable, Sequence
 from impactid.util.progress import Progress
 
 _LIMITS: Any = None
+CONNECT_TIMEOUT_S = 10.0
+"""How long an existing scheduler has to accept the connection and answer who it is."""
+SETUP_TIMEOUT_S = 60.0
+"""How long connecting the client and preparing every worker may take."""
+LOST_SCHEDULER_S = 60.0
+"""How long a map waits for a scheduler that stopped answering before it gives up."""
+SCHEDULER_ADDRESS = re.compile(r"(tcp|tls)://(\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9._-]+):([0-9]{1,5})")
 CHUNKS_PER_WORKER = 16
 """Dask tasks per worker per map by default: few enough that scheduling stays cheap, enough that the
 last ones finish close together."""
+
+
+class SchedulerError(ValueError):
+    """A Dask scheduler that cannot be used: a bad address, no answer in time, not a scheduler (one line)."""
+
+
+def check_scheduler_address(address: str) -> str:
+    """``address`` if it is ``tcp://HOST:PORT`` or ``tls://HOST:PORT`` with a port in 1..65535, else SchedulerError."""
+    match = SCHEDULER_ADDRESS.fullmatch(address.strip()) if isinstance(address, str) else None
+    if match is None:
+        scheme = address.split("://", 1)[0] + "://" if isinstance(address, str) and "://" in address else None
+        why = (f"{scheme} is not a network address" if scheme and scheme not in ("tcp://", "tls://")
+               else "expected tcp://HOST:PORT or tls://HOST:PORT")
+        raise SchedulerError(f"--scheduler {address}: {why} (a Dask scheduler, e.g. tcp://10.0.0.5:8786)")
+    if not 1 <= int(match.group(3)) <= 65535:
+        raise SchedulerError(f"--scheduler {address}: port {match.group(3)} is not in 1..65535")
+    return address.strip()
+
+
+async def _identity(address: str, timeout: float) -> Any:
+    from distributed.comm import connect
+
+    comm = await connect(address, timeout=timeout)
+    try:
+        await comm.write({"op": "identity", "reply": True})
+        return await comm.read()
+    finally:
+        comm.abort()
+
+
+def probe_scheduler(address: str, timeout: float | None = None) -> dict[str, Any]:
+    """Ask the scheduler at ``address`` who it is, within ``timeout`` seconds (default
+    :data:`CONNECT_TIMEOUT_S`); its identity, or SchedulerError naming what happened (refused, silent, not Dask)."""
+    timeout = CONNECT_TIMEOUT_S if timeout is None else timeout
+    address = check_scheduler_address(address)
+    _reachable(address, timeout)
+    try:
+        reply = asyncio.run(asyncio.wait_for(_identity(address, timeout), timeout))
+    except (asyncio.TimeoutError, TimeoutError):
+        raise SchedulerError(f"--scheduler {address}: no answer within {timeout:g} s (the port accepts connections "
+                             "but nothing there speaks Dask)") from None
+    except OSError as exc:
+        raise SchedulerError(f"--scheduler {address}: cannot connect ({_first_line(exc)})") from None
+    except Exception as exc:  # noqa: BLE001 - whatever a garbled answer makes the protocol raise
+        raise SchedulerError(f"--scheduler {address}: the answer is not a Dask scheduler's "
+                             f"({type(exc).__name__}: {_first_line(exc)})") from None
+    if not (isinstance(reply, dict) and reply.get("type") == "Scheduler"):
+        kind = reply.get("type") if isinstance(reply, dict) else type(reply).__name__
+        raise SchedulerError(f"--scheduler {address}: answered as {kind!r}, not as a Dask scheduler")
+    return reply
+
+
+def _reachable(address: str, timeout: float) -> None:
+    """A plain TCP connection to the scheduler's host and port within ``timeout`` (SchedulerError naming why not:
+    an unknown host, nothing listening, no route)."""
+    import socket
+
+    match = SCHEDULER_ADDRESS.fullmatch(address)
+    assert match is not None
+    host, port = match.group(2).strip("[]"), int(match.group(3))
+    try:
+        with socket.create_connection((host, port), timeout=timeout):
+            pass
+    except socket.gaierror:
+        raise SchedulerError(f"--scheduler {address}: unknown host {host!r}") from None
+    except ConnectionRefusedError:
+        raise SchedulerError(f"--scheduler {address}: nothing listens there (connection refused)") from None
+    except (TimeoutError, socket.timeout):
+        raise SchedulerError(f"--scheduler {address}: the host does not answer within {timeout:g} s") from None
+    except OSError as exc:
+        raise SchedulerError(f"--scheduler {address}: cannot connect ({exc.strerror or exc})") from None
+
+
+def _first_line(exc: BaseException) -> str:
+    text = str(exc).strip()
+    return text.splitlines()[0] if text else type(exc).__name__
+
+
+def within(seconds: float, fn: Callable[[], Any], what: str) -> Any:
+    """``fn()`` run in a helper thread, waited for at most ``seconds``; SchedulerError (naming ``what``) when
+    it does not return in time.  Its exceptions are raised here."""
+    box: dict[str, Any] = {}
+
+    def target() -> None:
+        try:
+            box["value"] = fn()
+        except BaseException as exc:  # noqa: BLE001 - handed to the caller
+            box["error"] = exc
+
+    thread = threading.Thread(target=target, name="impactid-deadline", daemon=True)
+    thread.start()
+    thread.join(seconds)
+    if thread.is_alive():
+        raise SchedulerError(f"{what}: no answer within {seconds:g} s")
+    if "error" in box:
+        raise box["error"]
+    return box.get("value")
 
 
 def worker_init() -> None:
@@ -104,15 +217,20 @@ class Executor:
             except ImportError:
                 raise ValueError("--executor dask needs the 'distributed' package (pip install 'dask[distributed]')") from None
             if self.scheduler:
+                address = self.scheduler
+                probe_scheduler(address)  # refused, silent or not Dask: one line, before any work is sent
                 try:
-                    self._client = Client(self.scheduler, timeout="10s")
+                    self._client = within(SETUP_TIMEOUT_S, lambda: Client(address, timeout=f"{CONNECT_TIMEOUT_S:g}s"),
+                                          f"--scheduler {address}: connecting")
                 except OSError as exc:
-                    raise ValueError(f"--scheduler {self.scheduler}: cannot connect ({exc})") from None
+                    raise SchedulerError(f"--scheduler {address}: cannot connect ({_first_line(exc)})") from None
             else:
                 self._cluster = LocalCluster(n_workers=self.workers, threads_per_worker=1, processes=True,
                                              dashboard_address=None, silence_logs=50)
                 self._client = Client(self._cluster)
-            self._client.run(worker_init_dask)
+            client = self._client
+            within(SETUP_TIMEOUT_S, lambda: client.run(worker_init_dask),
+                   f"--scheduler {self.scheduler}: preparing the workers" if self.scheduler else "the Dask workers")
         elif self.workers > 1:
             self._pool = ProcessPoolExecutor(max_workers=self.workers, initializer=worker_init)
         return self
@@ -202,14 +320,16 @@ class Executor:
         from distributed import as_completed
 
         chunks = _chunks(items, self._chunk_size(len(items)))
-        before = set(self._client.scheduler_info()["workers"])
+        client = self._client
+        where = f"--scheduler {self.scheduler}" if self.scheduler else "the Dask cluster"
+        before = set(within(LOST_SCHEDULER_S, lambda: client.scheduler_info()["workers"], where))
         t0 = time.perf_counter()
         futures = {self._client.submit(_run_chunk, fn, chunk, pure=False): i for i, chunk in enumerate(chunks)}
         self.scheduling_s += time.perf_counter() - t0
         results: list[list[Any] | None] = [None] * len(chunks)
         tried = [False] * len(chunks)
         pending = as_completed(list(futures))
-        for future in pending:
+        for future in self._answered(pending, where):
             i = futures.pop(future)
             try:
                 results[i] = future.result()
@@ -224,11 +344,32 @@ class Executor:
                 self.failed_chunks += 1
             bar.update(len(chunks[i]))
         # a worker killed mid-map is replaced (new address) and its tasks rerun by the scheduler: count it
-        self.lost_workers += len(before - set(self._client.scheduler_info()["workers"]))
+        self.lost_workers += len(before - set(within(LOST_SCHEDULER_S, lambda: client.scheduler_info()["workers"], where)))
         out: list[Any] = []
         for i, chunk in enumerate(chunks):
             out.extend(results[i] if results[i] is not None else [None] * len(chunk))
         return out
+
+
+    def _answered(self, pending: Any, where: str) -> Any:
+        """The futures of ``pending`` (a ``distributed.as_completed``) as they finish; SchedulerError when the
+        client has lost its scheduler for :data:`LOST_SCHEDULER_S` (a long task alone never times out)."""
+        lost_since: float | None = None
+        while True:
+            batch = pending.next_batch(block=False)
+            if batch:
+                lost_since = None
+                yield from batch
+                continue
+            if pending.is_empty():
+                return
+            if self._client.status == "running":
+                lost_since = None
+            elif lost_since is None:
+                lost_since = time.monotonic()
+            elif time.monotonic() - lost_since > LOST_SCHEDULER_S:
+                raise SchedulerError(f"{where}: lost the scheduler (no connection for {LOST_SCHEDULER_S:g} s)")
+            time.sleep(0.05)
 
 
 def worker_init_dask() -> None:
