@@ -299,7 +299,43 @@ def identify(run: RobotLog | str | Path, *, estimator: Any = "momentum", thresho
         raise InputError("--prior-d, --prior-angle and --prior-normal apply to the planar arm only")
     if isinstance(thresholds, str):
         thresholds = thresholds_from(thresholds, est, run.robot)
-    return identify_log(run.log, est, run.model, calibrate_s=threshold_window, thresholds=thresholds, prior=prior)
+    notes = [] if thresholds is not None else threshold_window_notes(run, threshold_window)
+    result = identify_log(run.log, est, run.model, calibrate_s=threshold_window, thresholds=thresholds, prior=prior)
+    result.notes.extend(notes)
+    return result
+
+
+MIN_WINDOW_SAMPLES = 100
+"""Fewer samples than this in the threshold window, and the thresholds of a real log are only a guess."""
+
+
+def threshold_window_notes(run: RobotLog, window_s: float) -> list[str]:
+    """Can the log's first ``window_s`` seconds set thresholds for the rest of it?
+
+    A real log (not simulated by impactid: its residual floor is the robot's, friction and model error
+    included) is refused (InputError) when the arm moves much faster later than anywhere in the window: the
+    thresholds of a robot at rest say nothing about its residual in motion (``no_torque.csv``: thresholds
+    from 0.25 s at rest gave a 1,040 N "collision").  A window of fewer than :data:`MIN_WINDOW_SAMPLES`
+    samples gives a note.  Simulated logs carry their truth, which tells how the thresholds do.
+    """
+    log = run.log
+    if log.meta.get("scenario") is not None:
+        return []
+    n_cal = int(round(min(window_s / log.dt, log.n_samples)))
+    if not 2 <= n_cal < log.n_samples:
+        return []  # identify_log names the problem
+    speed = np.abs(log.qd).max(axis=1)
+    inside, later = float(speed[:n_cal].max()), float(speed[n_cal:].max())
+    if later > 2.0 * inside + 0.2:
+        raise InputError(f"{run.source}: thresholds from the first {window_s:g} s cannot bound this log: the arm "
+                         f"moves at most {inside:.2f} rad/s there and up to {later:.2f} rad/s later, where a real "
+                         "robot's residual is many times larger (friction, model error); give --threshold-window S "
+                         "over collision-free motion, or --thresholds from impactid tune --free-logs")
+    if n_cal < MIN_WINDOW_SAMPLES:
+        return [f"thresholds from {n_cal} samples ({window_s:g} s at the log's start): too few to know a real robot's "
+                "free-motion residual; detections near them may be false (a longer --threshold-window, or "
+                "--thresholds from impactid tune --free-logs)"]
+    return []
 
 
 # ----------------------------------------------------------------------------------------- calibrate
@@ -358,6 +394,8 @@ def replay(paths: Sequence[str | Path], *, free: Sequence[str | Path] = (), robo
         model = model_for(spec, model_file)
         prepared = [NamedLog(x.name, prepare_log(x.log, spec, model, x.name)[0]) for x in loaded]
         free_logs = [NamedLog(x.name, prepare_log(x.log, spec, model, x.name)[0]) for x in extra] or prepared[:1]
+        for x in free_logs:
+            check_collision_free(x.log, x.name, "--free" if extra else "the first log")
         if len({x.name for x in prepared}) != len(prepared):
             raise InputError("two logs have the same file name; rename one")
         results = replay_logs(prepared, free_logs, spec, model, names, false_alarms_per_hour)
@@ -369,6 +407,25 @@ def replay(paths: Sequence[str | Path], *, free: Sequence[str | Path] = (), robo
             folder.write_text("replay.json", json.dumps(jsonable(results), indent=1, sort_keys=True, allow_nan=False) + "\n")
             folder.commit()
     return jsonable(results)
+
+
+def check_collision_free(log: Any, name: str, role: str) -> None:
+    """Refuse (InputError) a log whose own truth columns hold a contact where a collision-free one is needed
+    (``role`` says which: the first log, or a ``--free`` one)."""
+    from impactid.util.clock import describe_time
+
+    if not log.has_truth:
+        return
+    contact = np.asarray(log.contact_link) != 0
+    if not contact.any():
+        return
+    rows = np.flatnonzero(contact)
+    links = sorted({int(k) for k in np.asarray(log.contact_link)[rows]})
+    peak = float(np.max(np.linalg.norm(np.asarray(log.force)[rows], axis=1)))
+    raise InputError(f"{name}: its truth columns hold a contact (link {', '.join(map(str, links))}, "
+                     f"{describe_time(log.t, float(log.t[rows[0]]))} to {describe_time(log.t, float(log.t[rows[-1]]))}, "
+                     f"up to {peak:.0f} N): it is not collision-free, yet {role} sets the floors and thresholds; "
+                     "give a collision-free log first, or with --free")
 
 
 # --------------------------------------------------------------------------------------------- bench

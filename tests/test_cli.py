@@ -87,6 +87,7 @@ def _log_with(tmp_path, name="run.csv", **changes):
 
     buf = io.StringIO()
     names = list(cols)
+    buf.write("# impactid " + json.dumps(log.meta, sort_keys=True) + "\n")  # a simulated log, and says so
     buf.write(",".join(names) + "\n")
     for row in zip(*(cols[n].tolist() for n in names)):
         buf.write(",".join(str(int(v)) if n == "contact_link" else repr(float(v)) for n, v in zip(names, row)) + "\n")

@@ -57,8 +57,10 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 
 
 # --------------------------------------------------------------------------------------- identify
-def _event_line(event: Any, planar: bool) -> str:
-    head = f"  t = {event.t_detect:.6g} s  {event.status:<14}"
+def _event_line(event: Any, planar: bool, clock: Any) -> str:
+    from impactid.util.clock import describe_time
+
+    head = f"  t = {describe_time(clock, event.t_detect)}  {event.status:<14}"
     if event.status == "glitch":
         return head + f"  {event.reason}"
     parts = [head]
@@ -106,15 +108,18 @@ def cmd_identify(args: argparse.Namespace) -> int:
         out.update({
             "log": str(args.log), "robot": spec.name, "estimator": estimator.id, "model": model.source,
             "n_samples": log.n_samples, "t_start": float(log.t[0]), "t_end": float(log.t[-1]), "dt": log.dt,
-            "resampled": note, "n_events": len(result.collisions), "n_glitches": len(result.glitches),
+            "resampled": note, "notes": result.notes, "n_events": len(result.collisions),
+            "n_glitches": len(result.glitches),
             "events": [e.to_dict(planar=planar) for e in result.events],
         })
         print(_json(out))
         return 0
-    print(f"{args.log}: {log.n_samples} samples at {1 / log.dt:.0f} Hz, t = {log.t[0]:.6g}..{log.t[-1]:.6g} s, "
+    from impactid.util.clock import describe_clock
+
+    print(f"{args.log}: {log.n_samples} samples at {1 / log.dt:.0f} Hz, {describe_clock(log.t)}, "
           f"{spec.name}, estimator {estimator.id}, model {model.source}")
-    if note:
-        print(f"  note: {note}")
+    for text in ([note] if note else []) + result.notes:
+        print(f"  note: {text}")
     if result.thresholds.ndim == 2:
         print(f"  thresholds: a speed/acceleration band from {args.thresholds}, "
               f"{', '.join(f'{x:.3g}' for x in result.thresholds.min(axis=0))} at the least")
@@ -126,7 +131,7 @@ def cmd_identify(args: argparse.Namespace) -> int:
     collisions, glitches = len(result.collisions), len(result.glitches)
     print(f"  {collisions} collision event(s)" + (f", {glitches} sensor glitch(es)" if glitches else "") + ":")
     for event in result.events:
-        print(_event_line(event, planar))
+        print(_event_line(event, planar, log.t))
     if first.prior:
         print(f"  prior used: {first.prior}")
     return 0
@@ -307,9 +312,15 @@ def cmd_replay(args: argparse.Namespace) -> int:
     if args.json:
         print(_json(results))
         return 0
+    from impactid.report.replay import clocks
+    from impactid.util.clock import describe_time
+
     target = args.false_alarms_per_hour
+    starts = {x["name"]: [x["t_start"]] for x in results["logs"]}
     print(f"replay of {len(results['logs'])} log(s) on {results['robot']}, model {results['model']}; floors and "
           f"thresholds from {', '.join(results['free_logs'])} ({results['free_hours'] * 3600:.1f} s collision-free)")
+    for line in clocks(results):
+        print(f"  {line}")
     fr = results["friction"]
     print("  friction fitted on the first half: " + (
         f"viscous {_row(fr['viscous'])}, Coulomb {_row(fr['coulomb'])}" if fr["fitted"] else fr["reason"]))
@@ -327,7 +338,8 @@ def cmd_replay(args: argparse.Namespace) -> int:
         for name, d in e["logs"].items():
             for kind in ("constant", "band"):
                 found = d[kind]
-                shown = ", ".join(f"{ev['t_detect']:.2f} s link {ev['link']}" for ev in found["detections"][:6])
+                shown = ", ".join(f"{describe_time(starts[name], ev['t_detect'])} link {ev['link']}"
+                                  for ev in found["detections"][:6])
                 print(f"    {name}, {kind} thresholds: {found['n_detections']} detection(s)" + (f": {shown}" if shown else "")
                       + (" ..." if found["n_detections"] > 6 else ""))
             if d["static_check"]:

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -32,12 +32,16 @@ class Identification:
     glitches : list of (int, str)
         Samples and channels of the one-sample spikes found in the measurements (repaired before
         estimation).
+    notes : list of str
+        What the caller should know about how far the result can be trusted (for example thresholds from
+        a few samples); empty when there is nothing to say.
     """
 
     events: list[Event]
     residual: np.ndarray
     thresholds: np.ndarray
     glitches: list[tuple[int, str]]
+    notes: list[str] = field(default_factory=list)
 
     @property
     def first(self) -> Event:

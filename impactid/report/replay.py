@@ -6,6 +6,21 @@ from typing import Any, Sequence
 
 
 # ------------------------------------------------------------------------------------------ report
+def _when(log: dict[str, Any], t: float) -> str:
+    """An instant of a replayed log, readably (on its clock, or after its start for Unix time)."""
+    from impactid.util.clock import describe_time
+
+    return describe_time([log["t_start"]], t)
+
+
+def clocks(results: dict[str, Any]) -> list[str]:
+    """One line per log whose clock reads Unix time: its start as an ISO date (times are then from the start)."""
+    from impactid.util.clock import is_epoch, iso
+
+    return [f"{x['name']} starts {iso(x['t_start'])} (Unix {x['t_start']:.3f} s); its times are from that start."
+            for x in results["logs"] if is_epoch(x["t_start"])]
+
+
 def row(values: Sequence[float], digits: int = 2) -> str:
     return " / ".join(f"{v:.{digits}f}" for v in values)
 
@@ -13,6 +28,8 @@ def row(values: Sequence[float], digits: int = 2) -> str:
 def markdown(results: dict[str, Any], figures: dict[str, str]) -> str:
     """The replay report section (Markdown)."""
     lines = [f"## Real data: {results['robot']} ({', '.join(x['name'] for x in results['logs'])})", ""]
+    if clocks(results):
+        lines += [" ".join(clocks(results)), ""]
     fr = results["friction"]
     lines.append(f"Model: {results['model']}. Collision-free log(s) for floors and thresholds: "
                  f"{', '.join(results['free_logs'])} ({results['free_hours'] * 3600:.1f} s).")
@@ -46,7 +63,7 @@ def markdown(results: dict[str, Any], figures: dict[str, str]) -> str:
             cells = []
             for x in results["logs"]:
                 d = e["logs"][x["name"]][kind]
-                shown = "; ".join(f"{ev['t_detect']:.2f} s link {ev['link']}" for ev in d["detections"][:4])
+                shown = "; ".join(f"{_when(x, ev['t_detect'])} link {ev['link']}" for ev in d["detections"][:4])
                 more = f" (+{d['n_detections'] - 4})" if d["n_detections"] > 4 else ""
                 cells.append(f"{d['n_detections']}" + (f": {shown}{more}" if shown else ""))
             lines.append(f"| {est} | {kind} | {shown_thr} | {how} | " + " | ".join(cells) + " |")
