@@ -100,3 +100,45 @@ def test_the_clock_helpers():
     assert iso(0.0 + 946684800) == "2000-01-01T00:00:00.000Z"
     assert describe_time([1.7e9], 1.7e9 + 2.5) == "+2.500 s" and describe_time([333.4], 336.602) == "336.602 s"
     assert describe_clock(np.array([333.452, 378.882])) == "t = 333.452..378.882 s"
+
+
+@needs_data
+def test_a_spread_is_never_larger_than_the_surfaces_it_spreads_over():
+    from impactid.estimators import make
+    from impactid.identification import identify_log
+    from impactid.io.bags import load_foreign
+    from impactid.io.columnmap import MAPS_DIR
+    from impactid.model import nominal_model
+
+    flipped = (MAPS_DIR / "ur10_ext_observer.toml").read_text().replace(
+        "constant =", "sign = [-1, -1, -1, -1, -1, -1]\nconstant =")
+    import tempfile
+    from pathlib import Path
+
+    with tempfile.TemporaryDirectory() as d:
+        cmap = Path(d) / "flipped.toml"
+        cmap.write_text(flipped)
+        log = load_foreign(DATA / "ur-static.csv", columns=str(cmap), robot="ur10").resampled()
+    result = identify_log(log, make("momentum"), nominal_model("ur10"))  # past the plausibility check on purpose
+    spreads = [e.spread_m for e in result.collisions if e.spread_m is not None]
+    assert spreads and max(spreads) < 3.0, spreads  # a UR10 reaches 1.3 m: no 883 m spread
+    assert all("88300" not in e.reason and "cm > 3 cm" not in e.reason or e.spread_m < 3.0 for e in result.collisions)
+
+
+def test_friction_never_explains_a_negative_share():
+    from impactid.report.replay import explained
+
+    entry = {"friction_explains": [0.92, 0.0, 0.5], "friction_worsens": [None, 3.2, None]}
+    assert explained(entry, " ") == ["92 %", "none (x3.2 larger)", "50 %"]
+    assert explained({"friction_explains": [0.81]}) == ["81%"]
+
+
+def test_replay_shares_lie_between_0_and_1(tmp_path, capsys):
+    free, other = tmp_path / "free.csv", tmp_path / "other.csv"
+    simulated(5, None, "realistic").save(free)
+    simulated(6, None, "realistic").save(other)
+    code, out, err = call(capsys, "replay", str(free), str(other), "--estimator", "momentum", "--json")
+    assert code == 0, err
+    entry = json.loads(out)["per_estimator"]["momentum"]
+    assert all(0.0 <= x <= 1.0 for x in entry["friction_explains"]), entry["friction_explains"]
+    assert all(w is None or w > 1.0 for w in entry["friction_worsens"])

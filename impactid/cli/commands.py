@@ -312,7 +312,7 @@ def cmd_replay(args: argparse.Namespace) -> int:
     if args.json:
         print(_json(results))
         return 0
-    from impactid.report.replay import clocks
+    from impactid.report.replay import clocks, explained
     from impactid.util.clock import describe_time
 
     target = args.false_alarms_per_hour
@@ -329,7 +329,7 @@ def cmd_replay(args: argparse.Namespace) -> int:
         print(f"    floor p95, nominal:        {_row(e['floor_nominal']['p95'])} N m")
         if "floor_friction" in e:
             print(f"    floor p95, with friction:  {_row(e['floor_friction']['p95'])} N m  (friction explains "
-                  + " / ".join(f"{100 * x:.0f}%" for x in e["friction_explains"]) + ")")
+                  + " / ".join(explained(e)) + ")")
         print(f"    thresholds for {target:g}/h: {_row(e['thresholds'], 1)} N m ({', '.join(e['threshold_method'])})")
         band = e["band"]
         print(f"    band for {target:g}/h: at rest " + _row([lv * b for lv, b in zip(band["level"], band["base"])], 1)

@@ -5,7 +5,8 @@ Real logs have no ground truth, so replay reports what they can tell:
 * **the free-motion floor** of each estimator's residual per joint (p50 / p95 / max of |r|) on a
   collision-free log, with the nominal model and with joint friction fitted on the same log's first half
   (the floors are taken on the held-out second half, both models on the same samples);
-* **the share of the residual that friction explains** there: 1 - sum r_f^2 / sum r^2 per joint;
+* **the share of the residual that friction explains** there: 1 - sum r_f^2 / sum r^2 per joint, at least 0
+  (where the fitted friction makes the held-out residual larger, ``friction_worsens`` gives the rms factor);
 * **the thresholds a target false-alarm rate needs** (:func:`impactid.tuning.threshold_for_rate`: counted
   when the collision-free time allows, else extrapolated from the tail of the excursions, and said so);
 * **the detections** of every log at those thresholds, with time (the log's clock), isolated link and
@@ -116,7 +117,11 @@ def replay(logs: Sequence[NamedLog], free: Sequence[NamedLog], spec: Any, model:
         if held_fitted:
             hf = np.vstack(held_fitted)
             entry["floor_friction"] = _floors(hf)
-            entry["friction_explains"] = (1.0 - (hf**2).sum(axis=0) / np.maximum((hn**2).sum(axis=0), 1e-300)).tolist()
+            ratio = (hf**2).sum(axis=0) / np.maximum((hn**2).sum(axis=0), 1e-300)
+            # a share lies in 0..1: where the fitted friction makes the held-out residual larger, it explains
+            # none of it, and how much larger it makes it is said apart (an rms factor)
+            entry["friction_explains"] = np.clip(1.0 - ratio, 0.0, 1.0).tolist()
+            entry["friction_worsens"] = [float(np.sqrt(x)) if x > 1.0 else None for x in ratio]
         use = fitted if fitted is not None else model
         dt = free[0].log.dt
         choices = threshold_for_rate(whole, dt, target_per_hour)

@@ -474,16 +474,21 @@ def contact_particle_filter(
     mean_force = np.mean(np.array(forces), axis=0)
     force_spread = float(np.sqrt(post @ np.sum((check_forces - mean_force) ** 2, axis=1)) / max(np.linalg.norm(mean_force), 1e-9))
     local_point, local_force = _laplace(model, q_rows, ticks, best_link, local, normal, np.array(forces), weights)
-    spread = max(spread, local_point)
+    # a point on the candidate surfaces cannot be farther from the estimate than the farthest candidate: a
+    # local (Laplace) spread beyond that means the residual does not fix the point at all, not 880 m
+    extent = float(np.sqrt(np.max(np.sum((check_points - point) ** 2, axis=1))))
+    unbounded = local_point > extent
+    spread = max(spread, min(local_point, extent))
     force_spread = max(force_spread, local_force)
     if misfit > config.max_misfit:
         return SpatialResult(status="ambiguous", link=best_link, method="cpf", spread_m=spread, misfit=misfit,
                              reason=(f"no single contact explains the residual (best misfit {misfit:.1f} sigma > "
                                      f"{config.max_misfit:g}): more than one contact, or a contact off the model's surfaces"))
     if spread > config.max_spread_m:
+        detail = (f"the residual does not fix it on the surfaces (spread over every candidate, {spread * 100:.1f} cm)"
+                  if unbounded else f"posterior spread {spread * 100:.1f} cm > {config.max_spread_m * 100:g} cm")
         return SpatialResult(status="ambiguous", link=best_link, method="cpf", spread_m=spread, misfit=misfit,
-                             force=force, reason=(f"the contact point is not determined: posterior spread "
-                                                  f"{spread * 100:.1f} cm > {config.max_spread_m * 100:g} cm"))
+                             force=force, reason=f"the contact point is not determined: {detail}")
     if force_spread > config.max_force_spread:
         return SpatialResult(status="ambiguous", link=best_link, method="cpf", spread_m=spread, misfit=misfit,
                              reason=(f"the force is not determined: posterior spread {100 * force_spread:.0f} % of its "

@@ -21,6 +21,14 @@ def clocks(results: dict[str, Any]) -> list[str]:
             for x in results["logs"] if is_epoch(x["t_start"])]
 
 
+def explained(entry: dict[str, Any], space: str = "") -> list[str]:
+    """Per joint, the share of the residual friction explains (``92 %``), or ``none (x1.3 larger)`` where the
+    fitted friction makes the held-out residual larger."""
+    worse = entry.get("friction_worsens") or [None] * len(entry["friction_explains"])
+    return [f"none (x{w:.2g} larger)" if w is not None else f"{100 * x:.0f}{space}%"
+            for x, w in zip(entry["friction_explains"], worse)]
+
+
 def row(values: Sequence[float], digits: int = 2) -> str:
     return " / ".join(f"{v:.{digits}f}" for v in values)
 
@@ -46,7 +54,7 @@ def markdown(results: dict[str, Any], figures: dict[str, str]) -> str:
         lines.append(f"| {est} | nominal | {row(e['floor_nominal']['p50'])} | {row(e['floor_nominal']['p95'])} | "
                      f"{row(e['floor_nominal']['max'])} | |")
         if "floor_friction" in e:
-            share = " / ".join(f"{100 * x:.0f} %" for x in e["friction_explains"])
+            share = " / ".join(explained(e, " "))
             lines.append(f"| {est} | + friction | {row(e['floor_friction']['p50'])} | {row(e['floor_friction']['p95'])} | "
                          f"{row(e['floor_friction']['max'])} | {share} |")
     target = results["target_false_alarms_per_hour"]
