@@ -258,6 +258,19 @@ def _windows(log: Log, model: RobotModel, base: BaseParameters | None, window: i
     return np.concatenate(rows_out), np.concatenate(target_out)
 
 
+def _richer_data_advice(logs: Sequence[Log]) -> str:
+    """What to record for a fit the data cannot determine: an excitation run, or, when the logs already are
+    excitation runs, more of them (other seeds) or longer ones (no advice to record what was given)."""
+    excited = sum(1 for log in logs if isinstance(log.meta.get("scenario"), dict)
+                  and log.meta["scenario"].get("name") == "excitation")
+    seconds = sum(float(log.t[-1] - log.t[0]) for log in logs)
+    if excited == len(logs):
+        return (f"the {'log is an excitation run' if excited == 1 else f'{excited} logs are excitation runs'} "
+                f"({seconds:.3g} s): calibrate from several of them together (other --seed values) or longer ones")
+    return ("record a longer or richer collision-free motion (e.g. 'impactid simulate --scenario excitation', "
+            "10 s or more)")
+
+
 def _error_limits(model: RobotModel, base: BaseParameters | None, nominal: np.ndarray, friction_floors: np.ndarray) -> np.ndarray:
     limits = MAX_RELATIVE_ERROR * np.abs(nominal)
     if base is not None and not model.planar:
@@ -378,11 +391,8 @@ def calibrate(
         chosen = np.arange(len(names))
         fitted = _solve(a, b, names, limit)
         if fitted.problem:
-            raise CalibrationError(
-                f"the data cannot determine {fitted.problem}; record a longer or richer collision-free motion (e.g. "
-                "'impactid simulate --scenario excitation'), or fit only what it determines (--fit auto or "
-                "--fit friction)"
-            )
+            raise CalibrationError(f"the data cannot determine {fitted.problem}; {_richer_data_advice(logs)}, or fit "
+                                   "only what it determines (--fit auto or --fit friction)")
         values, std, condition, resid = fitted.values, fitted.std, fitted.condition, fitted.resid
         loads = [(name, v) for name, v in zip(names, values) if name.startswith("fl") and abs(v) > MAX_LOAD]
         if loads:

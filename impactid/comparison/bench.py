@@ -20,16 +20,33 @@ def default_workers() -> int:
     return max(1, os.cpu_count() or 1)
 
 
-def check_estimators(sets: Sequence[ScenarioSet]) -> None:
-    """Every estimator id loads and every hyperparameter is known (one-line errors, before any work)."""
-    from impactid.estimators import get_class
+CHECK_DT_S = 1e-3
+"""Sample period the estimators are reset with when their hyperparameters are checked (the plant's)."""
 
+
+def check_estimators(sets: Sequence[ScenarioSet]) -> None:
+    """Every estimator id loads, every hyperparameter is known, and every estimator accepts its values
+    (reset once with the set's nominal model: a negative gain is refused here, naming the set, the
+    estimator and the value, not after the simulations as a set without calibration runs)."""
+    from impactid.estimators import get_class
+    from impactid.model import nominal_model
+
+    models: dict[str, Any] = {}
     for s in sets:
         for spec in s.estimators:
             cls = get_class(spec.id)  # unknown ids and bad plugins fail here
             unknown = sorted(set(spec.kwargs) - set(cls._param_names()))
             if unknown:
                 raise ConfigError(f"set {s.name!r}, estimator {spec.label!r}: unknown parameter {unknown[0]!r}")
+            if s.robot not in models:
+                models[s.robot] = nominal_model(s.robot)
+            try:
+                cls(**spec.kwargs).reset(models[s.robot], CHECK_DT_S)
+            except (ValueError, TypeError) as exc:
+                text = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+                raise ConfigError(f"set {s.name!r}, estimator {spec.label!r} "
+                                  f"({', '.join(f'{k}={v!r}' for k, v in spec.kwargs.items()) or 'defaults'}): "
+                                  f"{text}") from None
 
 
 def thresholds_for_sets(path: Any, sets: Sequence[Any]) -> dict[str, dict[str, list[float]]]:
