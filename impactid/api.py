@@ -196,15 +196,16 @@ PLANAR_SCENARIOS = {"paper": 3, "link1": 1, "link2": 2}
 """The planar arm's named scenarios and the link each hits."""
 
 
-def simulate(scenario: str = "paper", *, robot: str = "planar3", ee: str | None = None, link: int | None = None,
+def simulate(scenario: str | None = None, *, robot: str = "planar3", ee: str | None = None, link: int | None = None,
              sensors: str = "ideal", seed: int = 0) -> tuple[Any, Any]:
     """Simulate one run; returns (log with its truth, the scenario).
 
     Parameters
     ----------
-    scenario : str
+    scenario : str or None
         ``paper`` / ``link1`` / ``link2`` (planar arm), ``impact`` (on ``link``, default the last),
-        ``two-contact`` (n-DoF), ``free`` or ``excitation``.
+        ``two-contact`` (n-DoF), ``free`` or ``excitation``; default ``paper`` on the planar arm and
+        ``impact`` (on the last link) on any other robot.
     robot, ee : str
         The robot (a name or a URDF path) and, for a URDF, its chain's end link.
     link : int or None
@@ -219,6 +220,8 @@ def simulate(scenario: str = "paper", *, robot: str = "planar3", ee: str | None 
 
     seed = check_seed(seed)
     spec = get_robot(robot or "planar3", ee)
+    if scenario is None:
+        scenario = "paper" if spec.planar else "impact"
     scenario_rng, noise_rng = seeded_streams(seed, 2)
     if scenario in PLANAR_SCENARIOS and not spec.planar:
         raise InputError(f"--scenario {scenario} is the planar arm's; on {spec.name} use --scenario impact --link K")

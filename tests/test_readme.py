@@ -47,7 +47,8 @@ def test_the_reports_the_readme_cites_are_in_the_repository():
     import re
 
     text = (ROOT / "README.md").read_text()
-    cited = set(re.findall(r"`(reports/[\w./-]+)`", text)) - {"reports/bench/"}  # bench: the user's own output
+    cited = {c for c in re.findall(r"`(reports/[\w./-]+)`", text)
+             if not c.startswith("reports/bench")}  # bench, bench-PRESET: the user's own output
     assert cited and all((ROOT / c).exists() for c in cited), sorted(c for c in cited if not (ROOT / c).exists())
     for robot in ("iiwa", "panda", "ur5"):
         results = ROOT / "reports" / "robots" / robot / "results.json"

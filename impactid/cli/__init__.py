@@ -80,9 +80,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = add("simulate", "simulate one run of a robot and write its log (CSV or NPZ)",
             "One PyBullet run with its truth (external torque, force, contact link and point).")
-    p.add_argument("--scenario", default="paper", choices=SCENARIO_NAMES,
+    p.add_argument("--scenario", choices=SCENARIO_NAMES,
                    help="paper: impact on link 3 (planar3); link1/link2 (planar3); impact: on --link (any robot); "
-                        "two-contact: two links at once (n-DoF); free: no contact; excitation: 10 s for calibrate")
+                        "two-contact: two links at once (n-DoF); free: no contact; excitation: 10 s for calibrate "
+                        "(default: paper on planar3, impact on the last link of any other robot)")
     _robot_arg(p)
     p.add_argument("--link", type=int, help="link hit by --scenario impact (default: the last)")
     p.add_argument("--sensors", default="ideal", choices=SENSOR_NAMES, help="sensor preset")
