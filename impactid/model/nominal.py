@@ -38,7 +38,8 @@ def _nominal(spec: Any, source: str) -> RobotModel:
     try:
         model = URDFModel(spec.urdf(), spec.name, source=source)
     except ValueError as exc:
-        raise RobotError(str(exc)) from None
+        text = str(exc)
+        raise RobotError(text if text.startswith(spec.name) else f"{spec.name}: {text}") from None
     except Exception as exc:  # noqa: BLE001 - Pinocchio's parser raises its own types
         raise RobotError(f"{spec.name}: Pinocchio cannot read the URDF ({type(exc).__name__}: {exc})") from None
     if spec.home and model.n_joints != len(spec.home):

@@ -258,6 +258,8 @@ def _numbers(text: str | None, count: int, default: str, what: str, where: str) 
 def validate_urdf(root: ET.Element, where: str) -> None:
     """Refuse, with one line naming ``where``, a URDF that impactid (or the parsers below it) cannot read
     as a fixed-base tree of revolute joints (see the module docstring)."""
+    if not root.get("name"):
+        raise RobotError(f"{where}: the <robot> element has no name")
     if any(el.tag.startswith(f"{{{XACRO_NS}}}") for el in root.iter()) or any(
             "${" in value or "$(" in value for el in root.iter() for value in el.attrib.values()):
         raise RobotError(f"{where}: is a xacro file (xacro elements or ${{...}} expressions); expand it to a URDF "
@@ -283,6 +285,8 @@ def validate_urdf(root: ET.Element, where: str) -> None:
         joint_names.add(name)
         label = f"{where}: joint {name!r}"
         kind = joint.get("type")
+        if kind is None:
+            raise RobotError(f"{label} has no type")
         if kind not in JOINT_TYPES:
             raise RobotError(f"{label} has type {kind!r}, not one of {', '.join(JOINT_TYPES)}")
         if kind in ("floating", "planar"):
@@ -310,6 +314,13 @@ def validate_urdf(root: ET.Element, where: str) -> None:
             if math.sqrt(sum(v * v for v in xyz)) < 1e-9:
                 raise RobotError(f"{label} has axis {' '.join(f'{v:g}' for v in xyz)}: a joint axis needs a direction")
         limit = joint.find("limit")
+        if kind in ("revolute", "prismatic"):
+            if limit is None:
+                raise RobotError(f"{label} is {kind} without a <limit> (the URDF format requires one; a joint "
+                                 "without limits is 'continuous')")
+            for key in ("effort", "velocity"):
+                if limit.get(key) is None:
+                    raise RobotError(f"{label}: its <limit> has no {key} (the URDF format requires it)")
         if limit is not None:
             bounds = {}
             for key in ("lower", "upper", "effort", "velocity"):
@@ -331,13 +342,18 @@ def _check_link(link: ET.Element, label: str) -> None:
             _numbers(origin.get("xyz"), 3, "0 0 0", "inertial origin xyz", label)
             _numbers(origin.get("rpy"), 3, "0 0 0", "inertial origin rpy", label)
         mass = inertial.find("mass")
-        value = _numbers(mass.get("value") if mass is not None else None, 1, "nan", "mass", label)[0]
+        if mass is None or mass.get("value") is None:
+            raise RobotError(f"{label}: its <inertial> has no <mass value=...>")
+        value = _numbers(mass.get("value"), 1, "nan", "mass", label)[0]
         if value < 0:
             raise RobotError(f"{label} has mass {value:g} kg; a mass cannot be negative")
         inertia = inertial.find("inertia")
-        if inertia is not None:
-            for key in ("ixx", "ixy", "ixz", "iyy", "iyz", "izz"):
-                _numbers(inertia.get(key), 1, "0", f"inertia {key}", label)
+        if inertia is None:
+            raise RobotError(f"{label}: its <inertial> has no <inertia>")
+        for key in ("ixx", "ixy", "ixz", "iyy", "iyz", "izz"):
+            if inertia.get(key) is None:
+                raise RobotError(f"{label}: its <inertia> has no {key}")
+            _numbers(inertia.get(key), 1, "0", f"inertia {key}", label)
     for tag in ("collision", "visual"):
         for element in link.findall(tag):
             origin = element.find("origin")
@@ -346,15 +362,23 @@ def _check_link(link: ET.Element, label: str) -> None:
                 _numbers(origin.get("rpy"), 3, "0 0 0", f"{tag} origin rpy", label)
             geometry = element.find("geometry")
             if geometry is None:
-                continue
-            for shape, keys in (("box", {"size": 3}), ("cylinder", {"radius": 1, "length": 1}),
-                                ("sphere", {"radius": 1}), ("mesh", {"scale": 3})):
-                found = geometry.find(shape)
-                if found is None:
+                raise RobotError(f"{label}: a <{tag}> has no <geometry>")
+            shapes = [child for child in geometry if child.tag in ("box", "cylinder", "sphere", "mesh")]
+            if not shapes:
+                raise RobotError(f"{label}: a <{tag}> geometry has no box, cylinder, sphere or mesh")
+            for found in shapes:
+                if found.tag == "mesh":
+                    if not found.get("filename"):
+                        raise RobotError(f"{label}: a <{tag}> mesh has no filename")
+                    if found.get("scale") is not None:
+                        _numbers(found.get("scale"), 3, "1 1 1", "mesh scale", label)
                     continue
-                for key, count in keys.items():
-                    if found.get(key) is not None or shape != "mesh":
-                        _numbers(found.get(key), count, "1 1 1" if key == "scale" else "nan", f"{shape} {key}", label)
+                needed = {"box": {"size": 3}, "cylinder": {"radius": 1, "length": 1}, "sphere": {"radius": 1}}[found.tag]
+                for key, count in needed.items():
+                    if found.get(key) is None:
+                        raise RobotError(f"{label}: a <{tag}> {found.tag} has no {key}")
+                    if any(v < 0 for v in _numbers(found.get(key), count, "nan", f"{found.tag} {key}", label)):
+                        raise RobotError(f"{label}: a <{tag}> {found.tag} {key} is negative")
 
 
 def _read_urdf(path: Path) -> str:
