@@ -71,7 +71,7 @@ def test_a_byte_order_mark_is_not_part_of_the_first_name_or_number(header, tmp_p
     _foreign_csv(log, header=header, bom=True)
     cmap = tmp_path / "map.toml"
     cmap.write_text(NAMED if header else INDEXED)
-    code, out, err = call(capsys, "identify", str(log), "--columns", str(cmap), "--json")
+    code, out, err = call(capsys, "identify", str(log), "--columns", str(cmap), "--thresholds", "5,5,5", "--json")
     assert code == 0, err
 
 

@@ -238,3 +238,35 @@ def test_a_terminated_run_unwinds_and_leaves_no_trace(tmp_path):
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130 and "interrupted" in err, err
     assert not out.exists()
+
+
+def test_a_run_killed_between_two_moves_leaves_every_file_recognised(tmp_path, monkeypatch):
+    import os as os_module
+
+    out = tmp_path / "out"
+    with OutputFolder(out, "bench") as folder:
+        folder.write_text("a.txt", "1")
+        folder.write_text("b.txt", "1")
+        folder.commit()
+    real_replace, moves = os_module.replace, []
+
+    def dying_replace(src, dst):
+        if str(dst).endswith("b.txt"):
+            raise KeyboardInterrupt  # killed after a.txt moved, before b.txt did
+        moves.append(dst)
+        return real_replace(src, dst)
+
+    monkeypatch.setattr("impactid.io.outputs.os.replace", dying_replace)
+    with pytest.raises(KeyboardInterrupt):
+        with OutputFolder(out, "bench") as folder:
+            folder.write_text("a.txt", "2")
+            folder.write_text("b.txt", "2")
+            folder.commit()
+    monkeypatch.undo()
+    assert (out / "a.txt").read_text() == "2" and (out / "b.txt").read_text() == "1"
+    assert owned_files(out) == ["a.txt", "b.txt"]  # the new a.txt and the old b.txt are both impactid's
+    with OutputFolder(out, "bench") as folder:
+        folder.write_text("a.txt", "3")
+        folder.write_text("b.txt", "3")
+        folder.commit()
+    assert (out / "b.txt").read_text() == "3" and "pending" not in json.loads((out / MANIFEST).read_text())

@@ -484,7 +484,7 @@ def contact_particle_filter(
         return SpatialResult(status="ambiguous", link=best_link, method="cpf", spread_m=spread, misfit=misfit,
                              reason=(f"no single contact explains the residual (best misfit {misfit:.1f} sigma > "
                                      f"{config.max_misfit:g}): more than one contact, or a contact off the model's surfaces"))
-    if spread > config.max_spread_m:
+    if spread > config.max_spread_m or unbounded:
         detail = (f"the residual does not fix it on the surfaces (spread over every candidate, {spread * 100:.1f} cm)"
                   if unbounded else f"posterior spread {spread * 100:.1f} cm > {config.max_spread_m * 100:g} cm")
         return SpatialResult(status="ambiguous", link=best_link, method="cpf", spread_m=spread, misfit=misfit,

@@ -20,7 +20,9 @@ writes into a folder of its own:
   keeps a second run out of the folder (refused at once); the lock file is removed when the run ends, and
   a folder the run created is removed again when the run fails before writing anything.
 * Files are written into a staging folder inside DIR and moved into place one by one (each move
-  atomic), the manifest last; a failure removes the staging folder.  Staging folders left by a killed
+  atomic) between two manifests: the first accepts the old and the new content of each file, the last
+  lists what was written, so a run killed between two moves leaves every file recognised as impactid's;
+  a failure removes the staging folder.  Staging folders left by a killed
   run (its process is gone) are removed by the next run.
 * New files and folders get the permissions the user's umask gives.
 """
@@ -76,6 +78,9 @@ class Manifest:
 
     kind: str | None
     files: dict[str, str | None] = field(default_factory=dict)
+    pending: dict[str, frozenset[str]] = field(default_factory=dict)
+    """Digests a file may also have: a commit in progress lists the old and the new content of each file it
+    moves, so that a run killed between two moves leaves no file of impactid's unrecognised."""
 
 
 def file_digest(path: Path) -> str | None:
@@ -112,9 +117,12 @@ def read_manifest(folder: Path) -> Manifest | None:
     files = data.get("files")
     if isinstance(files, list):  # version 1: names only, nothing to verify them by
         return Manifest(kind, {f: None for f in files if isinstance(f, str)})
-    if isinstance(files, dict):
-        return Manifest(kind, {f: (d if isinstance(d, str) else None) for f, d in files.items() if isinstance(f, str)})
-    return None
+    if not isinstance(files, dict):
+        return None
+    pending = data.get("pending") if isinstance(data.get("pending"), dict) else {}
+    return Manifest(kind, {f: (d if isinstance(d, str) else None) for f, d in files.items() if isinstance(f, str)},
+                    {f: frozenset(d for d in ds if isinstance(d, str)) for f, ds in pending.items()
+                     if isinstance(f, str) and isinstance(ds, list)})
 
 
 def _inside(folder: Path, relative: str) -> bool:
@@ -142,10 +150,13 @@ def owned(folder: Path, manifest: Manifest | None) -> dict[str, str]:
     if manifest is None:
         return {}
     out = {}
-    for relative, digest in manifest.files.items():
-        if digest is None or not _inside(folder, relative) or link_on_the_way(folder, relative):
+    for relative in set(manifest.files) | set(manifest.pending):
+        accepted = {manifest.files.get(relative)} | set(manifest.pending.get(relative, ()))
+        accepted.discard(None)
+        if not accepted or not _inside(folder, relative) or link_on_the_way(folder, relative):
             continue
-        if file_digest(folder / relative) == digest:
+        digest = file_digest(folder / relative)
+        if digest in accepted:
             out[relative] = digest
     return out
 
@@ -346,6 +357,9 @@ class OutputFolder:
         mine = owned(self.folder, old)
         _check_targets(self.folder, self.label, written, old, mine)
         digests = {relative: file_digest(self.staging / relative) for relative in written}
+        # first a manifest that accepts the old and the new content of every file about to move
+        pending = {r: sorted({d for d in (mine.get(r), digests.get(r)) if d}) for r in set(mine) | set(digests)}
+        self._write_manifest({"files": dict(sorted(mine.items())), "pending": dict(sorted(pending.items()))})
         for relative in written:
             target = self.folder / relative
             target.parent.mkdir(parents=True, exist_ok=True)
@@ -357,13 +371,16 @@ class OutputFolder:
                 target.unlink()
                 _remove_empty_parents(target.parent, self.folder)
         files = {**kept, **digests}
-        manifest = {"written_by": "impactid", "kind": self.kind, "version": MANIFEST_VERSION,
-                    "files": dict(sorted(files.items()))}
+        self._write_manifest({"files": dict(sorted(files.items()))})
+        self._committed = True
+        return written
+
+    def _write_manifest(self, content: dict[str, object]) -> None:
+        assert self.staging is not None
+        manifest = {"written_by": "impactid", "kind": self.kind, "version": MANIFEST_VERSION, **content}
         staged_manifest = self.staging / MANIFEST
         staged_manifest.write_text(json.dumps(manifest, indent=1, sort_keys=True) + "\n")
         os.replace(staged_manifest, self.folder / MANIFEST)  # replaces a link itself, never its target
-        self._committed = True
-        return written
 
     def __exit__(self, *exc: object) -> None:
         if self.staging is not None:
