@@ -111,8 +111,9 @@ def test_addresses_that_are_no_scheduler_are_named(address, needle, spec, tmp_pa
 def test_a_real_scheduler_passes_the_probe_and_runs_the_sweep(spec, tmp_path, capsys):
     from distributed import LocalCluster
 
-    with LocalCluster(n_workers=1, threads_per_worker=1, processes=True, dashboard_address=None,
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=False, protocol="tcp://", dashboard_address=None,
                       silence_logs=50) as cluster:
+        assert cluster.scheduler_address.startswith("tcp://")
         assert executors.probe_scheduler(cluster.scheduler_address)["type"] == "Scheduler"
         code, out, err = call(capsys, "sweep", str(spec), "--scheduler", cluster.scheduler_address,
                               "--out", str(tmp_path / "out"))
