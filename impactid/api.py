@@ -59,6 +59,36 @@ def seeded_streams(seed: int, n: int) -> list[np.random.Generator]:
     return [np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(n)]
 
 
+# ------------------------------------------------------------------------------------ output folders
+BENCH_FILES = ("results.json", "table3.md", "report.md", "report.html")
+REPLAY_FILES = ("replay.md", "replay.json")
+TUNE_FILES = ("thresholds.json", "tune.md", "tune.json", "figures/operating_curves.png")
+SWEEP_FILES = ("sweep.csv", "sweep.md", "sweep.json")
+"""The files each command always writes into its ``--out`` folder (checked before any work)."""
+
+
+def output_folder(out: str | Path | None, kind: str, writes: Sequence[str] = ()) -> Any:
+    """The locked output folder of a command (:class:`impactid.io.outputs.OutputFolder`), entered at the
+    command's start so that the lock covers all its work; a context giving None when ``out`` is None."""
+    from contextlib import nullcontext
+
+    from impactid.io.outputs import OutputFolder
+
+    return nullcontext() if out is None else OutputFolder(out, kind, writes)
+
+
+def default_bench_out(presets: Sequence[str] | None = None, config: str | Path | None = None) -> str:
+    """``reports/bench`` for the default sets; ``reports/bench-NAME`` after the presets (or the config
+    file) otherwise, so that ``bench --preset iiwa`` never replaces the planar arm's folder."""
+    from impactid.util.names import PRESET_NAMES
+
+    if config:
+        return f"reports/bench-{Path(config).stem}"
+    if presets and tuple(presets) != tuple(PRESET_NAMES):
+        return "reports/bench-" + "-".join(dict.fromkeys(presets))
+    return "reports/bench"
+
+
 # ---------------------------------------------------------------------------------------------- logs
 @dataclass(frozen=True)
 class RobotLog:
@@ -114,10 +144,13 @@ def robot_of(log: Any, robot: str | None = None, ee: str | None = None, source: 
             raise
         raise _naming(source, exc) from exc  # the log's metadata names an unknown robot
     where = f"{source}: " if source is not None else ""
-    if robot and named and spec.name != named:
-        raise InputError(f"{where}the log was recorded on {named!r}, not on --robot {robot!r}")
     digest = log.meta.get("urdf_sha256")
-    if digest and not spec.planar and digest != nominal_model(spec).urdf_sha256:
+    same_urdf = bool(digest) and not spec.planar and digest == nominal_model(spec).urdf_sha256
+    if robot and named and spec.name != named and not same_urdf:
+        # a URDF given by another path than the simulation's is the same robot when its hash matches
+        raise InputError(f"{where}the log was recorded on {named!r}, not on --robot {robot!r}"
+                         + (" (and its urdf_sha256 differs)" if digest else ""))
+    if digest and not spec.planar and not same_urdf:
         raise InputError(f"{where}the log was recorded with another URDF of {spec.name} (urdf_sha256 differs)")
     return spec
 
@@ -140,25 +173,24 @@ def _naming(source: str | Path, exc: BaseException) -> InputError:
 
 
 def prepare_log(log: Any, spec: Any, model: Any, source: str | Path | None = None) -> tuple[Any, str | None]:
-    """Check the log's units against the robot (:mod:`impactid.io.plausibility`) and put it on a uniform
-    clock; returns (log, note), the note saying what was resampled (None when nothing was).  A refusal
-    names ``source`` (the log's path), when given."""
+    """Check the log's units, sign and robot against the model (:mod:`impactid.io.plausibility`) and put
+    it on a uniform clock; returns (log, note), the note saying what was resampled and what the data could
+    not tell (None when there is nothing to say).  A refusal names ``source`` (the log's file), when given."""
     from impactid.io.plausibility import check_log
 
     try:
-        check_log(log, model, spec.limits())
+        notes = check_log(log, model, spec.limits())
     except ValueError as exc:
         if source is None:
             raise
         raise _naming(source, exc) from exc
-    note = None
     if not log.uniform:
         drops, longest = log.drops
-        note = (f"the clock jitters by up to {100 * log.jitter:.0f} % of its {1e3 * log.dt:.3g} ms period"
-                + (f" and drops {drops} stretch(es) of up to {1e3 * longest:.3g} ms" if drops else "")
-                + ": resampled onto a uniform grid on the log's own clock (linear interpolation)")
+        notes.insert(0, f"the clock jitters by up to {100 * log.jitter:.0f} % of its {1e3 * log.dt:.3g} ms period"
+                        + (f" and drops {drops} stretch(es) of up to {1e3 * longest:.3g} ms" if drops else "")
+                        + ": resampled onto a uniform grid on the log's own clock (linear interpolation)")
         log = log.resampled()
-    return log, note
+    return log, "; ".join(notes) or None
 
 
 def open_log(path: str | Path, *, robot: str | None = None, ee: str | None = None, columns: str | None = None,
@@ -177,15 +209,16 @@ PLANAR_SCENARIOS = {"paper": 3, "link1": 1, "link2": 2}
 """The planar arm's named scenarios and the link each hits."""
 
 
-def simulate(scenario: str = "paper", *, robot: str = "planar3", ee: str | None = None, link: int | None = None,
+def simulate(scenario: str | None = None, *, robot: str = "planar3", ee: str | None = None, link: int | None = None,
              sensors: str = "ideal", seed: int = 0) -> tuple[Any, Any]:
     """Simulate one run; returns (log with its truth, the scenario).
 
     Parameters
     ----------
-    scenario : str
+    scenario : str or None
         ``paper`` / ``link1`` / ``link2`` (planar arm), ``impact`` (on ``link``, default the last),
-        ``two-contact`` (n-DoF), ``free`` or ``excitation``.
+        ``two-contact`` (n-DoF), ``free`` or ``excitation``; default ``paper`` on the planar arm and
+        ``impact`` (on the last link) on any other robot.
     robot, ee : str
         The robot (a name or a URDF path) and, for a URDF, its chain's end link.
     link : int or None
@@ -200,6 +233,8 @@ def simulate(scenario: str = "paper", *, robot: str = "planar3", ee: str | None 
 
     seed = check_seed(seed)
     spec = get_robot(robot or "planar3", ee)
+    if scenario is None:
+        scenario = "paper" if spec.planar else "impact"
     scenario_rng, noise_rng = seeded_streams(seed, 2)
     if scenario in PLANAR_SCENARIOS and not spec.planar:
         raise InputError(f"--scenario {scenario} is the planar arm's; on {spec.name} use --scenario impact --link K")
@@ -280,10 +315,46 @@ def identify(run: RobotLog | str | Path, *, estimator: Any = "momentum", thresho
         raise InputError("--prior-d, --prior-angle and --prior-normal apply to the planar arm only")
     if isinstance(thresholds, str):
         thresholds = thresholds_from(thresholds, est, run.robot)
+    notes = [] if thresholds is not None else threshold_window_notes(run, threshold_window)
     try:
-        return identify_log(run.log, est, run.model, calibrate_s=threshold_window, thresholds=thresholds, prior=prior)
+        result = identify_log(run.log, est, run.model, calibrate_s=threshold_window, thresholds=thresholds, prior=prior)
     except ValueError as exc:  # the stage refuses this log's content: say which log
         raise _naming(run.source, exc) from exc
+    result.notes.extend(notes)
+    return result
+
+
+MIN_WINDOW_SAMPLES = 100
+"""Fewer samples than this in the threshold window, and the thresholds of a real log are only a guess."""
+
+
+def threshold_window_notes(run: RobotLog, window_s: float) -> list[str]:
+    """Can the log's first ``window_s`` seconds set thresholds for the rest of it?
+
+    A real log (not simulated by impactid: its residual floor is the robot's, friction and model error
+    included) is refused (InputError) when the arm moves much faster later than anywhere in the window: the
+    thresholds of a robot at rest say nothing about its residual in motion (``no_torque.csv``: thresholds
+    from 0.25 s at rest gave a 1,040 N "collision").  A window of fewer than :data:`MIN_WINDOW_SAMPLES`
+    samples gives a note.  Simulated logs carry their truth, which tells how the thresholds do.
+    """
+    log = run.log
+    if log.meta.get("scenario") is not None:
+        return []
+    n_cal = int(round(min(window_s / log.dt, log.n_samples)))
+    if not 2 <= n_cal < log.n_samples:
+        return []  # identify_log names the problem
+    speed = np.abs(log.qd).max(axis=1)
+    inside, later = float(speed[:n_cal].max()), float(speed[n_cal:].max())
+    if later > 2.0 * inside + 0.2:
+        raise InputError(f"{run.source}: thresholds from the first {window_s:g} s cannot bound this log: the arm "
+                         f"moves at most {inside:.2f} rad/s there and up to {later:.2f} rad/s later, where a real "
+                         "robot's residual is many times larger (friction, model error); give --threshold-window S "
+                         "over collision-free motion, or --thresholds from impactid tune --free-logs")
+    if n_cal < MIN_WINDOW_SAMPLES:
+        return [f"thresholds from {n_cal} samples ({window_s:g} s at the log's start): too few to know a real robot's "
+                "free-motion residual; detections near them may be false (a longer --threshold-window, or "
+                "--thresholds from impactid tune --free-logs)"]
+    return []
 
 
 # ----------------------------------------------------------------------------------------- calibrate
@@ -329,32 +400,51 @@ def replay(paths: Sequence[str | Path], *, free: Sequence[str | Path] = (), robo
     traces."""
     from impactid.comparison.replay import DEFAULT_ESTIMATORS, NamedLog, jsonable, replay as replay_logs
     from impactid.estimators import get_class
-    from impactid.io.outputs import OutputFolder, check_output_folder
 
     if not (math.isfinite(false_alarms_per_hour) and false_alarms_per_hour > 0):
         raise InputError("--false-alarms-per-hour must be a positive finite number")
-    out_dir = check_output_folder(out) if out else None
-    names = tuple(estimators or DEFAULT_ESTIMATORS)
-    for est in names:
-        get_class(est)
-    loaded = [(p, NamedLog(Path(p).name, read_log(p, robot=robot, columns=columns, topic=topic))) for p in paths]
-    extra = [(p, NamedLog(Path(p).name, read_log(p, robot=robot, columns=columns, topic=topic))) for p in free]
-    spec = robot_of(loaded[0][1].log, robot, ee, loaded[0][0])
-    model = model_for(spec, model_file)
-    prepared = [NamedLog(x.name, prepare_log(x.log, spec, model, p)[0]) for p, x in loaded]
-    free_logs = [NamedLog(x.name, prepare_log(x.log, spec, model, p)[0]) for p, x in extra] or prepared[:1]
-    if len({x.name for x in prepared}) != len(prepared):
-        raise InputError("two logs have the same file name; rename one")
-    results = replay_logs(prepared, free_logs, spec, model, names, false_alarms_per_hour)
-    if out_dir is not None:
-        from impactid.report import replay as replay_report
+    with output_folder(out, "replay", REPLAY_FILES) as folder:  # locked before any work
+        names = tuple(estimators or DEFAULT_ESTIMATORS)
+        for est in names:
+            get_class(est)
+        loaded = [(p, NamedLog(Path(p).name, read_log(p, robot=robot, columns=columns, topic=topic))) for p in paths]
+        extra = [(p, NamedLog(Path(p).name, read_log(p, robot=robot, columns=columns, topic=topic))) for p in free]
+        spec = robot_of(loaded[0][1].log, robot, ee, loaded[0][0])
+        model = model_for(spec, model_file)
+        prepared = [NamedLog(x.name, prepare_log(x.log, spec, model, p)[0]) for p, x in loaded]
+        free_logs = [NamedLog(x.name, prepare_log(x.log, spec, model, p)[0]) for p, x in extra] or prepared[:1]
+        for x in free_logs:
+            check_collision_free(x.log, x.name, "--free" if extra else "the first log")
+        if len({x.name for x in prepared}) != len(prepared):
+            raise InputError("two logs have the same file name; rename one")
+        results = replay_logs(prepared, free_logs, spec, model, names, false_alarms_per_hour)
+        if folder is not None:
+            from impactid.report import replay as replay_report
 
-        with OutputFolder(out_dir, "replay") as folder:
             figs = replay_report.draw(results, folder)
             folder.write_text("replay.md", replay_report.markdown(results, figs))
             folder.write_text("replay.json", json.dumps(jsonable(results), indent=1, sort_keys=True, allow_nan=False) + "\n")
             folder.commit()
     return jsonable(results)
+
+
+def check_collision_free(log: Any, name: str, role: str) -> None:
+    """Refuse (InputError) a log whose own truth columns hold a contact where a collision-free one is needed
+    (``role`` says which: the first log, or a ``--free`` one)."""
+    from impactid.util.clock import describe_time
+
+    if not log.has_truth:
+        return
+    contact = np.asarray(log.contact_link) != 0
+    if not contact.any():
+        return
+    rows = np.flatnonzero(contact)
+    links = sorted({int(k) for k in np.asarray(log.contact_link)[rows]})
+    peak = float(np.max(np.linalg.norm(np.asarray(log.force)[rows], axis=1)))
+    raise InputError(f"{name}: its truth columns hold a contact (link {', '.join(map(str, links))}, "
+                     f"{describe_time(log.t, float(log.t[rows[0]]))} to {describe_time(log.t, float(log.t[rows[-1]]))}, "
+                     f"up to {peak:.0f} N): it is not collision-free, yet {role} sets the floors and thresholds; "
+                     "give a collision-free log first, or with --free")
 
 
 # --------------------------------------------------------------------------------------------- bench
@@ -370,22 +460,21 @@ def scenario_sets(config: str | Path | None = None, presets: Sequence[str] | Non
     return tuple(s for n in (presets or PRESET_NAMES) for s in preset_sets(n))
 
 
-def bench(out: str | Path = "reports/bench", *, sets: Sequence[Any] | None = None, config: str | Path | None = None,
+def bench(out: str | Path | None = None, *, sets: Sequence[Any] | None = None, config: str | Path | None = None,
           presets: Sequence[str] | None = None, seed: int = 0, quick: bool = False, workers: int | None = None,
           executor: str = "local", scheduler: str | None = None, time_limit_s: float = 120.0,
           model_file: str | None = None, thresholds_file: str | None = None, progress: bool = True) -> dict[str, Any]:
     """Run a benchmark and write its folder ``out`` (results.json, table3.md, report.md, report.html,
-    figures/); returns the results document.
+    figures/; default :func:`default_bench_out`); returns the results document.
 
     The scenario sets are ``sets``, or those of a benchmark TOML file ``config``, or of built-in
-    ``presets`` (default: the planar arm's; see :func:`scenario_sets`).  Everything is checked before the
-    first simulation: the options, the output folder, the sets, every estimator, the model and thresholds
-    files.
+    ``presets`` (default: the planar arm's; see :func:`scenario_sets`).  The output folder is checked and
+    locked first, then everything else is checked before the first simulation: the options, the sets,
+    every estimator, the model and thresholds files.
     """
     from impactid.comparison.bench import default_workers, prepare_bench, run_bench
     from impactid.comparison.executors import Executor
     from impactid.comparison.results import dumps
-    from impactid.io.outputs import OutputFolder, check_output_folder
     from impactid.report.render import write_outputs
 
     if config and presets:
@@ -393,24 +482,25 @@ def bench(out: str | Path = "reports/bench", *, sets: Sequence[Any] | None = Non
     check_workers(workers)
     check_positive(time_limit_s, "--time-limit")
     seed = check_seed(seed)
-    check_output_folder(out)  # before any work
-    if sets is None:
-        sets = scenario_sets(config, presets)
-    try:
-        inputs = prepare_bench(sets, model_file, thresholds_file)
-    except ValueError as exc:  # an estimator of the sets, or the model or thresholds file, is refused
-        named = [str(x) for x in (model_file, thresholds_file) if x]
-        if not config or any(x in str(exc) for x in named):
-            raise
-        raise _naming(config, exc) from exc  # the benchmark file names that estimator
-    kind = "dask" if scheduler else executor
-    workers = workers or default_workers()
-    t_start = time.perf_counter()
-    with OutputFolder(out, "bench") as folder, Executor(kind, workers, scheduler) as pool:
-        results = run_bench(inputs, pool, seed=seed, quick=quick, workers=workers, time_limit_s=time_limit_s,
-                            progress=progress)
-        t0 = time.perf_counter()
-        write_outputs(results, folder, pool)
+    out = out if out is not None else default_bench_out(presets, config)
+    with output_folder(out, "bench", BENCH_FILES) as folder:  # locked before any work
+        if sets is None:
+            sets = scenario_sets(config, presets)
+        try:
+            inputs = prepare_bench(sets, model_file, thresholds_file)
+        except ValueError as exc:  # an estimator of the sets, or the model or thresholds file, is refused
+            named = [str(x) for x in (model_file, thresholds_file) if x]
+            if not config or any(x in str(exc) for x in named):
+                raise
+            raise _naming(config, exc) from exc  # the benchmark file names that estimator
+        kind = "dask" if scheduler else executor
+        workers = workers or default_workers()
+        t_start = time.perf_counter()
+        with Executor(kind, workers, scheduler) as pool:
+            results = run_bench(inputs, pool, seed=seed, quick=quick, workers=workers, time_limit_s=time_limit_s,
+                                progress=progress)
+            t0 = time.perf_counter()
+            write_outputs(results, folder, pool)
         results["timing"]["phases_s"]["report"] = time.perf_counter() - t0
         results["timing"]["wall_s"] = time.perf_counter() - t_start
         folder.write_text("results.json", dumps(results))  # with the report's own time
@@ -419,7 +509,8 @@ def bench(out: str | Path = "reports/bench", *, sets: Sequence[Any] | None = Non
 
 
 def render_report(folder: str | Path) -> None:
-    """Re-render a benchmark folder's table3.md, report.md, report.html and figures/ from its results.json."""
+    """Re-render a benchmark folder's table3.md, report.md, report.html and figures/ from its results.json
+    (the folder locked before it is read)."""
     from impactid.report.render import render
 
     render(Path(folder))
@@ -433,16 +524,8 @@ def tune(*, preset: str = "realistic", config: str | Path | None = None, free_lo
          out: str | Path = "reports/tune") -> dict[str, Any]:
     """Operating curves and thresholds for a false-alarm or delay target (:mod:`impactid.tuning.curves`),
     from simulated runs of a scenario set (or a robot's own collision-free logs) and simulated impacts;
-    writes thresholds.json, tune.json, tune.md and figures/ to ``out``.  Returns the results."""
-    from impactid.comparison.bench import default_workers
-    from impactid.comparison.executors import Executor
-    from impactid.comparison.runner import Task
-    from impactid.comparison.scenarios import load_config, preset as preset_set
-    from impactid.comparison.tune_runs import FREE_RUN_S, log_run, simulated_run
-    from impactid.io.outputs import OutputFolder, check_output_folder
-    from impactid.report import tune as tune_report
-    from impactid.tuning.curves import thresholds_document, tune as tune_curves
-
+    writes thresholds.json, tune.json, tune.md and figures/ to ``out`` (locked from the start).  Returns
+    the results."""
     for value, flag in ((false_alarms_per_hour, "--false-alarms-per-hour"), (max_delay_ms, "--max-delay-ms"),
                         (free_hours, "--free-hours")):
         if value is not None and not (math.isfinite(value) and value > 0):
@@ -453,7 +536,24 @@ def tune(*, preset: str = "realistic", config: str | Path | None = None, free_lo
         raise InputError("--impact-runs must be 1..10000")
     check_workers(workers)
     seed = check_seed(seed)
-    out_dir = check_output_folder(out)
+    with output_folder(out, "tune", TUNE_FILES) as folder:  # locked before any work
+        return _tune(folder, preset, config, free_logs, robot, ee, columns, topic, false_alarms_per_hour,
+                     max_delay_ms, free_hours, impact_runs, seed, workers)
+
+
+def _tune(folder: Any, preset: str, config: Any, free_logs: Sequence[str | Path], robot: str | None,
+          ee: str | None, columns: str | None, topic: str | None, false_alarms_per_hour: float | None,
+          max_delay_ms: float | None, free_hours: float, impact_runs: int, seed: int,
+          workers: int | None) -> dict[str, Any]:
+    """The work of :func:`tune` inside its locked output folder."""
+    from impactid.comparison.bench import default_workers
+    from impactid.comparison.executors import Executor
+    from impactid.comparison.runner import Task
+    from impactid.comparison.scenarios import load_config, preset as preset_set
+    from impactid.comparison.tune_runs import FREE_RUN_S, log_run, simulated_run
+    from impactid.report import tune as tune_report
+    from impactid.tuning.curves import thresholds_document, tune as tune_curves
+
     s = load_config(config)[0] if config else preset_set(preset)
     real_free = None
     if free_logs:
@@ -464,7 +564,7 @@ def tune(*, preset: str = "realistic", config: str | Path | None = None, free_lo
             if spec.name != s.robot:
                 raise InputError(f"{path}: recorded on {spec.name}, but the scenario set {s.name!r} runs {s.robot}")
             model = model_for(spec)
-            log, _ = prepare_log(raw, spec, model, path)
+            log, _ = prepare_log(raw, spec, model, str(path))
             real_free.append(log_run(log, model, s))
     t0 = time.perf_counter()
     n_free = 0 if real_free else max(1, int(math.ceil(free_hours * 3600 / FREE_RUN_S)))
@@ -486,14 +586,13 @@ def tune(*, preset: str = "realistic", config: str | Path | None = None, free_lo
         "estimators": tune_curves(runs, labels, false_alarms_per_hour, max_delay_ms),
     }
     results["wall_s"] = time.perf_counter() - t0
-    with OutputFolder(out_dir, "tune") as folder:
-        tune_report.figure(results, folder.path("figures/operating_curves.png"))
-        folder.write_text("tune.md", tune_report.markdown(results))
-        folder.write_text("tune.json", json.dumps(results, indent=1, sort_keys=True, allow_nan=False) + "\n")
-        folder.write_text("thresholds.json", json.dumps(thresholds_document(results), indent=1, sort_keys=True) + "\n")
-        folder.commit()
+    tune_report.figure(results, folder.path("figures/operating_curves.png"))
+    folder.write_text("tune.md", tune_report.markdown(results))
+    folder.write_text("tune.json", json.dumps(results, indent=1, sort_keys=True, allow_nan=False) + "\n")
+    folder.write_text("thresholds.json", json.dumps(thresholds_document(results), indent=1, sort_keys=True) + "\n")
+    folder.commit()
     results["labels"] = labels
-    results["out"] = str(out_dir)
+    results["out"] = str(folder.folder)
     return results
 
 
@@ -507,40 +606,39 @@ def sweep(spec: str | Path, *, seed: int = 0, workers: int | None = None, execut
     from impactid.comparison.runner import run_benchmark
     from impactid.comparison.sweep import MAX_SPEC_BYTES, parse_spec, rows_of, summary, to_csv, to_parquet
     from impactid.io.inputfiles import read_text
-    from impactid.io.outputs import OutputFolder, check_output_folder
     from impactid.report import sweep as sweep_report
 
     seed = check_seed(seed)
     check_workers(workers)
     if chunk is not None and not 1 <= chunk <= 100_000:
         raise InputError("--chunk must be 1..100000")
-    path = Path(spec)
-    points = parse_spec(read_text(path, "sweep spec", MAX_SPEC_BYTES, InputError), str(path), seed)
-    sets = [s for _, s in points]
-    try:
-        check_estimators(sets)
-    except ValueError as exc:
-        raise _naming(path, exc) from exc
-    out_dir = check_output_folder(out)
-    kind = "dask" if scheduler else executor
-    workers = workers or default_workers()
-    t0 = time.perf_counter()
-    with Executor(kind, workers, scheduler, chunk=chunk) as pool:
-        t_ready = time.perf_counter()
-        raw = run_benchmark(sets, seed=seed, quick=False, executor=pool)
-        wall = time.perf_counter() - t_ready
-        retried, failed_chunks, lost = pool.retried, pool.failed_chunks, pool.lost_workers
-        describe, cost = pool.describe, pool.overhead
-    rows = rows_of(points, raw)
-    table = summary(rows, points)
-    n_runs = int(cost["items"])
-    compute = cost["busy_s"]
-    meta = {"spec": path.name, "points": len(points), "estimators": len({r["estimator"] for r in rows}), "runs": n_runs,
-            "rows": len(rows), "executor": describe, "workers": workers, "seed": seed, "wall_s": wall,
-            "startup_s": t_ready - t0, "compute_s": compute, "cost_per_run_s": compute / max(n_runs, 1),
-            "overhead_fraction": cost["fraction"], "overhead_per_run_s": cost["per_item_s"], "retried": retried + lost,
-            "failed_tasks": raw["failed_tasks"] + failed_chunks, "lost_workers": lost}
-    with OutputFolder(out_dir, "sweep") as folder:
+    with output_folder(out, "sweep", SWEEP_FILES) as folder:  # locked before any work
+        path = Path(spec)
+        points = parse_spec(read_text(path, "sweep spec", MAX_SPEC_BYTES, InputError), str(path), seed)
+        sets = [s for _, s in points]
+        try:
+            check_estimators(sets)
+        except ValueError as exc:
+            raise _naming(path, exc) from exc
+        kind = "dask" if scheduler else executor
+        workers = workers or default_workers()
+        t0 = time.perf_counter()
+        with Executor(kind, workers, scheduler, chunk=chunk) as pool:
+            t_ready = time.perf_counter()
+            raw = run_benchmark(sets, seed=seed, quick=False, executor=pool)
+            wall = time.perf_counter() - t_ready
+            retried, failed_chunks, lost = pool.retried, pool.failed_chunks, pool.lost_workers
+            describe, cost = pool.describe, pool.overhead
+        rows = rows_of(points, raw)
+        table = summary(rows, points)
+        n_runs = int(cost["items"])
+        compute = cost["busy_s"]
+        meta = {"spec": path.name, "points": len(points), "estimators": len({r["estimator"] for r in rows}),
+                "runs": n_runs, "rows": len(rows), "executor": describe, "workers": workers, "seed": seed,
+                "wall_s": wall, "startup_s": t_ready - t0, "compute_s": compute,
+                "cost_per_run_s": compute / max(n_runs, 1), "overhead_fraction": cost["fraction"],
+                "overhead_per_run_s": cost["per_item_s"], "retried": retried + lost,
+                "failed_tasks": raw["failed_tasks"] + failed_chunks, "lost_workers": lost}
         folder.write_text("sweep.csv", to_csv(rows))
         parquet = to_parquet(rows)
         if parquet is not None:
@@ -550,9 +648,9 @@ def sweep(spec: str | Path, *, seed: int = 0, workers: int | None = None, execut
         folder.write_text("sweep.json", json.dumps({"meta": meta, "summary": table}, indent=1, sort_keys=True,
                                                    allow_nan=False) + "\n")
         folder.commit()
-    return {"meta": meta, "summary": table, "parquet": parquet is not None, "out": str(out_dir)}
+    return {"meta": meta, "summary": table, "parquet": parquet is not None, "out": str(folder.folder)}
 
 
-__all__ = ["InputError", "RobotLog", "bench", "calibrate", "identify", "model_for", "open_log", "open_logs",
+__all__ = ["InputError", "RobotLog", "bench", "calibrate", "default_bench_out", "output_folder", "identify", "model_for", "open_log", "open_logs",
            "prepare_log", "read_log", "render_report", "replay", "robot_of", "scenario_sets", "simulate", "sweep",
            "thresholds_from", "tune"]

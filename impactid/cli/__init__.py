@@ -25,8 +25,17 @@ class _Parser(argparse.ArgumentParser):
         self.exit(EXIT_BAD_INPUT, f"{self.prog}: error: {message}\n")
 
 
-class _Help(argparse.ArgumentDefaultsHelpFormatter, argparse.RawDescriptionHelpFormatter):
-    pass
+class _Help(argparse.RawDescriptionHelpFormatter):
+    """Help with each option's default appended once: not for options without one (no "(default: None)"),
+    nor when the help text already says its default."""
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        text = action.help or ""
+        default = action.default
+        if (default is None or default is False or default is argparse.SUPPRESS or "default" in text
+                or not action.option_strings or action.nargs == 0):
+            return text
+        return f"{text} (default: {default})"
 
 
 def _commands() -> dict[str, Callable[[argparse.Namespace], int]]:
@@ -71,9 +80,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = add("simulate", "simulate one run of a robot and write its log (CSV or NPZ)",
             "One PyBullet run with its truth (external torque, force, contact link and point).")
-    p.add_argument("--scenario", default="paper", choices=SCENARIO_NAMES,
+    p.add_argument("--scenario", choices=SCENARIO_NAMES,
                    help="paper: impact on link 3 (planar3); link1/link2 (planar3); impact: on --link (any robot); "
-                        "two-contact: two links at once (n-DoF); free: no contact; excitation: 10 s for calibrate")
+                        "two-contact: two links at once (n-DoF); free: no contact; excitation: 10 s for calibrate "
+                        "(default: paper on planar3, impact on the last link of any other robot)")
     _robot_arg(p)
     p.add_argument("--link", type=int, help="link hit by --scenario impact (default: the last)")
     p.add_argument("--sensors", default="ideal", choices=SENSOR_NAMES, help="sensor preset")
@@ -149,7 +159,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--scheduler", metavar="tcp://HOST:PORT", help="an existing Dask scheduler (implies --executor dask)")
     p.add_argument("--time-limit", type=float, default=120.0, metavar="S",
                    help="per run and estimator: longer marks the estimator failed")
-    p.add_argument("--out", default="reports/bench", help="output folder (new, empty, or written by impactid)")
+    p.add_argument("--out", help="output folder: new, empty, or written by impactid bench (default: reports/bench; "
+                                 "with --preset reports/bench-PRESET, with --config reports/bench-CONFIG)")
     p.add_argument("--model", help="model JSON to use instead of the perturbed nominal model")
     p.add_argument("--thresholds", metavar="FILE", help="thresholds file from impactid tune (instead of calibration runs)")
 
@@ -171,14 +182,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="reports/tune", help="output folder")
 
     p = add("sweep", "grid or random search over hyperparameters, noise, model error and forces",
-            "Runs a TOML sweep spec (one row per run and estimator in results.csv) with Pareto figures; "
+            "Runs a TOML sweep spec (one row per run and estimator in sweep.csv, and sweep.parquet with pyarrow) "
+            "with Pareto figures; "
             "scales out on a Dask cluster.")
     p.add_argument("spec", help="sweep TOML file")
     p.add_argument("--seed", type=int, default=0, help="seed")
     p.add_argument("--workers", type=int, help="workers (default: all cores)")
     p.add_argument("--executor", default="local", choices=EXECUTORS, help="local process pool, or a Dask cluster")
     p.add_argument("--scheduler", metavar="tcp://HOST:PORT", help="an existing Dask scheduler (implies --executor dask)")
-    p.add_argument("--chunk", type=int, help="runs per task (default: about 4 tasks per worker)")
+    p.add_argument("--chunk", type=int, help="runs per task (default: on Dask about 16 tasks per worker per phase, "
+                                             "on the local pool one run per task)")
     p.add_argument("--out", default="reports/sweep", help="output folder")
 
     p = add("report", "re-render a benchmark folder's report from its results.json",
@@ -221,9 +234,28 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``impactid`` console script."""
     parser = build_parser()
     args = parser.parse_args(argv)
-    from impactid.util.errors import BAD_INPUT
-
     func = _commands()[args.command]
+    import signal
+    import threading
+
+    previous = None
+    if threading.current_thread() is threading.main_thread():
+        # a polite kill (SIGTERM) unwinds like Ctrl-C: staging folders, locks and clusters are cleaned up
+        previous = signal.signal(signal.SIGTERM, _terminated)
+    try:
+        return _run(func, args)
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
+
+
+def _terminated(signum: int, frame: object) -> None:
+    raise KeyboardInterrupt
+
+
+def _run(func: Callable[[argparse.Namespace], int], args: argparse.Namespace) -> int:
+    """Run one command with the error contract of :func:`main`."""
+    from impactid.util.errors import BAD_INPUT
     import warnings
 
     with warnings.catch_warnings():

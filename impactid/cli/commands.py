@@ -57,8 +57,10 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 
 
 # --------------------------------------------------------------------------------------- identify
-def _event_line(event: Any, planar: bool) -> str:
-    head = f"  t = {event.t_detect:.6g} s  {event.status:<14}"
+def _event_line(event: Any, planar: bool, clock: Any) -> str:
+    from impactid.util.clock import describe_time
+
+    head = f"  t = {describe_time(clock, event.t_detect)}  {event.status:<14}"
     if event.status == "glitch":
         return head + f"  {event.reason}"
     parts = [head]
@@ -120,15 +122,18 @@ def cmd_identify(args: argparse.Namespace) -> int:
         out.update({
             "log": str(args.log), "robot": spec.name, "estimator": estimator.id, "model": model.source,
             "n_samples": log.n_samples, "t_start": float(log.t[0]), "t_end": float(log.t[-1]), "dt": log.dt,
-            "resampled": note, "n_events": len(result.collisions), "n_glitches": len(result.glitches),
+            "resampled": note, "notes": result.notes, "n_events": len(result.collisions),
+            "n_glitches": len(result.glitches),
             "events": [e.to_dict(planar=planar) for e in result.events],
         })
         print(_json(out))
         return 0
-    print(f"{args.log}: {log.n_samples} samples at {1 / log.dt:.0f} Hz, t = {log.t[0]:.6g}..{log.t[-1]:.6g} s, "
+    from impactid.util.clock import describe_clock
+
+    print(f"{args.log}: {log.n_samples} samples at {1 / log.dt:.0f} Hz, {describe_clock(log.t)}, "
           f"{spec.name}, estimator {estimator.id}, model {model.source}")
-    if note:
-        print(f"  note: {note}")
+    for text in ([note] if note else []) + result.notes:
+        print(f"  note: {text}")
     if result.thresholds.ndim == 2:
         print(f"  thresholds: a speed/acceleration band from {args.thresholds}, "
               f"{', '.join(f'{x:.3g}' for x in result.thresholds.min(axis=0))} at the least")
@@ -140,7 +145,7 @@ def cmd_identify(args: argparse.Namespace) -> int:
     collisions, glitches = len(result.collisions), len(result.glitches)
     print(f"  {collisions} collision event(s)" + (f", {glitches} sensor glitch(es)" if glitches else "") + ":")
     for event in result.events:
-        print(_event_line(event, planar))
+        print(_event_line(event, planar, log.t))
     if first.prior:
         print(f"  prior used: {first.prior}")
     return 0
@@ -259,9 +264,13 @@ def cmd_speed(args: argparse.Namespace) -> int:
               f"{row['update_us']:>10.2f} {row['batch_us_per_sample']:>18.3f} {'' if ref is None else f'{ref:.3f}':>16}")
     if "localization" in results:
         loc = results["localization"]
-        print(f"  line of action: {loc['line_of_action_ms']:.3f} ms per event; contact particle filter: "
-              f"{loc['cpf_tick_ms']:.3f} ms per tick with {loc['particles']} particles "
-              f"({loc['cpf_event_ms']:.1f} ms per event)")
+        parts = []
+        if loc["line_of_action_ms"] is not None:
+            parts.append(f"line of action: {loc['line_of_action_ms']:.3f} ms per event")
+        if loc["cpf_tick_ms"] is not None:
+            parts.append(f"contact particle filter: {loc['cpf_tick_ms']:.3f} ms per tick with {loc['particles']} "
+                         f"particles ({loc['cpf_event_ms']:.1f} ms per event)")
+        print("  " + "; ".join(parts + loc["notes"]))
     return 0
 
 
@@ -270,7 +279,8 @@ def cmd_bench(args: argparse.Namespace) -> int:
     """Run every estimator over the scenario sets and write results, Table 3 and the report."""
     from impactid import api
 
-    results = api.bench(args.out, config=args.config, presets=args.preset, seed=args.seed, quick=args.quick,
+    out = args.out or api.default_bench_out(args.preset, args.config)
+    results = api.bench(out, config=args.config, presets=args.preset, seed=args.seed, quick=args.quick,
                         workers=args.workers, executor=args.executor, scheduler=args.scheduler,
                         time_limit_s=args.time_limit, model_file=args.model, thresholds_file=args.thresholds)
     for name, sc in results["scenarios"].items():
@@ -291,7 +301,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
     for line in plugin_warnings(results):
         print(f"warning: {line}")
     timing = results["timing"]
-    print(f"wrote {args.out}/results.json, table3.md, report.md, report.html in {timing['wall_s']:.0f} s "
+    print(f"wrote {out}/results.json, table3.md, report.md, report.html in {timing['wall_s']:.0f} s "
           f"(" + ", ".join(f"{k} {v:.0f} s" for k, v in timing["phases_s"].items()) + ")")
     return 0
 
@@ -320,9 +330,15 @@ def cmd_replay(args: argparse.Namespace) -> int:
     if args.json:
         print(_json(results))
         return 0
+    from impactid.report.replay import clocks, explained
+    from impactid.util.clock import describe_time
+
     target = args.false_alarms_per_hour
+    starts = {x["name"]: [x["t_start"]] for x in results["logs"]}
     print(f"replay of {len(results['logs'])} log(s) on {results['robot']}, model {results['model']}; floors and "
           f"thresholds from {', '.join(results['free_logs'])} ({results['free_hours'] * 3600:.1f} s collision-free)")
+    for line in clocks(results):
+        print(f"  {line}")
     fr = results["friction"]
     print("  friction fitted on the first half: " + (
         f"viscous {_row(fr['viscous'])}, Coulomb {_row(fr['coulomb'])}" if fr["fitted"] else fr["reason"]))
@@ -331,7 +347,7 @@ def cmd_replay(args: argparse.Namespace) -> int:
         print(f"    floor p95, nominal:        {_row(e['floor_nominal']['p95'])} N m")
         if "floor_friction" in e:
             print(f"    floor p95, with friction:  {_row(e['floor_friction']['p95'])} N m  (friction explains "
-                  + " / ".join(f"{100 * x:.0f}%" for x in e["friction_explains"]) + ")")
+                  + " / ".join(explained(e)) + ")")
         print(f"    thresholds for {target:g}/h: {_row(e['thresholds'], 1)} N m ({', '.join(e['threshold_method'])}; "
               f"tuned on {', '.join(results['free_logs'])}, whose own detections below are in-sample)")
         band = e["band"]
@@ -341,7 +357,8 @@ def cmd_replay(args: argparse.Namespace) -> int:
         for name, d in e["logs"].items():
             for kind in ("constant", "band"):
                 found = d[kind]
-                shown = ", ".join(f"{ev['t_detect']:.2f} s link {ev['link']}" for ev in found["detections"][:6])
+                shown = ", ".join(f"{describe_time(starts[name], ev['t_detect'])} link {ev['link']}"
+                                  for ev in found["detections"][:6])
                 in_sample = " (in-sample: these thresholds were tuned on this log)" if name in results["free_logs"] else ""
                 print(f"    {name}, {kind} thresholds: {found['n_detections']} detection(s)" + (f": {shown}" if shown else "")
                       + (" ..." if found["n_detections"] > 6 else "") + in_sample)
