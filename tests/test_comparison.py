@@ -113,7 +113,12 @@ def _scored_runs(sensors, estimator, seeds=(1, 2, 3)):
     records = []
     for seed in seeds:
         scenario_rng, noise_rng = (np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(2))
-        scenario = random_scenario(scenario_rng, link=3, sensors=sensors)
+        if sensors == "drive":  # the drive-effects test plant (conftest.DRIVE): noise of a few tenths of N m
+            from conftest import DRIVE, with_plant
+
+            scenario = with_plant(random_scenario(scenario_rng, link=3), DRIVE)
+        else:
+            scenario = random_scenario(scenario_rng, link=3, sensors=sensors)
         log = simulate(scenario, noise_rng)
         found = identify_log(log, make(estimator), model)
         records.append(_score_impact(estimator, "joint_torque", found.residual, log, found.collisions, scenario,
@@ -124,12 +129,12 @@ def _scored_runs(sensors, estimator, seeds=(1, 2, 3)):
 def test_error_bar_coverage_never_counts_bars_at_rounding_level():
     """Ideal sensors and the plant's own model, direct estimation (no lag): the residual, and so every error bar
     and every error, is rounding; coverage is then not applicable (never a k/n that another machine's
-    arithmetic changes).  On realistic sensors (momentum observer) the bars are physical and counted.  Each
-    side is orders of magnitude from the floor."""
+    arithmetic changes).  On noisy sensors (the drive-effects test plant, momentum observer) the bars are
+    physical and counted.  Each side is orders of magnitude from the floor."""
     from impactid.comparison.metrics import ERROR_BAR_FLOOR, _coverage, has_error_bar
     from impactid.report.render import _error_bar_table
 
-    ideal, realistic = _scored_runs("ideal", "direct"), _scored_runs("realistic", "momentum")
+    ideal, realistic = _scored_runs("ideal", "direct"), _scored_runs("drive", "momentum")
     assert all("magnitude_std" in r for r in ideal + realistic)
     assert all(r["magnitude_std"] <= 1e-3 * ERROR_BAR_FLOOR * r["true_magnitude"] for r in ideal)
     assert all(r["magnitude_std"] >= 1e3 * ERROR_BAR_FLOOR * r["true_magnitude"] for r in realistic)
