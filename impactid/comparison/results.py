@@ -197,6 +197,7 @@ def build_results(raw: dict[str, Any], seed: int, quick: bool, workers: int, spe
         "failed_tasks": raw.get("failed_tasks", 0),
         "timing": {"wall_s": raw["wall_s"], "workers": workers, "executor": raw.get("executor", {}),
                    "phases_s": dict(raw["phases_s"]), "cpu_s": phase_cpu, "cost_us_per_sample": cost,
+                   "simulation_only_s": phase_cpu.get("simulate", 0.0) / max(workers, 1),
                    "speed": speed},
     }
 
