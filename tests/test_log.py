@@ -164,7 +164,7 @@ def test_a_dropped_stretch_is_counted_and_interpolated_a_longer_gap_is_refused(t
     assert grid.uniform and grid.n_samples == 600 and grid.meta["resampled"]["drops"] == 2
     np.testing.assert_array_equal(grid.q[keep], log.q[keep])  # the samples it had are kept as they were
     path = tmp_path / "dropped.csv"
-    path.write_text(_drop(_csv()))
+    path.write_text(_drop(simulated(0).to_csv_bytes().decode()))  # with its metadata: a simulated log's thresholds
     code, out, err = call(capsys, "identify", str(path))
     assert code == 0 and "drops 1 stretch(es) of up to" in out, err
     far = np.r_[0:100, 125:600]

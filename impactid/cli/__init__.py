@@ -249,8 +249,14 @@ def main(argv: Sequence[str] | None = None) -> int:
             signal.signal(signal.SIGTERM, previous)
 
 
+class Terminated(BaseException):
+    """A polite kill (SIGTERM), unwound like Ctrl-C.  Not a KeyboardInterrupt: CPython marks a KeyboardInterrupt
+    that passed through certain interpreter frames as unhandled and then exits by SIGINT (-2) under
+    ``python -m``, whatever :func:`main` returned."""
+
+
 def _terminated(signum: int, frame: object) -> None:
-    raise KeyboardInterrupt
+    raise Terminated
 
 
 def _run(func: Callable[[argparse.Namespace], int], args: argparse.Namespace) -> int:
@@ -268,7 +274,7 @@ def _run(func: Callable[[argparse.Namespace], int], args: argparse.Namespace) ->
             devnull = os.open(os.devnull, os.O_WRONLY)
             os.dup2(devnull, sys.stdout.fileno())
             return 0
-        except KeyboardInterrupt:
+        except (KeyboardInterrupt, Terminated):
             print("impactid: interrupted", file=sys.stderr)
             return 130
         except SystemExit as exc:  # only a plugin calls sys.exit inside a command

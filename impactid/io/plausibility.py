@@ -12,7 +12,9 @@ one line naming the likely cause and the evidence.  The checks, in order:
   degrees, near 1000 a clock in milliseconds);
 * the physics: over windows of 0.1 s, the measured torque must be what the model predicts, the momentum
   balance sum(M(q) dq_dot + (C q_dot + g) dt) (gravity alone at rest), up to friction (Coulomb and viscous
-  terms fitted alongside) and short contacts (robust fit).  Per joint the fit gives the factor a_j in
+  terms fitted alongside), a reflected rotor inertia (a term A_j dq_dot_j fitted alongside: a geared arm's
+  motors add several kg m^2 to its base joints, which a joint loaded by inertia alone cannot tell from the
+  factor, so it is then judged loosely) and short contacts (robust fit).  Per joint the fit gives the factor a_j in
   tau_m = a_j x prediction; a_j must be near 1 on every joint the model loads (a prediction of at least
   2 N m rms).  A negative a_j is a flipped sign; a factor near 1000 N mm, near 0.1 motor currents; a
   pattern across joints that no factor explains is degrees read as radians (or the reverse) or another
@@ -204,7 +206,7 @@ def _window_starts(log: Log, width: int) -> np.ndarray:
 
 
 def fit_torque_scale(log: Log, model: RobotModel, angle_scale: float = 1.0) -> TorqueFit:
-    """Fit tau_m = a_j x the model's momentum balance + Coulomb + viscous friction per joint, over windows
+    """Fit tau_m = a_j x the model's momentum balance + Coulomb + viscous friction + rotor inertia per joint, over windows
     of :data:`FIT_WINDOW_S` (see the module docstring); ``angle_scale`` multiplies q and q_dot first (to
     test a unit hypothesis)."""
     n = log.n_joints
@@ -225,10 +227,11 @@ def fit_torque_scale(log: Log, model: RobotModel, angle_scale: float = 1.0) -> T
     meas = (dt * log.tau_m[idx]).reshape(shape).sum(axis=1) / span
     coulomb = (dt * np.tanh(qd / 0.02)).reshape(shape).sum(axis=1) / span
     viscous = (dt * qd).reshape(shape).sum(axis=1) / span
+    rotor = dqd.reshape(shape).sum(axis=1) / span  # a reflected rotor inertia the model may lack: A_j dq_dot_j
     rest = np.all(np.abs(qd) < 0.05, axis=1).reshape(starts.size, width).all(axis=1)
     scale, std, misfit = np.ones(n), np.full(n, np.inf), np.ones(n)
     for j in range(n):
-        a = np.column_stack([pred[:, j], coulomb[:, j], viscous[:, j]])
+        a = np.column_stack([pred[:, j], coulomb[:, j], viscous[:, j], rotor[:, j]])
         scale[j], std[j], misfit[j] = _robust_slope(a, meas[:, j])
     level = np.sqrt(np.mean(pred**2, axis=0))
     level[~np.isfinite(level)] = 0.0
