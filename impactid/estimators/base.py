@@ -30,12 +30,24 @@ import numpy as np
 from impactid.io.log import Log, Sample
 from impactid.model.base import RobotModel
 
-SIGNALS = ("q", "qd", "qdd", "tau_m", "base_wrench")
-"""Measured signals an estimator may declare it needs (Table 3's "Needed measurements")."""
+SIGNALS = ("q", "qd", "qdd", "tau_m", "base_wrench", "tau_j", "ft_wrench")
+"""Measured signals an estimator may declare it needs (Table 3's "Needed measurements"): positions,
+velocities, accelerations, motor torques (currents), a base force/torque sensor, link-side joint torques
+and an in-chain force/torque sensor."""
 
-OUTPUTS = ("joint_torque", "scalar", "joint_torque_and_force")
-"""What a residual is: one external torque per joint (N m); a scalar (detection only); or the joint
-torques followed by the external force (Fx, Fy, Fz) in N, world frame, from a base force/torque sensor."""
+OUTPUTS = ("joint_torque", "scalar", "joint_torque_and_force", "joint_torque_and_energy", "multi_contact")
+"""What a residual is: one external torque per joint (N m); a scalar (detection only); the joint torques
+followed by the external force (Fx, Fy, Fz) in N, world frame, from a base force/torque sensor; the joint
+torques followed by a power residual (W) that must fire with them (a collision is declared when both do);
+or, for multi-contact isolation, the joint torques, then the mismatch between them and what an in-chain
+force/torque sensor predicts (n, N m: the torques of contacts before the sensor), then the force beyond
+the sensor (Fx, Fy, Fz, N, world frame)."""
+
+
+def output_width(output: str, n: int) -> int:
+    """Columns of a residual of kind ``output`` for ``n`` joints."""
+    return {"scalar": 1, "joint_torque": n, "joint_torque_and_force": n + 3, "joint_torque_and_energy": n + 1,
+            "multi_contact": 2 * n + 3}[output]
 
 
 class Estimator:
@@ -56,8 +68,13 @@ class Estimator:
     method : str
         One-line description of the method (Table 3's "Method" row).
     output : str
-        ``"joint_torque"`` (residual of shape (N, n)), ``"scalar"`` (shape (N, 1)) or
-        ``"joint_torque_and_force"`` (shape (N, n + 3): torques, then Fx, Fy, Fz).
+        ``"joint_torque"`` (residual of shape (N, n)), ``"scalar"`` (shape (N, 1)),
+        ``"joint_torque_and_force"`` (shape (N, n + 3): torques, then Fx, Fy, Fz),
+        ``"joint_torque_and_energy"`` (shape (N, n + 1)) or ``"multi_contact"`` (shape (N, 2 n + 3));
+        see :data:`OUTPUTS`.
+    localization : str
+        How the shared stage locates this estimator's contacts: ``"auto"`` (the planar closed forms, the
+        line of action, the particle filter) or ``"cpf"`` (the contact particle filter on every link).
     """
 
     id: ClassVar[str] = ""
@@ -65,6 +82,7 @@ class Estimator:
     uses: ClassVar[frozenset[str]] = frozenset()
     method: ClassVar[str] = ""
     output: ClassVar[str] = "joint_torque"
+    localization: ClassVar[str] = "auto"
 
     # ------------------------------------------------------------ parameters
     @classmethod
@@ -107,8 +125,7 @@ class Estimator:
     def n_outputs(self) -> int:
         """Width of the residual: the number of joints, or 1 for a scalar residual."""
         self._require_reset()
-        n = self.model_.n_joints
-        return {"scalar": 1, "joint_torque": n, "joint_torque_and_force": n + 3}[self.output]
+        return output_width(self.output, self.model_.n_joints)
 
     def reset(self, model: RobotModel, dt: float) -> "Estimator":
         """Forget all history and prepare for a run with ``model`` at sample period ``dt`` (s)."""
@@ -129,9 +146,13 @@ class Estimator:
         self._require_reset()
         n = self.model_.n_joints
         zeros = np.zeros(n)
-        sample = Sample(t=0.0, q=zeros, qd=zeros, qdd=zeros if "qdd" in self.needs | self.uses else None,
-                        tau_m=self.model_.gravity_torque(zeros),
-                        base_wrench=np.zeros(6 if not self.model_.planar else 3) if "base_wrench" in self.needs else None)
+        wants = self.needs | self.uses
+        gravity = self.model_.gravity_torque(zeros)
+        sample = Sample(t=0.0, q=zeros, qd=zeros, qdd=zeros if "qdd" in wants else None, tau_m=gravity,
+                        base_wrench=np.zeros(6 if not self.model_.planar else 3) if "base_wrench" in self.needs else None,
+                        tau_j=gravity if "tau_j" in wants else None,
+                        ft_wrench=np.zeros(6) if "ft_wrench" in wants else None,
+                        ft_link=n if "ft_wrench" in wants else None)
         for _ in range(3):
             self.update(sample)
         self._reset_state()
@@ -193,7 +214,9 @@ class Estimator:
         q, qd, tau = sample.q, sample.qd, sample.tau_m
         if (isinstance(q, np.ndarray) and isinstance(qd, np.ndarray) and isinstance(tau, np.ndarray) and q.dtype == qd.dtype
                 == tau.dtype == np.float64 and all_finite(q, qd, tau) and (sample.qdd is None or np.isfinite(sample.qdd).all())
-                and (sample.base_wrench is None or np.isfinite(sample.base_wrench).all())):
+                and (sample.base_wrench is None or np.isfinite(sample.base_wrench).all())
+                and (sample.tau_j is None or np.isfinite(sample.tau_j).all())
+                and (sample.ft_wrench is None or np.isfinite(sample.ft_wrench).all())):
             return
         for name in SIGNALS:
             value = getattr(sample, name, None)

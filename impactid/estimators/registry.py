@@ -18,6 +18,8 @@ from typing import Any
 
 from impactid.estimators.base import OUTPUTS, SIGNALS, Estimator
 
+LOCALIZATIONS = ("auto", "cpf")
+
 ENTRY_POINT_GROUP = "impactid.estimators"
 
 BUILTINS: dict[str, str] = {
@@ -120,3 +122,6 @@ def _check_declarations(cls: type[Estimator]) -> None:
         raise EstimatorLoadError(f"estimator {cls.id!r} declares unknown signal {bad[0]!r}; known: {', '.join(SIGNALS)}")
     if cls.output not in OUTPUTS:
         raise EstimatorLoadError(f"estimator {cls.id!r} declares output {cls.output!r}; known: {', '.join(OUTPUTS)}")
+    if getattr(cls, "localization", "auto") not in LOCALIZATIONS:
+        raise EstimatorLoadError(f"estimator {cls.id!r} declares localization {cls.localization!r}; known: "
+                                 f"{', '.join(LOCALIZATIONS)}")

@@ -53,7 +53,7 @@ class Identification:
         return [e for e in self.events if e.status != "glitch"]
 
 
-GLITCH_FLOORS = {"q": 1e-3, "qd": 0.05, "qdd": 5.0, "tau_m": 0.5, "base_wrench": 0.5}
+GLITCH_FLOORS = {"q": 1e-3, "qd": 0.05, "qdd": 5.0, "tau_m": 0.5, "base_wrench": 0.5, "tau_j": 0.5, "ft_wrench": 0.5}
 """Smallest spike that counts as a glitch, per quantity (rad, rad/s, rad/s^2, N m, N or N m): below these a
 one-sample deviation changes no residual that matters (a real controller's velocity flickers by one
 count on a resting arm: that is not a glitch)."""
@@ -65,7 +65,7 @@ def repair_glitches(log: Log) -> tuple[Log, list[tuple[int, str]]]:
     when anything was repaired) and (sample, channel)."""
     found: list[tuple[int, str]] = []
     repaired: dict[str, np.ndarray] = {}
-    for name in ("q", "qd", "qdd", "tau_m", "base_wrench"):
+    for name in ("q", "qd", "qdd", "tau_m", "base_wrench", "tau_j", "ft_wrench"):
         arr = getattr(log, name)
         if arr is None:
             continue
@@ -76,12 +76,12 @@ def repair_glitches(log: Log) -> tuple[Log, list[tuple[int, str]]]:
             fixed = repaired.setdefault(name, np.array(arr, dtype=float))
             for k in hits:
                 fixed[k, j] = 0.5 * (fixed[k - 1, j] + fixed[k + 1, j])
-                found.append((int(k), f"{name}{j + 1}" if name != "base_wrench" else f"base_wrench[{j}]"))
+                found.append((int(k), f"{name}[{j}]" if name in ("base_wrench", "ft_wrench") else f"{name}{j + 1}"))
     if not found:
         return log, []
-    arrays = {k: getattr(log, k) for k in ("t", "q", "qd", "tau_m", "qdd", "base_wrench")}
+    arrays = {k: getattr(log, k) for k in ("t", "q", "qd", "tau_m", "qdd", "base_wrench", "tau_j", "ft_wrench")}
     arrays.update(repaired)
-    return Log(**arrays, meta=dict(log.meta)), sorted(found)  # type: ignore[arg-type]
+    return Log(**arrays, ft_link=log.ft_link, meta=dict(log.meta)), sorted(found)  # type: ignore[arg-type]
 
 
 def identify_log(

@@ -2,11 +2,18 @@
 
 CSV layout (header row, SI units, full double precision), for a robot with n joints::
 
-    t, q1..qn, qd1..qdn, [qdd1..qddn], tau_m1..tau_mn, [base wrench],
+    t, q1..qn, qd1..qdn, [qdd1..qddn], tau_m1..tau_mn, [tau_j1..tau_jn], [base wrench],
+    [ft_fx, ft_fy, ft_fz, ft_mx, ft_my, ft_mz],
     [tau_ext1..tau_extn, fx, fy, fz, contact_link, contact_d | contact_px, contact_py, contact_pz]
 
 The base wrench is ``base_fx, base_fz, base_my`` for the planar arm or ``base_fx, base_fy, base_fz,
-base_mx, base_my, base_mz`` for a 6-axis sensor.  The truth locates the contact by ``contact_d`` (the
+base_mx, base_my, base_mz`` for a 6-axis sensor.  A robot with sensing redundancy logs, beside the motor
+torques ``tau_m`` (from the currents), the link-side joint torques ``tau_j`` (joint-torque sensors, after
+the gear) and the reading ``ft_*`` of a 6-axis force/torque sensor in the chain, which sits at the origin
+of link ``ft_link``'s frame and measures in that frame the wrench the links before it apply to links
+``ft_link``..n (forces in N, moments in N m about that origin; ``ft_link = 1`` is a sensor at the base).
+In a CSV the link is the metadata line's ``"ft_link"`` (required with ``ft_*`` columns); in an NPZ it is
+the array ``ft_link``.  The truth locates the contact by ``contact_d`` (the
 planar arm: m along the link from its joint) or by its world point ``contact_p*`` (m).  A first line
 ``# impactid {json}`` may carry metadata (the robot, its URDF hash, the scenario).
 
@@ -56,7 +63,9 @@ PLANAR_WRENCH_COLUMNS = ("base_fx", "base_fz", "base_my")
 SPATIAL_WRENCH_COLUMNS = ("base_fx", "base_fy", "base_fz", "base_mx", "base_my", "base_mz")
 FORCE_COLUMNS = ("fx", "fy", "fz")
 POINT_COLUMNS = ("contact_px", "contact_py", "contact_pz")
-ARRAYS = ("t", "q", "qd", "tau_m", "qdd", "base_wrench", "tau_ext", "force", "contact_link", "contact_d", "contact_point")
+FT_COLUMNS = ("ft_fx", "ft_fy", "ft_fz", "ft_mx", "ft_my", "ft_mz")
+ARRAYS = ("t", "q", "qd", "tau_m", "qdd", "base_wrench", "tau_ext", "force", "contact_link", "contact_d", "contact_point",
+          "tau_j", "ft_wrench")
 
 
 class LogError(ValueError):
@@ -83,6 +92,12 @@ class Sample:
         Motor (or joint-torque-sensor) torques, N m.
     base_wrench : numpy.ndarray, shape (3,) or (6,), or None
         Base force/torque sensor reading, when there is one (see :class:`Log`).
+    tau_j : numpy.ndarray, shape (n,), or None
+        Link-side joint torques (joint-torque sensors beside the motor currents), N m, when measured.
+    ft_wrench : numpy.ndarray, shape (6,), or None
+        Reading of the in-chain force/torque sensor in its own frame (N, N m), when there is one.
+    ft_link : int or None
+        The link at whose frame origin the force/torque sensor sits (1-based).
     """
 
     t: float
@@ -91,6 +106,9 @@ class Sample:
     qdd: np.ndarray | None
     tau_m: np.ndarray
     base_wrench: np.ndarray | None = None
+    tau_j: np.ndarray | None = None
+    ft_wrench: np.ndarray | None = None
+    ft_link: int | None = None
 
 
 def base_force(wrench: np.ndarray) -> np.ndarray:
@@ -133,6 +151,14 @@ class Log:
         Truth: world position of the contact point, m (0 when none).
     meta : dict
         JSON-serializable metadata (robot, scenario, sensors, seed, ...).
+    tau_j : numpy.ndarray, shape (N, n) or None
+        Measured link-side joint torques (joint-torque sensors after the gear, beside ``tau_m`` from the
+        currents), N m.
+    ft_wrench : numpy.ndarray, shape (N, 6) or None
+        Reading of the in-chain force/torque sensor: force (N) and moment about its origin (N m), in the
+        frame of link ``ft_link`` (see the module docstring).
+    ft_link : int or None
+        The link at whose frame origin the force/torque sensor sits, 1..n (required with ``ft_wrench``).
     """
 
     t: np.ndarray
@@ -147,6 +173,9 @@ class Log:
     contact_d: np.ndarray | None = None
     contact_point: np.ndarray | None = None
     meta: dict[str, Any] = field(default_factory=dict)
+    tau_j: np.ndarray | None = None
+    ft_wrench: np.ndarray | None = None
+    ft_link: int | None = None
 
     def __post_init__(self) -> None:
         self.t = _as1d(self.t, "t", None)
@@ -165,6 +194,19 @@ class Log:
             self.base_wrench = _as2d(self.base_wrench, "base_wrench", n_samples, None)
             if self.base_wrench.shape[1] not in (3, 6):
                 raise LogError(f"base_wrench has {self.base_wrench.shape[1]} columns; expected 3 (planar) or 6")
+        if self.tau_j is not None:
+            self.tau_j = _as2d(self.tau_j, "tau_j", n_samples, n)
+        if self.ft_wrench is not None:
+            self.ft_wrench = _as2d(self.ft_wrench, "ft_wrench", n_samples, 6)
+            link = self.ft_link
+            if isinstance(link, np.integer) or (isinstance(link, np.ndarray) and link.shape == ()
+                                                and link.dtype.kind in "iu"):
+                link = int(link)
+            if not (isinstance(link, int) and not isinstance(link, bool) and 1 <= link <= n):
+                raise LogError(f"ft_wrench needs the sensor's link ft_link, an integer in 1..{n} (got {link!r})")
+            self.ft_link = int(link)
+        elif self.ft_link is not None:
+            raise LogError("ft_link is given but the log has no ft_wrench")
         truth = [self.tau_ext, self.force, self.contact_link]
         located = self.contact_d is not None or self.contact_point is not None
         if (any(x is not None for x in truth) or located) and not (all(x is not None for x in truth) and located):
@@ -233,12 +275,11 @@ class Log:
 
     @property
     def measured(self) -> frozenset[str]:
-        """Names of the measured signals (a subset of q, qd, qdd, tau_m, base_wrench)."""
+        """Names of the measured signals (a subset of q, qd, qdd, tau_m, base_wrench, tau_j, ft_wrench)."""
         names = {"q", "qd", "tau_m"}
-        if self.qdd is not None:
-            names.add("qdd")
-        if self.base_wrench is not None:
-            names.add("base_wrench")
+        for name in ("qdd", "base_wrench", "tau_j", "ft_wrench"):
+            if getattr(self, name) is not None:
+                names.add(name)
         return frozenset(names)
 
     def base_force(self) -> np.ndarray | None:
@@ -255,6 +296,8 @@ class Log:
         return Sample(
             t=float(self.t[k]), q=self.q[k], qd=self.qd[k], qdd=None if self.qdd is None else self.qdd[k],
             tau_m=self.tau_m[k], base_wrench=None if self.base_wrench is None else self.base_wrench[k],
+            tau_j=None if self.tau_j is None else self.tau_j[k],
+            ft_wrench=None if self.ft_wrench is None else self.ft_wrench[k], ft_link=self.ft_link,
         )
 
     def _arrays(self) -> dict[str, np.ndarray | None]:
@@ -263,12 +306,12 @@ class Log:
     def slice(self, start: int, stop: int) -> "Log":
         """Samples ``start:stop`` as a new log (copies)."""
         cut = {k: None if v is None else np.array(v[start:stop]) for k, v in self._arrays().items()}
-        return Log(**cut, meta=dict(self.meta))  # type: ignore[arg-type]
+        return Log(**cut, meta=dict(self.meta), ft_link=self.ft_link)  # type: ignore[arg-type]
 
     def without_truth(self) -> "Log":
         """The same measurements with the truth removed (what an estimator may see)."""
         return Log(t=self.t, q=self.q, qd=self.qd, tau_m=self.tau_m, qdd=self.qdd, base_wrench=self.base_wrench,
-                   meta=dict(self.meta))
+                   tau_j=self.tau_j, ft_wrench=self.ft_wrench, ft_link=self.ft_link, meta=dict(self.meta))
 
     def readonly(self) -> "Log":
         """The measurements as read-only views (an estimator that writes into them gets an error)."""
@@ -280,7 +323,8 @@ class Log:
             return v
 
         return Log(t=view(self.t), q=view(self.q), qd=view(self.qd), tau_m=view(self.tau_m), qdd=view(self.qdd),
-                   base_wrench=view(self.base_wrench), meta=dict(self.meta))
+                   base_wrench=view(self.base_wrench), tau_j=view(self.tau_j), ft_wrench=view(self.ft_wrench),
+                   ft_link=self.ft_link, meta=dict(self.meta))
 
     def resampled(self) -> "Log":
         """The log on a uniform grid t0 + k dt (dt the median step, same clock), linear interpolation.
@@ -309,6 +353,7 @@ class Log:
         return Log(
             t=grid, q=lerp(self.q), qd=lerp(self.qd), tau_m=lerp(self.tau_m), qdd=lerp(self.qdd),
             base_wrench=lerp(self.base_wrench), tau_ext=lerp(self.tau_ext), force=lerp(self.force),
+            tau_j=lerp(self.tau_j), ft_wrench=lerp(self.ft_wrench), ft_link=self.ft_link,
             contact_link=None if self.contact_link is None else self.contact_link[nearest],
             contact_d=None if self.contact_d is None else self.contact_d[nearest],
             contact_point=None if self.contact_point is None else self.contact_point[nearest], meta=meta,
@@ -319,7 +364,7 @@ class Log:
         """The log as named 1-D columns in CSV order."""
         n = self.n_joints
         cols: dict[str, np.ndarray] = {"t": self.t}
-        for prefix, arr in (("q", self.q), ("qd", self.qd), ("qdd", self.qdd), ("tau_m", self.tau_m)):
+        for prefix, arr in (("q", self.q), ("qd", self.qd), ("qdd", self.qdd), ("tau_m", self.tau_m), ("tau_j", self.tau_j)):
             if arr is not None:
                 for i, name in enumerate(_names(prefix, n)):
                     cols[name] = arr[:, i]
@@ -327,6 +372,9 @@ class Log:
             names = PLANAR_WRENCH_COLUMNS if self.base_wrench.shape[1] == 3 else SPATIAL_WRENCH_COLUMNS
             for i, name in enumerate(names):
                 cols[name] = self.base_wrench[:, i]
+        if self.ft_wrench is not None:
+            for i, name in enumerate(FT_COLUMNS):
+                cols[name] = self.ft_wrench[:, i]
         if self.tau_ext is not None:
             assert self.force is not None and self.contact_link is not None
             for i, name in enumerate(_names("tau_ext", n)):
@@ -359,8 +407,11 @@ class Log:
         cols = self.columns()
         names = list(cols)
         buf = io.StringIO()
-        if self.meta:
-            buf.write(META_PREFIX + json.dumps(self.meta, sort_keys=True, allow_nan=False) + "\n")
+        meta = dict(self.meta)
+        if self.ft_link is not None:
+            meta["ft_link"] = self.ft_link  # the sensor's place travels in the metadata line
+        if meta:
+            buf.write(META_PREFIX + json.dumps(meta, sort_keys=True, allow_nan=False) + "\n")
         buf.write(",".join(names) + "\n")
         int_cols = {"contact_link"}
         rows = zip(*(cols[name].tolist() for name in names))
@@ -373,6 +424,8 @@ class Log:
     def to_npz_bytes(self) -> bytes:
         """NPZ archive bytes, deterministic (fixed timestamps), loadable with ``numpy.load``."""
         arrays = {k: v for k, v in self._arrays().items() if v is not None}
+        if self.ft_link is not None:
+            arrays["ft_link"] = np.array([self.ft_link], dtype=np.int64)
         arrays["meta"] = np.frombuffer(json.dumps(self.meta, sort_keys=True).encode(), dtype=np.uint8)
         buf = io.BytesIO()
         with zipfile.ZipFile(buf, "w", compression=zipfile.ZIP_STORED) as zf:
@@ -427,9 +480,13 @@ class Log:
         if "qdd1" in present:
             expected += _names("qdd", n)
         expected += _names("tau_m", n)
+        if "tau_j1" in present:
+            expected += _names("tau_j", n)
         if any(h in present for h in SPATIAL_WRENCH_COLUMNS):
             spatial = any(h in present for h in ("base_fy", "base_mx", "base_mz"))
             expected += list(SPATIAL_WRENCH_COLUMNS if spatial else PLANAR_WRENCH_COLUMNS)
+        if any(h in present for h in FT_COLUMNS):
+            expected += list(FT_COLUMNS)
         truth = [*_names("tau_ext", n), *FORCE_COLUMNS, "contact_link"]
         if any(h in present for h in truth + ["contact_d", *POINT_COLUMNS]):
             expected += truth
@@ -456,8 +513,13 @@ class Log:
             wrench = block(SPATIAL_WRENCH_COLUMNS if "base_fy" in col else PLANAR_WRENCH_COLUMNS)
         meta = dict(table.meta)
         meta.setdefault("source", source)
+        ft_link = meta.pop("ft_link", None)
+        if "ft_fx" in col and ft_link is None:
+            raise LogError(f"{source}: ft_* columns need the sensor's link: a first line # impactid {{\"ft_link\": k}}")
         try:
             return cls(
+                tau_j=block(_names("tau_j", n)) if "tau_j1" in col else None,
+                ft_wrench=block(FT_COLUMNS) if "ft_fx" in col else None, ft_link=ft_link if "ft_fx" in col else None,
                 t=col["t"], q=block(_names("q", n)), qd=block(_names("qd", n)), tau_m=block(_names("tau_m", n)),
                 qdd=block(_names("qdd", n)) if "qdd1" in col else None, base_wrench=wrench,
                 tau_ext=block(_names("tau_ext", n)) if "tau_ext1" in col else None,
@@ -485,10 +547,13 @@ class Log:
                 raise LogError("array 'meta' is not valid JSON") from None
             if not isinstance(meta, dict):
                 raise LogError("array 'meta' must be a JSON object")
+        ft_link = data.pop("ft_link", None)
+        if ft_link is not None and (ft_link.size != 1 or ft_link.ndim > 1 or ft_link.dtype.kind not in "iu"):
+            raise LogError("array 'ft_link' must be one integer")
         unknown = sorted(set(data) - set(ARRAYS))
         if unknown:
             raise LogError(f"unknown array {unknown[0]!r}")
-        return cls(meta=meta, **data)
+        return cls(meta=meta, ft_link=None if ft_link is None else int(ft_link.ravel()[0]), **data)
 
 
 def read_npz(path: Path) -> dict[str, np.ndarray]:

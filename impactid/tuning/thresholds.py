@@ -344,8 +344,10 @@ def load_thresholds(path: Any, estimator: Any, robot: str) -> "np.ndarray | Thre
 
 
 def residual_width(est: Any, n: int) -> int:
-    kind = getattr(est, "output", "joint_torque")
-    return 1 if kind == "scalar" else n + 3 if kind == "joint_torque_and_force" else n
+    """Columns of ``est``'s residual on a robot of ``n`` joints."""
+    from impactid.estimators.base import output_width
+
+    return output_width(getattr(est, "output", "joint_torque"), n)
 
 
 def alarm_count(residual: np.ndarray, thresholds: np.ndarray, dt: float, config: DetectorConfig | None = None) -> int:
