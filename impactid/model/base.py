@@ -344,6 +344,25 @@ class RobotModel(ABC):
         rot, origin = self.link_pose(q, link)
         return origin + np.einsum("...ij,...j->...i", rot, np.asarray(local, dtype=float))
 
+    def joint_wrench(self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, link: int) -> np.ndarray:
+        """The wrench the links before ``link`` apply to links ``link``..n through joint ``link`` in free
+        motion (no external force), by Newton-Euler on the model's mass distribution.
+
+        Parameters
+        ----------
+        q, qd, qdd : numpy.ndarray, shape (..., n)
+            Joint positions (rad), velocities (rad/s), accelerations (rad/s^2).
+        link : int
+            1-based link (an in-chain force/torque sensor at its frame's origin sees this wrench).
+
+        Returns
+        -------
+        numpy.ndarray, shape (..., 6)
+            Force (N) and moment about the origin of ``link``'s frame (N m), world-aligned.  Its moment
+            along joint ``link``'s axis is the rigid-body joint torque of that joint.
+        """
+        raise NotImplementedError(f"{self.robot}: this model gives no joint wrench")
+
     def check_link(self, link: int) -> None:
         """Raise ValueError unless ``link`` is 1..n."""
         if not (isinstance(link, (int, np.integer)) and 1 <= int(link) <= self.n_joints):

@@ -105,6 +105,9 @@ class Planar3Model(RobotModel):
         parameters); the base-wrench pipeline needs it for the arm's linear-momentum balance.
     friction : JointFriction
         Joint friction the model knows (none for the nominal model; identified by calibration).
+    subtree_masses : tuple of 3 float or None
+        Mass of links j..3 (and the tip mass) for j = 1, 2, 3, kg: what an in-chain force/torque sensor's
+        compensation needs beside the lumped parameters (no joint torque depends on them).
     """
 
     lengths: tuple[float, float, float]
@@ -113,6 +116,7 @@ class Planar3Model(RobotModel):
     source: str = "nominal"
     total_mass: float | None = None
     friction: JointFriction = field(default_factory=lambda: JointFriction.none(3))
+    subtree_masses: tuple[float, float, float] | None = None
 
     def __post_init__(self) -> None:
         lengths = tuple(float(x) for x in self.lengths)
@@ -153,11 +157,13 @@ class Planar3Model(RobotModel):
     @classmethod
     def from_params(cls, params: RobotParams, source: str = "nominal") -> "Planar3Model":
         """Model computed from physical parameters."""
+        masses = tuple(params.masses) + (params.tip_mass,)
         return cls(
             lengths=params.lengths,
             theta=tuple(lumped_parameters(params)),
             source=source,
             total_mass=sum(params.masses) + params.tip_mass,
+            subtree_masses=tuple(float(sum(masses[j:])) for j in range(3)),  # type: ignore[arg-type]
         )
 
     @property
@@ -349,6 +355,34 @@ class Planar3Model(RobotModel):
             jac[..., 4, k] = -1.0
         return jac
 
+    def joint_wrench(self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, link: int) -> np.ndarray:
+        """The wrench joint ``link`` transmits into links ``link``..3 in free motion, (..., 6), world-aligned at
+        joint ``link``'s position (see :meth:`RobotModel.joint_wrench`).
+
+        The links' first mass moments about their joints are the lumped g_k, so the subtree's momentum
+        rate is m_sub a_joint + sum_k g_k (phi_dd_k n_k - phi_d_k^2 u_k) (u_k, n_k the link's axis and
+        normal); the force adds m_sub g z.  The moment about +y is minus the rigid-body torque of the joint
+        (the joints turn about -y).  Needs :attr:`subtree_masses`.
+        """
+        self.check_link(link)
+        if self.subtree_masses is None:
+            raise ValueError("planar3: the model has no subtree masses (an in-chain sensor's compensation needs them)")
+        q, qd, qdd = (np.asarray(x, dtype=float) for x in (q, qd, qdd))
+        phi, phid, phidd = np.cumsum(q, -1), np.cumsum(qd, -1), np.cumsum(qdd, -1)
+        c, s = np.cos(phi), np.sin(phi)
+        acc_x = -s * phidd - c * phid**2  # d^2/dt^2 of each link's unit axis (x, z components)
+        acc_z = c * phidd - s * phid**2
+        lengths, moments = np.asarray(self.lengths), np.asarray(self.theta[6:9])
+        j = link - 1
+        mass = self.subtree_masses[j]
+        out = np.zeros(q.shape[:-1] + (6,))
+        out[..., 0] = mass * np.sum(lengths[:j] * acc_x[..., :j], -1) + np.sum(moments[j:] * acc_x[..., j:], -1)
+        out[..., 2] = (mass * np.sum(lengths[:j] * acc_z[..., :j], -1) + np.sum(moments[j:] * acc_z[..., j:], -1)
+                       + mass * self.gravity)
+        rigid = np.einsum("...jk,...k->...j", self.mass_matrix(q), qdd) + self.rigid_bias(q, qd)
+        out[..., 4] = -rigid[..., j]
+        return out
+
     def contact_point(self, q: np.ndarray, link: int, d: float | np.ndarray) -> np.ndarray:
         """World position of the point at distance ``d`` along link ``link`` (1-based) from its joint.
 
@@ -406,10 +440,11 @@ class Planar3Model(RobotModel):
         return replace(self, lengths=(l1, l2, self.lengths[2]), theta=tuple(theta), source=source)
 
     def with_unidentifiable_of(self, other: RobotModel) -> "Planar3Model":
-        """l3 and the total mass from ``other`` (no joint torque depends on them)."""
+        """l3, the total and the subtree masses from ``other`` (no joint torque depends on them)."""
         if not isinstance(other, Planar3Model):
             raise TypeError("a planar model takes its unidentifiable parameters from a planar model")
-        return replace(self, lengths=(self.lengths[0], self.lengths[1], other.lengths[2]), total_mass=other.total_mass)
+        return replace(self, lengths=(self.lengths[0], self.lengths[1], other.lengths[2]), total_mass=other.total_mass,
+                       subtree_masses=other.subtree_masses)
 
     def with_friction(self, friction: JointFriction) -> "Planar3Model":
         """The same model knowing ``friction``."""
@@ -426,13 +461,14 @@ class Planar3Model(RobotModel):
             "source": self.source,
             "total_mass": self.total_mass,
             "friction": self.friction.to_dict(),
+            **({} if self.subtree_masses is None else {"subtree_masses": list(self.subtree_masses)}),
         }
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> "Planar3Model":
         """Inverse of :meth:`to_dict`, strict: unknown or missing keys, wrong types and non-physical values
         (see :meth:`validate`) are errors naming the key."""
-        allowed = {"robot", "lengths", "theta", "gravity", "source", "total_mass", "friction"}
+        allowed = {"robot", "lengths", "theta", "gravity", "source", "total_mass", "friction", "subtree_masses"}
         unknown = sorted(set(data) - allowed)
         if unknown:
             raise ValueError(f"unknown model key {unknown[0]!r}")
@@ -456,6 +492,10 @@ class Planar3Model(RobotModel):
         total_mass = data.get("total_mass")
         if not _number(gravity) or not (total_mass is None or _number(total_mass)):
             raise ValueError("model 'gravity' and 'total_mass' must be numbers")
+        subtree = data.get("subtree_masses")
+        if subtree is not None and not (isinstance(subtree, list) and len(subtree) == 3
+                                        and all(_number(x) and x > 0 for x in subtree)):
+            raise ValueError("model 'subtree_masses' must be a list of 3 positive numbers (kg)")
         model = cls(
             lengths=tuple(float(x) for x in lengths),  # type: ignore[arg-type]
             theta=tuple(float(theta[n]) for n in THETA_NAMES),
@@ -463,6 +503,7 @@ class Planar3Model(RobotModel):
             source=str(data.get("source", "file")),
             total_mass=None if total_mass is None else float(total_mass),
             friction=JointFriction.from_dict(data.get("friction"), 3),
+            subtree_masses=None if subtree is None else tuple(float(x) for x in subtree),  # type: ignore[arg-type]
         )
         model.validate()
         return model

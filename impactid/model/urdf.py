@@ -344,6 +344,26 @@ class URDFModel(RobotModel):
             return one(q, np.asarray(qd, dtype=float), np.asarray(qdd, dtype=float))
         return self._each(one, (q, qd, qdd), (6,))
 
+    def joint_wrench(self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, link: int) -> np.ndarray:
+        """The wrench joint ``link`` transmits into links ``link``..n in free motion, (..., 6): force (N) and
+        moment about link ``link``'s origin (N m), world-aligned (see :meth:`RobotModel.joint_wrench`).  From
+        Pinocchio's RNEA on the model's mass distribution (the one :meth:`base_wrench` uses)."""
+        self.check_link(link)
+        q = self._check(q)
+        model, data = self._mass_model, self._mass_data
+
+        def one(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
+            pin.rnea(model, data, a, b, c)
+            rot = np.eye(3)
+            for k in range(1, link + 1):  # rnea updates liMi (not oMi): compose the placements to joint `link`
+                rot = rot @ np.asarray(data.liMi[k].rotation)
+            force = data.f[link]  # in joint `link`'s frame, about its origin
+            return np.concatenate([rot @ np.asarray(force.linear), rot @ np.asarray(force.angular)])
+
+        if q.ndim == 1:
+            return one(q, np.asarray(qd, dtype=float), np.asarray(qdd, dtype=float))
+        return self._each(one, (q, qd, qdd), (6,))
+
     # ---------------------------------------------------------------- parameters
     @property
     def parameter_names(self) -> tuple[str, ...]:

@@ -236,13 +236,128 @@ def _generic_realistic(n: int, sensing: str) -> PlantPreset:
                        sources=("a URDF given by path: the UR10 anchor's wrist drives on every joint",))
 
 
+# ------------------------------------------------------------------------ sensing beyond the robot's own
+ADXL357_NOISE_DENSITY_G = 75e-6
+"""g/sqrt(Hz), all axes: Analog Devices' ADXL356/ADXL357 data sheet ("ultralow noise spectral density",
++-10 g range and above, which a collision's accelerations need)."""
+ADXL357_BANDWIDTH_HZ = 500.0
+"""Hz: the accelerometer's effective bandwidth at a 2 kHz output data rate (ODR / 4, its digital filter)."""
+ACCELEROMETER_LEVER_M = 0.2
+"""m, chosen: the spacing of the two accelerometers on a link whose tangential difference gives the link's
+angular acceleration (a joint's acceleration is the difference of two links', so the noise densities of
+four accelerometers add: 2 x the one's)."""
+QDD_NOISE_DENSITY = 2.0 * ADXL357_NOISE_DENSITY_G * 9.81 / ACCELEROMETER_LEVER_M
+"""rad/s^2/sqrt(Hz), the measured joint acceleration's noise density (7.4e-3; 0.21 rad/s^2 rms through the
+500 Hz filter, against 3.7 rad/s^2 for the UR10 anchor's velocity noise differentiated at 1 kHz)."""
+AXIA80_NOISE = (0.25, 0.25, 0.45, 0.01, 0.01, 0.01)
+"""N, N m: 0.05 % of the calibrated ranges (500 / 500 / 900 N, 20 N m) of ATI's Axia80-M20, the manual's bound
+on normal unloaded noise (Ethernet Axia manual, troubleshooting: "greater than 0.05 % of full scale counts is
+abnormal")."""
+FT_OFFSET = (2.0, 0.05)
+"""N, N m, chosen: the largest offset of the force/torque reading per run (an estimator tares it at rest)."""
+UR10_LIKE_7DOF = (0, 1, 2, 2, 3, 4, 5)
+"""The UR10 joint whose drive class each joint of a 7-DoF arm takes (shoulder, shoulder, elbow, elbow, wrist)."""
+PANDA_BIG_JOINTS = 4
+"""The Panda's first four joints carry its 87 N m drives, the last three its 12 N m ones."""
+
+
+def _per_class(values: tuple[float, ...], rated_from: tuple[float, ...], rated_to: tuple[float, ...],
+               like: tuple[int, ...]) -> tuple[float, ...]:
+    """``values`` of one robot's drives, scaled to another's joints by the rated torques: joint j takes the
+    value of drive ``like[j]`` times ``rated_to[j] / rated_from[like[j]]``."""
+    return tuple(float(values[k] * rated_to[j] / rated_from[k]) for j, k in enumerate(like))
+
+
+def _torque_sensors_for(rated: tuple[float, ...]) -> tuple[tuple[float, ...], tuple[float, ...]]:
+    """Joint-torque sensors for drives of rated torques ``rated``: the Panda anchor's noise and offsets as a
+    fraction of its rated torque (big drives for >= 50 N m, small ones below), times ``rated``."""
+    big = slice(0, PANDA_BIG_JOINTS)
+    small = slice(PANDA_BIG_JOINTS, 7)
+
+    def fraction(values: tuple[float, ...], part: slice) -> float:
+        return float(np.mean(np.asarray(values[part]) / np.asarray(PANDA_RATED_TORQUE[part])))
+
+    noise = tuple(r * fraction(PANDA_TORQUE_NOISE, big if r >= 50 else small) for r in rated)
+    offset = tuple(r * fraction(PANDA_TORQUE_OFFSET, big if r >= 50 else small) for r in rated)
+    return noise, offset
+
+
+def _rated(robot: Any) -> tuple[float, ...]:
+    """Rated joint torques of ``robot``'s drives, N m (the planar arm: its peak static gravity torques)."""
+    if robot.planar:
+        return PLANAR_PEAK_GRAVITY
+    return {"ur10": UR10_RATED_TORQUE, "ur5": UR5_RATED_TORQUE, "panda": PANDA_RATED_TORQUE,
+            "iiwa": IIWA_RATED_TORQUE}.get(robot.name, (56.0,) * robot.n_joints)
+
+
+def with_accelerometers(preset: PlantPreset) -> PlantPreset:
+    """``preset`` with measured joint accelerations (joint-side accelerometers, :data:`QDD_NOISE_DENSITY`
+    through :data:`ADXL357_BANDWIDTH_HZ`): the paper's own assumption, that Q-double-dot is measured."""
+    sensors = replace(preset.sensors, name="realistic-accel", measure_qdd=True, qdd_noise_density=QDD_NOISE_DENSITY,
+                      qdd_bandwidth_hz=ADXL357_BANDWIDTH_HZ)
+    return replace(preset, name="realistic-accel", sensors=sensors, sources=preset.sources + (
+        f"joint accelerations measured by link-mounted accelerometers: {ADXL357_NOISE_DENSITY_G * 1e6:g} ug/sqrt(Hz) "
+        f"(ADXL357 data sheet), {ADXL357_BANDWIDTH_HZ:g} Hz (its ODR / 4 at 2 kHz), two per link "
+        f"{ACCELEROMETER_LEVER_M:g} m apart (chosen): {QDD_NOISE_DENSITY:.2g} rad/s^2/sqrt(Hz) per joint",))
+
+
+def with_redundancy(preset: PlantPreset, robot: Any, ft_link: int) -> PlantPreset:
+    """``preset`` with sensing redundancy (Iskandar et al., ICRA 2021): motor currents and link-side joint-torque
+    sensors in the same log, with the gear's friction and the rotors' inertia between them, and a 6-axis
+    force/torque sensor at link ``ft_link``.
+
+    A robot with motor-current sensing keeps its drives and friction (all on the motor side) and gains
+    joint-torque sensors (the Panda anchor's noise and offsets per rated torque).  A robot with joint-torque
+    sensors keeps them and its link-side friction, and gains the UR10 anchor's drives scaled by the rated
+    torques: the current path (noise, a 300 Hz filter, one tick late), the motor-side friction and the
+    reflected rotor inertia.
+    """
+    rated = _rated(robot)
+    base = preset.sensors
+    ft = dict(ft_link=ft_link, ft_noise=AXIA80_NOISE, ft_offset=FT_OFFSET)
+    where = "at the base (link 1)" if ft_link == 1 else f"at the wrist (link {ft_link})"
+    ft_source = (f"a 6-axis force/torque sensor {where}: ATI Axia80-M20 noise (0.05 % of full scale, its manual's "
+                 "bound), offsets up to 2 N / 0.05 N m per run (chosen)")
+    if base.torque_sensing == "motor-current":
+        noise, offset = _torque_sensors_for(rated)
+        sensors = replace(base, name="redundant", joint_torque_sensors=True, torque_noise=noise, torque_offset=offset, **ft)
+        return replace(preset, name="redundant", sensors=sensors, sources=preset.sources + (
+            "joint-torque sensors between gear and link: the Panda anchor's noise and offsets per rated torque; "
+            "all friction stays on the motor side (the currents see it, the joint-torque sensors do not)", ft_source))
+    n = robot.n_joints
+    like = UR10_LIKE_7DOF if n == 7 else tuple(min(j, 5) for j in range(n))
+    constants = _per_class(UR10_TORQUE_CONSTANTS, UR10_RATED_TORQUE, rated, like)
+    current = tuple(UR10_CURRENT_NOISE[k] for k in like)
+    motion = tuple(UR10_CURRENT_NOISE_MOTION[k] for k in like)
+    sensors = replace(base, name="redundant", torque_sensing="motor-current", torque_constant=constants,
+                      current_noise=current, current_noise_motion=motion, current_bandwidth_hz=300.0, delay_ticks=1,
+                      joint_torque_sensors=True, **ft)
+    friction = Friction(_per_class(UR10_VISCOUS, UR10_RATED_TORQUE, rated, like),
+                        _per_class(UR10_COULOMB, UR10_RATED_TORQUE, rated, like))
+    return replace(preset, name="redundant", sensors=sensors, friction=friction,
+                   armature=_per_class(UR10_ARMATURE, UR10_RATED_TORQUE, rated, like), sources=preset.sources + (
+                       "motor currents, motor-side friction and reflected rotor inertia: the UR10 anchor's drives scaled "
+                       "by the rated joint torques (a 300 Hz current filter, one tick late, as the planar arm's)",
+                       ft_source))
+
+
+SENSOR_PRESETS = ("ideal", "realistic", "realistic-accel", "redundant", "redundant-base")
+"""``ideal``; ``realistic`` (the robot's anchored plant); ``realistic-accel`` (the same with measured joint
+accelerations); ``redundant`` (motor currents, joint-torque sensors and a force/torque sensor at the wrist,
+the last link) and ``redundant-base`` (the same sensor at the base)."""
+
+
 def plant_preset(name: str, robot: Any) -> PlantPreset:
-    """The plant preset ``name`` (``ideal`` or ``realistic``) of ``robot`` (a RobotSpec)."""
-    if name not in ("ideal", "realistic"):
-        raise ValueError(f"unknown sensor preset {name!r}; known: ideal, realistic")
+    """The plant preset ``name`` (one of :data:`SENSOR_PRESETS`) of ``robot`` (a RobotSpec)."""
+    if name not in SENSOR_PRESETS:
+        raise ValueError(f"unknown sensor preset {name!r}; known: {', '.join(SENSOR_PRESETS)}")
     n = robot.n_joints
     if name == "ideal":
         return _ideal(n)
+    if name == "realistic-accel":
+        return with_accelerometers(plant_preset("realistic", robot))
+    if name in ("redundant", "redundant-base"):
+        return with_redundancy(plant_preset("realistic", robot), robot, n if name == "redundant" else 1)
     if robot.planar:
         return _planar_realistic()
     if robot.name == "ur10":
@@ -266,4 +381,4 @@ def peak_gravity(model: Any, samples: int = 20000, seed: int = 0) -> np.ndarray:
     return np.abs(model.gravity_torque(q)).max(axis=0)
 
 
-__all__ = ["PlantPreset", "peak_gravity", "plant_preset"]
+__all__ = ["SENSOR_PRESETS", "PlantPreset", "peak_gravity", "plant_preset", "with_accelerometers", "with_redundancy"]

@@ -33,7 +33,8 @@ class Scenario:
     trajectory : TrapezoidalTrajectory or SinusoidTrajectory
         Reference motion the controller tracks.
     impacts : tuple of Impact
-        Contacts during the run.  On the planar arm they must not overlap in time.
+        Contacts during the run (they may overlap in time; the log's truth columns then describe the
+        strongest at each sample, and the scenario itself holds every contact).
     robot : RobotSpec
         The robot (default: the paper's planar arm).
     plant_params : RobotParams
@@ -83,11 +84,6 @@ class Scenario:
                 raise ValueError(f"impact on link {imp.link}, but {self.robot.name} has {n} links")
             if imp.planar != self.robot.planar:
                 raise ValueError("planar impacts (d, angle) are for the planar arm; n-DoF impacts need point and direction")
-        if self.robot.planar:
-            spans = sorted((imp.t_start, imp.t_start + imp.duration) for imp in self.impacts)
-            for (_, end), (start, _) in zip(spans, spans[1:]):
-                if start < end:
-                    raise ValueError("impacts overlap in time; the planar arm takes one contact at a time")
 
     @property
     def run_time(self) -> float:

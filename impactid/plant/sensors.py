@@ -11,6 +11,13 @@ measures the torque the way the robot does:
   gear's friction and the rotor's inertia (but before the link-side friction), with white noise and a
   constant offset per joint (drawn per run).
 
+Options beside these: ``joint_torque_sensors`` logs a joint-torque sensor's reading (``tau_j``) beside the
+motor currents (sensing redundancy: the gear's friction lies between them); ``ft_link`` puts a 6-axis
+force/torque sensor at the origin of that link's frame, reading in that frame, with white noise and a
+constant offset per run; ``qdd_noise_density`` and ``qdd_bandwidth_hz`` describe a measured joint
+acceleration (joint-side accelerometers: the true acceleration plus white noise of that density, both
+through the accelerometers' first-order output filter).
+
 Velocities carry white or band-limited noise; a :class:`Clock` says how the log samples the control loop.
 Unmodelled friction lives in the plant (:class:`Friction`); which robot gets which sensors and friction,
 with their sources, is :mod:`impactid.plant.presets`.
@@ -162,6 +169,20 @@ class SensorModel:
         square-root second.
     clock : Clock or None
         How the log samples the control loop; None logs every tick on a uniform clock.
+    qdd_noise_density : float or tuple of float
+        With ``measure_qdd``: white noise density of the measured joint acceleration, rad/s^2/sqrt(Hz)
+        (0: the integrator's exact acceleration).
+    qdd_bandwidth_hz : float or None
+        With ``measure_qdd``: first-order bandwidth of the acceleration measurement, Hz (None: none).
+    joint_torque_sensors : bool
+        Motor-current sensing: also log a joint-torque sensor's reading ``tau_j`` (``torque_noise``,
+        ``torque_offset``), read between gear and link.
+    ft_link : int or None
+        Link at whose frame origin a 6-axis force/torque sensor sits (1: at the base), or None.
+    ft_noise : tuple of float
+        Standard deviations of its white noise: force (N), moment (N m), or one per axis (6).
+    ft_offset : tuple of float
+        Largest constant offsets of its reading, force (N) and moment (N m), drawn uniformly per axis and run.
     """
 
     name: str = "ideal"
@@ -181,10 +202,21 @@ class SensorModel:
     current_noise_motion: Number = 0.0
     current_resolution: float = 0.0
     clock: Clock | None = None
+    qdd_noise_density: Number = 0.0
+    qdd_bandwidth_hz: float | None = None
+    joint_torque_sensors: bool = False
+    ft_link: int | None = None
+    ft_noise: tuple[float, ...] = (0.0, 0.0)
+    ft_offset: tuple[float, ...] = (0.0, 0.0)
 
     def __post_init__(self) -> None:
         if self.torque_sensing not in TORQUE_SENSING:
             raise ValueError(f"unknown torque sensing {self.torque_sensing!r}; known: {', '.join(TORQUE_SENSING)}")
+        if self.ft_link is not None and not (isinstance(self.ft_link, int) and self.ft_link >= 1):
+            raise ValueError(f"ft_link must be a link number >= 1, got {self.ft_link!r}")
+        for name in ("ft_noise", "ft_offset"):
+            if len(getattr(self, name)) not in (2, 6):
+                raise ValueError(f"{name} must be (force, moment) or six values")
 
     @property
     def friction_in_measurement(self) -> bool:
@@ -202,6 +234,34 @@ class SensorModel:
         if width == 6:  # a planar preset's (force, force, moment) on a 6-axis sensor
             return np.array([noise[0]] * 3 + [noise[-1]] * 3)
         return np.array([noise[0], noise[0], noise[-1]])
+
+    @staticmethod
+    def _six(values: tuple[float, ...]) -> np.ndarray:
+        v = np.asarray(values, dtype=float)
+        return v if v.size == 6 else np.repeat(v, 3)
+
+    def _accelerations(self, rng: np.random.Generator, qdd: np.ndarray, dt: float) -> np.ndarray:
+        """The measured accelerations: the true ones plus white noise of the stated density, through the
+        sensor's first-order filter (both)."""
+        density = per_joint(self.qdd_noise_density, qdd.shape[1], "qdd_noise_density")
+        out = qdd.copy()
+        if density.any():
+            out = out + density * np.sqrt(0.5 / dt) * rng.standard_normal(qdd.shape)  # white: sigma = N sqrt(fs / 2)
+        if self.qdd_bandwidth_hz:
+            from impactid.util.signals import first_order
+
+            pole = float(np.exp(-2 * np.pi * self.qdd_bandwidth_hz * dt))
+            out = first_order(out - out[0], pole, 1.0 - pole) + out[0]
+        return out
+
+    def _joint_torque_path(self, rng: np.random.Generator, link_side: np.ndarray) -> np.ndarray:
+        """A joint-torque sensor's reading: the link-side torque, a constant offset per run, white noise."""
+        n_samples, n = link_side.shape
+        top = per_joint(self.torque_offset, n, "torque_offset")
+        offset = rng.uniform(-top, top) if top.any() else np.zeros(n)
+        sigma = per_joint(self.torque_noise, n, "torque_noise")
+        noise = sigma * rng.standard_normal((n_samples, n)) if sigma.any() else 0.0
+        return link_side + offset + noise
 
     def _velocity_noise(self, rng: np.random.Generator, shape: tuple[int, int], dt: float) -> np.ndarray | float:
         sigma = per_joint(self.velocity_noise, shape[1], "velocity_noise")
@@ -227,6 +287,7 @@ class SensorModel:
         base_wrench: np.ndarray,
         tau_joint: np.ndarray | None = None,
         dt: float = 1e-3,
+        ft_wrench: np.ndarray | None = None,
     ) -> dict[str, np.ndarray | None]:
         """Measurements of the true signals (at every control tick; :attr:`clock` is applied by the plant).
 
@@ -245,11 +306,14 @@ class SensorModel:
             N m; default ``tau_m``.
         dt : float
             Sample period, s (for the bandwidths and the offset drift).
+        ft_wrench : numpy.ndarray of shape (N, 6) or None
+            True reading of the in-chain force/torque sensor (its frame), when :attr:`ft_link` is set.
 
         Returns
         -------
         dict
-            ``q``, ``qd``, ``qdd`` (or None), ``tau_m`` and ``base_wrench``, each shaped like its input.
+            ``q``, ``qd``, ``qdd`` (or None), ``tau_m``, ``base_wrench``, ``tau_j`` and ``ft_wrench`` (None
+            when not measured), each shaped like its input.
         """
         n_samples, n = q.shape
         q_meas = q.copy()
@@ -257,13 +321,9 @@ class SensorModel:
             step = 2 * np.pi / 2**self.encoder_bits
             q_meas = np.round(q / step) * step
         qd_meas = qd + self._velocity_noise(rng, (n_samples, n), dt)
+        link_side = tau_m if tau_joint is None else tau_joint
         if self.torque_sensing == "joint-torque":
-            link_side = tau_m if tau_joint is None else tau_joint
-            top = per_joint(self.torque_offset, n, "torque_offset")
-            offset = rng.uniform(-top, top) if top.any() else np.zeros(n)
-            sigma = per_joint(self.torque_noise, n, "torque_noise")
-            noise = sigma * rng.standard_normal((n_samples, n)) if sigma.any() else 0.0
-            tau_meas = link_side + offset + noise
+            tau_meas = self._joint_torque_path(rng, link_side)
         elif (self.current_noise or self.current_bandwidth_hz or self.delay_ticks or self.offset_drift
               or self.current_noise_motion or self.current_resolution):
             k_i = self._constants(n)
@@ -290,12 +350,29 @@ class SensorModel:
             tau_meas = tau_m.copy()
         noise = self._wrench_noise(base_wrench.shape[1])
         wrench = base_wrench + noise * rng.standard_normal(base_wrench.shape) if noise.any() else base_wrench.copy()
+        # the options draw from the generator after everything above, so a preset without them gives the
+        # same bytes as before they existed
+        tau_j = self._joint_torque_path(rng, link_side) if self.joint_torque_sensors else None
+        ft = None
+        if self.ft_link is not None:
+            if ft_wrench is None:
+                raise ValueError("the sensor model has a force/torque sensor but no true reading was given")
+            top, sigma = self._six(self.ft_offset), self._six(self.ft_noise)
+            ft = ft_wrench + (rng.uniform(-top, top) if top.any() else 0.0)
+            if sigma.any():
+                ft = ft + sigma * rng.standard_normal(ft_wrench.shape)
+        qdd_meas = None
+        if self.measure_qdd:
+            qdd_meas = self._accelerations(rng, qdd, dt) if (np.any(self.qdd_noise_density) or self.qdd_bandwidth_hz) \
+                else qdd.copy()
         return {
             "q": q_meas,
             "qd": qd_meas,
-            "qdd": qdd.copy() if self.measure_qdd else None,
+            "qdd": qdd_meas,
             "tau_m": tau_meas,
             "base_wrench": wrench,
+            "tau_j": tau_j,
+            "ft_wrench": None if ft is None else np.asarray(ft, dtype=float),
         }
 
     def to_dict(self) -> dict[str, object]:
@@ -313,6 +390,9 @@ class SensorModel:
             "velocity_noise_bandwidth_hz": self.velocity_noise_bandwidth_hz,
             "current_noise_motion": plain(self.current_noise_motion), "current_resolution": self.current_resolution,
             "clock": None if self.clock is None else self.clock.to_dict(),
+            "qdd_noise_density": plain(self.qdd_noise_density), "qdd_bandwidth_hz": self.qdd_bandwidth_hz,
+            "joint_torque_sensors": self.joint_torque_sensors, "ft_link": self.ft_link, "ft_noise": list(self.ft_noise),
+            "ft_offset": list(self.ft_offset),
         }
 
 

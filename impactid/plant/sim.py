@@ -362,12 +362,20 @@ def simulate(scenario: Scenario, rng: np.random.Generator, *, fresh_client: bool
     tau_joint = tau_m - rotor - (friction.torque(qd, tau_m) if friction is not None else 0.0)
     if spec.planar:
         wrench = planar_base_wrench(scenario.plant_params, q, qd, qdd, force, contact_point)
+        for i in range(len(scenario.impacts)):  # simultaneous contacts: the others' share (the sensor is linear)
+            rows = (primary != i) & np.any(forces[i] != 0.0, axis=1)
+            if rows.any():
+                f, p = forces[i, rows], points[i, rows]
+                wrench[rows, 0] += f[:, 0]
+                wrench[rows, 1] += f[:, 2]
+                wrench[rows, 2] -= p[:, 0] * f[:, 2] - p[:, 2] * f[:, 0]
     else:
         wrench = exact.base_wrench(q, qd, qdd)
         for i in range(len(scenario.impacts)):
             wrench[:, :3] += forces[i]
             wrench[:, 3:] += np.cross(points[i], forces[i])
-    meas = scenario.sensors.measure(rng, q, qd, qdd, tau_m, wrench, tau_joint=tau_joint, dt=dt)
+    ft_true = _chain_wrench(scenario, exact, q, qd, qdd, forces, points)
+    meas = scenario.sensors.measure(rng, q, qd, qdd, tau_m, wrench, tau_joint=tau_joint, dt=dt, ft_wrench=ft_true)
     meta: dict[str, Any] = {"dt": dt, "robot": spec.name, "scenario": scenario.to_dict()}
     if not spec.planar:
         from impactid.model import nominal_model
@@ -389,4 +397,26 @@ def simulate(scenario: Scenario, rng: np.random.Generator, *, fresh_client: bool
         truth = {k: v[ticks] for k, v in truth.items()}
         meta["clock"] = clock.to_dict()
     return Log(t=t, q=meas["q"], qd=meas["qd"], qdd=meas["qdd"], tau_m=meas["tau_m"], base_wrench=meas["base_wrench"],
-               meta=meta, **truth)
+               tau_j=meas["tau_j"], ft_wrench=meas["ft_wrench"],
+               ft_link=None if meas["ft_wrench"] is None else scenario.sensors.ft_link, meta=meta, **truth)
+
+
+def _chain_wrench(scenario: Scenario, exact: Any, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, forces: np.ndarray,
+                  points: np.ndarray) -> np.ndarray | None:
+    """The true reading of the in-chain force/torque sensor (None without one): the wrench joint ``ft_link``
+    transmits into the links beyond it (Newton-Euler on the plant's own mass distribution, at the
+    integrator's accelerations) less the contacts on those links, in the sensor's (link's) frame, (N, 6)."""
+    link = scenario.sensors.ft_link
+    if link is None:
+        return None
+    if link > scenario.robot.n_joints:
+        raise ValueError(f"a force/torque sensor at link {link}, but {scenario.robot.name} has {scenario.robot.n_joints}")
+    wrench = exact.joint_wrench(q, qd, qdd, link)
+    rot, origin = exact.link_pose(q, link)
+    for i, imp in enumerate(scenario.impacts):
+        rows = np.any(forces[i] != 0.0, axis=1)
+        if imp.link >= link and rows.any():
+            wrench[rows, :3] -= forces[i, rows]
+            wrench[rows, 3:] -= np.cross(points[i, rows] - origin[rows], forces[i, rows])
+    return np.concatenate([np.einsum("nji,nj->ni", rot, wrench[:, :3]), np.einsum("nji,nj->ni", rot, wrench[:, 3:])],
+                          axis=1)

@@ -8,6 +8,6 @@ PRESET_NAMES = ("ideal", "realistic", "links12", "contact")
 """Built-in scenario sets of the default benchmark, in order."""
 ROBOT_PRESETS = ("panda", "iiwa", "ur5", "ur10")
 """Built-in n-DoF scenario sets (``impactid bench --preset panda``)."""
-SENSOR_NAMES = ("ideal", "realistic")
+SENSOR_NAMES = ("ideal", "realistic", "realistic-accel", "redundant", "redundant-base")
 SCENARIO_NAMES = ("paper", "link1", "link2", "impact", "two-contact", "free", "excitation")
 EXECUTORS = ("local", "dask")
