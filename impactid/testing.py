@@ -21,13 +21,14 @@ arm and, with ``robot="iiwa"``, on a 7-DoF URDF robot.
 from __future__ import annotations
 
 import copy
+import dataclasses
 import functools
 import inspect
 from typing import Callable
 
 import numpy as np
 
-from impactid.estimators.base import OUTPUTS, SIGNALS, Estimator
+from impactid.estimators.base import OUTPUTS, SIGNALS, Estimator, output_width
 from impactid.io.log import Log, Sample
 from impactid.model.base import RobotModel
 from impactid.plant.base_sensor import base_wrench as planar_base_wrench
@@ -102,7 +103,9 @@ def synthetic_log(
     Returns
     -------
     Log
-        Ideal measurements (q, q_dot, q_ddot, tau_m, base force) and the truth.
+        Ideal measurements (q, q_dot, q_ddot, tau_m, base force; the link-side joint torques, equal to
+        tau_m; a force/torque sensor at the last link, which reads the chain's free-motion wrench: the
+        external torque acts at the joints, before it) and the truth.
     """
     if model is None:
         from impactid.model.planar3 import Planar3Model
@@ -136,9 +139,13 @@ def synthetic_log(
     else:
         wrench = model.base_wrench(q, qd, qdd)  # type: ignore[attr-defined]
     truth = {"contact_d": np.zeros(n_samples)} if model.planar else {"contact_point": np.zeros((n_samples, 3))}
+    chain = model.joint_wrench(q, qd, qdd, n)
+    rot, _ = model.link_pose(q, n)
+    reading = np.concatenate([np.einsum("nji,nj->ni", rot, chain[:, :3]), np.einsum("nji,nj->ni", rot, chain[:, 3:])], 1)
     return Log(
         t=t, q=q, qd=qd, qdd=qdd, tau_m=tau, base_wrench=wrench, tau_ext=ext, force=no_force,
-        contact_link=np.where(on, n, 0), meta={"dt": dt, "synthetic": True, "robot": model.robot}, **truth,
+        contact_link=np.where(on, n, 0), meta={"dt": dt, "synthetic": True, "robot": model.robot},
+        tau_j=tau.copy(), ft_wrench=reading, ft_link=n, **truth,
     )
 
 
@@ -196,7 +203,7 @@ def check_shapes_and_dtypes(estimator: Estimator, robot: str = "planar3") -> Non
     est = _fresh(estimator, robot)
     log = _log("free", robot).slice(0, 200)
     n = log.n_joints
-    expected = {"scalar": 1, "joint_torque": n, "joint_torque_and_force": n + 3}[est.output]
+    expected = output_width(est.output, n)
     assert est.n_outputs == expected, f"n_outputs {est.n_outputs} for output {est.output!r}"
     out = est.run(log)
     assert out.shape == (200, expected) and out.dtype == np.float64, f"run gave {out.shape} {out.dtype}"
@@ -259,8 +266,11 @@ def check_free_motion_near_zero(estimator: Estimator, robot: str = "planar3") ->
     """On collision-free motion with the exact model the residual stays near zero (after 0.3 s)."""
     log = _log("free", robot)
     out = _fresh(estimator, robot).run(log)[int(0.3 / DT):]
-    worst = np.abs(out).max()
-    limit = FREE_MOTION_TOLERANCE_W if estimator.output == "scalar" else FREE_MOTION_TOLERANCE_NM
+    limit = np.full(out.shape[1], FREE_MOTION_TOLERANCE_W if estimator.output == "scalar" else FREE_MOTION_TOLERANCE_NM)
+    if estimator.output == "joint_torque_and_energy":
+        limit[-1] = FREE_MOTION_TOLERANCE_W  # the power channel
+    excess = np.abs(out).max(axis=0) / limit
+    worst, limit = float(np.abs(out).max(axis=0)[np.argmax(excess)]), float(limit[np.argmax(excess)])
     assert worst < limit, (
         f"free-motion residual reaches {worst:.3g} (limit {limit}); check the sign convention (tau_ext, positive "
         "pushing each joint forward) and the discretization: the plant integrates semi-implicitly (q_dot first, "
@@ -276,10 +286,18 @@ def check_constant_torque_tracked(estimator: Estimator, robot: str = "planar3") 
     log = _log("constant", robot)
     out = _fresh(estimator, robot).run(log)
     window = slice(int(1.5 / DT), None)
+    power = np.einsum("ni,ni->n", log.qd, log.tau_ext)[:, None]
     if estimator.output == "scalar":
-        truth = np.einsum("ni,ni->n", log.qd, log.tau_ext)[:, None]
+        truth = power
     elif estimator.output == "joint_torque_and_force":
         truth = np.hstack([log.tau_ext, log.force])
+    elif estimator.output == "joint_torque_and_energy":
+        truth = np.hstack([log.tau_ext, power])
+    elif estimator.output == "multi_contact":
+        # the couple acts at the joints, before the sensor at the last link: all of it is mismatch there
+        before = log.tau_ext.copy()
+        before[:, log.ft_link - 1:] = 0.0
+        truth = np.hstack([log.tau_ext, before, log.force])
     else:
         truth = log.tau_ext
     bias = np.abs(np.mean(out[window] - truth[window], axis=0))
@@ -296,7 +314,7 @@ def check_nan_input_is_refused(estimator: Estimator, robot: str = "planar3") -> 
     s = log.sample(5)
     qd = np.array(s.qd, dtype=float)
     qd[1] = np.nan
-    bad = Sample(t=s.t, q=s.q, qd=qd, qdd=s.qdd, tau_m=s.tau_m, base_wrench=s.base_wrench)
+    bad = dataclasses.replace(s, qd=qd)
     try:
         est.update(bad)
     except ValueError as exc:

@@ -12,7 +12,7 @@ import time
 from dataclasses import dataclass
 from typing import Any, Sequence
 
-from impactid.comparison.scenarios import CALIBRATED_SUFFIX, ConfigError, ScenarioSet
+from impactid.comparison.scenarios import ConfigError, ScenarioSet
 
 
 def default_workers() -> int:
@@ -44,7 +44,7 @@ def thresholds_for_sets(path: Any, sets: Sequence[Any]) -> dict[str, dict[str, l
     for s in sets:
         per: dict[str, list[float]] = {}
         for spec, _, label in s.labels():
-            base = label.split(CALIBRATED_SUFFIX)[0]
+            base = spec.label
             entry = thresholds_entry(doc, base, path, s.robot)
             n = get_robot(s.robot).n_joints
             m = residual_width(get_class(spec.id)(**spec.kwargs), n)

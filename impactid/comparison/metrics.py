@@ -108,6 +108,8 @@ def estimator_metrics(
         out["body_contacts"] = body_contact_metrics(impact_records, rng)
     if any("min_detectable_n" in r or r.get("alarm_without_contact") for r in impact_records):
         out["detectability"] = detectability_metrics(impact_records, rng)
+    if any(r.get("two_contact") for r in impact_records):
+        out["two_contact"] = two_contact_metrics(impact_records, rng)
     statuses: dict[str, int] = {}
     for r in impact_records:
         statuses[r.get("status", "none")] = statuses.get(r.get("status", "none"), 0) + 1
@@ -158,6 +160,38 @@ def estimator_metrics(
             "statuses": _counts([r.get("status", "none") for r in recs]),
         }
     out["per_link"] = per_link
+    return out
+
+
+def two_contact_metrics(records: list[dict[str, Any]], rng: np.random.Generator) -> dict[str, Any]:
+    """Over runs with two contacts (overlapping in time; ``distal`` the first, on the later link):
+
+    * ``both_reported``: the event reports two contacts or says there are more than one;
+    * ``both_isolated``: it reports two contacts on exactly the two true links;
+    * ``more_than_one``: it says two, more than one, or gives a status (anything but one identified contact);
+    * ``confident_wrong``: a contact claimed (identified) at a point farther than 3 cm from the true contact on
+      its link, or on a link no contact touched; ``confident_single``: one contact claimed, identified;
+    * per contact: its force error (where its force is determined: identified, or measured beyond a
+      force/torque sensor) as |error| in % (median, p95), its point error where claimed, and its statuses;
+    * ``counts``: how many runs reported 0, 1, 2 or more-than-one contacts.
+    """
+    runs = [r for r in records if r.get("two_contact")]
+    out: dict[str, Any] = {"runs": len(runs)}
+    for key in ("both_reported", "both_isolated", "more_than_one", "confident_wrong", "confident_single"):
+        out[key] = rate(sum(bool(r.get(key)) for r in runs), len(runs))
+    out["counts"] = _counts([str(r.get("count", "0")) for r in runs])
+    for role in ("distal", "proximal"):
+        force = [abs(r[f"force_error_pct_{role}"]) for r in runs if f"force_error_pct_{role}" in r]
+        out[role] = {
+            "links": _counts([str(t["link"]) for r in runs for t in r.get("contacts_truth", []) if t["role"] == role]),
+            "beyond_sensor": rate(sum(bool(t["beyond_sensor"]) for r in runs for t in r.get("contacts_truth", [])
+                                      if t["role"] == role), len(runs)),
+            "force_determined": rate(len(force), len(runs)),
+            "force_error_abs_pct": spread_stats(force, rng),
+            "identified": rate(sum(f"point_error_m_{role}" in r for r in runs), len(runs)),
+            "point_error_m": spread_stats([r[f"point_error_m_{role}"] for r in runs if f"point_error_m_{role}" in r], rng),
+            "statuses": _counts([r.get(f"status_{role}", "not reported") for r in runs]),
+        }
     return out
 
 

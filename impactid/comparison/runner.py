@@ -127,6 +127,17 @@ def _scenario_and_model(task: Task) -> tuple[Any, np.random.Generator, Any]:
         if task.kind == "calibration":
             duration = min(duration, CALIBRATION_RUN_S)
         scenario = free_scenario(scenario_rng, duration=duration, sensors=s.sensors, robot=s.robot, name=s.name)
+    elif task.kind == "impact" and s.contacts == 2:
+        from impactid.plant.scenario import two_contact_scenario
+        from impactid.robots import get_robot
+
+        spec = get_robot(s.robot)
+        first = int(scenario_rng.choice(s.links))
+        pool = [k for k in s.second_links if k != first]
+        second = int(scenario_rng.choice(pool))
+        scenario = two_contact_scenario(scenario_rng, spec, sensors=s.sensors, force_range=s.force_range_n,
+                                        links=(first, second), profiles=s.profiles, contact_time=s.contact_time_s,
+                                        name=s.name)
     elif task.kind == "impact" and s.contact == "body":
         from impactid.plant.scenario import human_contact_scenario
 
@@ -149,8 +160,12 @@ def _models(task: Task, nominal: Any) -> dict[str, Any]:
     """The model of each variant of the task's set.  The calibrated one keeps what calibration cannot
     identify (the planar arm's l3 and total mass, a URDF robot's mass distribution) from the run's nominal."""
     out = {"nominal": nominal}
-    if "calibrated" in task.scenario_set.models and task.calibrated is not None:
-        out["calibrated"] = task.calibrated.with_unidentifiable_of(nominal)
+    variants = task.scenario_set.variants
+    fitted = task.calibrated if isinstance(task.calibrated, dict) else {"calibrated": task.calibrated}
+    if "calibrated" in variants and fitted.get("calibrated") is not None:
+        out["calibrated"] = fitted["calibrated"].with_unidentifiable_of(nominal)
+    if "friction" in variants and fitted.get("friction") is not None:
+        out["friction"] = nominal.with_friction(fitted["friction"].friction)  # the run's own rigid body
     return out
 
 
@@ -162,16 +177,27 @@ def run_excitation(task: Task) -> dict[str, Any]:
     scenario_rng, noise_rng, model_rng = task.generators()
     s = task.scenario_set
     log = simulate(excitation_scenario(scenario_rng, sensors=s.sensors, robot=s.robot), noise_rng).resampled()
-    try:
-        # one run does not determine every parameter (a URDF robot's inertias, a friction coefficient of a
-        # joint that moves little): those keep the values of a nominal model as wrong as the runs' (never
-        # the plant's own)
-        start = perturbed_model(s, model_rng)
-        result = calibrate([log], start, fit="auto", load=s.calibrate_load_friction,
-                           torque_delay_s=s.drive_torque_delay_s, torque_bandwidth_hz=s.drive_torque_bandwidth_hz)
-    except CalibrationError as exc:
-        return {"set": s.name, "model": None, "error": str(exc)}
-    return {"set": s.name, "model": result.model, "fit": result.to_dict()}
+    # one run does not determine every parameter (a URDF robot's inertias, a friction coefficient of a
+    # joint that moves little): those keep the values of a nominal model as wrong as the runs' (never
+    # the plant's own)
+    start = perturbed_model(s, model_rng)
+    out: dict[str, Any] = {"set": s.name, "model": None}
+    if "calibrated" in s.variants:
+        try:
+            result = calibrate([log], start, fit="auto", load=s.calibrate_load_friction,
+                               torque_delay_s=s.drive_torque_delay_s, torque_bandwidth_hz=s.drive_torque_bandwidth_hz)
+            out.update(model=result.model, fit=result.to_dict())
+        except CalibrationError as exc:
+            out["error"] = str(exc)
+    if "friction" in s.variants:
+        # Zurlo 2023's virtual joint torque: the friction alone, on the nominal rigid body
+        try:
+            friction = calibrate([log], start, fit="friction", torque_delay_s=s.drive_torque_delay_s,
+                                 torque_bandwidth_hz=s.drive_torque_bandwidth_hz)
+            out.update(friction_model=friction.model, friction_fit=friction.to_dict())
+        except CalibrationError as exc:
+            out["friction_error"] = str(exc)
+    return out
 
 
 # ---------------------------------------------------------------------------------- isolation
@@ -277,8 +303,11 @@ def _score_impact(label: str, kind: str, residual: np.ndarray, log: Any, events:
         rec["status"] = "none"
         return rec
     rec.update(status=event.status, link=event.link, reason=event.reason, t_detect=event.t_detect,
-               magnitude=event.magnitude, method=event.method,
+               magnitude=event.magnitude, method=event.method, count=event.count,
                detection_delay_ms=1e3 * (event.t_detect - imp.t_start))
+    misfits = [c.event_misfit for c in getattr(event, "contacts", ()) if c.event_misfit is not None]
+    if misfits:
+        rec["event_misfit"] = max(misfits)
     if kind == "scalar" or event.window is None:
         return rec
     rec["isolated_correctly"] = event.link == imp.link
@@ -305,6 +334,95 @@ def _score_impact(label: str, kind: str, residual: np.ndarray, log: Any, events:
             if event.point is not None and event.point_sample is not None:
                 rec["point_error_m"] = float(np.linalg.norm(event.point - log.contact_point[event.point_sample]))
                 rec["spread_m"] = event.spread_m
+    return rec
+
+
+WRONG_POINT_M = 0.03
+"""A claimed contact point farther than this from the true contact on its link (or on a link without one)
+is a confident wrong point."""
+
+
+def _contact_truth(scenario: Any, log: Any, imp: Any) -> tuple[np.ndarray, np.ndarray]:
+    """One contact's true force (N, 3) and world point (N, 3) along a log, from its scenario (the log's own
+    truth columns hold the strongest contact only)."""
+    if scenario.robot.planar:
+        from impactid.model.planar3 import Planar3Model
+
+        exact = Planar3Model.from_params(scenario.plant_params)
+    else:
+        from impactid.model import nominal_model
+
+        exact = nominal_model(scenario.robot)  # kinematics are exact; only the inertias of the nominal model err
+    return imp.force(log.t), exact.world_point(log.q, imp.link, np.asarray(imp.local_point, dtype=float))
+
+
+def _score_contacts(label: str, kind: str, log: Any, events: list[Any], scenario: Any, thresholds: np.ndarray,
+                    model: Any) -> dict[str, Any]:
+    """Score an impact run with two contacts (overlapping in time): whether the event reports both (or says
+    there is more than one), their links, each contact's force error (where its force is determined) and
+    point error (where claimed), and whether any claim is a confident wrong point (a point farther than
+    :data:`WRONG_POINT_M` from the true contact on its link, or on a link no contact touched)."""
+    imps = list(scenario.impacts)
+    start = min(imp.t_start for imp in imps)
+    t_end = max(imp.t_start + imp.duration for imp in imps) + DETECTION_HORIZON_S
+    hits = [e for e in events if start <= e.t_detect <= t_end]
+    event = hits[0] if hits else None
+    truth = []
+    for role, imp in zip(("distal", "proximal"), imps):
+        force, point = _contact_truth(scenario, log, imp)
+        truth.append({"role": role, "link": imp.link, "magnitude": float(imp.magnitude), "force": force, "point": point,
+                      "beyond_sensor": bool(log.ft_link is not None and imp.link >= log.ft_link)})
+    rec: dict[str, Any] = {
+        "label": label, "two_contact": True, "detected": event is not None, "valid_detection": event is not None,
+        "early": any(e.t_detect < start for e in events), "n_events": len(events), "impact_link": imps[0].link,
+        "impact_magnitude": float(max(imp.magnitude for imp in imps)), "detectable": True,
+        "contacts_truth": [{k: v for k, v in t.items() if k in ("role", "link", "magnitude", "beyond_sensor")}
+                           for t in truth],
+    }
+    if event is None:
+        rec.update(status="none", count="0", contact_statuses=[], both_reported=False, both_isolated=False,
+                   more_than_one=False, confident_wrong=False, confident_single=False)
+        return rec
+    rec.update(status=event.status, link=event.link, reason=event.reason, t_detect=event.t_detect,
+               detection_delay_ms=1e3 * (event.t_detect - start), method=event.method, count=event.count)
+    if kind == "scalar" or event.window is None:
+        rec.update(contact_statuses=[], both_reported=False, both_isolated=False, more_than_one=False,
+                   confident_wrong=False, confident_single=False)
+        return rec
+    contacts = list(event.contacts) or []
+    a, b = event.window
+    ta, tb = max(a - event.lag, 0), max(b - event.lag, 1)
+    k = event.point_sample if event.point_sample is not None else (ta + tb) // 2
+    true_links = {t["link"] for t in truth}
+    reported = [c.link for c in contacts]
+    rec["contact_statuses"] = [c.status for c in contacts]
+    rec["reported_links"] = reported
+    rec["both_reported"] = event.count in ("2", "more than one, unresolved")
+    rec["more_than_one"] = event.count in ("2", "more than one, unresolved") or event.status != "identified"
+    rec["both_isolated"] = event.count == "2" and set(reported) == true_links
+    rec["isolated_correctly"] = event.link in true_links
+    wrong = False
+    for c in contacts:
+        if c.status != "identified" or c.point is None:
+            continue
+        match = next((t for t in truth if t["link"] == c.link), None)
+        if match is None or float(np.linalg.norm(c.point - match["point"][k])) > WRONG_POINT_M:
+            wrong = True
+    rec["confident_wrong"] = wrong
+    rec["event_misfits"] = [c.event_misfit for c in contacts]
+    rec["confident_single"] = event.count == "1" and event.status == "identified"
+    for t in truth:
+        c = next((c for c in contacts if c.link == t["link"]), None)
+        if c is None:
+            continue
+        f_true = np.median(t["force"][ta:tb], axis=0)
+        mag = float(np.linalg.norm(f_true))
+        if c.force_determined and c.force is not None and mag > 0:
+            rec[f"force_error_pct_{t['role']}"] = 100.0 * (float(np.linalg.norm(c.force)) - mag) / mag
+            rec[f"direction_error_deg_{t['role']}"] = _angle_between(c.force, f_true)
+        if c.status == "identified" and c.point is not None:
+            rec[f"point_error_m_{t['role']}"] = float(np.linalg.norm(c.point - t["point"][k]))
+        rec[f"status_{t['role']}"] = c.status
     return rec
 
 
@@ -441,23 +559,30 @@ def run_task(task: Task) -> dict[str, Any]:
             out["failed"][label] = reason
             continue
         out["cost"][label] = 1e6 * cost / log.n_samples
+        baseline = est.detection_baseline(residual)
+        detected = residual if baseline is None else residual - baseline  # what the thresholds apply to
         if task.kind == "calibration":
-            out["peaks"][label] = np.abs(residual).max(axis=0).tolist()
-            out["mean_square"][label] = np.mean(residual**2, axis=0).tolist()
-            out["residuals"][label] = residual.astype(np.float32)
+            out["peaks"][label] = np.abs(detected).max(axis=0).tolist()
+            out["mean_square"][label] = np.mean(detected**2, axis=0).tolist()
+            out["residuals"][label] = detected.astype(np.float32)
             continue
         thr = np.asarray(thresholds[label])
         t2 = time.perf_counter()
         try:
             offline = est.identification_residual(measured)
-            events = analyze(residual, log.q, model, log.t, thr, kind=est.output, config=config,
+            stage = StageConfig(localization=est.localization) if est.localization != config.localization else config
+            events = analyze(residual, log.q, model, log.t, thr, kind=est.output, config=stage,
                              delay_s=est.residual_delay(), identify_with=offline,
-                             residual_std=np.asarray(levels[label]) if label in levels else None)
+                             residual_std=np.asarray(levels[label]) if label in levels else None, baseline=baseline,
+                             sensor_link=log.ft_link)
         except ValueError as exc:
             out["failed"][label] = f"the shared stage refused its residual: {exc}"
             continue
         t_stage += time.perf_counter() - t2
-        if scenario.impacts:
+        if len(scenario.impacts) > 1:
+            rec = _score_contacts(label, est.output, log, events, scenario, thr, model)
+            event = next((e for e in events if e.t_detect >= scenario.impacts[0].t_start), None)
+        elif scenario.impacts:
             floor = np.asarray(floors[label]) if label in floors else None
             rec = _score_impact(label, est.output, residual, log, events, scenario, thr, model.planar, offline, floor)
             if label in tuned and getattr(scenario.impacts[0], "region", None) is None:  # a force profile scales
@@ -515,14 +640,15 @@ def run_benchmark(
     t_start = time.perf_counter()
     phases: dict[str, float] = {}
     common = dict(nominal_override=nominal_override, time_limit_s=time_limit_s, quick=quick)
-    excitation = [Task(i, s, "excitation", 0, seed) for i, s in enumerate(sets) if "calibrated" in s.models]
+    excitation = [Task(i, s, "excitation", 0, seed) for i, s in enumerate(sets)
+                  if {"calibrated", "friction"} & set(s.variants)]
     t0 = time.perf_counter()
     fitted = {}
     for task, r in zip(excitation, executor.map(run_excitation, excitation, "excitation", progress)):
         fitted[task.scenario_set.name] = r if r is not None else {"set": task.scenario_set.name, "model": None,
                                                                   "error": "the task failed twice"}
     phases["excitation"] = time.perf_counter() - t0
-    cal_model = {name: r["model"] for name, r in fitted.items()}
+    cal_model = {name: {"calibrated": r.get("model"), "friction": r.get("friction_model")} for name, r in fitted.items()}
     calibration = [
         Task(i, s, "calibration", k, seed, calibrated=cal_model.get(s.name), **common)
         for i, s in enumerate(sets) for k in range(s.counts(quick)[2])
@@ -575,10 +701,19 @@ def run_benchmark(
     for r in cal_results + eval_results:
         r.pop("residuals", None)  # only the tuned thresholds keep what they said
         runs[r["set"]].append(r)
-    calibrated = {
-        name: ({"model": r["model"].to_dict(), "fit": r["fit"]} if r.get("model") is not None else {"error": r["error"]})
-        for name, r in fitted.items()
-    }
+    calibrated: dict[str, Any] = {}
+    for name, r in fitted.items():
+        entry: dict[str, Any] = {}
+        if r.get("model") is not None:
+            entry = {"model": r["model"].to_dict(), "fit": r["fit"]}
+        elif r.get("error"):
+            entry = {"error": r["error"]}
+        if r.get("friction_model") is not None:
+            entry["friction"] = {"model": r["friction_model"].to_dict(), "fit": r["friction_fit"]}
+        elif r.get("friction_error"):
+            entry["friction"] = {"error": r["friction_error"]}
+        calibrated[name] = entry
+    calibrated = {k: v for k, v in calibrated.items() if v}
     return {"sets": sets, "thresholds": thresholds, "tuned": tuned, "runs": runs, "calibrated": calibrated,
             "failed_tasks": failed_tasks, "phases_s": phases, "wall_s": time.perf_counter() - t_start}
 

@@ -21,8 +21,12 @@ A benchmark file holds one or more ``[[set]]`` tables::
     mass_error_rel = 0.05             # n-DoF: relative mass error per link
     com_error_m = 0.005               # n-DoF: centre-of-mass displacement per link
     inertia_error_rel = 0.1           # n-DoF: relative error of each link's central inertia
-    models = ["nominal", "calibrated"]   # calibrated: identified from a 10 s excitation run of this set's plant
-    estimators = ["direct", "momentum", { id = "direct", label = "direct 30 Hz", params = { cutoff_hz = 30.0 } }]
+    models = ["nominal", "calibrated"]   # calibrated: identified from a 10 s excitation run of this set's plant;
+                                      # friction: the nominal rigid body with friction identified from it
+    estimators = ["direct", "momentum", { id = "direct", label = "direct 30 Hz", params = { cutoff_hz = 30.0 } },
+                  { id = "zurlo", models = ["friction"] }]   # an estimator's own variants instead of the set's
+    contacts = 1                      # 2: two contacts on different links, overlapping in time, in each impact run
+    second_links = [4, 5, 6]          # contacts = 2: the second contact's links (the first's are 'links')
     calibrate_load_friction = false   # calibration fits load-dependent friction too (a fraction of |tau_m|)
     drive_torque_delay_s = 0.0        # the drive's data sheet: how late tau_m is logged (calibration undoes it)
     drive_torque_bandwidth_hz = 0.0   # ... and the bandwidth of its current filter (0: none)
@@ -50,11 +54,15 @@ from impactid.io.outputs import OutputError, check_name
 PROFILES = ("rectangular", "half-sine", "ramp")
 CONTACTS = ("profile", "body")
 """How impacts are made: force profiles applied to a point, or a body region's spring met by the link."""
-MODEL_VARIANTS = ("nominal", "calibrated")
-"""What model the estimators get: the nominal one (off by the set's model errors) and/or the one
-calibrated from a collision-free excitation run of the set's plant and sensors."""
+MODEL_VARIANTS = ("nominal", "calibrated", "friction")
+"""What model the estimators get: the nominal one (off by the set's model errors), the one calibrated from
+a collision-free excitation run of the set's plant and sensors, and/or the nominal rigid body with only
+the friction identified from that run (``impactid calibrate --fit friction``: Zurlo 2023's virtual joint
+torque)."""
 CALIBRATED_SUFFIX = " · calibrated"
 """Appended to an estimator's label for its calibrated-model variant."""
+VARIANT_SUFFIX = {"nominal": "", "calibrated": CALIBRATED_SUFFIX, "friction": " · friction identified"}
+"""Appended to an estimator's label for each model variant."""
 MAX_RUNS = 100_000
 """Most runs of one kind in a set."""
 MAX_CONFIG_BYTES = 1_000_000
@@ -76,11 +84,14 @@ class EstimatorSpec:
         Column name in tables and figures (unique within a set).
     params : tuple of (str, value)
         Hyperparameters, as sorted pairs (hashable, order-independent).
+    models : tuple of str or None
+        The model variants this estimator runs with (None: the set's).
     """
 
     id: str
     label: str
     params: tuple[tuple[str, Any], ...] = ()
+    models: tuple[str, ...] | None = None
 
     @property
     def kwargs(self) -> dict[str, Any]:
@@ -118,14 +129,21 @@ class ScenarioSet:
     contact: str = "profile"
     contact_kinds: tuple[str, ...] = ("transient", "clamping")
     body_regions: tuple[str, ...] = ()
+    contacts: int = 1
+    second_links: tuple[int, ...] = ()
 
     def labels(self) -> list[tuple[EstimatorSpec, str, str]]:
         """(spec, model variant, label) of every column this set produces."""
         out = []
         for spec in self.estimators:
-            for variant in self.models:
-                out.append((spec, variant, spec.label if variant == "nominal" else spec.label + CALIBRATED_SUFFIX))
+            for variant in spec.models or self.models:
+                out.append((spec, variant, spec.label + VARIANT_SUFFIX[variant]))
         return out
+
+    @property
+    def variants(self) -> tuple[str, ...]:
+        """Every model variant some estimator of the set runs with."""
+        return tuple(v for v in MODEL_VARIANTS if any(variant == v for _, variant, _ in self.labels()))
 
     def counts(self, quick: bool) -> tuple[int, int, int]:
         """(impact, free, calibration) run counts."""
@@ -182,19 +200,25 @@ def _estimators(value: Any, where: str) -> tuple[EstimatorSpec, ...]:
             continue
         if not isinstance(entry, dict):
             raise _fail(where, f"an estimator entry must be an id or a table, got {str(entry)[:40]!r}")
-        unknown = sorted(set(entry) - {"id", "label", "params"})
+        unknown = sorted(set(entry) - {"id", "label", "params", "models"})
         if unknown:
             raise _fail(where, f"unknown estimator key {unknown[0]!r}")
         if not isinstance(entry.get("id"), str) or not entry["id"]:
             raise _fail(where, "an estimator table needs an 'id'")
         label = entry.get("label", entry["id"])
-        if not isinstance(label, str) or not label.strip() or len(label) > 60 or CALIBRATED_SUFFIX.strip() in label:
+        if not isinstance(label, str) or not label.strip() or len(label) > 60 or "·" in label:
             raise _fail(where, f"estimator label {str(label)[:40]!r} must be a short text without '·'")
         params = entry.get("params", {})
         if not isinstance(params, dict):
             raise _fail(where, f"'params' of estimator {entry['id']!r} must be a table")
         frozen = tuple(sorted((k, _param_value(v, where, k)) for k, v in params.items()))
-        specs.append(EstimatorSpec(id=entry["id"], label=label, params=frozen))
+        models = entry.get("models")
+        if models is not None and (not (isinstance(models, list) and models and all(
+                isinstance(m, str) and m in MODEL_VARIANTS for m in models)) or len(set(models)) != len(models)):
+            raise _fail(where, f"'models' of estimator {entry['id']!r} must be a list of distinct variants from "
+                               f"{', '.join(MODEL_VARIANTS)}")
+        specs.append(EstimatorSpec(id=entry["id"], label=label, params=frozen,
+                                   models=None if models is None else tuple(models)))
     labels = [s.label for s in specs]
     dup = sorted({x for x in labels if labels.count(x) > 1})
     if dup:
@@ -305,6 +329,28 @@ def parse_set(data: dict[str, Any], where: str) -> ScenarioSet:
         if not isinstance(data["contact"], str) or data["contact"] not in CONTACTS:
             raise _fail(where, f"'contact' must be one of {', '.join(CONTACTS)}")
         kw["contact"] = data["contact"]
+    if "contacts" in data:
+        if data["contacts"] not in (1, 2) or isinstance(data["contacts"], bool):
+            raise _fail(where, "'contacts' must be 1 or 2")
+        kw["contacts"] = int(data["contacts"])
+    if "second_links" in data:
+        second = data["second_links"]
+        if not (isinstance(second, list) and second and all(isinstance(x, int) and not isinstance(x, bool)
+                                                            and 1 <= x <= n for x in second)):
+            raise _fail(where, f"'second_links' must be a non-empty list of links 1..{n}")
+        if kw.get("contacts", 1) != 2:
+            raise _fail(where, "'second_links' goes with contacts = 2")
+        kw["second_links"] = tuple(int(x) for x in second)
+    if kw.get("contacts", 1) == 2:
+        if data.get("contact", "profile") != "profile":
+            raise _fail(where, "two contacts are drawn as force profiles ('contact' = \"profile\")")
+        first = kw.get("links", (3,) if spec.planar else tuple(range(3, n + 1)))
+        if "links" not in data and not spec.planar:
+            kw["links"] = first
+        second = kw.get("second_links") or tuple(k for k in range(1 if spec.planar else 2, n + 1))
+        if all(s2 == f for f in first for s2 in second):
+            raise _fail(where, "two contacts need two different links: 'second_links' holds only the first's")
+        kw["second_links"] = second
     from impactid.plant.human import BODY_REGIONS, CONTACT_KINDS
 
     for key, known in (("contact_kinds", CONTACT_KINDS), ("body_regions", tuple(BODY_REGIONS))):

@@ -261,6 +261,14 @@ class Estimator:
             out[k] = self._update(log.sample(k))
         return out
 
+    def detection_baseline(self, residual: np.ndarray) -> np.ndarray | None:
+        """The centre of adaptive thresholds for ``residual`` (this estimator's own, (N, m)), or None for fixed
+        thresholds about zero.  It must be causal (row k from rows <= k).  The stage then detects where
+        |residual - baseline| exceeds the thresholds (the bands' offset) and identifies from the residual
+        less the baseline frozen at the detection; the bench sets the thresholds from the collision-free
+        runs' |residual - baseline|."""
+        return None
+
     def identification_residual(self, log: Log) -> np.ndarray | None:
         """An offline (non-causal) estimate of tau_ext (N, n_outputs) with no lag that the shared stage uses
         to identify each detected event (detection always uses the causal :meth:`run`), or None.  See

@@ -60,6 +60,9 @@ class MomentumObserver(Estimator):
         tau_ext with time constant 1/K.
     discretization : str
         ``"semi-implicit"`` or ``"trapezoidal"`` (see the module docstring).
+    torque : str
+        The measured torque the balance uses: ``"tau_m"`` (the motor torques, from the currents) or
+        ``"tau_j"`` (a joint-torque sensor's, beside the currents in a log with sensing redundancy).
     """
 
     id = "momentum"
@@ -67,9 +70,32 @@ class MomentumObserver(Estimator):
     method = "Generalized momentum observer (De Luca 2006), Cᵀq̇, no q̈ needed"
     output = "joint_torque"
 
-    def __init__(self, gain: float | tuple[float, ...] = 100.0, discretization: str = "semi-implicit") -> None:
+    def __init__(self, gain: float | tuple[float, ...] = 100.0, discretization: str = "semi-implicit",
+                 torque: str = "tau_m") -> None:
         self.gain = gain
         self.discretization = discretization
+        self.torque = torque
+
+    @classmethod
+    def method_for(cls, params: dict[str, object]) -> str:
+        """The method text, naming the joint-torque sensors when the balance uses them."""
+        if params.get("torque") == "tau_j":
+            return cls.method + ", on the joint-torque sensors"
+        return cls.method
+
+    def _torque_of(self, sample: Sample) -> np.ndarray:
+        if self.torque == "tau_j":
+            if sample.tau_j is None:
+                raise ValueError("momentum: torque='tau_j' but the sample has no joint-torque sensor reading")
+            return np.array(sample.tau_j, dtype=float)
+        return np.array(sample.tau_m, dtype=float)
+
+    def _torques(self, log: Log) -> np.ndarray:
+        if self.torque == "tau_j":
+            if log.tau_j is None:
+                raise ValueError("momentum: torque='tau_j' but the log has no joint-torque sensors (tau_j)")
+            return log.tau_j
+        return log.tau_m
 
     def _reset_state(self) -> None:
         n = self.model_.n_joints
@@ -79,6 +105,8 @@ class MomentumObserver(Estimator):
             raise ValueError(f"momentum: gain must be one positive number or {n}, got {self.gain!r}") from None
         if not np.all(np.isfinite(k)) or np.any(k <= 0):
             raise ValueError(f"momentum: gain must be positive, got {self.gain!r}")
+        if self.torque not in ("tau_m", "tau_j"):
+            raise ValueError(f"momentum: torque must be 'tau_m' or 'tau_j', got {self.torque!r}")
         if self.discretization not in DISCRETIZATIONS:
             raise ValueError(
                 f"momentum: unknown discretization {self.discretization!r}; known: {', '.join(DISCRETIZATIONS)}"
@@ -98,7 +126,7 @@ class MomentumObserver(Estimator):
     def _update(self, sample: Sample) -> np.ndarray:
         dt, model = self.dt_, self.model_
         qd = np.array(sample.qd, dtype=float)
-        tau = np.array(sample.tau_m, dtype=float)
+        tau = self._torque_of(sample)
         if self.discretization == "semi-implicit":
             if self._prev is not None:
                 q_prev, qd_prev, tau_prev = self._prev
@@ -118,17 +146,18 @@ class MomentumObserver(Estimator):
     def increments(self, log: Log) -> np.ndarray:
         """The known-input-free momentum increments dY (N, n); dY[0] = 0.  dY[k] ~ dt tau_ext[k-1]."""
         model, dt = self.model_, self.dt_
+        torques = self._torques(log)
         dy = np.zeros(log.q.shape)
         for start in range(1, log.n_samples, CHUNK):
             stop = min(start + CHUNK, log.n_samples)
             prev = slice(start - 1, stop - 1)
             if self.discretization == "semi-implicit":
                 qdd = (log.qd[start:stop] - log.qd[prev]) / dt
-                dy[start:stop] = dt * (model.inverse_dynamics(log.q[prev], log.qd[prev], qdd) - log.tau_m[prev])
+                dy[start:stop] = dt * (model.inverse_dynamics(log.q[prev], log.qd[prev], qdd) - torques[prev])
             else:
                 span = slice(start - 1, stop)
                 p, w = model.momentum_input(log.q[span], log.qd[span])
-                dy[start:stop] = np.diff(p, axis=0) - dt * log.tau_m[prev] - 0.5 * dt * (w[1:] + w[:-1])
+                dy[start:stop] = np.diff(p, axis=0) - dt * torques[prev] - 0.5 * dt * (w[1:] + w[:-1])
         return dy
 
     def _run(self, log: Log) -> np.ndarray:

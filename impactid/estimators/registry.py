@@ -30,6 +30,8 @@ BUILTINS: dict[str, str] = {
     "base-wrench": "impactid.estimators.base_wrench:BaseWrenchObserver",
     "momentum-rts": "impactid.estimators.smoother:MomentumSmoother",
     "base-wrench-rts": "impactid.estimators.smoother:BaseWrenchSmoother",
+    "iskandar": "impactid.estimators.iskandar:IskandarObserver",
+    "zurlo": "impactid.estimators.zurlo:ZurloPipeline",
 }
 """Built-in estimators: id -> ``"module:Class"``."""
 

@@ -218,7 +218,8 @@ def point_from_force(q: np.ndarray, tau: np.ndarray, lengths: np.ndarray, link: 
 
 @dataclass(frozen=True)
 class PlanarResult:
-    """The planar arm's answer for one event: status, reason, force (3,) and contact point."""
+    """The planar arm's answer for one event: status, reason, force (3,) and contact point; the particle filter
+    adds the link it found (it may lie beyond the isolated one), its spread (m) and misfit (sigma units)."""
 
     status: str
     reason: str
@@ -227,6 +228,9 @@ class PlanarResult:
     d_c: float | None = None
     d_c_on_link: bool | None = None
     point: np.ndarray | None = None
+    link: int | None = None
+    spread_m: float | None = None
+    misfit: float | None = None
 
 
 def identify(

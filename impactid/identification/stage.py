@@ -1,11 +1,19 @@
 """The shared stage: residual -> detected / which link / where / what force, for every event.
 
 It serves every estimator and never asks which one produced the residual: it reads only the
-residual's kind (joint torques; a scalar; or joint torques plus a measured force), the measured
-joint positions and the log's clock, and the robot model.  Per link it chooses the method: the
-planar arm's closed forms (Eq. 9, Eq. 4 with priors, the base wrench), and on an n-DoF robot the
-line of action where the link has six or more joints upstream, the contact particle filter otherwise
-(:mod:`impactid.identification.spatial`); the event says which.
+residual's kind (joint torques; a scalar; joint torques plus a measured force; joint torques plus a
+power residual that must fire with them; or the multi-contact residual of an in-chain force/torque
+sensor), the measured joint positions and the log's clock, and the robot model.  Per link it chooses
+the method: the planar arm's closed forms (Eq. 9, Eq. 4 with priors, the base wrench), and on an n-DoF
+robot the line of action where the link has six or more joints upstream, the contact particle filter
+otherwise (:mod:`impactid.identification.spatial`); an estimator that declares ``localization = "cpf"``
+gets the particle filter on every link (:mod:`impactid.identification.planar_cpf` on the planar arm).
+The event says which.
+
+Every event counts its contacts (:attr:`Event.count`): ``"1"``; ``"2"`` when a multi-contact residual
+shows one contact beyond its force/torque sensor and one before it (each a :class:`Contact` with its own
+status); ``"more than one, unresolved"`` when no single contact explains the residual; ``"unknown"`` for
+a scalar residual.
 """
 
 from __future__ import annotations
@@ -16,12 +24,15 @@ from typing import Any
 
 import numpy as np
 
-from impactid.identification import planar, spatial
+from impactid.identification import planar, planar_cpf, spatial
 from impactid.identification.planar import Prior
 from impactid.identification.detect import DetectorConfig, Detection, detect
 from impactid.model.base import RobotModel
 
 STATUSES = ("identified", "isolated", "unidentifiable", "ambiguous", "detected", "glitch", "none")
+COUNTS = ("1", "2", "more than one, unresolved", "unknown")
+"""How many contacts an event holds (see the module docstring)."""
+MORE_THAN_ONE = "more than one, unresolved"
 """``identified``: force and point found; ``isolated``: link found, force underdetermined;
 ``unidentifiable``: singular or unobservable (a reason says which); ``ambiguous``: the data fit more
 than one contact (a second contact, or a spread above its bound); ``detected``: a scalar residual saw a
@@ -49,7 +60,10 @@ class StageConfig:
     on_link_tolerance : float
         Numerical slack of the on-link test, m (a point past the tip by more than this is flagged).
     spatial : spatial.SpatialConfig
-        Line of action and contact particle filter (n-DoF robots).
+        Line of action and contact particle filter (n-DoF robots; the planar particle filter's settings too).
+    localization : str
+        ``"auto"`` (the method per link, see the module docstring) or ``"cpf"`` (the contact particle filter
+        on every link, planar arm included).
     """
 
     detector: DetectorConfig = field(default_factory=DetectorConfig)
@@ -59,6 +73,68 @@ class StageConfig:
     min_conditioning: float = 1e-3
     on_link_tolerance: float = 1e-6
     spatial: spatial.SpatialConfig = field(default_factory=spatial.SpatialConfig)
+    localization: str = "auto"
+
+    def __post_init__(self) -> None:
+        if self.localization not in ("auto", "cpf"):
+            raise ValueError(f"localization must be 'auto' or 'cpf', got {self.localization!r}")
+
+
+@dataclass(frozen=True)
+class Contact:
+    """One contact of an event (an event of a multi-contact residual may hold two).
+
+    Attributes
+    ----------
+    link : int or None
+        Contact link, 1-based.
+    status, reason : str
+        As :class:`Event`'s.
+    force : numpy.ndarray of shape (3,) or None
+        (Fx, Fy, Fz) in N, world frame.
+    point : numpy.ndarray of shape (3,) or None
+        World point, m (at the pose of the event's ``point_sample``).
+    method : str or None
+        How it was solved.
+    spread_m : float or None
+        Spread of the point estimate, m.
+    d_c : float or None
+        Planar arm: distance from the link's joint, m.
+    where : str or None
+        ``"beyond the sensor"`` or ``"before the sensor"`` (a multi-contact residual), else None.
+    force_determined : bool
+        Whether the force is determined: the contact is identified, or lies beyond a force/torque sensor that
+        measures it (its point may still be undetermined).
+    event_misfit : float or None
+        An identified contact's rms misfit over the event's bulk, sigma units (see :func:`_explained`).
+    """
+
+    link: int | None
+    status: str
+    reason: str
+    force: np.ndarray | None = None
+    point: np.ndarray | None = None
+    method: str | None = None
+    spread_m: float | None = None
+    d_c: float | None = None
+    where: str | None = None
+    force_determined: bool = False
+    event_misfit: float | None = None
+
+    @property
+    def magnitude(self) -> float | None:
+        """|F| in N."""
+        return None if self.force is None else float(np.linalg.norm(self.force))
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-friendly form."""
+        def vec(x: np.ndarray | None) -> list[float] | None:
+            return None if x is None else [float(v) for v in x]
+
+        return {"link": self.link, "status": self.status, "reason": self.reason, "force": vec(self.force),
+                "magnitude": self.magnitude, "point": vec(self.point), "method": self.method,
+                "spread_m": self.spread_m, "d_c": self.d_c, "where": self.where,
+                "force_determined": self.force_determined, "event_misfit": self.event_misfit}
 
 
 @dataclass(frozen=True)
@@ -116,6 +192,10 @@ class Event:
         level was given or nothing was identified.
     magnitude_std, angle_std_deg, d_c_std : float or None
         The same for |F| (N), the force angle (degrees) and d_c (m).
+    count : str
+        How many contacts the event holds, one of :data:`COUNTS`.
+    contacts : tuple of Contact
+        Each contact found (the event's own link, status, force and point are the first one's).
     """
 
     detected: bool
@@ -143,6 +223,8 @@ class Event:
     magnitude_std: float | None = None
     angle_std_deg: float | None = None
     d_c_std: float | None = None
+    count: str = "1"
+    contacts: tuple[Contact, ...] = ()
 
     @property
     def magnitude(self) -> float | None:
@@ -177,6 +259,8 @@ class Event:
             "thresholds": [float(x) for x in self.thresholds],
             "prior": self.prior,
             "identified_offline": self.offline,
+            "contact_count": self.count,
+            "contacts": [c.to_dict() for c in self.contacts],
         }
         if planar:
             out["angle_deg"] = num(self.angle_deg)
@@ -211,6 +295,8 @@ def glitch_event(t: float, channel: str, thresholds: np.ndarray) -> Event:
 def _split(residual: np.ndarray, kind: str, n: int) -> tuple[np.ndarray, np.ndarray | None]:
     if kind == "joint_torque_and_force":
         return residual[:, :n], residual[:, n:n + 3]
+    if kind in ("joint_torque_and_energy", "multi_contact"):
+        return residual[:, :n], None
     return residual, None
 
 
@@ -235,6 +321,8 @@ def analyze(
     delay_s: float = 0.0,
     identify_with: np.ndarray | None = None,
     residual_std: np.ndarray | None = None,
+    baseline: np.ndarray | None = None,
+    sensor_link: int | None = None,
 ) -> list[Event]:
     """Detect, isolate and identify every collision in one residual.
 
@@ -265,6 +353,13 @@ def analyze(
         The residual's error level per channel in free motion (rms, the residual's units; per sample for
         one that depends on the motion, e.g. a threshold band's): model error and noise.  The planar arm's identified events carry it propagated into the force, angle and
         d_c (``force_std`` ...); None gives no uncertainty.
+    baseline : numpy.ndarray of shape (N, m) or None
+        The centre of adaptive thresholds (an estimator's ``detection_baseline``): detection compares
+        |residual - baseline| with the thresholds, and each event is identified from the residual less the
+        baseline frozen at its detection.
+    sensor_link : int or None
+        A multi-contact residual: the link the force/torque sensor sits at (the log's ``ft_link``); a contact
+        beyond it lies on that link or a later one, a contact before it on an earlier one.
 
     Returns
     -------
@@ -283,7 +378,17 @@ def analyze(
     if not np.all(np.isfinite(residual)):
         raise ValueError("residual has non-finite values")
     dt = float(t[1] - t[0]) if t.size > 1 else 1e-3
-    found = detect(residual, thresholds, dt, config.detector)
+    raw = residual
+    if baseline is not None:
+        baseline = np.asarray(baseline, dtype=float)
+        if baseline.shape != residual.shape or not np.all(np.isfinite(baseline)):
+            raise ValueError(f"the detection baseline of shape {baseline.shape} does not match the residual "
+                             f"{residual.shape} (or is not finite)")
+        residual = residual - baseline
+    if kind == "joint_torque_and_energy":
+        found = detect_both(residual, thresholds, dt, config.detector, q.shape[1])
+    else:
+        found = detect(residual, thresholds, dt, config.detector)
     lag = int(round(max(delay_s, 0.0) / dt))
     if identify_with is not None:
         identify_with = np.asarray(identify_with, dtype=float)
@@ -296,8 +401,13 @@ def analyze(
                 or np.any(residual_std < 0):
             raise ValueError(f"residual_std must be {residual.shape[1]} non-negative numbers (or one row per sample), "
                              f"got shape {residual_std.shape}")
-    events = [_one(found_k, residual, q, model, t, thresholds, kind, config, prior, lag, identify_with, residual_std)
-              for found_k in found]
+    events = []
+    for found_k in found:
+        frozen = None
+        if baseline is not None and identify_with is None:
+            frozen = raw - baseline[found_k.start]  # the adaptive thresholds' centre when the event began
+        events.append(_one(found_k, residual, q, model, t, thresholds, kind, config, prior, lag, identify_with,
+                           residual_std, frozen, sensor_link))
     return [e if len(events) == 1 else _with_count(e, len(events)) for e in events]
 
 
@@ -337,6 +447,24 @@ def _planar_uncertainty(solve: Any, result: Any, tau_rows: np.ndarray, f_rows: n
             "angle_std_deg": float(std[3]), "d_c_std": float(std[4])}
 
 
+def detect_both(residual: np.ndarray, thresholds: np.ndarray, dt: float, config: DetectorConfig, n: int) -> list[Detection]:
+    """Events of a joint-torque-and-energy residual (n + 1 channels): a collision is declared when the power
+    channel and some joint channel both exceed their thresholds; the event starts when the later of the two
+    confirms and lasts while the joint channels' event does."""
+    thresholds = np.asarray(thresholds, dtype=float)
+    joint_thr = thresholds[..., :n]
+    energy_thr = thresholds[..., n:]
+    joints = detect(residual[:, :n], joint_thr, dt, config)
+    energy = detect(residual[:, n:], energy_thr, dt, config)
+    out = []
+    for a in joints:
+        overlapping = [e for e in energy if e.start < a.stop and e.stop > a.start]
+        if overlapping:
+            start = max(a.start, overlapping[0].start)
+            out.append(Detection(start=start, stop=max(a.stop, start + 1)))
+    return out
+
+
 def _with_count(event: Event, count: int) -> Event:
     from dataclasses import replace
 
@@ -346,7 +474,7 @@ def _with_count(event: Event, count: int) -> Event:
 def _one(
     found: Detection, residual: np.ndarray, q: np.ndarray, model: RobotModel, t: np.ndarray, thresholds: np.ndarray,
     kind: str, config: StageConfig, prior: Prior, lag: int, identify_with: np.ndarray | None = None,
-    residual_std: np.ndarray | None = None,
+    residual_std: np.ndarray | None = None, frozen: np.ndarray | None = None, sensor_link: int | None = None,
 ) -> Event:
     n = q.shape[1]
     seg = slice(found.start, found.stop)
@@ -359,7 +487,7 @@ def _one(
                                   peak=float(np.abs(residual[seg]).max()))
     if kind == "scalar":
         return Event(link=None, status="detected", reason="a scalar residual detects but cannot isolate",
-                     force=None, d_c=None, d_c_on_link=None, **common)
+                     force=None, d_c=None, d_c_on_link=None, count="unknown", **common)
     torques, force_channels = _split(residual, kind, n)
     rows = found.start + np.flatnonzero(score >= config.window_fraction * score.max())
     window = (int(rows[0]), int(rows[-1]) + 1)
@@ -367,6 +495,17 @@ def _one(
     common["lag"] = lag
     common["times"] = (_clock(t, window[0]), _clock(t, window[1]), _clock(t, window[0] - lag), _clock(t, window[1] - lag))
     common["peak"] = float(np.abs(torques[seg]).max())
+    q_rows = q[np.maximum(rows - lag, 0)]
+    common["point_sample"] = int(max(rows[len(rows) // 2] - lag, 0))
+    # the bulk of the event, for the check that the contact found over the settled window explains all of it
+    bulk = found.start + np.flatnonzero(score >= EVENT_FRACTION * score.max())
+    # from the settled window on, for as long again after it (an estimator's transients at a contact's onset
+    # and after its end, e.g. a Kalman filter's cross-coupling, are not a second contact)
+    bulk = bulk[(bulk >= rows[0]) & (bulk <= rows[-1] + (rows[-1] - rows[0]))]
+    q_bulk = q[np.maximum(bulk - lag, 0)]
+    if kind == "multi_contact":
+        event, patterns = _multi(residual, thresholds, here, rows, q_rows, model, config, prior, common, sensor_link, bulk)
+        return _explained(event, model, q_bulk, q_rows, patterns, config)
     # The paper's rule, on the settled part of the event: the last joint whose median residual over the
     # window exceeds its threshold.  (The maximum over the whole event would let an estimator's transient
     # cross-coupling between joints, e.g. a Kalman filter's at the contact's onset, decide the link.)
@@ -376,17 +515,123 @@ def _one(
         # only a force channel is settled above threshold: a contact near joint 1, or torques too small
         exceeded = np.flatnonzero(ratio[:, :n].max(axis=0) > 1.0)
     link = int(exceeded[-1]) + 1 if exceeded.size else 1
-    q_rows = q[np.maximum(rows - lag, 0)]
-    common["point_sample"] = int(max(rows[len(rows) // 2] - lag, 0))
     tau_rows = torques[rows]
     f_rows = None if force_channels is None else force_channels[rows]
+    tau_bulk, f_bulk = torques[bulk], None if force_channels is None else force_channels[bulk]
+    if frozen is not None:  # less the adaptive thresholds' centre at the detection (causal, lagged like the residual)
+        tau_rows, tau_bulk = _split(frozen, kind, n)[0][rows], _split(frozen, kind, n)[0][bulk]
     if identify_with is not None:
         # an offline estimate has no lag: the instants the causal rows describe are rows - lag
         smooth_torques, smooth_forces = _split(identify_with, kind, n)
         described = np.maximum(rows - lag, 0)
         tau_rows = smooth_torques[described]
         f_rows = None if smooth_forces is None else smooth_forces[described]
+        tau_bulk = smooth_torques[np.maximum(bulk - lag, 0)]
+        f_bulk = None if smooth_forces is None else smooth_forces[np.maximum(bulk - lag, 0)]
         common["offline"] = True
+    patterns = [(tau_bulk, f_bulk, here[:n])]
+    event = _solve_one(link, tau_rows, f_rows, q_rows, model, config, prior, common, residual_std, rows, lag,
+                       identify_with is not None, here)
+    return _explained(event, model, q_bulk, q_rows, patterns, config)
+
+
+EVENT_FRACTION = 0.3
+"""The samples of an event from its settled window on, for as long again after it, whose residual (relative
+to its threshold) is at least this fraction of its peak are its bulk: a contact found over the settled window
+must explain them too (:func:`_explained`).  (The rise before the window and the tail long after it are left
+out: an estimator's transient cross-coupling at a contact's onset or end, e.g. a Kalman filter's, is not a
+second contact.)"""
+
+
+EVENT_QUANTILE = 0.8
+"""A contact fails to explain the event when its misfit exceeds ``max_misfit`` on more than 1 - this share of
+the bulk: a second contact's torques last (a Kalman filter's transients at a contact's start and end are
+spikes)."""
+
+
+def _explained(event: Event, model: RobotModel, q_bulk: np.ndarray, q_rows: np.ndarray,
+               patterns: list[tuple[np.ndarray, np.ndarray | None, np.ndarray]], config: StageConfig) -> Event:
+    """Each identified contact must explain its torques over the event's bulk, not only over the settled
+    window: at its point (fixed on its link), with the best force at every sample (or the measured one), the
+    misfit in units of sigma times the thresholds must stay within ``max_misfit`` on all but a short part of it
+    (:data:`EVENT_QUANTILE`).  Two contacts that do
+    not start and end together, or one that slides, fail it; the contact is then ``ambiguous`` and the event
+    counts ``more than one, unresolved``.  n-DoF robots only (on the planar arm Eq. 9 has as many unknowns
+    per sample as equations).
+    """
+    from dataclasses import replace as _replace
+
+    if model.planar:
+        # three joints, three unknowns per sample (Eq. 9): the bulk check would only measure the model's error
+        # against thresholds that need not reflect it; two planar contacts show in a force/torque sensor only
+        return event
+    contacts = list(event.contacts)
+    changed = flagged = False
+    limit = config.spatial.max_misfit
+    for i, (contact, (tau, forces, scale)) in enumerate(zip(contacts, patterns)):
+        if contact.status != "identified" or contact.point is None or contact.link is None:
+            continue
+        misfit = _bulk_misfit(model, contact.link, contact.point, q_rows[len(q_rows) // 2], q_bulk, tau,
+                              forces, scale, config.spatial.sigma)
+        contacts[i] = contact = _replace(contact, event_misfit=misfit)
+        changed = True
+        if misfit > limit:
+            contacts[i] = _replace(contact, status="ambiguous", force_determined=contact.where == "beyond the sensor",
+                                   reason=(f"more than one contact: the contact found over the settled window does not "
+                                           f"explain the whole event (misfit above {misfit:.1f} sigma > {limit:g} on "
+                                           f"{100 * (1 - EVENT_QUANTILE):.0f} % of it); two contacts, or one that moved"))
+            flagged = True
+    if not changed:
+        return event
+    if not flagged:
+        return _replace(event, contacts=tuple(contacts))
+    first = contacts[0]
+    return _replace(event, status=first.status, reason=first.reason, contacts=tuple(contacts), count=MORE_THAN_ONE,
+                    point=first.point if first.status == "identified" else None,
+                    force=first.force if first.force_determined else None,
+                    d_c=first.d_c if first.status == "identified" else None,
+                    d_c_on_link=event.d_c_on_link if first.status == "identified" else None,
+                    force_std=None, magnitude_std=None, angle_std_deg=None, d_c_std=None)
+
+
+def _bulk_misfit(model: RobotModel, link: int, point: np.ndarray, q_point: np.ndarray, q_bulk: np.ndarray,
+                 tau: np.ndarray, forces: np.ndarray | None, scale: np.ndarray, sigma: float) -> float:
+    """The :data:`EVENT_QUANTILE` quantile over the rows of the weighted misfit of the best force (or the
+    measured one) at a point fixed on ``link`` (given in the world at pose ``q_point``)."""
+    n = q_bulk.shape[1]
+    rot, origin = model.link_pose(q_point, link)
+    local = rot.T @ (np.asarray(point, dtype=float) - origin)
+    world = model.world_point(q_bulk, link, local)
+    jac = model.point_jacobian(q_bulk, link, world)  # (K, 3, n)
+    weights = 1.0 / (sigma * np.maximum(np.asarray(scale, dtype=float)[:n], 1e-9))
+    a = np.swapaxes(jac, 1, 2) * weights[None, :, None]  # (K, n, 3)
+    b = tau[:, :n] * weights
+    if forces is None:
+        ata = np.einsum("kni,knj->kij", a, a) + 1e-9 * np.eye(3)
+        force = np.linalg.solve(ata, np.einsum("kni,kn->ki", a, b)[..., None])[..., 0]
+    else:
+        force = forces
+    res = b - np.einsum("kni,ki->kn", a, force)
+    return float(np.quantile(np.sqrt(np.einsum("kn,kn->k", res, res)), EVENT_QUANTILE))
+
+
+def _solve_one(link: int, tau_rows: np.ndarray, f_rows: np.ndarray | None, q_rows: np.ndarray, model: RobotModel,
+               config: StageConfig, prior: Prior, common: dict[str, Any], residual_std: np.ndarray | None,
+               rows: np.ndarray, lag: int, offline: bool, here: np.ndarray) -> Event:
+    """A single contact from its settled window: the particle filter, the planar closed forms or the 3-D choice."""
+    n = q_rows.shape[1]
+    identify_with = True if offline else None
+    if model.planar and config.localization == "cpf":
+        result = planar_cpf.contact_particle_filter(model, link, q_rows, tau_rows, here[:n], config.spatial)
+        many = result.misfit is not None and result.misfit > config.spatial.max_misfit
+        hit = result.link if result.status == "identified" and result.link is not None else link
+        reason = result.reason + (f" (the filter's best candidate is on link {result.link})"
+                                  if result.status != "identified" and result.link not in (None, link) else "")
+        return Event(link=hit, status=result.status, reason=reason, force=result.force, d_c=result.d_c,
+                     d_c_on_link=result.d_c_on_link, point=result.point, method=result.method, spread_m=result.spread_m,
+                     count=MORE_THAN_ONE if many else "1",
+                     contacts=(_contact_of(hit, result.status, reason, result.force, result.point, result.method,
+                                           result.spread_m, result.d_c),), **common)
     if model.planar:
         def solve(tau: np.ndarray, forces: np.ndarray | None) -> planar.PlanarResult:
             return planar.identify(model, link, q_rows, tau, forces, prior, config.min_sin_q2,  # type: ignore[arg-type]
@@ -404,10 +649,108 @@ def _one(
                 moved = np.median(np.abs(used[lag:] - used[:-lag]), axis=0)
                 level = np.sqrt(level**2 + moved[:level.size] ** 2)
             spread = _planar_uncertainty(solve, result, tau_rows, f_rows, level)
+        many = result.misfit is not None and result.misfit > config.spatial.max_misfit
         return Event(link=link, status=result.status, reason=result.reason, force=result.force, d_c=result.d_c,
-                     d_c_on_link=result.d_c_on_link, point=result.point, method=result.method, **common, **spread)
+                     d_c_on_link=result.d_c_on_link, point=result.point, method=result.method,
+                     count=MORE_THAN_ONE if many else "1",
+                     contacts=(_contact_of(link, result.status, result.reason, result.force, result.point,
+                                           result.method, None, result.d_c),), **common, **spread)
     if not prior.empty:
         raise ValueError("priors (--prior-d, --prior-angle, --prior-normal) apply to the planar arm only")
-    found3 = spatial.identify(model, link, q_rows, tau_rows, f_rows, here[:n], config.spatial)
+    found3 = _spatial(model, link, q_rows, tau_rows, f_rows, here[:n], config)
+    many = found3.misfit is not None and found3.misfit > config.spatial.max_misfit
     return Event(link=found3.link, status=found3.status, reason=found3.reason, force=found3.force, d_c=None,
-                 d_c_on_link=None, point=found3.point, method=found3.method, spread_m=found3.spread_m, **common)
+                 d_c_on_link=None, point=found3.point, method=found3.method, spread_m=found3.spread_m,
+                 count=MORE_THAN_ONE if many else "1",
+                 contacts=(_contact_of(found3.link, found3.status, found3.reason, found3.force, found3.point,
+                                       found3.method, found3.spread_m, None),), **common)
+
+
+def _contact_of(link: int | None, status: str, reason: str, force: np.ndarray | None, point: np.ndarray | None,
+                method: str | None, spread_m: float | None, d_c: float | None, where: str | None = None,
+                measured_force: bool = False) -> Contact:
+    return Contact(link=link, status=status, reason=reason, force=force, point=point, method=method, spread_m=spread_m,
+                   d_c=d_c, where=where, force_determined=bool(force is not None and (status == "identified" or measured_force)))
+
+
+def _spatial(model: RobotModel, link: int, q_rows: np.ndarray, tau_rows: np.ndarray, f_rows: np.ndarray | None,
+             scale: np.ndarray, config: StageConfig) -> spatial.SpatialResult:
+    """The 3-D answer: the per-link choice of :func:`spatial.identify`, or the particle filter alone when the
+    estimator asks for it (``localization = "cpf"``)."""
+    if config.localization != "cpf":
+        return spatial.identify(model, link, q_rows, tau_rows, f_rows, scale, config.spatial)
+    result = spatial.contact_particle_filter(model, link, q_rows, tau_rows, scale, config.spatial, f_rows)
+    if result.status == "identified":
+        return result
+    guess = f" (the filter's best candidate is on link {result.link})" if result.link != link else ""
+    return spatial.SpatialResult(status=result.status, reason=result.reason + guess, link=link, method=result.method,
+                                 point=result.point, force=result.force, spread_m=result.spread_m, misfit=result.misfit)
+
+
+def _multi(residual: np.ndarray, thresholds: np.ndarray, here: np.ndarray, rows: np.ndarray, q_rows: np.ndarray,
+           model: RobotModel, config: StageConfig, prior: Prior, common: dict[str, Any],
+           sensor_link: int | None = None, bulk: np.ndarray | None = None
+           ) -> tuple[Event, list[tuple[np.ndarray, np.ndarray | None, np.ndarray]]]:
+    """One event of a multi-contact residual (joint torques r, mismatch e, force beyond the sensor F; see
+    :mod:`impactid.estimators.iskandar`): a contact beyond the sensor when F is settled above its threshold
+    (isolated by r - e, which only it loads; identified with its force measured), one before the sensor when
+    e is (isolated by e's last joint above threshold; identified from e where the data determine it); the
+    single-contact rule on r when neither is.  Returns the event and, per contact, its torques (and measured
+    force) over the event's ``bulk`` rows with their scale, for :func:`_explained`."""
+    n = q_rows.shape[1]
+    band = thresholds.ndim == 2
+    level = thresholds[rows] if band else thresholds
+
+    def settled(block: np.ndarray, cols: slice) -> np.ndarray:
+        return np.median(np.abs(block[rows]) / level[..., cols], axis=0)
+
+    r, e, f = residual[:, :n], residual[:, n:2 * n], residual[:, 2 * n:2 * n + 3]
+    distal = r - e
+    contacts: list[Contact] = []
+    patterns: list[tuple[np.ndarray, np.ndarray | None, np.ndarray]] = []
+    bulk = rows if bulk is None else bulk
+    many = False
+
+    def solve(link: int, tau: np.ndarray, forces: np.ndarray | None, scale: np.ndarray, where: str | None) -> None:
+        nonlocal many
+        if model.planar:
+            result = planar.identify(model, link, q_rows, tau, forces, prior, config.min_sin_q2,  # type: ignore[arg-type]
+                                     config.min_conditioning, config.min_normal_share, config.on_link_tolerance)
+            force = result.force if result.force is not None or forces is None else np.median(forces, axis=0)
+            contacts.append(_contact_of(link, result.status, result.reason, force, result.point, result.method,
+                                        None, result.d_c, where, measured_force=forces is not None))
+            many = many or (result.misfit is not None and result.misfit > config.spatial.max_misfit)
+            return
+        found3 = _spatial(model, link, q_rows, tau, forces, scale, config)
+        force = found3.force if forces is None else np.median(forces, axis=0)  # beyond the sensor: measured
+        contacts.append(_contact_of(found3.link, found3.status, found3.reason, force, found3.point,
+                                    found3.method, found3.spread_m, None, where, measured_force=forces is not None))
+        many = many or (found3.misfit is not None and found3.misfit > config.spatial.max_misfit)
+
+    def last_above(values: np.ndarray) -> int | None:
+        above = np.flatnonzero(values > 1.0)
+        return int(above[-1]) + 1 if above.size else None
+
+    first_beyond = sensor_link or 1
+    if np.any(settled(f, slice(2 * n, 2 * n + 3)) > 1.0):
+        link = max(last_above(settled(distal, slice(0, n))) or n, first_beyond)
+        solve(link, distal[rows], f[rows], here[:n], "beyond the sensor")
+        patterns.append((distal[bulk], f[bulk], here[:n]))
+    before = last_above(settled(e, slice(n, 2 * n)))
+    if before is not None and sensor_link is not None:
+        before = min(before, sensor_link - 1) or None
+    if before is not None:
+        solve(before, e[rows], None, here[n:2 * n], "before the sensor")
+        patterns.append((e[bulk], None, here[n:2 * n]))
+    if not contacts:
+        link = last_above(settled(r, slice(0, n))) or 1
+        solve(link, r[rows], None, here[:n], None)
+        patterns.append((r[bulk], None, here[:n]))
+    first = contacts[0]
+    count = MORE_THAN_ONE if many else str(len(contacts))
+    on_link = None
+    if first.d_c is not None and first.link is not None and model.planar:
+        on_link = bool(-config.on_link_tolerance <= first.d_c <= model.lengths[first.link - 1] + config.on_link_tolerance)
+    return Event(link=first.link, status=first.status, reason=first.reason, force=first.force, d_c=first.d_c,
+                 d_c_on_link=on_link, point=first.point, method=first.method,
+                 spread_m=first.spread_m, count=count, contacts=tuple(contacts), **common), patterns

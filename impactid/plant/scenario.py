@@ -357,28 +357,50 @@ def free_scenario(
 
 def two_contact_scenario(
     rng: np.random.Generator, spec: RobotSpec, *, sensors: str = "ideal", force_range: tuple[float, float] = (50.0, 200.0),
-    links: tuple[int, int] | None = None, name: str = "two-contact",
+    links: tuple[int, int] | None = None, name: str = "two-contact", profiles: tuple[str, ...] = ("rectangular",),
+    contact_time: tuple[float, float] = (0.15, 0.25), second_links: tuple[int, ...] | None = None,
 ) -> Scenario:
-    """A move with two simultaneous contacts on two different links (n-DoF robots): the stage must not
-    answer with one confident point."""
-    if spec.planar:
-        raise ValueError("two simultaneous contacts need an n-DoF robot")
+    """A move with two contacts on two different links, overlapping in time: the stage must count them (or
+    say it cannot), never answer with one confident point.
+
+    The move, each contact's point, direction, magnitude (uniform in ``force_range``), profile (uniform over
+    ``profiles``) and duration (uniform in ``contact_time``) are drawn like :func:`random_scenario`'s.  The
+    first contact begins like a single contact; the second begins within the first half of the first's span,
+    so they overlap.  ``links`` fixes both links; otherwise the first is drawn from links 3..n (n-DoF) or is
+    link 3 (planar arm), and the second from ``second_links`` (default: the links before the first, from 2 on
+    an n-DoF robot, 1-2 on the planar arm) without the first.
+    """
     base = random_scenario(rng, link=None, sensors=sensors, robot=spec, name=name)
     n = spec.n_joints
     if links is None:
-        first = int(rng.integers(3, n + 1))
-        second = int(rng.integers(2, first))
-        links = (first, second)
-    t_move = base.trajectory.moves[0].duration
-    duration = float(rng.uniform(0.15, 0.25))
-    t_start = base.trajectory.delay + float(rng.uniform(0.2, 0.6)) * (t_move - duration)
-    q_hit = base.trajectory.evaluate(t_start + duration / 2)[0][0]
+        first = 3 if spec.planar else int(rng.integers(3, n + 1))
+        pool = [k for k in (second_links or (range(1, first) if spec.planar else range(2, first))) if k != first]
+        if not pool:
+            raise ValueError(f"{spec.name}: no link for the second contact besides link {first}")
+        links = (first, int(pool[int(rng.integers(len(pool)))]))
+    if links[0] == links[1] or not all(1 <= k <= n for k in links):
+        raise ValueError(f"two contacts need two different links of 1..{n}, got {links}")
+    move = base.trajectory.moves[0].duration
+    d1 = float(rng.uniform(*contact_time))
+    t1 = base.trajectory.delay + float(rng.uniform(0.1, 0.9)) * (move - d1)
+    d2 = float(rng.uniform(*contact_time))
+    t2 = t1 + float(rng.uniform(0.0, 0.5)) * d1
     impacts = []
-    for link in links:
-        point, direction = draw_contact(rng, spec, link, q_hit)
-        impacts.append(Impact(link=link, point=tuple(float(x) for x in point), direction=tuple(float(x) for x in direction),
-                              magnitude=float(rng.uniform(*force_range)), t_start=t_start, duration=duration,
-                              profile="rectangular"))
+    for link, t_start, duration in ((links[0], t1, d1), (links[1], t2, d2)):
+        q_hit = base.trajectory.evaluate(t_start + duration / 2)[0][0]
+        magnitude = float(rng.uniform(*force_range))
+        profile = str(profiles[int(rng.integers(len(profiles)))])
+        if spec.planar:
+            axis = float(np.sum(q_hit[:link]))
+            angle = (np.rad2deg(axis) + rng.choice([-1.0, 1.0]) * rng.uniform(40.0, 140.0) + 180.0) % 360.0 - 180.0
+            d = float(rng.uniform(0.1, 0.9) * RobotParams().lengths[link - 1])
+            impacts.append(Impact(link=link, d=d, magnitude=magnitude, angle_deg=float(angle), t_start=float(t_start),
+                                  duration=duration, profile=profile))
+        else:
+            point, direction = draw_contact(rng, spec, link, q_hit)
+            impacts.append(Impact(link=link, point=tuple(float(x) for x in point),
+                                  direction=tuple(float(x) for x in direction), magnitude=magnitude,
+                                  t_start=float(t_start), duration=duration, profile=profile))
     return replace(base, impacts=tuple(impacts), name=name)
 
 

@@ -17,7 +17,9 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from impactid.comparison.scenarios import CALIBRATED_SUFFIX  # noqa: E402
+
+VARIANT_MARK = " · "
+"""What separates an estimator's label from its model variant's suffix."""
 
 DPI = 110
 
@@ -46,7 +48,7 @@ def styles(labels: list[str], ids: dict[str, str] | None = None) -> dict[str, di
     families: list[str] = []
     variants: dict[str, list[str]] = {}
     for label in labels:
-        base = label.split(CALIBRATED_SUFFIX)[0]
+        base = label.split(VARIANT_MARK)[0]
         fam = family(ids.get(label, base))
         if fam not in families:
             families.append(fam)
@@ -54,11 +56,11 @@ def styles(labels: list[str], ids: dict[str, str] | None = None) -> dict[str, di
             variants[fam].append(base)
     out = {}
     for label in labels:
-        base = label.split(CALIBRATED_SUFFIX)[0]
+        base = label.split(VARIANT_MARK)[0]
         fam = family(ids.get(label, base))
         known = FAMILIES.index(fam) if fam in FAMILIES else len(FAMILIES) + families.index(fam)
         color = _FAMILY_COLORS[known % len(_FAMILY_COLORS)]
-        calibrated = label.endswith(CALIBRATED_SUFFIX)
+        calibrated = VARIANT_MARK in label
         out[label] = {"color": color, "ls": "--" if calibrated else "-", "family": fam,
                       "marker": _MARKERS[variants[fam].index(base) % len(_MARKERS)], "filled": not calibrated}
     return out
@@ -167,7 +169,7 @@ def residual_traces(example: dict[str, Any], path: Path, title: str, style: dict
     truth = np.asarray(example["tau_ext"])
     n = truth.shape[1]
     ests = example["estimators"]
-    rows = [label for label in ests if not label.endswith(CALIBRATED_SUFFIX)] or list(ests)
+    rows = [label for label in ests if VARIANT_MARK not in label] or list(ests)
     cols = min(n, 7)
     fig, axes = plt.subplots(len(rows), cols, figsize=(2.4 * cols + 1, 1.45 * len(rows) + 1), sharex=True, squeeze=False)
     imp = example["impact"]

@@ -299,6 +299,8 @@ def _calibration_table(results: dict[str, Any]) -> list[str]:
         if "error" in cal:
             rows.append(f"| {md(name)} | calibration refused: {md(cal['error'])} | | | | |")
             continue
+        if "fit" not in cal:  # only the friction was identified (the friction variant)
+            continue
         fit = cal["fit"]
         nominal = floors.get("nominal", {}).get("median")
         calibrated = floors.get("calibrated", {}).get("median")

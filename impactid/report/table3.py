@@ -39,6 +39,8 @@ STAGE = {
     "joint_torque": "Eq. 9 / Eq. 4 (planar); line of action, CPF (3-D)",
     "joint_torque_and_force": "point from the base force",
     "scalar": "detection only",
+    "joint_torque_and_energy": "CPF",
+    "multi_contact": "one contact beyond the F/T sensor, one before it",
 }
 
 
