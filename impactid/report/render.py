@@ -490,14 +490,29 @@ def html_page(markdown_text: str, folder: Path) -> str:
         return f'src="data:image/png;base64,{base64.b64encode(path.read_bytes()).decode()}"'
 
     body = re.sub(r'src="(figures/[^"]+\.png)"', embed, body)
+    body = _fit_table3(body)
     style = (
         "body{font-family:system-ui,sans-serif;max-width:1320px;margin:2em auto;padding:0 1em;color:#222}"
         "table{border-collapse:collapse;font-size:12.5px;margin:1em 0;display:block;overflow-x:auto}"
         "td,th{border:1px solid #ccc;padding:3px 6px;vertical-align:top;white-space:nowrap}th{background:#f3f3f3}"
+        "table.t3{display:table;width:100%;table-layout:fixed;font-size:12px}"
+        "table.t3 td,table.t3 th{white-space:normal;overflow-wrap:anywhere}"
+        "table.t3 td:first-child,table.t3 th:first-child{width:11%}"
         "img{max-width:100%}em{font-size:13px;color:#555}code{background:#f3f3f3;padding:0 3px}"
     )
     return ("<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'><title>impactid benchmark report</title>"
             f"<style>{style}</style></head><body>\n{body}\n</body></html>\n")
+
+
+def _fit_table3(body: str) -> str:
+    """The tables of the Table 3 section fit the page (fixed layout, cells wrap): at 1,280 px they read without
+    scrolling sideways; the other tables keep one line per cell and scroll."""
+    start = body.find(">Table 3, generated</h2>")
+    if start < 0:
+        return body
+    end = body.find("<h2", start)
+    end = len(body) if end < 0 else end
+    return body[:start] + body[start:end].replace("<table>", '<table class="t3">') + body[end:]
 
 
 def figure_jobs(results: dict[str, Any]) -> list[tuple[str, str, str, str, tuple[Any, ...]]]:
