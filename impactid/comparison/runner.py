@@ -471,7 +471,8 @@ def _smallest_force(est: Any, residual: np.ndarray, log: Any, scenario: Any, thr
     return smallest_force(residual[a:b], ext, thresholds, log.dt, start, b - a, peak)
 
 
-def _example(log: Any, scenario: Any, results: list[tuple[str, np.ndarray, Any, np.ndarray]], model: Any) -> dict[str, Any]:
+def _example(log: Any, scenario: Any, results: list[tuple[str, np.ndarray, Any, np.ndarray, np.ndarray | None]],
+             model: Any) -> dict[str, Any]:
     """Downsampled traces around the impact, for the report's figures (the report never simulates)."""
     imp = scenario.impacts[0]
     t0 = max(0.0, imp.t_start + EXAMPLE_WINDOW_S[0])
@@ -492,9 +493,11 @@ def _example(log: Any, scenario: Any, results: list[tuple[str, np.ndarray, Any, 
     }
     if model.planar:
         out["lengths"] = list(model.lengths)
-    for label, residual, event, thresholds in results:
+    for label, residual, event, thresholds, baseline in results:
         out["estimators"][label] = {
             "residual": residual[rows].tolist(),
+            "baseline": None if baseline is None else baseline[rows].tolist(),
+            "count": None if event is None else event.count,
             "thresholds": thresholds.tolist(),
             "force": None if event is None or event.force is None else event.force.tolist(),
             "point": None if event is None or event.point is None else event.point.tolist(),
@@ -596,7 +599,7 @@ def run_task(task: Task) -> dict[str, Any]:
             rec = {"label": label, "detected": bool(events), "false_alarms": len(events)}
             event = None
         out["records"].append(rec)
-        examples.append((label, residual, event, thr))
+        examples.append((label, residual, event, thr, baseline))
     if task.kind == "impact" and task.index == 0 and examples:
         out["example"] = _example(log, scenario, examples, nominal)
     out["phase_s"] = {"simulate": t_sim, "estimate": t_est, "stage": t_stage}

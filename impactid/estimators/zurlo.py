@@ -88,7 +88,8 @@ class ZurloPipeline(Estimator):
 
         b[k] = b[k-1] + a clip(r[k] - b[k-1], -c s[k-1], c s[k-1]), a = dt / baseline_s, with s the running
         rms of r - b over ten times that time constant (each square clipped at (c s)^2, so a contact grows it
-        by at most 1.5 % per 0.1 s), c = ``clip``; it starts at the first sample.  The stage detects on |r - b| (the threshold is the bands' offset) and
+        by at most 1.5 % per 0.1 s), c = ``clip``; it starts at the first sample and is not clipped over its first
+        time constant (while s is learnt).  The stage detects on |r - b| (the threshold is the bands' offset) and
         identifies from r less b frozen at the detection.
         """
         self._require_reset()
@@ -98,19 +99,17 @@ class ZurloPipeline(Estimator):
         out = np.empty_like(r)
         if r.shape[0] == 0:
             return out
+        warmup = int(round(1.0 / alpha))  # the first time constant: nothing clipped, the deviation learnt fast
         b = r[0].copy()
         var = np.zeros(r.shape[1])
-        started = False
         for k in range(r.shape[0]):
             dev = r[k] - b
-            if started:
-                limit = self.clip * np.sqrt(var)
-                step = np.where(limit > 0, np.clip(dev, -limit, limit), dev)
+            if k < warmup:
+                b = b + alpha * dev
+                var = var + alpha * (dev**2 - var)
             else:
-                step = dev
-            b = b + alpha * step
-            sq = np.minimum(dev**2, (self.clip**2) * var) if started else dev**2
-            var = var + (alpha if not started else alpha_var) * (sq - var)
-            started = started or bool(np.any(var > 0))
+                limit = self.clip * np.sqrt(var)
+                b = b + alpha * np.clip(dev, -limit, limit)
+                var = var + alpha_var * (np.minimum(dev**2, limit**2) - var)
             out[k] = b
         return out

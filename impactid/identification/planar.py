@@ -244,6 +244,9 @@ def identify(
     min_conditioning: float,
     min_normal_share: float,
     on_link_tolerance: float,
+    scale: np.ndarray | None = None,
+    sigma: float = 0.5,
+    max_misfit: float = 3.0,
 ) -> PlanarResult:
     """Eq. (9), Eq. (4) with priors, or the base-wrench solution, on an event's settled samples.
 
@@ -259,6 +262,10 @@ def identify(
         The base-wrench force channels (Fx, Fy, Fz), when the residual has them.
     prior : Prior
         Known contact point and/or direction.
+    scale : numpy.ndarray of shape (3,) or None
+        The residual's per-joint scale (the detection thresholds), N m: with a measured force the link's
+        joints over-determine the point, and a misfit above ``max_misfit`` (in units of ``sigma`` times the
+        scale) means no single contact explains the torques (status ``ambiguous``, more than one contact).
     """
     lengths = np.asarray(model.lengths, dtype=float)
     length = float(lengths[link - 1])
@@ -303,6 +310,18 @@ def identify(
         need = "both the contact point and the force direction" if link == 1 else "a better-posed prior"
         return PlanarResult(status="unidentifiable", method=method,
                             reason=f"rank-deficient contact Jacobian on link {link} (1/cond = {conditioning:.2g}); it needs {need}")
+    misfit = None
+    if method == "base wrench" and scale is not None and link > 1:
+        # the measured force at one point d on the link must give every one of the link's joint torques
+        normals, _ = _frames(q_rows)
+        lever = _lever(q_rows, lengths, link) + sol.d[:, None, None] * normals[:, link - 1][:, None, :]
+        predicted = np.einsum("kic,kc->ki", lever, sol.force)
+        weights = 1.0 / (sigma * np.maximum(np.asarray(scale, dtype=float)[:link], 1e-9))
+        misfit = float(np.sqrt(np.mean(np.sum(((tau_rows[:, :link] - predicted) * weights) ** 2, axis=1))))
+        if misfit > max_misfit:
+            return PlanarResult(status="ambiguous", method=method, misfit=misfit,
+                                reason=(f"more than one contact: no single point on link {link} with the measured "
+                                        f"force explains the torques (misfit {misfit:.1f} sigma > {max_misfit:g})"))
     fx, fz = float(np.median(sol.force[:, 0])), float(np.median(sol.force[:, 1]))
     force = np.array([fx, 0.0, fz])
     observability = float(np.median(sol.observability))
@@ -315,4 +334,4 @@ def identify(
     reason = "" if on_link else f"contact point {d_c:.3f} m lies outside link {link} [0, {length:g}] m"
     point = model.contact_point(q_rows[len(q_rows) // 2], link, d_c)
     return PlanarResult(status="identified", reason=reason, method=method, force=force, d_c=d_c, d_c_on_link=on_link,
-                        point=point)
+                        point=point, misfit=misfit)

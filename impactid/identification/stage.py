@@ -635,7 +635,8 @@ def _solve_one(link: int, tau_rows: np.ndarray, f_rows: np.ndarray | None, q_row
     if model.planar:
         def solve(tau: np.ndarray, forces: np.ndarray | None) -> planar.PlanarResult:
             return planar.identify(model, link, q_rows, tau, forces, prior, config.min_sin_q2,  # type: ignore[arg-type]
-                                   config.min_conditioning, config.min_normal_share, config.on_link_tolerance)
+                                   config.min_conditioning, config.min_normal_share, config.on_link_tolerance,
+                                   here[:n], config.spatial.sigma, config.spatial.max_misfit)
 
         result = solve(tau_rows, f_rows)
         spread: dict[str, Any] = {}
@@ -715,7 +716,8 @@ def _multi(residual: np.ndarray, thresholds: np.ndarray, here: np.ndarray, rows:
         nonlocal many
         if model.planar:
             result = planar.identify(model, link, q_rows, tau, forces, prior, config.min_sin_q2,  # type: ignore[arg-type]
-                                     config.min_conditioning, config.min_normal_share, config.on_link_tolerance)
+                                     config.min_conditioning, config.min_normal_share, config.on_link_tolerance,
+                                     scale, config.spatial.sigma, config.spatial.max_misfit)
             force = result.force if result.force is not None or forces is None else np.median(forces, axis=0)
             contacts.append(_contact_of(link, result.status, result.reason, force, result.point, result.method,
                                         None, result.d_c, where, measured_force=forces is not None))

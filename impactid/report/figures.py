@@ -169,7 +169,9 @@ def residual_traces(example: dict[str, Any], path: Path, title: str, style: dict
     truth = np.asarray(example["tau_ext"])
     n = truth.shape[1]
     ests = example["estimators"]
-    rows = [label for label in ests if VARIANT_MARK not in label] or list(ests)
+    plain = [label for label in ests if VARIANT_MARK not in label]
+    # every estimator once: its nominal variant, or its only one (an estimator run with another model alone)
+    rows = [label for label in ests if VARIANT_MARK not in label or label.split(VARIANT_MARK)[0] not in plain] or list(ests)
     cols = min(n, 7)
     fig, axes = plt.subplots(len(rows), cols, figsize=(2.4 * cols + 1, 1.45 * len(rows) + 1), sharex=True, squeeze=False)
     imp = example["impact"]
@@ -193,8 +195,13 @@ def residual_traces(example: dict[str, Any], path: Path, title: str, style: dict
             ax.plot(t, truth[:, j], color="k", lw=1.6)
             ax.plot(t, r[:, j], color=st["color"], lw=1, ls=st["ls"])
             thr = est["thresholds"][j]
-            ax.axhline(thr, color=st["color"], lw=0.7, ls=":")
-            ax.axhline(-thr, color=st["color"], lw=0.7, ls=":")
+            if est.get("baseline") is not None:  # adaptive thresholds: the band about the slow baseline
+                centre = np.asarray(est["baseline"])[:, j]
+                ax.plot(t, centre + thr, color=st["color"], lw=0.7, ls=":")
+                ax.plot(t, centre - thr, color=st["color"], lw=0.7, ls=":")
+            else:
+                ax.axhline(thr, color=st["color"], lw=0.7, ls=":")
+                ax.axhline(-thr, color=st["color"], lw=0.7, ls=":")
             ax.grid(alpha=0.3)
             ax.tick_params(labelsize=6)
             if i == 0:

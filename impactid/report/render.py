@@ -266,6 +266,34 @@ def _detectable_cell(m: dict[str, Any]) -> str:
     return f"{sure['k']}/{sure['n']} · {marginal_text} · {weak}"
 
 
+def _two_contact_table(results: dict[str, Any], name: str) -> list[str]:
+    """Two contacts per run (overlapping in time): what each estimator reported, and each contact's errors."""
+    sc = results["scenarios"][name]
+    labels = [k for k in labels_of(results, sc["estimators"]) if sc["estimators"][k].get("two_contact")]
+    if not labels:
+        return []
+    lines = ["| estimator | contacts reported (runs) | both reported | both isolated | more than one or a status | "
+             "confident wrong point | one contact claimed | distal: \|F\| error median / p95 [%] (determined) | "
+             "distal: point error median [cm] (claimed) | proximal: \|F\| error median / p95 [%] (determined) | "
+             "proximal: point error median [cm] (claimed) |", "|---" * 11 + "|"]
+    for label in labels:
+        tc = sc["estimators"][label]["two_contact"]
+        counts = ", ".join(f"{k}: {v}" for k, v in tc["counts"].items())
+        cells = []
+        for role in ("distal", "proximal"):
+            x = tc[role]
+            cells.append(f"{fmt_spread(x['force_error_abs_pct'], 1.0, 1)} ({_k_of_n(x['force_determined'])})")
+            point = "—" if not x["point_error_m"]["n"] else f"{100 * x['point_error_m']['median']:.2f}"
+            cells.append(f"{point} ({_k_of_n(x['identified'])})")
+        lines.append(f"| {md(label)} | {md(counts)} | {fmt_rate(tc['both_reported'])} | {fmt_rate(tc['both_isolated'])} | "
+                     f"{fmt_rate(tc['more_than_one'])} | {_k_of_n(tc['confident_wrong'])} | {_k_of_n(tc['confident_single'])} | "
+                     + " | ".join(cells) + " |")
+    first = sc["estimators"][labels[0]]["two_contact"]
+    where = "; ".join(f"{role}: links {', '.join(f'{k} ({v})' for k, v in first[role]['links'].items())}, beyond the "
+                      f"force/torque sensor in {_k_of_n(first[role]['beyond_sensor'])}" for role in ("distal", "proximal"))
+    return [f"Contacts drawn: {md(where)}.", ""] + lines
+
+
 def _per_link_table(results: dict[str, Any], name: str) -> list[str]:
     sc = results["scenarios"][name]
     if sc.get("planar", True):
@@ -422,6 +450,14 @@ def sections(results: dict[str, Any], figure_paths: dict[str, tuple[str, str]]) 
                     "decides; *too weak*: below the threshold on every joint (a push through the axes upstream, or a "
                     "weak one). *Isolable*: detected contacts whose torque on the contact link's own joint exceeds its "
                     "threshold.", ""]
+        two = _two_contact_table(results, name)
+        if two:
+            out += ["Two contacts in every impact run, on different links and overlapping in time. *Both reported*: the "
+                    "event says two contacts (or more than one); *both isolated*: two contacts on the two true links; "
+                    "*more than one or a status*: anything but one identified contact; a *confident wrong point*: a "
+                    "point claimed farther than 3 cm from the true contact on its link (or on a link no contact "
+                    "touched). A contact's force is *determined* where it is identified or measured beyond a "
+                    "force/torque sensor.", ""] + two + [""]
         checks = _summary_table(results, name, checks=True)
         if checks:
             out += ["Simulator checks (‡: the estimators' model has exactly the plant's structure, so these rows measure "

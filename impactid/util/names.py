@@ -4,7 +4,7 @@ The modules that own these names check against them (tests hold them equal).
 """
 
 ROBOT_NAMES = ("planar3", "panda", "iiwa", "ur5", "ur10")
-PRESET_NAMES = ("ideal", "realistic", "links12", "contact")
+PRESET_NAMES = ("ideal", "realistic", "realistic-accel", "redundant", "two-contact", "links12", "contact")
 """Built-in scenario sets of the default benchmark, in order."""
 ROBOT_PRESETS = ("panda", "iiwa", "ur5", "ur10")
 """Built-in n-DoF scenario sets (``impactid bench --preset panda``)."""
