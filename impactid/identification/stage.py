@@ -504,8 +504,9 @@ def _one(
     bulk = bulk[(bulk >= rows[0]) & (bulk <= rows[-1] + (rows[-1] - rows[0]))]
     q_bulk = q[np.maximum(bulk - lag, 0)]
     if kind == "multi_contact":
-        event, patterns = _multi(residual, thresholds, here, rows, q_rows, model, config, prior, common, sensor_link, bulk)
-        return _explained(event, model, q_bulk, q_rows, patterns, config)
+        event, patterns = _multi(residual, thresholds, here, rows, q_rows, model, config, prior, common, sensor_link, bulk,
+                                 q, (found.start, found.stop), lag)
+        return _explained(event, model, patterns, config)
     # The paper's rule, on the settled part of the event: the last joint whose median residual over the
     # window exceeds its threshold.  (The maximum over the whole event would let an estimator's transient
     # cross-coupling between joints, e.g. a Kalman filter's at the contact's onset, decide the link.)
@@ -529,10 +530,10 @@ def _one(
         tau_bulk = smooth_torques[np.maximum(bulk - lag, 0)]
         f_bulk = None if smooth_forces is None else smooth_forces[np.maximum(bulk - lag, 0)]
         common["offline"] = True
-    patterns = [(tau_bulk, f_bulk, here[:n])]
+    patterns = [(tau_bulk, f_bulk, here[:n], q[common["point_sample"]], q_bulk)]
     event = _solve_one(link, tau_rows, f_rows, q_rows, model, config, prior, common, residual_std, rows, lag,
                        identify_with is not None, here)
-    return _explained(event, model, q_bulk, q_rows, patterns, config)
+    return _explained(event, model, patterns, config)
 
 
 EVENT_FRACTION = 0.3
@@ -549,8 +550,9 @@ the bulk: a second contact's torques last (a Kalman filter's transients at a con
 spikes)."""
 
 
-def _explained(event: Event, model: RobotModel, q_bulk: np.ndarray, q_rows: np.ndarray,
-               patterns: list[tuple[np.ndarray, np.ndarray | None, np.ndarray]], config: StageConfig) -> Event:
+def _explained(event: Event, model: RobotModel,
+               patterns: list[tuple[np.ndarray, np.ndarray | None, np.ndarray, np.ndarray, np.ndarray]],
+               config: StageConfig) -> Event:
     """Each identified contact must explain its torques over the event's bulk, not only over the settled
     window: at its point (fixed on its link), with the best force at every sample (or the measured one), the
     misfit in units of sigma times the thresholds must stay within ``max_misfit`` on all but a short part of it
@@ -568,11 +570,11 @@ def _explained(event: Event, model: RobotModel, q_bulk: np.ndarray, q_rows: np.n
     contacts = list(event.contacts)
     changed = flagged = False
     limit = config.spatial.max_misfit
-    for i, (contact, (tau, forces, scale)) in enumerate(zip(contacts, patterns)):
+    for i, (contact, (tau, forces, scale, q_point, q_bulk)) in enumerate(zip(contacts, patterns)):
         if contact.status != "identified" or contact.point is None or contact.link is None:
             continue
-        misfit = _bulk_misfit(model, contact.link, contact.point, q_rows[len(q_rows) // 2], q_bulk, tau,
-                              forces, scale, config.spatial.sigma)
+        misfit = _bulk_misfit(model, contact.link, contact.point, q_point, q_bulk, tau, forces, scale,
+                              config.spatial.sigma)
         contacts[i] = contact = _replace(contact, event_misfit=misfit)
         changed = True
         if misfit > limit:
@@ -690,43 +692,69 @@ def _spatial(model: RobotModel, link: int, q_rows: np.ndarray, tau_rows: np.ndar
 
 def _multi(residual: np.ndarray, thresholds: np.ndarray, here: np.ndarray, rows: np.ndarray, q_rows: np.ndarray,
            model: RobotModel, config: StageConfig, prior: Prior, common: dict[str, Any],
-           sensor_link: int | None = None, bulk: np.ndarray | None = None
-           ) -> tuple[Event, list[tuple[np.ndarray, np.ndarray | None, np.ndarray]]]:
+           sensor_link: int | None = None, bulk: np.ndarray | None = None, q: np.ndarray | None = None,
+           segment: tuple[int, int] | None = None, lag: int = 0,
+           ) -> tuple[Event, list[tuple[np.ndarray, np.ndarray | None, np.ndarray, np.ndarray, np.ndarray]]]:
     """One event of a multi-contact residual (joint torques r, mismatch e, force beyond the sensor F; see
     :mod:`impactid.estimators.iskandar`): a contact beyond the sensor when F is settled above its threshold
     (isolated by r - e, which only it loads; identified with its force measured), one before the sensor when
     e is (isolated by e's last joint above threshold; identified from e where the data determine it); the
-    single-contact rule on r when neither is.  Returns the event and, per contact, its torques (and measured
-    force) over the event's ``bulk`` rows with their scale, for :func:`_explained`."""
+    single-contact rule on r when neither is.  Each group is judged and solved over its own settled window
+    (the samples of the event where its channels are within ``window_fraction`` of their peak: two contacts
+    need not peak together).  Returns the event and, per contact, its torques (and measured force) over its
+    bulk with their scale and poses, for :func:`_explained`."""
     n = q_rows.shape[1]
     band = thresholds.ndim == 2
-    level = thresholds[rows] if band else thresholds
-
-    def settled(block: np.ndarray, cols: slice) -> np.ndarray:
-        return np.median(np.abs(block[rows]) / level[..., cols], axis=0)
-
     r, e, f = residual[:, :n], residual[:, n:2 * n], residual[:, 2 * n:2 * n + 3]
     distal = r - e
     contacts: list[Contact] = []
-    patterns: list[tuple[np.ndarray, np.ndarray | None, np.ndarray]] = []
-    bulk = rows if bulk is None else bulk
+    patterns: list[tuple[np.ndarray, np.ndarray | None, np.ndarray, np.ndarray, np.ndarray]] = []
     many = False
+    a, b = segment if segment is not None else (int(rows[0]), int(rows[-1]) + 1)
 
-    def solve(link: int, tau: np.ndarray, forces: np.ndarray | None, scale: np.ndarray, where: str | None) -> None:
+    def group(cols: slice) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The group's settled rows, their poses, its bulk rows and theirs."""
+        ratio = np.abs(residual[a:b, cols]) / (thresholds[a:b, cols] if band else thresholds[cols])
+        score = ratio.max(axis=1)
+        own = a + np.flatnonzero(score >= config.window_fraction * score.max())
+        wide = a + np.flatnonzero(score >= EVENT_FRACTION * score.max())
+        wide = wide[(wide >= own[0]) & (wide <= own[-1] + (own[-1] - own[0]))]
+        poses = q if q is not None else None
+        if poses is None:
+            return rows, q_rows, rows if bulk is None else bulk, q_rows
+        return own, poses[np.maximum(own - lag, 0)], wide, poses[np.maximum(wide - lag, 0)]
+
+    def settled(block: np.ndarray, cols: slice, at: np.ndarray) -> np.ndarray:
+        level = thresholds[at] if band else thresholds
+        return np.median(np.abs(block[at]) / level[..., cols], axis=0)
+
+    q_ref = q[common["point_sample"]] if q is not None else q_rows[len(q_rows) // 2]
+
+    def at_reference(point: np.ndarray | None, link: int | None, poses: np.ndarray) -> np.ndarray | None:
+        """A point found at the middle of a group's window, moved with its link to the event's reference pose."""
+        if point is None or link is None:
+            return point
+        rot, origin = model.link_pose(poses[len(poses) // 2], link)
+        rot_ref, origin_ref = model.link_pose(q_ref, link)
+        return origin_ref + rot_ref @ (rot.T @ (np.asarray(point) - origin))
+
+    def solve(link: int, tau: np.ndarray, forces: np.ndarray | None, scale: np.ndarray, where: str | None,
+              poses: np.ndarray) -> None:
         nonlocal many
         if model.planar:
-            result = planar.identify(model, link, q_rows, tau, forces, prior, config.min_sin_q2,  # type: ignore[arg-type]
+            result = planar.identify(model, link, poses, tau, forces, prior, config.min_sin_q2,  # type: ignore[arg-type]
                                      config.min_conditioning, config.min_normal_share, config.on_link_tolerance,
                                      scale, config.spatial.sigma, config.spatial.max_misfit)
             force = result.force if result.force is not None or forces is None else np.median(forces, axis=0)
-            contacts.append(_contact_of(link, result.status, result.reason, force, result.point, result.method,
-                                        None, result.d_c, where, measured_force=forces is not None))
+            contacts.append(_contact_of(link, result.status, result.reason, force, at_reference(result.point, link, poses),
+                                        result.method, None, result.d_c, where, measured_force=forces is not None))
             many = many or (result.misfit is not None and result.misfit > config.spatial.max_misfit)
             return
-        found3 = _spatial(model, link, q_rows, tau, forces, scale, config)
+        found3 = _spatial(model, link, poses, tau, forces, scale, config)
         force = found3.force if forces is None else np.median(forces, axis=0)  # beyond the sensor: measured
-        contacts.append(_contact_of(found3.link, found3.status, found3.reason, force, found3.point,
-                                    found3.method, found3.spread_m, None, where, measured_force=forces is not None))
+        contacts.append(_contact_of(found3.link, found3.status, found3.reason, force,
+                                    at_reference(found3.point, found3.link, poses), found3.method, found3.spread_m,
+                                    None, where, measured_force=forces is not None))
         many = many or (found3.misfit is not None and found3.misfit > config.spatial.max_misfit)
 
     def last_above(values: np.ndarray) -> int | None:
@@ -734,20 +762,23 @@ def _multi(residual: np.ndarray, thresholds: np.ndarray, here: np.ndarray, rows:
         return int(above[-1]) + 1 if above.size else None
 
     first_beyond = sensor_link or 1
-    if np.any(settled(f, slice(2 * n, 2 * n + 3)) > 1.0):
-        link = max(last_above(settled(distal, slice(0, n))) or n, first_beyond)
-        solve(link, distal[rows], f[rows], here[:n], "beyond the sensor")
-        patterns.append((distal[bulk], f[bulk], here[:n]))
-    before = last_above(settled(e, slice(n, 2 * n)))
+    own, poses, wide, wide_poses = group(slice(2 * n, 2 * n + 3))
+    if np.any(settled(f, slice(2 * n, 2 * n + 3), own) > 1.0):
+        link = max(last_above(settled(distal, slice(0, n), own)) or n, first_beyond)
+        solve(link, distal[own], f[own], here[:n], "beyond the sensor", poses)
+        patterns.append((distal[wide], f[wide], here[:n], q_ref, wide_poses))
+    own, poses, wide, wide_poses = group(slice(n, 2 * n))
+    before = last_above(settled(e, slice(n, 2 * n), own))
     if before is not None and sensor_link is not None:
         before = min(before, sensor_link - 1) or None
     if before is not None:
-        solve(before, e[rows], None, here[n:2 * n], "before the sensor")
-        patterns.append((e[bulk], None, here[n:2 * n]))
+        solve(before, e[own], None, here[n:2 * n], "before the sensor", poses)
+        patterns.append((e[wide], None, here[n:2 * n], q_ref, wide_poses))
     if not contacts:
-        link = last_above(settled(r, slice(0, n))) or 1
-        solve(link, r[rows], None, here[:n], None)
-        patterns.append((r[bulk], None, here[:n]))
+        link = last_above(settled(r, slice(0, n), rows)) or 1
+        solve(link, r[rows], None, here[:n], None, q_rows)
+        patterns.append((r[rows if bulk is None else bulk], None, here[:n], q_ref,
+                         q_rows if q is None or bulk is None else q[np.maximum(bulk - lag, 0)]))
     first = contacts[0]
     count = MORE_THAN_ONE if many else str(len(contacts))
     on_link = None

@@ -531,9 +531,8 @@ def html_page(markdown_text: str, folder: Path) -> str:
         "body{font-family:system-ui,sans-serif;max-width:1320px;margin:2em auto;padding:0 1em;color:#222}"
         "table{border-collapse:collapse;font-size:12.5px;margin:1em 0;display:block;overflow-x:auto}"
         "td,th{border:1px solid #ccc;padding:3px 6px;vertical-align:top;white-space:nowrap}th{background:#f3f3f3}"
-        "table.t3{display:table;width:100%;table-layout:fixed;font-size:12px}"
-        "table.t3 td,table.t3 th{white-space:normal;overflow-wrap:anywhere}"
-        "table.t3 td:first-child,table.t3 th:first-child{width:11%}"
+        "table.t3{display:table;width:100%;font-size:12px}"
+        "table.t3 td,table.t3 th{white-space:normal;overflow-wrap:break-word}"
         "img{max-width:100%}em{font-size:13px;color:#555}code{background:#f3f3f3;padding:0 3px}"
     )
     return ("<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'><title>impactid benchmark report</title>"
@@ -541,7 +540,7 @@ def html_page(markdown_text: str, folder: Path) -> str:
 
 
 def _fit_table3(body: str) -> str:
-    """The tables of the Table 3 section fit the page (fixed layout, cells wrap): at 1,280 px they read without
+    """The tables of the Table 3 section fit the page (full width, cells wrap): at 1,280 px they read without
     scrolling sideways; the other tables keep one line per cell and scroll."""
     start = body.find(">Table 3, generated</h2>")
     if start < 0:
