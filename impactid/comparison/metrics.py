@@ -167,7 +167,9 @@ def two_contact_metrics(records: list[dict[str, Any]], rng: np.random.Generator)
     """Over runs with two contacts (overlapping in time; ``distal`` the first, on the later link):
 
     * ``both_reported``: the event reports two contacts or says there are more than one;
-    * ``both_isolated``: it reports two contacts on exactly the two true links;
+    * ``both_isolated``: it reports two contacts on exactly the two true links; ``both_isolated_isolable`` the
+      same among the runs where both contacts are isolable (each one's torque on its own link's joint exceeds
+      that joint's threshold);
     * ``more_than_one``: it says two, more than one, or gives a status (anything but one identified contact);
     * ``confident_wrong``: a contact claimed (identified) at a point farther than 3 cm from the true contact on
       its link, or on a link no contact touched; ``confident_single``: one contact claimed, identified;
@@ -180,6 +182,8 @@ def two_contact_metrics(records: list[dict[str, Any]], rng: np.random.Generator)
     for key in ("both_reported", "both_isolated", "more_than_one", "confident_wrong", "confident_single"):
         out[key] = rate(sum(bool(r.get(key)) for r in runs), len(runs))
     out["counts"] = _counts([str(r.get("count", "0")) for r in runs])
+    isolable = [r for r in runs if r.get("isolable_distal") and r.get("isolable_proximal")]
+    out["both_isolated_isolable"] = rate(sum(bool(r.get("both_isolated")) for r in isolable), len(isolable))
     for role in ("distal", "proximal"):
         force = [abs(r[f"force_error_pct_{role}"]) for r in runs if f"force_error_pct_{role}" in r]
         out[role] = {

@@ -411,6 +411,17 @@ def _score_contacts(label: str, kind: str, log: Any, events: list[Any], scenario
     rec["confident_wrong"] = wrong
     rec["event_misfits"] = [c.event_misfit for c in contacts]
     rec["confident_single"] = event.count == "1" and event.status == "identified"
+    # isolable: the contact's torque on its own link's joint exceeds that joint's threshold (a push through the
+    # joint's axis, as an inward push on a link centred on it, is indistinguishable from one a link closer)
+    n = log.n_joints
+    for t in truth:
+        point = t["point"][ta:tb]
+        jac = model.point_jacobian(log.q[ta:tb], t["link"], point)
+        own = float(np.median(np.abs(np.einsum("kij,ki->kj", jac, t["force"][ta:tb])[:, t["link"] - 1])))
+        channel = t["link"] - 1
+        if kind == "multi_contact" and not t["beyond_sensor"]:
+            channel += n  # before the sensor, the mismatch's threshold
+        rec[f"isolable_{t['role']}"] = bool(t["beyond_sensor"] and kind == "multi_contact") or own > thresholds[channel]
     for t in truth:
         c = next((c for c in contacts if c.link == t["link"]), None)
         if c is None:

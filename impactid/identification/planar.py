@@ -216,6 +216,11 @@ def point_from_force(q: np.ndarray, tau: np.ndarray, lengths: np.ndarray, link: 
                     observability=_observability(force, normals[:, link - 1]))
 
 
+MULTIPLE_SHARE = 0.1
+"""With a measured force, a misfit above this share of the torques (and above the noise) means more than one
+contact."""
+
+
 @dataclass(frozen=True)
 class PlanarResult:
     """The planar arm's answer for one event: status, reason, force (3,) and contact point; the particle filter
@@ -265,7 +270,8 @@ def identify(
     scale : numpy.ndarray of shape (3,) or None
         The residual's per-joint scale (the detection thresholds), N m: with a measured force the link's
         joints over-determine the point, and a misfit above ``max_misfit`` (in units of ``sigma`` times the
-        scale) means no single contact explains the torques (status ``ambiguous``, more than one contact).
+        scale) and above :data:`MULTIPLE_SHARE` of the torques means no single contact explains them (status
+        ``ambiguous``, more than one contact).
     """
     lengths = np.asarray(model.lengths, dtype=float)
     length = float(lengths[link - 1])
@@ -318,7 +324,10 @@ def identify(
         predicted = np.einsum("kic,kc->ki", lever, sol.force)
         weights = 1.0 / (sigma * np.maximum(np.asarray(scale, dtype=float)[:link], 1e-9))
         misfit = float(np.sqrt(np.mean(np.sum(((tau_rows[:, :link] - predicted) * weights) ** 2, axis=1))))
-        if misfit > max_misfit:
+        size = float(np.sqrt(np.mean(np.sum((tau_rows[:, :link] * weights) ** 2, axis=1))))
+        # beyond the noise (sigma units) and of the contact's own size (a model error of a few per cent on a
+        # large torque, under thresholds set at rest, is not a second contact)
+        if misfit > max_misfit and misfit > MULTIPLE_SHARE * size:
             return PlanarResult(status="ambiguous", method=method, misfit=misfit,
                                 reason=(f"more than one contact: no single point on link {link} with the measured "
                                         f"force explains the torques (misfit {misfit:.1f} sigma > {max_misfit:g})"))

@@ -272,10 +272,10 @@ def _two_contact_table(results: dict[str, Any], name: str) -> list[str]:
     labels = [k for k in labels_of(results, sc["estimators"]) if sc["estimators"][k].get("two_contact")]
     if not labels:
         return []
-    lines = ["| estimator | contacts reported (runs) | both reported | both isolated | more than one or a status | "
+    lines = ["| estimator | contacts reported (runs) | both reported | both isolated | both isolated (both isolable) | more than one or a status | "
              "confident wrong point | one contact claimed | distal: \|F\| error median / p95 [%] (determined) | "
              "distal: point error median [cm] (claimed) | proximal: \|F\| error median / p95 [%] (determined) | "
-             "proximal: point error median [cm] (claimed) |", "|---" * 11 + "|"]
+             "proximal: point error median [cm] (claimed) |", "|---" * 12 + "|"]
     for label in labels:
         tc = sc["estimators"][label]["two_contact"]
         counts = ", ".join(f"{k}: {v}" for k, v in tc["counts"].items())
@@ -286,6 +286,7 @@ def _two_contact_table(results: dict[str, Any], name: str) -> list[str]:
             point = "—" if not x["point_error_m"]["n"] else f"{100 * x['point_error_m']['median']:.2f}"
             cells.append(f"{point} ({_k_of_n(x['identified'])})")
         lines.append(f"| {md(label)} | {md(counts)} | {fmt_rate(tc['both_reported'])} | {fmt_rate(tc['both_isolated'])} | "
+                     f"{fmt_rate(tc.get('both_isolated_isolable'))} | "
                      f"{fmt_rate(tc['more_than_one'])} | {_k_of_n(tc['confident_wrong'])} | {_k_of_n(tc['confident_single'])} | "
                      + " | ".join(cells) + " |")
     first = sc["estimators"][labels[0]]["two_contact"]

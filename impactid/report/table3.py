@@ -238,9 +238,11 @@ def _two_cell(results: dict[str, Any], name: str | None, label: str | None) -> s
     if distal.get("n") or proximal.get("n"):
         force = (f"; \\|F\\| error median {_spread(distal, 1.0, 1)} % / {_spread(proximal, 1.0, 1)} % "
                  "(distal / proximal, where determined)")
+    isolable = tc.get("both_isolated_isolable") or {}
+    among = f" ({isolable['k']}/{isolable['n']} of the runs where both are isolable)" if isolable.get("n") else ""
     return (f"`{_md(name)}`: both reported {tc['both_reported']['k']}/{tc['runs']}, both isolated "
-            f"{tc['both_isolated']['k']}/{tc['runs']}, confident wrong point {tc['confident_wrong']['k']}/{tc['runs']}"
-            + force)
+            f"{tc['both_isolated']['k']}/{tc['runs']}{among}, confident wrong point "
+            f"{tc['confident_wrong']['k']}/{tc['runs']}" + force)
 
 
 def render(results: dict[str, Any]) -> str:
