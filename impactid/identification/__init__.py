@@ -130,6 +130,10 @@ def identify_log(
                          f"expected {(log.n_samples, estimator.n_outputs)}")
     if not np.all(np.isfinite(residual)):
         raise ValueError(f"estimator {estimator.id!r} returned non-finite values")
+    baseline = estimator.detection_baseline(residual)  # adaptive thresholds' centre, if the estimator has one
+    detected = residual if baseline is None else residual - baseline
+    if config.localization != estimator.localization and config == StageConfig():
+        config = StageConfig(localization=estimator.localization)  # the estimator's own pipeline (Zurlo: the CPF)
     if thresholds is None:
         if not (isinstance(calibrate_s, (int, float)) and math.isfinite(calibrate_s) and calibrate_s > 0):
             raise ValueError(f"the threshold window must be a positive number of seconds, got {calibrate_s!r}")
@@ -139,9 +143,9 @@ def identify_log(
                 f"the threshold window of {calibrate_s:g} s must cover at least 2 samples and less than the log "
                 f"({log.n_samples * log.dt:g} s)"
             )
-        thresholds = calibrate_thresholds(residual[:n_cal], config.detector)
+        thresholds = calibrate_thresholds(detected[:n_cal], config.detector)
         if residual_std is None:
-            residual_std = np.sqrt(np.mean(residual[:n_cal] ** 2, axis=0))
+            residual_std = np.sqrt(np.mean(detected[:n_cal] ** 2, axis=0))
     else:
         if hasattr(thresholds, "along"):  # a state-dependent band (impactid.tuning.ThresholdBand)
             if residual_std is None:
@@ -155,7 +159,8 @@ def identify_log(
     offline = estimator.identification_residual(measured.readonly())
     events = analyze(
         residual, measured.q, model, log.t, thresholds, kind=estimator.output, config=config, prior=prior,
-        delay_s=estimator.residual_delay(), identify_with=offline, residual_std=residual_std,
+        delay_s=estimator.residual_delay(), identify_with=offline, residual_std=residual_std, baseline=baseline,
+        sensor_link=measured.ft_link,
     )
     events += [glitch_event(float(log.t[k]), channel, thresholds if thresholds.ndim == 1 else thresholds[k])
                for k, channel in glitches]
