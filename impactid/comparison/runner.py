@@ -421,7 +421,7 @@ def _score_contacts(label: str, kind: str, log: Any, events: list[Any], scenario
         channel = t["link"] - 1
         if kind == "multi_contact" and not t["beyond_sensor"]:
             channel += n  # before the sensor, the mismatch's threshold
-        rec[f"isolable_{t['role']}"] = bool(t["beyond_sensor"] and kind == "multi_contact") or own > thresholds[channel]
+        rec[f"isolable_{t['role']}"] = bool((t["beyond_sensor"] and kind == "multi_contact") or own > thresholds[channel])
     for t in truth:
         c = next((c for c in contacts if c.link == t["link"]), None)
         if c is None:
