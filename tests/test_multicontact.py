@@ -203,3 +203,36 @@ estimators = ["momentum", { id = "zurlo", models = ["friction"] }]
                         (text.replace("second_links = [4, 5]", "second_links = [7]"), "two different links")):
         with pytest.raises(ConfigError, match=needle):
             parse_config(bad, "t")
+
+
+def test_a_two_contact_set_runs_every_estimator_and_scores_both_contacts(tmp_path):
+    """A tiny planar two-contact benchmark end to end: every estimator reports, Iskandar's force beyond its
+    sensor is measured, the report carries the two-contact table and Table 3 its row."""
+    from impactid.api import bench
+    from impactid.comparison.scenarios import parse_config
+
+    text = """
+[[set]]
+name = "two"
+robot = "planar3"
+sensors = "redundant"
+contacts = 2
+links = [3]
+second_links = [1, 2]
+impact_runs = 2
+free_runs = 1
+free_run_s = 3.0
+calibration_runs = 2
+force_range_n = [150.0, 250.0]
+models = ["nominal"]
+estimators = ["momentum", "base-wrench", "iskandar", "energy"]
+"""
+    results = bench(tmp_path / "out", sets=parse_config(text, "t"), seed=0, workers=1, progress=False)
+    sc = results["scenarios"]["two"]
+    for label in ("momentum", "base-wrench", "iskandar", "energy"):
+        tc = sc["estimators"][label]["two_contact"]
+        assert tc["runs"] == 2 and sum(tc["counts"].values()) == 2
+    assert all(r["contacts_truth"][0]["beyond_sensor"] for r in sc["records"]["iskandar"])
+    report = (tmp_path / "out" / "report.md").read_text()
+    assert "| iskandar |" in report and "both isolated (both isolable)" in report
+    assert "| Two contacts, measured |" in (tmp_path / "out" / "table3.md").read_text()
