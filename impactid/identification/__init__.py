@@ -57,7 +57,7 @@ class Identification:
         return [e for e in self.events if e.status != "glitch"]
 
 
-GLITCH_FLOORS = {"q": 1e-3, "qd": 0.05, "qdd": 5.0, "tau_m": 0.5, "base_wrench": 0.5}
+GLITCH_FLOORS = {"q": 1e-3, "qd": 0.05, "qdd": 5.0, "tau_m": 0.5, "base_wrench": 0.5, "tau_j": 0.5, "ft_wrench": 0.5}
 """Smallest spike that counts as a glitch, per quantity (rad, rad/s, rad/s^2, N m, N or N m): below these a
 one-sample deviation changes no residual that matters (a real controller's velocity flickers by one
 count on a resting arm: that is not a glitch)."""
@@ -69,7 +69,7 @@ def repair_glitches(log: Log) -> tuple[Log, list[tuple[int, str]]]:
     when anything was repaired) and (sample, channel)."""
     found: list[tuple[int, str]] = []
     repaired: dict[str, np.ndarray] = {}
-    for name in ("q", "qd", "qdd", "tau_m", "base_wrench"):
+    for name in ("q", "qd", "qdd", "tau_m", "base_wrench", "tau_j", "ft_wrench"):
         arr = getattr(log, name)
         if arr is None:
             continue
@@ -80,12 +80,12 @@ def repair_glitches(log: Log) -> tuple[Log, list[tuple[int, str]]]:
             fixed = repaired.setdefault(name, np.array(arr, dtype=float))
             for k in hits:
                 fixed[k, j] = 0.5 * (fixed[k - 1, j] + fixed[k + 1, j])
-                found.append((int(k), f"{name}{j + 1}" if name != "base_wrench" else f"base_wrench[{j}]"))
+                found.append((int(k), f"{name}[{j}]" if name in ("base_wrench", "ft_wrench") else f"{name}{j + 1}"))
     if not found:
         return log, []
-    arrays = {k: getattr(log, k) for k in ("t", "q", "qd", "tau_m", "qdd", "base_wrench")}
+    arrays = {k: getattr(log, k) for k in ("t", "q", "qd", "tau_m", "qdd", "base_wrench", "tau_j", "ft_wrench")}
     arrays.update(repaired)
-    return Log(**arrays, meta=dict(log.meta)), sorted(found)  # type: ignore[arg-type]
+    return Log(**arrays, ft_link=log.ft_link, meta=dict(log.meta)), sorted(found)  # type: ignore[arg-type]
 
 
 def identify_log(
@@ -134,6 +134,10 @@ def identify_log(
                          f"expected {(log.n_samples, estimator.n_outputs)}")
     if not np.all(np.isfinite(residual)):
         raise ValueError(f"estimator {estimator.id!r} returned non-finite values")
+    baseline = estimator.detection_baseline(residual)  # adaptive thresholds' centre, if the estimator has one
+    detected = residual if baseline is None else residual - baseline
+    if config.localization != estimator.localization and config == StageConfig():
+        config = StageConfig(localization=estimator.localization)  # the estimator's own pipeline (Zurlo: the CPF)
     if thresholds is None:
         if not (isinstance(calibrate_s, (int, float)) and math.isfinite(calibrate_s) and calibrate_s > 0):
             raise ValueError(f"the threshold window must be a positive number of seconds, got {calibrate_s!r}")
@@ -143,9 +147,9 @@ def identify_log(
                 f"the threshold window of {calibrate_s:g} s must cover at least 2 samples and less than the log "
                 f"({log.n_samples * log.dt:g} s)"
             )
-        thresholds = calibrate_thresholds(residual[:n_cal], config.detector)
+        thresholds = calibrate_thresholds(detected[:n_cal], config.detector)
         if residual_std is None:
-            residual_std = np.sqrt(np.mean(residual[:n_cal] ** 2, axis=0))
+            residual_std = np.sqrt(np.mean(detected[:n_cal] ** 2, axis=0))
     else:
         if hasattr(thresholds, "along"):  # a state-dependent band (impactid.tuning.ThresholdBand)
             if residual_std is None:
@@ -159,7 +163,8 @@ def identify_log(
     offline = estimator.identification_residual(measured.readonly())
     events = analyze(
         residual, measured.q, model, log.t, thresholds, kind=estimator.output, config=config, prior=prior,
-        delay_s=estimator.residual_delay(), identify_with=offline, residual_std=residual_std,
+        delay_s=estimator.residual_delay(), identify_with=offline, residual_std=residual_std, baseline=baseline,
+        sensor_link=measured.ft_link,
     )
     events += [glitch_event(float(log.t[k]), channel, thresholds if thresholds.ndim == 1 else thresholds[k])
                for k, channel in glitches]

@@ -297,6 +297,35 @@ def _detectable_cell(m: dict[str, Any]) -> str:
     return f"{sure['k']}/{sure['n']} · {marginal_text} · {weak}"
 
 
+def _two_contact_table(results: dict[str, Any], name: str) -> list[str]:
+    """Two contacts per run (overlapping in time): what each estimator reported, and each contact's errors."""
+    sc = results["scenarios"][name]
+    labels = [k for k in labels_of(results, sc["estimators"]) if sc["estimators"][k].get("two_contact")]
+    if not labels:
+        return []
+    lines = ["| estimator | contacts reported (runs) | both reported | both isolated | both isolated (both isolable) | more than one or a status | "
+             "confident wrong point | one contact claimed | distal: \|F\| error median / p95 [%] (determined) | "
+             "distal: point error median [cm] (claimed) | proximal: \|F\| error median / p95 [%] (determined) | "
+             "proximal: point error median [cm] (claimed) |", "|---" * 12 + "|"]
+    for label in labels:
+        tc = sc["estimators"][label]["two_contact"]
+        counts = ", ".join(f"{k}: {v}" for k, v in tc["counts"].items())
+        cells = []
+        for role in ("distal", "proximal"):
+            x = tc[role]
+            cells.append(f"{fmt_spread(x['force_error_abs_pct'], 1.0, 1)} ({_k_of_n(x['force_determined'])})")
+            point = "—" if not x["point_error_m"]["n"] else f"{100 * x['point_error_m']['median']:.2f}"
+            cells.append(f"{point} ({_k_of_n(x['identified'])})")
+        lines.append(f"| {md(label)} | {md(counts)} | {fmt_rate(tc['both_reported'])} | {fmt_rate(tc['both_isolated'])} | "
+                     f"{fmt_rate(tc.get('both_isolated_isolable'))} | "
+                     f"{fmt_rate(tc['more_than_one'])} | {_k_of_n(tc['confident_wrong'])} | {_k_of_n(tc['confident_single'])} | "
+                     + " | ".join(cells) + " |")
+    first = sc["estimators"][labels[0]]["two_contact"]
+    where = "; ".join(f"{role}: links {', '.join(f'{k} ({v})' for k, v in first[role]['links'].items())}, beyond the "
+                      f"force/torque sensor in {_k_of_n(first[role]['beyond_sensor'])}" for role in ("distal", "proximal"))
+    return [f"Contacts drawn: {md(where)}.", ""] + lines
+
+
 def _per_link_table(results: dict[str, Any], name: str) -> list[str]:
     sc = results["scenarios"][name]
     if sc.get("planar", True):
@@ -329,6 +358,8 @@ def _calibration_table(results: dict[str, Any]) -> list[str]:
             continue
         if "error" in cal:
             rows.append(f"| {md(name)} | calibration refused: {md(cal['error'])} | | | | |")
+            continue
+        if "fit" not in cal:  # only the friction was identified (the friction variant)
             continue
         fit = cal["fit"]
         nominal = floors.get("nominal", {}).get("median")
@@ -454,6 +485,14 @@ def sections(results: dict[str, Any], figure_paths: dict[str, tuple[str, str]]) 
                     "decides; *too weak*: below the threshold on every joint (a push through the axes upstream, or a "
                     "weak one). *Isolable*: detected contacts whose torque on the contact link's own joint exceeds its "
                     "threshold.", ""]
+        two = _two_contact_table(results, name)
+        if two:
+            out += ["Two contacts in every impact run, on different links and overlapping in time. *Both reported*: the "
+                    "event says two contacts (or more than one); *both isolated*: two contacts on the two true links; "
+                    "*more than one or a status*: anything but one identified contact; a *confident wrong point*: a "
+                    "point claimed farther than 3 cm from the true contact on its link (or on a link no contact "
+                    "touched). A contact's force is *determined* where it is identified or measured beyond a "
+                    "force/torque sensor.", ""] + two + [""]
         checks = _summary_table(results, name, checks=True)
         if checks:
             out += ["Simulator checks (‡: the estimators' model has exactly the plant's structure, so these rows measure "
@@ -523,14 +562,28 @@ def html_page(markdown_text: str, folder: Path) -> str:
         return f'src="data:image/png;base64,{base64.b64encode(path.read_bytes()).decode()}"'
 
     body = re.sub(r'src="(figures/[^"]+\.png)"', embed, body)
+    body = _fit_table3(body)
     style = (
         "body{font-family:system-ui,sans-serif;max-width:1320px;margin:2em auto;padding:0 1em;color:#222}"
         "table{border-collapse:collapse;font-size:12.5px;margin:1em 0;display:block;overflow-x:auto}"
         "td,th{border:1px solid #ccc;padding:3px 6px;vertical-align:top;white-space:nowrap}th{background:#f3f3f3}"
+        "table.t3{display:table;width:100%;font-size:12px}"
+        "table.t3 td,table.t3 th{white-space:normal;overflow-wrap:break-word}"
         "img{max-width:100%}em{font-size:13px;color:#555}code{background:#f3f3f3;padding:0 3px}"
     )
     return ("<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'><title>impactid benchmark report</title>"
             f"<style>{style}</style></head><body>\n{body}\n</body></html>\n")
+
+
+def _fit_table3(body: str) -> str:
+    """The tables of the Table 3 section fit the page (full width, cells wrap): at 1,280 px they read without
+    scrolling sideways; the other tables keep one line per cell and scroll."""
+    start = body.find(">Table 3, generated</h2>")
+    if start < 0:
+        return body
+    end = body.find("<h2", start)
+    end = len(body) if end < 0 else end
+    return body[:start] + body[start:end].replace("<table>", '<table class="t3">') + body[end:]
 
 
 def figure_jobs(results: dict[str, Any]) -> list[tuple[str, str, str, str, tuple[Any, ...]]]:
