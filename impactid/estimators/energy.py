@@ -58,7 +58,7 @@ class EnergyObserver(Estimator):
             e_prev, q_prev, tau_prev = self._prev
             dy = energy - e_prev - float(tau_prev @ (q - q_prev))
             self._sigma = self._pole * self._sigma + self._input_gain * dy
-        held = np.asarray(sample.tau_m, dtype=float) - self.model_.friction_torque(qd)
+        held = np.asarray(sample.tau_m, dtype=float) - self.model_.friction_torque(qd, q)
         self._prev = (energy, q, held)
         return np.array([self._sigma])
 
@@ -66,7 +66,7 @@ class EnergyObserver(Estimator):
         model = self.model_
         energy = model.total_energy(log.q, log.qd)
         dy = np.zeros(log.n_samples)
-        held = log.tau_m - model.friction_torque(log.qd)
+        held = log.tau_m - model.friction_torque(log.qd, log.q)
         dy[1:] = np.diff(energy) - np.einsum("ni,ni->n", held[:-1], np.diff(log.q, axis=0))
         return first_order(dy[:, None], np.array([self._pole]), np.array([self._input_gain]))
 

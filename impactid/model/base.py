@@ -34,14 +34,24 @@ GRAVITY = 9.81
 
 @dataclass(frozen=True)
 class JointFriction:
-    """Joint friction a model knows: tau_f = viscous * q_dot + coulomb * tanh(q_dot / smoothing) + offset
-    + load * |tau_m| * tanh(q_dot / smoothing).
+    """Joint friction a model knows, per joint i (every term opposes the motion except the offsets):
 
-    The offset is the constant term of Gautier's friction model (an asymmetry of the drive, or a
-    joint-torque sensor's bias): calibration identifies it with the rest; it is zero unless identified.
-    The load term is the dry friction of a gear that grows with the torque it transmits (Hamon, Gautier
-    & Garrec, ICRA 2011): it depends on the measured motor torque, so it is not part of
-    :meth:`torque` but of :meth:`transmitted`, which the estimators apply to the measured torque.
+        tau_f = viscous q_dot + [coulomb + stribeck exp(-(q_dot / stribeck_velocity)^2)] tanh(q_dot / smoothing)
+                + phi1 / (1 + exp(-phi2 (q_dot + phi3))) - phi1 / (1 + exp(-phi2 phi3))
+                + offset + a sin(q_i) + b cos(q_i)
+                + load |tau_m| tanh(q_dot / smoothing)
+
+    * Viscous, tanh-smoothed Coulomb and the Stribeck rise of static friction at low speed
+      (Armstrong-Helouvry's model; ``stribeck_velocity`` is its decay speed per joint).
+    * The sigmoid model identified on the Franka Emika Panda (Gaz, Cognetti, Oliva, Robuffo Giordano and De
+      Luca, IEEE RA-L 2019, eq. 9; ``sigmoid = (phi1, phi2, phi3)``, each one value per joint, zero at rest).
+    * The offset is the constant term of Gautier's friction model (an asymmetry of the drive, or a
+      joint-torque sensor's bias); ``position = (a, b)`` a position-dependent offset per joint (the first
+      harmonic of the joint's own angle: a drive's position ripple, or what the rigid-body model leaves of
+      gravity on that joint).  Both are zero unless identified.
+    * The load term is the dry friction of a gear that grows with the torque it transmits (Hamon, Gautier
+      & Garrec, ICRA 2011): it depends on the measured motor torque, so it is not part of :meth:`torque`
+      but of :meth:`transmitted`, which the estimators apply to the measured torque.
 
     Parameters
     ----------
@@ -56,6 +66,14 @@ class JointFriction:
     load : tuple of float, shape (n,)
         Load-dependent dry friction per joint, a fraction of the transmitted torque (non-negative;
         empty means zero).
+    stribeck : tuple of float, shape (n,)
+        Static friction above the Coulomb level at rest, N m (non-negative; empty means zero).
+    stribeck_velocity : tuple of float, shape (n,)
+        Decay speed of the Stribeck term per joint, rad/s (positive; empty means 0.05 rad/s).
+    sigmoid : tuple of three tuples of float, each shape (n,)
+        (phi1 in N m, non-negative; phi2 in s/rad, positive; phi3 in rad/s) of the sigmoid term (empty: none).
+    position : tuple of two tuples of float, each shape (n,)
+        (a, b) of the position-dependent offset a sin q_i + b cos q_i, N m (empty: none).
     """
 
     viscous: tuple[float, ...]
@@ -63,10 +81,15 @@ class JointFriction:
     smoothing: float = 0.01
     offset: tuple[float, ...] = ()
     load: tuple[float, ...] = ()
+    stribeck: tuple[float, ...] = ()
+    stribeck_velocity: tuple[float, ...] = ()
+    sigmoid: tuple[tuple[float, ...], ...] = ()
+    position: tuple[tuple[float, ...], ...] = ()
 
     def __post_init__(self) -> None:
         fv = tuple(float(x) for x in self.viscous)
         fc = tuple(float(x) for x in self.coulomb)
+        n = len(fv)
         if len(fv) != len(fc):
             raise ValueError(f"friction: {len(fv)} viscous and {len(fc)} Coulomb coefficients")
         if not (np.all(np.isfinite(fv + fc)) and np.isfinite(self.smoothing) and self.smoothing > 0):
@@ -84,6 +107,31 @@ class JointFriction:
         if len(load) != len(fv) or not np.all(np.isfinite(load)) or min(load, default=0.0) < 0 or max(load, default=0.0) >= 1:
             raise ValueError(f"friction: {len(load)} load coefficients for {len(fv)} joints (each in [0, 1))")
         object.__setattr__(self, "load", load)
+        fs = tuple(float(x) for x in self.stribeck) if len(self.stribeck) else (0.0,) * n
+        vs = tuple(float(x) for x in self.stribeck_velocity) if len(self.stribeck_velocity) else (0.05,) * n
+        if len(fs) != n or len(vs) != n or not np.all(np.isfinite(fs + vs)) or min(fs, default=0.0) < 0 \
+                or min(vs, default=1.0) <= 0:
+            raise ValueError(f"friction: Stribeck levels (>= 0) and speeds (> 0) must be {n} finite numbers each")
+        object.__setattr__(self, "stribeck", fs)
+        object.__setattr__(self, "stribeck_velocity", vs)
+        sig: tuple[tuple[float, ...], ...] = ()
+        if len(self.sigmoid):
+            sig = tuple(tuple(float(x) for x in row) for row in self.sigmoid)
+            if len(sig) != 3 or any(len(row) != n for row in sig) or not np.all(np.isfinite(sig)):
+                raise ValueError(f"friction: sigmoid must be (phi1, phi2, phi3), each {n} finite numbers")
+            if min(sig[0]) < 0 or min(sig[1]) <= 0:
+                raise ValueError("friction: the sigmoid's phi1 must be >= 0 and phi2 > 0 (friction opposes motion)")
+            if not any(sig[0]):
+                sig = ()
+        object.__setattr__(self, "sigmoid", sig)
+        pos: tuple[tuple[float, ...], ...] = ()
+        if len(self.position):
+            pos = tuple(tuple(float(x) for x in row) for row in self.position)
+            if len(pos) != 2 or any(len(row) != n for row in pos) or not np.all(np.isfinite(pos)):
+                raise ValueError(f"friction: position must be (a, b), each {n} finite numbers")
+            if not any(pos[0] + pos[1]):
+                pos = ()
+        object.__setattr__(self, "position", pos)
 
     @classmethod
     def none(cls, n: int) -> "JointFriction":
@@ -91,15 +139,46 @@ class JointFriction:
         return cls(viscous=(0.0,) * n, coulomb=(0.0,) * n)
 
     @property
-    def active(self) -> bool:
-        """Whether any coefficient is non-zero."""
-        return any(self.viscous) or any(self.coulomb) or any(self.offset)
+    def n_joints(self) -> int:
+        """Number of joints."""
+        return len(self.viscous)
 
-    def torque(self, qd: np.ndarray) -> np.ndarray:
-        """Friction torque at joint velocities ``qd`` (..., n), N m."""
+    @property
+    def active(self) -> bool:
+        """Whether any coefficient of :meth:`torque` is non-zero."""
+        return (any(self.viscous) or any(self.coulomb) or any(self.offset) or any(self.stribeck)
+                or bool(self.sigmoid) or bool(self.position))
+
+    @property
+    def kernel_exact(self) -> bool:
+        """Whether :meth:`as_array` holds every term of :meth:`torque` (no Stribeck, sigmoid or position term)."""
+        return not (any(self.stribeck) or self.sigmoid or self.position)
+
+    @property
+    def needs_position(self) -> bool:
+        """Whether :meth:`torque` depends on the joint positions (a position-dependent offset)."""
+        return bool(self.position)
+
+    def torque(self, qd: np.ndarray, q: np.ndarray | None = None) -> np.ndarray:
+        """Friction torque at joint velocities ``qd`` (..., n) (and positions ``q``, same shape, which the
+        position-dependent offset needs), N m."""
         qd = np.asarray(qd, dtype=float)
-        out = np.asarray(self.viscous) * qd + np.asarray(self.coulomb) * np.tanh(qd / self.smoothing)
-        return out + np.asarray(self.offset) if any(self.offset) else out
+        sign = np.tanh(qd / self.smoothing)
+        level = np.asarray(self.coulomb)
+        if any(self.stribeck):
+            level = level + np.asarray(self.stribeck) * np.exp(-np.square(qd / np.asarray(self.stribeck_velocity)))
+        out = np.asarray(self.viscous) * qd + level * sign
+        if any(self.offset):
+            out = out + np.asarray(self.offset)
+        if self.sigmoid:
+            phi1, phi2, phi3 = (np.asarray(x) for x in self.sigmoid)
+            out = out + sigmoid_friction(qd, phi1, phi2, phi3)
+        if self.position:
+            if q is None:
+                raise ValueError("this friction has a position-dependent offset: torque() needs the positions")
+            q = np.asarray(q, dtype=float)
+            out = out + np.asarray(self.position[0]) * np.sin(q) + np.asarray(self.position[1]) * np.cos(q)
+        return out
 
     @property
     def load_active(self) -> bool:
@@ -116,7 +195,8 @@ class JointFriction:
 
     def as_array(self) -> np.ndarray:
         """Viscous (n), Coulomb (n), smoothing, offset (n) as one array of shape (3 n + 1,), for compiled
-        kernels (the load term is applied to the torque, see :meth:`transmitted`)."""
+        kernels (the load term is applied to the torque, see :meth:`transmitted`; a kernel is exact only when
+        :attr:`kernel_exact`)."""
         return np.array([*self.viscous, *self.coulomb, self.smoothing, *self.offset])
 
     def to_dict(self) -> dict[str, Any]:
@@ -126,6 +206,13 @@ class JointFriction:
             out["offset"] = list(self.offset)
         if any(self.load):
             out["load"] = list(self.load)
+        if any(self.stribeck):
+            out["stribeck"] = list(self.stribeck)
+            out["stribeck_velocity"] = list(self.stribeck_velocity)
+        if self.sigmoid:
+            out["sigmoid"] = [list(row) for row in self.sigmoid]
+        if self.position:
+            out["position"] = [list(row) for row in self.position]
         return out
 
     @classmethod
@@ -135,20 +222,35 @@ class JointFriction:
             return cls.none(n)
         if not isinstance(data, dict):
             raise ValueError("model 'friction' must be a table with viscous, coulomb and smoothing")
-        unknown = sorted(set(data) - {"viscous", "coulomb", "smoothing", "offset", "load"})
+        known = {"viscous", "coulomb", "smoothing", "offset", "load", "stribeck", "stribeck_velocity", "sigmoid", "position"}
+        unknown = sorted(set(data) - known)
         if unknown:
             raise ValueError(f"unknown friction key {unknown[0]!r}")
-        out = {}
-        for key in ("viscous", "coulomb", "offset", "load"):
-            value = data.get(key, [0.0] * n)
+        out: dict[str, Any] = {}
+        for key in ("viscous", "coulomb", "offset", "load", "stribeck", "stribeck_velocity"):
+            value = data.get(key, [0.05 if key == "stribeck_velocity" else 0.0] * n)
             if not (isinstance(value, list) and len(value) == n and all(_is_number(v) for v in value)):
                 raise ValueError(f"model friction {key!r} must be a list of {n} numbers")
             out[key] = tuple(float(v) for v in value)
+        for key, rows in (("sigmoid", 3), ("position", 2)):
+            value = data.get(key, [])
+            if value == []:
+                out[key] = ()
+                continue
+            if not (isinstance(value, list) and len(value) == rows and all(
+                    isinstance(row, list) and len(row) == n and all(_is_number(v) for v in row) for row in value)):
+                raise ValueError(f"model friction {key!r} must be {rows} lists of {n} numbers")
+            out[key] = tuple(tuple(float(v) for v in row) for row in value)
         smoothing = data.get("smoothing", 0.01)
         if not _is_number(smoothing):
             raise ValueError("model friction 'smoothing' must be a number")
-        return cls(viscous=out["viscous"], coulomb=out["coulomb"], smoothing=float(smoothing), offset=out["offset"],
-                   load=out["load"])
+        return cls(smoothing=float(smoothing), **out)
+
+
+def sigmoid_friction(qd: np.ndarray, phi1: np.ndarray, phi2: np.ndarray, phi3: np.ndarray) -> np.ndarray:
+    """Gaz et al.'s sigmoid friction phi1 / (1 + exp(-phi2 (q_dot + phi3))) - phi1 / (1 + exp(-phi2 phi3)), N m,
+    written with tanh (overflow-free): phi1 / 2 [tanh(phi2 (q_dot + phi3) / 2) - tanh(phi2 phi3 / 2)]."""
+    return 0.5 * phi1 * (np.tanh(0.5 * phi2 * (qd + phi3)) - np.tanh(0.5 * phi2 * phi3))
 
 
 def _is_number(x: Any) -> bool:
@@ -272,20 +374,39 @@ class RobotModel(ABC):
         """This model with what joint torques cannot identify taken from ``other`` (the planar arm's l3 and
         total mass; a URDF robot's mass distribution for the base-wrench balance)."""
 
+    def validate(self) -> None:
+        """Raise ValueError unless the parameters are physical (each implementation says what it checks;
+        :func:`impactid.model.files.check_physical` is the whole feasibility check)."""
+
     @abstractmethod
     def to_dict(self) -> dict[str, Any]:
         """Plain-data form (JSON-friendly; :func:`impactid.model.load_model` reads it back)."""
 
     # ---------------------------------------------------------------- derived
-    def friction_torque(self, qd: np.ndarray) -> np.ndarray:
-        """Joint friction the model knows; shape like ``qd``, N m."""
-        return self.friction.torque(qd)
+    def friction_torque(self, qd: np.ndarray, q: np.ndarray | None = None) -> np.ndarray:
+        """Joint friction the model knows; shape like ``qd``, N m (``q``: the positions, which a
+        position-dependent offset needs)."""
+        return self.friction.torque(qd, q)
+
+    @property
+    def armature(self) -> tuple[float, ...]:
+        """Reflected rotor inertia per joint, kg m^2, added to the diagonal of M (zeros unless identified)."""
+        return (0.0,) * self.n_joints
+
+    @property
+    def supports_armature(self) -> bool:
+        """Whether :meth:`with_armature` can give this model a reflected rotor inertia."""
+        return False
+
+    def with_armature(self, armature: Any) -> "RobotModel":
+        """The same model with a reflected rotor inertia per joint (kg m^2, each >= 0)."""
+        raise NotImplementedError(f"{self.robot}: this model cannot carry a reflected rotor inertia")
 
     def bias_torque(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
         """C(q, q_dot) q_dot + g(q) + friction: everything but the inertial term; shape like ``q``, N m."""
         out = self.rigid_bias(q, qd)
         if self.friction.active:
-            out = out + self.friction_torque(qd)
+            out = out + self.friction_torque(qd, q)
         return out
 
     def coriolis(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
@@ -306,7 +427,7 @@ class RobotModel(ABC):
         qd = np.asarray(qd, dtype=float)
         w = self.coriolis_transpose(q, qd) - self.gravity_torque(q)
         if self.friction.active:
-            w = w - self.friction_torque(qd)
+            w = w - self.friction_torque(qd, q)
         return self.momentum(q, qd), w
 
     def momentum(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:

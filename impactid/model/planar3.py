@@ -126,7 +126,8 @@ class Planar3Model(RobotModel):
         object.__setattr__(self, "lengths", lengths)
         object.__setattr__(self, "theta", theta)
         object.__setattr__(self, "gravity", float(self.gravity))
-        # the compiled kernels' arguments, built once (not per control tick)
+        # the compiled kernels' arguments, built once (not per control tick); a friction with terms the
+        # kernels lack (Stribeck, sigmoid, position-dependent) takes the vectorized path instead
         object.__setattr__(self, "_kernel", (np.asarray(theta), self.friction.as_array(), float(self.gravity)))
 
     # ---------------------------------------------------------------- identity
@@ -238,21 +239,21 @@ class Planar3Model(RobotModel):
     def inverse_dynamics(self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> np.ndarray:
         """M(q) q_ddot + C(q, q_dot) q_dot + g(q) + the model's friction; shape like ``q``, N m."""
         q = np.asarray(q, dtype=float)
-        if q.ndim == 1:
+        if q.ndim == 1 and self.friction.kernel_exact:
             return _kernels().inverse_dynamics(*self._kernel_args(), q, np.asarray(qd, float), np.asarray(qdd, float))
         return super().inverse_dynamics(q, qd, qdd)
 
     def mass_and_bias(self, q: np.ndarray, qd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(M(q), C q_dot + g + friction), one call; a single sample runs compiled."""
         q = np.asarray(q, dtype=float)
-        if q.ndim == 1:
+        if q.ndim == 1 and self.friction.kernel_exact:
             return _kernels().mass_and_bias(*self._kernel, q, np.asarray(qd, float))
         return self.mass_matrix(q), self.bias_torque(q, qd)
 
     def momentum_input(self, q: np.ndarray, qd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(M q_dot, C^T q_dot - g - friction); a single sample runs compiled."""
         q = np.asarray(q, dtype=float)
-        if q.ndim == 1:
+        if q.ndim == 1 and self.friction.kernel_exact:
             qd = np.asarray(qd, dtype=float)
             m, _, ct, g = _kernels().dynamics_terms(*self._kernel_args(), q, qd)
             return m @ qd, ct - g

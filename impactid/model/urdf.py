@@ -146,6 +146,29 @@ class URDFModel(RobotModel):
             data = self._local.data = self._model.createData()
         return data
 
+    @property
+    def armature(self) -> tuple[float, ...]:
+        """Reflected rotor inertia per joint, kg m^2 (Pinocchio's ``Model.armature``: crba and rnea add it to
+        the diagonal of M; no URDF carries it, calibration identifies it)."""
+        return tuple(float(x) for x in np.asarray(self._model.armature))
+
+    @property
+    def supports_armature(self) -> bool:
+        """True: Pinocchio's model carries a reflected rotor inertia."""
+        return True
+
+    def with_armature(self, armature: Any) -> "URDFModel":
+        """The same model with reflected rotor inertia ``armature`` (n,), kg m^2, each >= 0."""
+        values = np.asarray(armature, dtype=float).ravel()
+        if values.shape != (self.n_joints,) or not np.all(np.isfinite(values)) or values.min() < 0:
+            raise ValueError(f"{self.robot}: the armature must be {self.n_joints} finite non-negative numbers (kg m^2)")
+        model = pin.Model(self._model)
+        model.armature = values
+        out = URDFModel(self._urdf, self.robot, self.source, self.friction, pin_model=model)
+        out.total_mass = self.total_mass
+        out._mass_model = self._mass_model
+        return out
+
     # ---------------------------------------------------------------- batching
     def _each(self, fn: Callable[..., Any], arrays: tuple[np.ndarray, ...], tail: tuple[int, ...]) -> np.ndarray:
         """Apply ``fn`` to every sample of ``arrays`` (each (..., n)); result (...,) + tail."""
@@ -209,7 +232,7 @@ class URDFModel(RobotModel):
         else:
             out = self._each(lambda a, b, c: pin.rnea(model, data, a, b, c), (q, qd, qdd), (self.n_joints,))
         if self.friction.active:
-            out = out + self.friction_torque(qd)
+            out = out + self.friction_torque(qd, q)
         return out
 
     def mass_and_bias(self, q: np.ndarray, qd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -224,7 +247,7 @@ class URDFModel(RobotModel):
             m = self.mass_matrix(q)
             h = self.rigid_bias(q, qd)
         if self.friction.active:
-            h = h + self.friction_torque(qd)
+            h = h + self.friction_torque(qd, q)
         return m, h
 
     def total_energy(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
@@ -444,6 +467,9 @@ class URDFModel(RobotModel):
             if c > a + b + 1e-12 * c:
                 raise ValueError(f"{self.robot}: link {k} ({name}) principal inertias {principal.round(6).tolist()} "
                                  "violate the triangle inequality")
+        armature = np.asarray(model.armature)
+        if not np.all(np.isfinite(armature)) or armature.min(initial=0.0) < 0:
+            raise ValueError(f"{self.robot}: the reflected rotor inertia (armature) must be finite and non-negative")
         if abs(self.gravity - GRAVITY) > 1.0:
             raise ValueError(f"{self.robot}: gravity {self.gravity:g} m/s^2 is not Earth's")
 
@@ -460,11 +486,13 @@ class URDFModel(RobotModel):
             "parameters": {name: row.tolist() for name, row in zip(self._link_names, params)},
             "parameter_order": list(PARAMETERS_PER_LINK),
             "friction": self.friction.to_dict(),
+            **({"armature": list(self.armature)} if any(self.armature) else {}),
         }
 
     def apply_dict(self, data: dict[str, Any]) -> "URDFModel":
         """This robot with the parameters, friction and source of a :meth:`to_dict` document (strict)."""
-        allowed = {"robot", "urdf_sha256", "source", "total_mass", "gravity", "parameters", "parameter_order", "friction"}
+        allowed = {"robot", "urdf_sha256", "source", "total_mass", "gravity", "parameters", "parameter_order", "friction",
+                   "armature"}
         unknown = sorted(set(data) - allowed)
         if unknown:
             raise ValueError(f"unknown model key {unknown[0]!r}")
@@ -487,6 +515,12 @@ class URDFModel(RobotModel):
         out = self._with_pin_parameters(np.asarray(rows, dtype=float).ravel(), str(data.get("source", "file")))
         out._mass_model = self._mass_model
         out = out.with_friction(JointFriction.from_dict(data.get("friction"), self.n_joints))
+        if "armature" in data:
+            armature = data["armature"]
+            if not (isinstance(armature, list) and len(armature) == self.n_joints and all(
+                    isinstance(x, (int, float)) and not isinstance(x, bool) for x in armature)):
+                raise ValueError(f"model 'armature' must be a list of {self.n_joints} numbers (kg m^2)")
+            out = out.with_armature(armature)
         total = data.get("total_mass", self.total_mass)
         if not (isinstance(total, (int, float)) and not isinstance(total, bool) and np.isfinite(total) and total > 0):
             raise ValueError(f"model 'total_mass' must be a positive number, got {total!r}")
