@@ -63,11 +63,12 @@ def test_ten_seconds_of_ideal_data_give_the_true_parameters(excitation, nominal)
 
 def test_drive_effects_calibration_drops_the_free_motion_floor_but_not_to_zero(excitation, nominal):
     """The drive-effects test plant has friction outside the model class (Stribeck, load-dependent) and a filtered,
-    delayed, drifting current: calibration (``fit="auto"``: one viscous coefficient is not determined by
-    10 s of motion) lowers the floor pooled over eight held-out runs about 3x (measured 3.2x; each run 2.4-5x),
-    and a floor remains (measured 0.27 / 0.14 / 0.03 N m)."""
+    delayed, drifting current: calibration lowers the floor pooled over eight held-out runs about 3x, and a floor
+    remains.  What 10 s of motion cannot tell stays with the prior and is named: a1 (one with joint 1's rotor
+    inertia) and l2 (the prior's +-5 mm are tighter than what the torques say)."""
     result = calibrate([excitation["drive"]], nominal, fit="auto")
-    assert result.kept_nominal == ("fv2",)
+    assert {"a1", "l2"} <= set(result.kept_nominal)
+    assert abs(result.model.lengths[1] - nominal.lengths[1]) < 0.005
     before, after = [], []
     for seed in range(30, 38):
         held_out = simulated(seed, None, "drive")
@@ -141,12 +142,25 @@ def test_calibrated_model_is_accepted_by_every_estimator(excitation, nominal):
     assert Planar3Model.from_dict(json.loads(json.dumps(model.to_dict()))) == model
 
 
-@pytest.mark.parametrize("case", ["too short", "under-excited", "at rest"])
+def test_under_excited_data_is_carried_by_the_prior_not_refused(nominal):
+    """A point-to-point run does not excite every parameter: --fit all still fits (the prior carries what the
+    motion leaves), names what the data did not determine, and writes a physical model that loads."""
+    from impactid.model.files import model_from_dict
+
+    result = calibrate([simulated(31, None, "drive")], nominal, fit="all")
+    assert result.kept_nominal and not result.base_determined.all()
+    assert result.base_determined.any()
+    loaded = model_from_dict(json.loads(json.dumps(result.model.to_dict())))
+    q = np.random.default_rng(0).uniform(-np.pi, np.pi, (500, 3))
+    assert np.linalg.eigvalsh(loaded.mass_matrix(q)).min() > 0
+    moved = np.abs(result.moved)[[result.names.index(k) for k in result.kept_nominal if k in result.names]]
+    assert np.nanmax(moved) < 3.0  # what the data did not determine stays within a few prior deviations
+
+
+@pytest.mark.parametrize("case", ["too short", "at rest"])
 def test_too_little_or_unexciting_data_is_refused(case, excitation, nominal):
     if case == "too short":
         logs, needle = [excitation["drive"].slice(0, 300)], "too little collision-free data"
-    elif case == "under-excited":
-        logs, needle = [simulated(31, None, "drive")], "cannot determine"
     else:
         hold = Scenario(trajectory=TrapezoidalTrajectory(start=(0.3, 1.0, -0.4), moves=(), delay=3.0))
         logs, needle = [simulate(hold, np.random.default_rng(0))], "does not excite"
@@ -219,13 +233,14 @@ def test_seven_dof_base_parameters_from_ideal_data(iiwa_runs):
 
     true = nominal_model("iiwa")
     nominal = true.perturbed(np.random.default_rng(2))
-    result = calibrate(iiwa_runs["ideal"][0][:1], nominal)
-    base = base_parameters(true)
-    beta_true, beta = base.reduce(true.parameters()), base.reduce(result.model.parameters())
-    assert len(beta) == 43 and np.max(np.abs(beta - beta_true) / np.maximum(np.abs(beta_true), 1e-3)) < 1e-6
+    result = calibrate(iiwa_runs["ideal"][0][:1], nominal, fit="all")
+    base = base_parameters(true, armature=True)  # the rotor inertia is fitted too (the truth has none)
+    beta_true = base.reduce(np.concatenate([true.parameters(), np.zeros(7)]))
+    beta = base.reduce(np.concatenate([result.model.parameters(), result.model.armature]))
+    assert len(beta) == 48 and np.max(np.abs(beta - beta_true) / np.maximum(np.abs(beta_true), 1e-3)) < 1e-4
     q = np.random.default_rng(3).uniform(-2, 2, (50, 7))
-    np.testing.assert_allclose(result.model.mass_matrix(q), true.mass_matrix(q), atol=1e-8)
-    np.testing.assert_allclose(result.model.gravity_torque(q), true.gravity_torque(q), atol=1e-8)
+    np.testing.assert_allclose(result.model.mass_matrix(q), true.mass_matrix(q), atol=1e-7)
+    np.testing.assert_allclose(result.model.gravity_torque(q), true.gravity_torque(q), atol=1e-6)
 
 
 def test_seven_dof_noisy_calibration_reaches_the_exact_models_floor(iiwa_runs):
@@ -245,17 +260,26 @@ def test_seven_dof_noisy_calibration_reaches_the_exact_models_floor(iiwa_runs):
         assert np.abs(after - exact).max() < 0.01  # as good as the true parameters: what is left is the sensors'
 
 
-def test_auto_fit_keeps_what_the_motion_cannot_determine_nominal(iiwa_runs):
+def test_a_short_motion_keeps_what_it_cannot_determine_near_nominal(iiwa_runs):
+    """3 s of motion: the prior holds the directions the motion leaves (named, near nominal); --fit friction keeps
+    the rigid body exactly nominal."""
     from impactid.model import nominal_model
 
     nominal = nominal_model("iiwa").perturbed(np.random.default_rng(2))
     short = iiwa_runs["noisy"][0][0].slice(0, 3000)
-    with pytest.raises(CalibrationError, match="cannot determine"):
-        calibrate([short], nominal)
-    result = calibrate([short], nominal, fit="auto")
-    assert result.kept_nominal and result.fit == "auto"
-    kept = [i for i, k in enumerate(result.names) if k in result.kept_nominal and not k.startswith("f")]
-    np.testing.assert_array_equal(result.values[kept], result.nominal_values[kept])
+    result = calibrate([short], nominal, fit="all")
+    assert result.kept_nominal and result.fit == "all" and not result.base_determined.all()
+    undetermined = ~result.base_determined
+    # an undetermined base parameter moved less than one prior deviation (the data's share is small)
+    shift = np.abs(result.base_values - nominal_base(nominal, result)) / result.base_prior_std
+    assert np.median(shift[undetermined]) < 1.0
     friction = calibrate([short], nominal, fit="friction")
-    rigid = [k for k in friction.names if not k.startswith(("fv", "fc", "bias"))]
-    assert set(rigid) <= set(friction.kept_nominal) and friction.model.friction.active
+    np.testing.assert_allclose(friction.model.parameters(), nominal.parameters(), rtol=1e-12)
+    assert friction.model.friction.active and not any(friction.model.armature)
+
+
+def nominal_base(nominal, result):
+    from impactid.calibration import base_parameters
+
+    base = base_parameters(nominal, armature=True)
+    return base.reduce(np.concatenate([nominal.parameters(), np.zeros(nominal.n_joints)]))

@@ -1,88 +1,173 @@
 """Self-calibration: the dynamic parameters identified from collision-free motion, on any robot.
 
-The dynamics are linear in the rigid-body parameters (the planar arm's nine lumped parameters, or
-Pinocchio's ten standard parameters per link) and in joint friction (viscous, Coulomb and a constant offset,
-sign-smoothed by a tanh), so they follow from least squares on collision-free data.  Noisy sensors and
-no measured acceleration call for a formulation without double differentiation: the momentum
-increments of one semi-implicit step,
+**Equations.**  The dynamics are linear in the rigid-body parameters phi (the planar arm's nine lumped
+parameters, or Pinocchio's ten standard parameters per link), in a reflected rotor inertia per joint and
+in most friction terms.  Noisy sensors and no measured acceleration call for a formulation without double
+differentiation: the momentum increments of one semi-implicit step,
 
-    dt Y(q[k-1], q_dot[k-1], (q_dot[k] - q_dot[k-1]) / dt) phi = dt tau_m[k-1],
+    Y(q[k], q_dot[k], (q_dot[k+1] - q_dot[k]) / dt) phi + A (q_dot[k+1] - q_dot[k]) / dt + tau_f(q_dot[k]) = tau_m[k],
 
-summed over short windows (only first differences of the velocity appear, and the sum telescopes, so
-the velocity noise does not grow with the window).  On an ideal log of the semi-implicit plant the
-increments are exact, and so is the fit.
+averaged over short windows (only first differences of the velocity appear and they telescope, so the
+velocity noise does not grow with the window).  On an ideal log of the semi-implicit plant the equations
+are exact.
 
-**Base parameters.**  Joint torques do not determine every standard parameter (a link's mass never
-shows alone).  The regressor at random states is reduced by a QR factorization with column pivoting
-(Gautier's numerical method): the first r pivoted columns are independent, the others combine them,
-Y_D = Y_I K, so the r base parameters beta = phi_I + K phi_D are what the data can give (the base
-regressor is Y_I).  The calibrated model keeps the nominal values in the dependent columns and puts
-beta - K phi_D in the independent ones: the same torques, inertia matrix and gravity for every state as
-beta implies, though not necessarily a physical set of link inertias.  The
-planar arm's nine lumped parameters are already base parameters (rank 9).
+**Per-joint weights.**  Each joint's equations are weighted by that joint's own residual level (iterated:
+fit, measure each joint's residual and its correlation from window to window, refit), so one poorly
+modelled joint neither hides another joint's friction nor sets everyone's standard errors.  A window
+residual that is correlated with the next (model error, not noise) counts as fewer independent equations:
+its variance is inflated by (1 + rho) / (1 - rho), rho its lag-one correlation.
 
-Joint torques cannot separate masses from lengths, but the planar arm's lumped parameters contain the
-link lengths that Eq. (9) needs (b12 / g2 = b13 / g3 = l1, b23 / g3 = l2); the calibrated planar model
-takes l1 and l2 from the fit.  The planar arm's total mass, which the base-wrench pipeline needs, is
-identified too when every log carries a base force sensor.
+**Physically consistent links.**  A URDF robot's links are fitted in the log-Cholesky coordinates of their
+pseudo-inertia (Rucker and Wensing, RA-L 2022; :mod:`impactid.calibration.inertia`) with scipy's
+``least_squares``: every link the fit returns has a positive mass and a positive-definite inertia at its
+centre of mass within the triangle inequality, so the model loads back and its inertia matrix is positive
+definite at every pose.  The planar arm's lumped parameters keep positive inertias a_i and mass moments g_i
+(bounds).  The result passes :func:`impactid.model.files.check_physical`, the loader's own check.
 
-Whatever the data cannot determine (a condition number above :data:`MAX_CONDITION`, or a standard
-error above its bound) is refused, naming the parameters.
+**A prior instead of refusals.**  The data do not determine every standard parameter (a link's mass never
+shows alone; a short motion leaves whole directions unexcited).  The fit is the posterior mode under a
+stated Gaussian prior centred on the nominal model (:class:`NominalUncertainty`: mass, centre of mass and
+inertia uncertainty per link; friction and rotor inertia centred on zero with a spread from the joint's
+torque): the directions the motion excites follow the data, the others stay near nominal.  For every
+parameter the result gives its posterior interval, how far the data moved it (in prior standard
+deviations) and the data's share of its information (1 - posterior variance / prior variance); the base
+parameters (Gautier's QR reduction, :func:`base_parameters`) whose posterior spread is at most half the
+prior's are what the data *determined*.
+
+**Friction forms chosen by held-out error.**  ``fit="auto"`` fits each candidate friction form
+(:mod:`impactid.calibration.friction`: viscous-Coulomb, + Stribeck, the Panda's sigmoid; each with or
+without a position-dependent offset) on all but one contiguous fold of the data, scores it on the fold it
+did not see, and gives each joint the form with the lowest held-out error (a richer form must beat the
+simpler by :data:`SELECTION_MARGIN`).
+
+The planar arm's lumped parameters contain the link lengths that Eq. (9) needs (b12 / g2 = b13 / g3 = l1,
+b23 / g3 = l2); the calibrated planar model takes l1 and l2 from the fit.  The planar arm's total mass,
+which the base-wrench pipeline needs, is identified too when every log carries a base force sensor.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
-from dataclasses import dataclass
-from typing import Sequence
+import time
+from dataclasses import dataclass, field
+from typing import Any, Sequence
 
 import numpy as np
 import scipy.linalg
+from scipy.optimize import least_squares
 
+from impactid.calibration import friction as fr
+from impactid.calibration import inertia as li
 from impactid.io.log import Log
 from impactid.model.base import JointFriction, RobotModel
 from impactid.util.signals import advanced, unfiltered
 
 DEFAULT_WINDOW_S = 0.05
-"""Summing window of the fit, s."""
+"""Averaging window of the fit, s."""
 FLOOR_WINDOW_S = 0.2
 """Window of :func:`free_motion_floor`, s: long enough that white sensor noise averages out (its share is
 ~0.02 N m here on the realistic preset), leaving the model's systematic error."""
 MAX_CONDITION = 1e4
-"""Largest condition number (columns scaled to unit norm) accepted for the stacked regressor."""
-MAX_RELATIVE_ERROR = 0.02
-"""Largest standard error of a base parameter, relative to its nominal value, before it counts as poorly
-excited (plus an absolute floor by the parameter's kind, see :data:`ERROR_FLOORS`)."""
-MAX_FRICTION_ERROR = 0.05
-"""Largest standard error of a friction coefficient before it counts as poorly excited, N m (s/rad)."""
-MAX_LOAD_ERROR = 0.002
-"""The same for a load-dependent friction coefficient (a fraction of the transmitted torque)."""
+"""Condition number (columns scaled to unit norm) of the base-parameter regressor above which the report
+says the motion excites its parameters poorly (the prior then carries them; nothing is refused)."""
+DETERMINED_RATIO = 0.5
+"""A parameter is *determined* by the data when its posterior standard deviation is at most this fraction of
+its prior one (the data's share of its information at least 75 %)."""
 MAX_LOAD = 0.1
 """Largest plausible load-dependent friction coefficient (a gear losing 10 % of its torque to the load
-term); a larger fitted value is the term soaking up rigid-body model error (it scales with |tau_m|, as
-gravity does), not friction: it counts as not determined."""
-FRICTION_RELATIVE_ERROR = 0.3
-"""With ``fit="auto"`` or ``"friction"``: a friction coefficient whose standard error exceeds this fraction
-of its value (and :data:`MAX_FRICTION_ERROR`) is not determined by the data; it is left at zero and named."""
-ERROR_FLOORS = {"m": 0.01, "mc": 0.002, "I": 0.001}
-"""Absolute floors of the standard-error bound of a URDF robot's base parameters by the kind of their
-leading standard parameter: mass (kg), first moment (kg m), inertia (kg m^2)."""
+term): the fit's bound."""
+MIN_WINDOWS = 10
+"""Fewest collision-free windows a calibration accepts."""
+MIN_SPEED = 0.01
+"""rad/s: a joint whose speed never exceeds this does not move; its friction stays at the prior."""
+SELECTION_MARGIN = 0.02
+"""``fit="auto"``: a richer friction form must lower a joint's held-out error by this fraction."""
+FOLDS = 3
+"""``fit="auto"``: contiguous folds of each log for the held-out choice of the friction forms."""
 RANK_TOLERANCE = 1e-8
 """Relative tolerance of the rank decision in the base-parameter QR."""
+QUADRATURES = ("auto", "left", "midpoint")
+LEFT_QUADRATURE_MAX_DT = 2e-3
+"""``quadrature="auto"``: logs sampled at least this fast (s) use the left-point rule, slower ones the midpoint rule
+(see :func:`calibrate`)."""
 CHUNK_WINDOWS = 512
 """Windows per chunk of the regressor (memory stays bounded on long logs)."""
-
+REWEIGHTINGS = 8
+"""Most fits of the per-joint weighting loop."""
+REWEIGHT_TOLERANCE = 0.05
+"""The weighting loop stops when no joint's level changes by more than this fraction."""
+SIGMA_FLOOR = 1e-7
+"""Smallest residual level of a joint, relative to its torque scale (ideal data: the weights stay finite)."""
+MAX_CORRELATION = 0.9
+"""Largest lag-one correlation of the window residuals counted (a variance inflation of at most 19x)."""
+SOLVER_FTOL = 1e-8
+"""Relative change of the cost at which the constrained solve stops (the last digits of a posterior mode
+are far below its posterior spread)."""
 
 FIT_MODES = ("all", "auto", "friction")
-OFFSET_MODES = ("per-log", "common", "none")
 """What :func:`calibrate` fits (see its ``fit`` parameter)."""
+OFFSET_MODES = ("per-log", "common", "none")
 
 
 class CalibrationError(ValueError):
-    """The data cannot determine the parameters (one-line message saying which and why)."""
+    """The data cannot be used for a calibration (one-line message saying why)."""
 
 
+@dataclass(frozen=True)
+class NominalUncertainty:
+    """The prior: how far the nominal model may be from the robot, one standard deviation.
+
+    Parameters
+    ----------
+    mass_rel : float
+        Of each link's mass, relative.
+    com_m : float
+        Of each link's centre of mass, m (each axis).
+    inertia_rel : float
+        Of each link's inertia at its centre of mass, relative to its largest principal moment (each entry).
+    inertia_floor : float
+        Added to the inertia's spread, kg m^2 (links whose nominal inertia is tiny).
+    lumped_rel : float
+        The planar arm: of its inertias a_i and mass moments g_i, relative.
+    length_m : float
+        The planar arm: of its link lengths l1, l2, m (a drawing's tolerance; Eq. (9) needs them).
+    friction_share : float
+        Friction levels (Coulomb, Stribeck, sigmoid, position offsets): a spread of this share of the joint's
+        99th-percentile measured torque (at least :attr:`friction_floor`), centred on zero.
+    friction_floor : float
+        N m.
+    armature_share : float
+        Reflected rotor inertia: a spread of this share of the arm's largest nominal diagonal inertia
+        max M_jj (the same for every joint), centred on zero, non-negative.
+    """
+
+    mass_rel: float = 0.3
+    com_m: float = 0.03
+    inertia_rel: float = 0.5
+    inertia_floor: float = 1e-4
+    lumped_rel: float = 0.1
+    length_m: float = 0.005
+    friction_share: float = 0.5
+    friction_floor: float = 0.5
+    armature_share: float = 1.0
+
+    def __post_init__(self) -> None:
+        for f in dataclasses.fields(self):
+            value = getattr(self, f.name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+                raise CalibrationError(f"the prior's {f.name} must be a positive number, got {value!r}")
+
+    def scaled(self, factor: float) -> "NominalUncertainty":
+        """Every spread times ``factor`` (a weaker prior for factor > 1)."""
+        return NominalUncertainty(**{f.name: getattr(self, f.name) * factor for f in dataclasses.fields(self)})
+
+    def to_dict(self) -> dict[str, float]:
+        """Plain-data form."""
+        return dataclasses.asdict(self)
+
+
+# ------------------------------------------------------------------------------- base parameters
 @dataclass(frozen=True)
 class BaseParameters:
     """The structural reduction of a model's rigid-body parameters to base parameters.
@@ -104,27 +189,44 @@ class BaseParameters:
     combination: np.ndarray
     names: tuple[str, ...]
 
+    @property
+    def matrix(self) -> np.ndarray:
+        """The (r, p) matrix with beta = matrix @ phi."""
+        p = self.independent.size + self.dependent.size
+        out = np.zeros((self.independent.size, p))
+        out[np.arange(self.independent.size), self.independent] = 1.0
+        if self.dependent.size:
+            out[:, self.dependent] = self.combination
+        return out
+
     def reduce(self, phi: np.ndarray) -> np.ndarray:
         """beta from a full parameter vector phi (p,)."""
         return phi[self.independent] + self.combination @ phi[self.dependent]
 
     def expand(self, beta: np.ndarray, reference: np.ndarray) -> np.ndarray:
         """A full parameter vector whose base parameters are ``beta``: the dependent columns keep the
-        ``reference`` values (p,) (so every link keeps a mass, which Pinocchio's inertias need) and the
-        independent ones take ``beta - K phi_D``."""
+        ``reference`` values (p,) and the independent ones take ``beta - K phi_D`` (not physical link by link
+        in general: :func:`calibrate` fits consistent links instead)."""
         out = np.array(reference, dtype=float)
         out[self.independent] = beta - self.combination @ out[self.dependent]
         return out
 
 
-def base_parameters(model: RobotModel, samples: int = 60, seed: int = 0) -> BaseParameters:
-    """Base parameters of ``model`` from its regressor at seeded random states (QR with column pivoting)."""
+def base_parameters(model: RobotModel, samples: int = 60, seed: int = 0, armature: bool = False) -> BaseParameters:
+    """Base parameters of ``model`` from its regressor at seeded random states (QR with column pivoting);
+    with ``armature``, over the rigid-body parameters followed by a reflected rotor inertia per joint
+    (``arm1``..: joint 1's is never separable from link 1's inertia about its axis)."""
     rng = np.random.default_rng(seed)
     n = model.n_joints
     q = rng.uniform(-np.pi, np.pi, (samples, n))
     qd = rng.uniform(-2.0, 2.0, (samples, n))
     qdd = rng.uniform(-5.0, 5.0, (samples, n))
-    y = model.regressor(q, qd, qdd).reshape(samples * n, -1)
+    y = model.regressor(q, qd, qdd)
+    names = tuple(model.parameter_names)
+    if armature:
+        y = np.concatenate([y, qdd[:, :, None] * np.eye(n)], axis=-1)
+        names = names + tuple(f"arm{j + 1}" for j in range(n))
+    y = y.reshape(samples * n, -1)
     norms = np.linalg.norm(y, axis=0)
     active = norms > RANK_TOLERANCE * max(norms.max(), 1e-300)
     scaled = np.where(active, y / np.where(active, norms, 1.0), 0.0)
@@ -138,11 +240,11 @@ def base_parameters(model: RobotModel, samples: int = 60, seed: int = 0) -> Base
         combination[np.abs(combination) < 1e-10] = 0.0
     else:
         combination = np.zeros((rank, 0))
-    names = model.parameter_names
     labels = tuple(names[i] + ("+..." if combination[j].any() else "") for j, i in enumerate(independent))
     return BaseParameters(independent=independent, dependent=dependent, combination=combination, names=labels)
 
 
+# ------------------------------------------------------------------------------------------ result
 @dataclass(frozen=True)
 class CalibrationResult:
     """An identified model and how well the data determined it.
@@ -150,26 +252,47 @@ class CalibrationResult:
     Attributes
     ----------
     model : RobotModel
-        The calibrated model (``source="calibrated"``).
+        The calibrated model (``source="calibrated"``), physically consistent.
     names : tuple of str
-        Parameter names (base parameters, then friction), in the order of ``values`` and ``std_errors``.
+        Every fitted quantity: rigid-body parameters (standard per link, or the planar arm's lumped ones),
+        ``arm{j}`` (reflected rotor inertia), friction coefficients (``fv{j}``, ``fc{j}``, ``fs{j}``, ``vs{j}``,
+        ``phi1_{j}`` ..., ``pa{j}``, ``pb{j}``, ``fl{j}``, ``off{j}``), then ``bias{j}@log{k}`` (per-log sensor bias,
+        not kept in the model).
     values, std_errors : numpy.ndarray, shape (p,)
-        Estimates and their standard errors (from the fit residual).
+        Posterior mode and posterior standard deviation of each (NaN where not fitted).
+    nominal_values, prior_std : numpy.ndarray, shape (p,)
+        The prior's mean and standard deviation (inf: no prior, the data alone).
     fit_rms_nm : float
         RMS of the fit residual, as a mean torque over each window, N m.
+    joint_rms_nm : numpy.ndarray, shape (n,)
+        The same per joint.
+    joint_sigma_nm : numpy.ndarray, shape (n,)
+        Each joint's residual level used as its weight (inflated for the residual's correlation), N m.
     condition_number : float
-        Of the stacked regressor with columns scaled to unit norm.
+        Of the base-parameter regressor (with the friction columns), columns scaled to unit norm.
     n_windows, n_samples : int
         Windows (each gives one equation per joint) and samples used.
     total_mass_kg : float or None
         The identified total mass, when the logs had a base sensor (planar arm; else the nominal one is kept).
-    nominal_values : numpy.ndarray, shape (p,)
-        The same parameters of the nominal model (friction: zero).
     kept_nominal : tuple of str
-        Base parameters the data could not determine, kept at their nominal values (``fit`` auto or friction;
-        their ``std_errors`` are NaN).
+        Parameters the data did not determine (posterior spread above :data:`DETERMINED_RATIO` of the prior's):
+        they stay near their prior.
     fit : str
         The ``fit`` mode used.
+    base_names : tuple of str
+        Base parameters (rigid body).
+    base_values, base_std, base_prior_std : numpy.ndarray, shape (r,)
+        Their posterior mode, posterior and prior standard deviations.
+    friction_forms : tuple of str
+        The friction form of each joint (:mod:`impactid.calibration.friction`).
+    selection : dict
+        ``fit="auto"``: the held-out error per joint (N m) of every candidate form.
+    weak : tuple of str
+        Joints that do not move in the data (their friction stays at the prior).
+    fit_time_s : float
+        Wall time of the fit, s.
+    uncertainty : NominalUncertainty
+        The prior used.
     """
 
     model: RobotModel
@@ -184,34 +307,104 @@ class CalibrationResult:
     nominal_values: np.ndarray | None = None
     kept_nominal: tuple[str, ...] = ()
     fit: str = "all"
+    prior_std: np.ndarray | None = None
+    joint_rms_nm: np.ndarray | None = None
+    joint_sigma_nm: np.ndarray | None = None
+    base_names: tuple[str, ...] = ()
+    base_values: np.ndarray | None = None
+    base_std: np.ndarray | None = None
+    base_prior_std: np.ndarray | None = None
+    friction_forms: tuple[str, ...] = ()
+    selection: dict[str, Any] = field(default_factory=dict)
+    weak: tuple[str, ...] = ()
+    fit_time_s: float = 0.0
+    uncertainty: NominalUncertainty = field(default_factory=NominalUncertainty)
+
+    def interval(self, name: str, level: float = 0.95) -> tuple[float, float]:
+        """The posterior interval of parameter ``name`` (Gaussian, ``level`` two-sided)."""
+        from scipy.stats import norm
+
+        i = self.names.index(name)
+        z = float(norm.ppf(0.5 + level / 2))
+        return float(self.values[i] - z * self.std_errors[i]), float(self.values[i] + z * self.std_errors[i])
+
+    @property
+    def data_share(self) -> np.ndarray:
+        """1 - posterior variance / prior variance per parameter (1 where there is no prior)."""
+        prior = np.asarray(self.prior_std, dtype=float)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            share = 1.0 - np.square(self.std_errors / prior)
+        return np.where(np.isfinite(prior), np.clip(share, 0.0, 1.0), 1.0)
+
+    @property
+    def moved(self) -> np.ndarray:
+        """How far the data moved each parameter from the prior's mean, in prior standard deviations (NaN
+        where there is no prior)."""
+        prior = np.asarray(self.prior_std, dtype=float)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            return np.where(np.isfinite(prior), (self.values - self.nominal_values) / prior, np.nan)
+
+    @property
+    def base_determined(self) -> np.ndarray:
+        """Which base parameters the data determined (posterior spread <= DETERMINED_RATIO x prior's)."""
+        if self.base_std is None or self.base_prior_std is None:
+            return np.zeros(0, dtype=bool)
+        return self.base_std <= DETERMINED_RATIO * self.base_prior_std
 
     def to_dict(self) -> dict[str, object]:
         """JSON-friendly report (the ``calibration`` block of model.json)."""
+        def clean(x: float) -> float | None:
+            return float(x) if np.isfinite(x) else None
+
+        share, moved = self.data_share, self.moved
+        params = {}
+        for i, name in enumerate(self.names):
+            lo, hi = self.interval(name)
+            params[name] = {"value": clean(self.values[i]), "std": clean(self.std_errors[i]),
+                            "interval95": [clean(lo), clean(hi)], "prior_mean": clean(self.nominal_values[i]),
+                            "prior_std": clean(self.prior_std[i]), "moved_prior_sd": clean(moved[i]),
+                            "data_share": clean(share[i])}
+        base = None
+        if self.base_values is not None:
+            det = self.base_determined
+            base = {name: {"value": clean(v), "std": clean(s), "prior_std": clean(p), "determined": bool(d)}
+                    for name, v, s, p, d in zip(self.base_names, self.base_values, self.base_std, self.base_prior_std, det)}
         return {
-            "parameters": dict(zip(self.names, map(float, self.values))),
-            "std_errors": {k: (None if not np.isfinite(v) else float(v)) for k, v in zip(self.names, self.std_errors)},
+            "parameters": {k: v["value"] for k, v in params.items()},
+            "std_errors": {k: v["std"] for k, v in params.items()},
+            "posterior": params,
+            "base_parameters": base,
+            "base_determined": int(self.base_determined.sum()),
+            "base_count": len(self.base_names),
             "fit": self.fit,
             "kept_nominal": list(self.kept_nominal),
+            "friction_forms": list(self.friction_forms),
+            "friction_selection": self.selection,
+            "not_moving": list(self.weak),
             "fit_rms_nm": self.fit_rms_nm,
-            "condition_number": self.condition_number,
+            "joint_rms_nm": None if self.joint_rms_nm is None else [float(x) for x in self.joint_rms_nm],
+            "joint_sigma_nm": None if self.joint_sigma_nm is None else [float(x) for x in self.joint_sigma_nm],
+            "condition_number": clean(self.condition_number),
             "n_windows": self.n_windows,
             "n_samples": self.n_samples,
             "total_mass_kg": self.total_mass_kg,
+            "fit_time_s": round(self.fit_time_s, 3),
+            "prior": self.uncertainty.to_dict(),
         }
 
 
-def _friction_columns(qd: np.ndarray, smoothing: float, offsets: bool, tau: np.ndarray | None = None) -> np.ndarray:
-    """Friction regressor (..., n, k n): viscous, Coulomb, then offset, then (with ``tau``, the measured
-    torque) the load-dependent term |tau| tanh(q_dot / smoothing), one column per joint each."""
-    n = qd.shape[-1]
-    eye = np.eye(n)
-    sign = np.tanh(qd / smoothing)
-    parts = [qd[..., :, None] * eye, sign[..., :, None] * eye]
-    if offsets:
-        parts.append(np.broadcast_to(eye, qd.shape[:-1] + (n, n)))
-    if tau is not None:
-        parts.append((np.abs(tau) * sign)[..., :, None] * eye)
-    return np.concatenate(parts, axis=-1)
+# ------------------------------------------------------------------------------------------ data
+@dataclass
+class _Block:
+    """One log's usable windows (means over each window of every term the fit needs)."""
+
+    a: np.ndarray          # (W, n, p) mean rigid-body regressor
+    tau: np.ndarray        # (W, n) mean measured torque
+    qdd: np.ndarray        # (W, n) mean acceleration (armature)
+    load: np.ndarray       # (W, n) mean |tau| tanh(qd / s)
+    features: list         # per joint: friction.Features
+    log: int               # index of the log (per-log bias)
+    samples: int
 
 
 def _usable(log: Log) -> np.ndarray:
@@ -222,295 +415,759 @@ def _usable(log: Log) -> np.ndarray:
     return np.ones(log.n_samples - 1, dtype=bool)
 
 
-def _windows(log: Log, model: RobotModel, base: BaseParameters | None, window: int, friction: bool,
-             smoothing: float, offsets: bool = False, load: bool = False) -> tuple[np.ndarray, np.ndarray]:
-    """Stacked window sums (rows (W, n, p), targets (W, n)) of one log's collision-free stretches."""
+def _block(log: Log, model: RobotModel, window: int, smoothing: float, index: int, midpoint: bool) -> _Block | None:
+    """The windows of one log's collision-free stretches (each increment's terms at its left sample, or at the
+    midpoint of its two samples)."""
     n = log.n_joints
     usable = _usable(log)
     n_win = usable.size // window
-    width = (len(base.independent) if base is not None else len(model.parameter_names)) + \
-        ((2 + int(offsets) + int(load)) * n if friction else 0)
+    p = len(model.parameter_names)
     if n_win == 0:
-        return np.zeros((0, n, width)), np.zeros((0, n))
+        return None
     ok = usable[:n_win * window].reshape(n_win, window).all(axis=1)
-    rows_out, target_out = [], []
+    if not ok.any():
+        return None
     dt = log.dt
+    a_parts, tau_parts, qdd_parts, load_parts, v_parts, sin_parts, cos_parts = [], [], [], [], [], [], []
     for w0 in range(0, n_win, CHUNK_WINDOWS):
         w1 = min(w0 + CHUNK_WINDOWS, n_win)
         keep = ok[w0:w1]
         if not keep.any():
             continue
-        a, b = w0 * window, w1 * window  # increments a..b-1 use samples a..b
-        q0, qd0 = log.q[a:b], log.qd[a:b]
-        qdd = (log.qd[a + 1:b + 1] - qd0) / dt
-        y = model.regressor(q0, qd0, qdd)
-        if base is not None:
-            y = y[..., base.independent]  # Y phi = Y_I (phi_I + K phi_D) = Y_I beta
-        if friction:
-            y = np.concatenate([y, _friction_columns(qd0, smoothing, offsets, log.tau_m[a:b] if load else None)], axis=-1)
-        y = dt * y
-        target = dt * log.tau_m[a:b]
+        lo, hi = w0 * window, w1 * window  # increments lo..hi-1 use samples lo..hi
+        qdd = (log.qd[lo + 1:hi + 1] - log.qd[lo:hi]) / dt
+        if midpoint:
+            q0, qd0 = 0.5 * (log.q[lo:hi] + log.q[lo + 1:hi + 1]), 0.5 * (log.qd[lo:hi] + log.qd[lo + 1:hi + 1])
+            tau = 0.5 * (log.tau_m[lo:hi] + log.tau_m[lo + 1:hi + 1])
+        else:
+            q0, qd0, tau = log.q[lo:hi], log.qd[lo:hi], log.tau_m[lo:hi]
         count = w1 - w0
-        rows_out.append(y.reshape(count, window, n, -1).sum(axis=1)[keep])
-        target_out.append(target.reshape(count, window, n).sum(axis=1)[keep])
-    if not rows_out:
-        return np.zeros((0, n, width)), np.zeros((0, n))
-    return np.concatenate(rows_out), np.concatenate(target_out)
+        shape = (count, window, n)
+        y = model.regressor(q0, qd0, qdd)
+        a_parts.append(y.reshape(count, window, n, p).mean(axis=1)[keep])
+        tau_parts.append(tau.reshape(shape).mean(axis=1)[keep])
+        qdd_parts.append(qdd.reshape(shape).mean(axis=1)[keep])
+        load_parts.append((np.abs(tau) * np.tanh(qd0 / smoothing)).reshape(shape).mean(axis=1)[keep])
+        v_parts.append(qd0.reshape(shape)[keep])
+        sin_parts.append(np.sin(q0).reshape(shape).mean(axis=1)[keep])
+        cos_parts.append(np.cos(q0).reshape(shape).mean(axis=1)[keep])
+    v = np.concatenate(v_parts)
+    sin, cos = np.concatenate(sin_parts), np.concatenate(cos_parts)
+    features = [fr.Features(v[:, :, j], v[:, :, j].mean(axis=1), np.tanh(v[:, :, j] / smoothing).mean(axis=1),
+                            sin[:, j], cos[:, j], smoothing) for j in range(n)]
+    return _Block(a=np.concatenate(a_parts), tau=np.concatenate(tau_parts), qdd=np.concatenate(qdd_parts),
+                  load=np.concatenate(load_parts), features=features, log=index, samples=int(ok.sum()) * window)
 
 
-def _error_limits(model: RobotModel, base: BaseParameters | None, nominal: np.ndarray, friction_floors: np.ndarray) -> np.ndarray:
-    limits = MAX_RELATIVE_ERROR * np.abs(nominal)
-    if base is not None and not model.planar:
-        names = model.parameter_names
-        for j, i in enumerate(base.independent):
-            leading = names[i].split("_")[0]
-            kind = "m" if leading == "m" else "mc" if leading.startswith("mc") else "I"
-            limits[j] += ERROR_FLOORS[kind]
-    return np.concatenate([limits, friction_floors])
+# --------------------------------------------------------------------------------------- priors
+PLANAR_NAMES = ("a1", "a2", "a3", "g1", "g2", "g3", "l1", "l2")
+"""The planar arm's physical coordinates: inertias, mass moments and the two link lengths Eq. (9) needs.  The
+lumped parameters follow as b12 = g2 l1, b13 = g3 l1, b23 = g3 l2 (links with their centres of mass on their
+axes, the paper's arm), so a fit in these coordinates keeps the lumped set consistent with one arm."""
 
 
+def _planar_start(model: RobotModel) -> np.ndarray:
+    theta = model.parameters()
+    return np.array([*theta[[0, 1, 2, 6, 7, 8]], *model.lengths[:2]])  # type: ignore[attr-defined]
+
+
+def _planar_phi(x: np.ndarray) -> np.ndarray:
+    a1, a2, a3, g1, g2, g3, l1, l2 = x
+    return np.array([a1, a2, a3, g2 * l1, g3 * l1, g3 * l2, g1, g2, g3])
+
+
+def _planar_jacobian(x: np.ndarray) -> np.ndarray:
+    _, _, _, _, g2, g3, l1, l2 = x
+    jac = np.zeros((9, 8))
+    jac[0, 0] = jac[1, 1] = jac[2, 2] = jac[6, 3] = jac[7, 4] = jac[8, 5] = 1.0
+    jac[3, 4], jac[3, 6] = l1, g2
+    jac[4, 5], jac[4, 6] = l1, g3
+    jac[5, 5], jac[5, 7] = l2, g3
+    return jac
+
+
+def _rigid_prior(model: RobotModel, u: NominalUncertainty) -> np.ndarray:
+    """Prior standard deviation of each rigid-body coordinate (see :class:`NominalUncertainty`): the planar
+    arm's :data:`PLANAR_NAMES`, a URDF robot's standard parameters."""
+    if model.planar:
+        x = _planar_start(model)
+        return np.concatenate([u.lumped_rel * np.abs(x[:6]) + 1e-6, [u.length_m, u.length_m]])
+    phi = model.parameters()
+    out = np.empty_like(phi)
+    for k, row in enumerate(phi.reshape(-1, 10)):
+        m = max(row[0], 1e-6)
+        c = row[1:4] / m
+        inertia = np.zeros((3, 3))
+        for idx, (i, j) in enumerate(li._PIN_I):
+            inertia[i, j] = inertia[j, i] = row[4 + idx]
+        shift = m * (c @ c * np.eye(3) - np.outer(c, c))
+        central = inertia - shift
+        lam = max(np.linalg.eigvalsh(central).max(), 0.0)
+        s = np.empty(10)
+        s[0] = u.mass_rel * m
+        s[1:4] = np.sqrt((u.mass_rel * m * c) ** 2 + (m * u.com_m) ** 2)
+        spread = u.inertia_rel * lam + u.inertia_floor
+        for idx, (i, j) in enumerate(li._PIN_I):
+            s[4 + idx] = math.sqrt(spread**2 + (u.mass_rel * shift[i, j]) ** 2 + (2 * m * np.linalg.norm(c) * u.com_m) ** 2
+                                   + (m * u.com_m**2) ** 2)
+        out[10 * k:10 * k + 10] = s
+    return out
+
+
+# ---------------------------------------------------------------------------------------- layout
+@dataclass
+class _Layout:
+    """Where each quantity sits in the fit's vector, with bounds and the prior."""
+
+    names: list[str]
+    lower: list[float]
+    upper: list[float]
+    mean: list[float]
+    std: list[float]
+    x0: list[float]
+
+    def add(self, names: Sequence[str], lower: Any, upper: Any, mean: Any, std: Any, x0: Any) -> slice:
+        start = len(self.names)
+        k = len(names)
+        self.names.extend(names)
+        for target, value in ((self.lower, lower), (self.upper, upper), (self.mean, mean), (self.std, std), (self.x0, x0)):
+            target.extend(np.broadcast_to(np.asarray(value, dtype=float), (k,)).tolist())
+        return slice(start, start + k)
+
+
+def _friction_names(j: int, form: fr.JointForm) -> list[str]:
+    out = []
+    for kind in form.kinds():
+        out.append(f"{kind}_{j + 1}" if kind.startswith("phi") else f"{kind}{j + 1}")
+    return out
+
+
+class _Problem:
+    """The posterior-mode problem: residuals (data rows weighted per joint, prior rows) and their Jacobian."""
+
+    def __init__(self, blocks: list[_Block], nominal: RobotModel, *, rigid: bool, armature: bool,
+                 forms: Sequence[fr.JointForm], load: bool, common: bool, per_log: bool, n_logs: int,
+                 uncertainty: NominalUncertainty, torque_scale: np.ndarray, speed_scale: np.ndarray,
+                 moving: np.ndarray, fixed: list[np.ndarray] | None = None) -> None:
+        if fixed is not None and (rigid or armature):
+            raise ValueError("a problem with a fixed rigid-body part fits neither the rigid body nor the armature")
+        self.blocks = blocks
+        self.fixed = fixed
+        self.nominal = nominal
+        n = self.n = nominal.n_joints
+        self.rigid = rigid
+        self.planar = nominal.planar
+        self.phi_nominal = nominal.parameters()
+        self.forms = list(forms)
+        layout = _Layout([], [], [], [], [], [])
+        self.rb = slice(0, 0)
+        self.rb_names: list[str] = list(nominal.parameter_names)
+        self.rb_prior = _rigid_prior(nominal, uncertainty)
+        if rigid:
+            if self.planar:
+                start = _planar_start(nominal)
+                lower = 1e-3 * np.abs(start)
+                self.rb = layout.add(PLANAR_NAMES, lower, np.inf, start, self.rb_prior, np.maximum(start, lower))
+            else:
+                theta = li.from_parameters(self.phi_nominal.reshape(-1, 10)).ravel()
+                names = [f"{t}_{k // 10 + 1}" for k, t in enumerate(li.THETA_NAMES * n)]
+                lower, upper = np.tile(li.LOWER, n), np.tile(li.UPPER, n)
+                self.rb = layout.add(names, lower, upper, 0.0, np.inf, np.clip(theta, lower, upper))
+        self.arm = slice(0, 0)
+        if armature:
+            # a gear's reflected rotor inertia can exceed its own link's inertia many times (the real UR10's wrist:
+            # 1.2 kg m^2 against M_44 <= 0.013): every joint's spread is the arm's largest diagonal inertia
+            top = float(np.diagonal(nominal.mass_matrix(_poses(nominal, 50)), axis1=-2, axis2=-1).max())
+            self.arm = layout.add([f"arm{j + 1}" for j in range(n)], 0.0, np.inf, 0.0,
+                                  uncertainty.armature_share * top, 1e-6 * top)
+        self.fric: list[slice] = []
+        for j, form in enumerate(self.forms):
+            if form is None:
+                self.fric.append(slice(0, 0))
+                continue
+            lo, hi = fr.bounds(form)
+            mean, std = fr.prior(form, float(torque_scale[j]), float(speed_scale[j]))
+            self.fric.append(layout.add(_friction_names(j, form), lo, hi, mean, std, fr.start(form, 1e-6, 1e-6)))
+        self.load = layout.add([f"fl{j + 1}" for j in range(n)], 0.0, MAX_LOAD, 0.0, 0.05, 1e-6) if load else slice(0, 0)
+        self.off = layout.add([f"off{j + 1}" for j in range(n)], -np.inf, np.inf, 0.0, np.inf, 0.0) if common else slice(0, 0)
+        self.bias = slice(0, 0)
+        if per_log:
+            self.bias = layout.add([f"bias{j + 1}@log{k + 1}" for k in range(n_logs) for j in range(n)],
+                                   -np.inf, np.inf, 0.0, np.inf, 0.0)
+        self.layout = layout
+        self.names = layout.names
+        self.lower, self.upper = np.array(layout.lower), np.array(layout.upper)
+        self.mean, self.std = np.array(layout.mean), np.array(layout.std)
+        self.x0 = np.clip(np.array(layout.x0), self.lower, self.upper)
+        self.has_prior = np.isfinite(self.std)
+        self.moving = moving
+        self.sigma = np.ones(n)
+        self.sigma_floor = SIGMA_FLOOR * np.asarray(torque_scale, dtype=float)
+        self.select(None)
+
+    # -------------------------------------------------------------------- rows
+    def select(self, rows: list[np.ndarray] | None) -> None:
+        """Use windows ``rows`` of each block (None: all)."""
+        self.rows = [np.arange(b.tau.shape[0]) if rows is None else rows[i] for i, b in enumerate(self.blocks)]
+        self.parts = []
+        for b, r in zip(self.blocks, self.rows):
+            part = dict(a=b.a[r], tau=b.tau[r], qdd=b.qdd[r], load=b.load[r], features=[f.take(r) for f in b.features],
+                        log=b.log)
+            if self.fixed is not None:
+                part["fixed"] = self.fixed[len(self.parts)][r]
+            self.parts.append(part)
+        self.n_rows = sum(len(r) for r in self.rows)
+
+    # ------------------------------------------------------------------ values
+    def phi(self, x: np.ndarray) -> np.ndarray:
+        """Rigid-body parameters at ``x``."""
+        if not self.rigid:
+            return self.phi_nominal
+        if self.planar:
+            return _planar_phi(x[self.rb])
+        return li.to_parameters(x[self.rb].reshape(-1, 10)).ravel()
+
+    def phi_jacobian(self, x: np.ndarray) -> np.ndarray | None:
+        """d phi / d (rigid-body coordinates), (p, k)."""
+        if not self.rigid:
+            return None
+        if self.planar:
+            return _planar_jacobian(x[self.rb])
+        return scipy.linalg.block_diag(*li.jacobian(x[self.rb].reshape(-1, 10)))
+
+    def prediction(self, x: np.ndarray, part: dict[str, Any]) -> np.ndarray:
+        """Modelled window-mean torque (W, n) of one block's selected windows."""
+        out = self.known(x, part)
+        for j, form in enumerate(self.forms):
+            if form is not None:
+                out[:, j] += fr.evaluate(form, x[self.fric[j]], part["features"][j])[0]
+        if self.load.stop > self.load.start:
+            out = out + part["load"] * x[self.load]
+        if self.off.stop > self.off.start:
+            out = out + x[self.off]
+        if self.bias.stop > self.bias.start:
+            k = part["log"]
+            out = out + x[self.bias][k * self.n:(k + 1) * self.n]
+        return out
+
+    def known(self, x: np.ndarray, part: dict[str, Any]) -> np.ndarray:
+        """The rigid-body and rotor-inertia part of the modelled torque (W, n) (the fixed part, when given)."""
+        if "fixed" in part:
+            return part["fixed"].copy()
+        out = np.einsum("wjp,p->wj", part["a"], self.phi(x))
+        if self.arm.stop > self.arm.start:
+            out = out + part["qdd"] * x[self.arm]
+        return out
+
+    def data_residual(self, x: np.ndarray) -> np.ndarray:
+        """Unweighted window residuals tau - model (rows, n), N m."""
+        return np.concatenate([p["tau"] - self.prediction(x, p) for p in self.parts])
+
+    def residual(self, x: np.ndarray) -> np.ndarray:
+        data = (self.data_residual(x) / self.sigma).ravel()
+        prior_x = self.phi(x) - self.phi_nominal if (self.rigid and not self.planar) else None
+        rows = [data]
+        if prior_x is not None:
+            rows.append(prior_x / self.rb_prior)
+        rows.append((x[self.has_prior] - self.mean[self.has_prior]) / self.std[self.has_prior])
+        return np.concatenate(rows)
+
+    def _data_jacobian(self, x: np.ndarray, phi_space: bool) -> np.ndarray:
+        """d(window residual)/d(variables), rows (rows * n), one column per variable (rigid-body columns in
+        phi when ``phi_space``)."""
+        n, p = self.n, len(self.rb_names)
+        width = len(self.names)
+        out = []
+        g = None if (phi_space and not self.planar) else self.phi_jacobian(x)
+        for part in self.parts:
+            w = part["tau"].shape[0]
+            jac = np.zeros((w, n, width))
+            if self.rigid:
+                a = part["a"]
+                jac[:, :, self.rb] = -(a if g is None else a @ g)
+            if self.arm.stop > self.arm.start:
+                idx = np.arange(self.arm.start, self.arm.stop)
+                jac[:, np.arange(n), idx] = -part["qdd"]
+            for j, form in enumerate(self.forms):
+                if form is not None:
+                    jac[:, j, self.fric[j]] = -fr.evaluate(form, x[self.fric[j]], part["features"][j])[1]
+            if self.load.stop > self.load.start:
+                jac[:, np.arange(n), np.arange(self.load.start, self.load.stop)] = -part["load"]
+            if self.off.stop > self.off.start:
+                jac[:, np.arange(n), np.arange(self.off.start, self.off.stop)] = -1.0
+            if self.bias.stop > self.bias.start:
+                k = part["log"]
+                jac[:, np.arange(n), self.bias.start + k * n + np.arange(n)] = -1.0
+            out.append(jac)
+        return np.concatenate(out).reshape(-1, width) if out else np.zeros((0, width))
+
+    def jacobian(self, x: np.ndarray, phi_space: bool = False) -> np.ndarray:
+        """d residual / d variables (a URDF robot's rigid-body columns in phi when ``phi_space``)."""
+        data = self._data_jacobian(x, phi_space=phi_space) / np.tile(self.sigma, self.n_rows)[:, None]
+        rows = [data]
+        if self.rigid and not self.planar:
+            g = np.eye(len(self.rb_names)) if phi_space else self.phi_jacobian(x)
+            block = np.zeros((g.shape[0], len(self.names)))
+            block[:, self.rb] = g / self.rb_prior[:, None]
+            rows.append(block)
+        prior = np.zeros((int(self.has_prior.sum()), len(self.names)))
+        prior[np.arange(prior.shape[0]), np.flatnonzero(self.has_prior)] = 1.0 / self.std[self.has_prior]
+        rows.append(prior)
+        return np.concatenate(rows)
+
+    # ----------------------------------------------------------------- solve
+    def linear_step(self, x: np.ndarray) -> np.ndarray:
+        """A Gauss-Newton step from ``x`` taken in phi space (where the data are linear in the rigid body),
+        then made feasible: each link's pseudo-inertia with its eigenvalues raised to a small positive floor,
+        the other quantities clipped to their bounds.  A start from which the constrained solve has little
+        left to do (none at all when the unconstrained posterior mode is already consistent)."""
+        jac = self.jacobian(x, phi_space=True)
+        r = self.residual(x)
+        step = np.linalg.lstsq(jac, -r, rcond=None)[0]
+        out = x + step
+        if self.rigid and not self.planar:
+            phi = self.phi(x) + step[self.rb]
+            pseudo = li.pseudo_inertia(phi.reshape(-1, 10))
+            evals, evecs = np.linalg.eigh(pseudo)
+            floor = 1e-6 * np.abs(evals).max(axis=-1, keepdims=True)
+            pseudo = (evecs * np.maximum(evals, floor)[..., None, :]) @ np.swapaxes(evecs, -1, -2)
+            out[self.rb] = li.from_parameters(li.parameters_of(pseudo)).ravel()
+        return np.clip(out, self.lower, self.upper)
+
+    def solve(self, x0: np.ndarray | None = None, max_nfev: int = 50) -> np.ndarray:
+        """The posterior mode from ``x0`` (default the nominal start): a feasible Gauss-Newton step in phi
+        space, then scipy's trust-region reflective least squares in the consistent coordinates."""
+        x0 = self.x0 if x0 is None else x0
+        x0 = np.clip(x0, self.lower, self.upper)
+        start = self.linear_step(x0)
+        if np.sum(self.residual(start) ** 2) > np.sum(self.residual(x0) ** 2):
+            start = x0
+        sol = least_squares(self.residual, start, jac=self.jacobian, bounds=(self.lower, self.upper), method="trf",
+                            x_scale="jac", max_nfev=max_nfev, xtol=1e-9, ftol=SOLVER_FTOL, gtol=1e-10)
+        return sol.x
+
+    def posterior(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, list[str]]:
+        """(values, covariance, prior mean, prior std, names): a URDF robot's rigid body in standard parameters,
+        the planar arm's in :data:`PLANAR_NAMES`, the rest as fitted (linearized at ``x``)."""
+        data = self._data_jacobian(x, phi_space=True) / np.tile(self.sigma, self.n_rows)[:, None]
+        mean, std = self.mean.copy(), self.std.copy()
+        values = x.copy()
+        names = list(self.names)
+        if self.rigid and not self.planar:
+            mean[self.rb], std[self.rb] = self.phi_nominal, self.rb_prior
+            values[self.rb] = self.phi(x)
+            names[self.rb] = self.rb_names
+        info = data.T @ data
+        has = np.isfinite(std)
+        info[np.flatnonzero(has), np.flatnonzero(has)] += 1.0 / std[has] ** 2
+        try:
+            cov = np.linalg.inv(info)
+            if not np.all(np.isfinite(cov)) or np.any(np.diag(cov) < 0):
+                raise np.linalg.LinAlgError
+        except np.linalg.LinAlgError:
+            evals, evecs = np.linalg.eigh(info)
+            inv = np.where(evals > 1e-12 * evals.max(), 1.0 / np.maximum(evals, 1e-300), np.inf)
+            cov = (evecs * np.where(np.isfinite(inv), inv, 0.0)) @ evecs.T
+            dead = np.abs(evecs[:, ~np.isfinite(inv)]).max(axis=1) > 1e-6 if (~np.isfinite(inv)).any() else np.zeros(len(x), bool)
+            cov[dead, dead] = np.inf
+        return values, cov, mean, std, names
+
+    def reweight(self, x: np.ndarray, n_eff: float) -> tuple[np.ndarray, np.ndarray]:
+        """Each joint's residual level (rms, dof-corrected) and the weight level inflated for correlation."""
+        rms_parts, rho_num, rho_den = [], np.zeros(self.n), np.zeros(self.n)
+        for part in self.parts:
+            r = part["tau"] - self.prediction(x, part)
+            rms_parts.append(r)
+            if r.shape[0] > 1:
+                rho_num += np.sum(r[1:] * r[:-1], axis=0)
+                rho_den += np.sum(r * r, axis=0)
+        r = np.concatenate(rms_parts)
+        dof = max(r.shape[0] - n_eff / self.n, 1.0)
+        rms = np.sqrt(np.sum(r**2, axis=0) / dof)
+        rho = np.clip(rho_num / np.maximum(rho_den, 1e-300), 0.0, MAX_CORRELATION)
+        level = rms * np.sqrt((1 + rho) / (1 - rho))
+        return rms, np.maximum(level, self.sigma_floor)
+
+
+def _poses(model: RobotModel, count: int, seed: int = 0) -> np.ndarray:
+    from impactid.model.files import joint_limits
+
+    lower, upper = joint_limits(model)
+    return lower + (upper - lower) * np.random.default_rng(seed).random((count, model.n_joints))
+
+
+# ------------------------------------------------------------------------------------- calibrate
 def calibrate(
     logs: Sequence[Log],
     nominal: RobotModel,
     window_s: float = DEFAULT_WINDOW_S,
     friction: bool = True,
-    fit: str = "all",
+    fit: str = "auto",
     offsets: str = "per-log",
     load: bool = False,
     torque_delay_s: float = 0.0,
     torque_bandwidth_hz: float = 0.0,
+    armature: bool | None = None,
+    uncertainty: NominalUncertainty | None = None,
+    forms: Sequence[str] = fr.FORMS,
+    folds: int = FOLDS,
+    quadrature: str = "auto",
 ) -> CalibrationResult:
-    """Identify the model's base parameters (and joint friction) from collision-free logs.
+    """Identify the model's rigid-body parameters, rotor inertia and joint friction from collision-free logs.
 
     Parameters
     ----------
     logs : sequence of Log
-        Collision-free data (for logs with truth, only the contact-free stretches are used).
+        Collision-free data on uniform clocks (for logs with truth, only the contact-free stretches are used).
     nominal : RobotModel
-        The model to calibrate: its structure, and what the fit cannot give (the planar arm's l3, the
-        total mass, gravity, the friction smoothing).
+        The model to calibrate: its structure, the prior's centre, and what the fit cannot give (the planar
+        arm's l3, the total mass, gravity, the friction smoothing).
     window_s : float
-        Length of the summing windows, s.
+        Length of the averaging windows, s.
     friction : bool
-        Identify the joint friction too (viscous, Coulomb and offset).
-    fit : {"all", "auto", "friction"}
-        ``"all"``: every base parameter and the friction, refused (naming them) when the data cannot
-        determine one.  ``"friction"``: only the friction, on top of the nominal rigid-body model.
-        ``"auto"``: the friction and those base parameters the motion determines (added one by one in the
-        order of a pivoted QR of the regressor while the condition number and every standard error stay
-        within bounds); the others keep their nominal values and are named in ``kept_nominal``.
+        Identify the joint friction too.
+    fit : {"auto", "all", "friction"}
+        ``"all"``: every rigid-body parameter (with the prior), the reflected rotor inertia (URDF robots) and
+        viscous-Coulomb friction.  ``"auto"``: the same, each joint's friction form chosen by held-out error
+        among ``forms`` (with or without a position-dependent offset).  ``"friction"``: viscous-Coulomb friction
+        only, on the nominal rigid-body model.  Nothing the prior can carry is refused: the result says what
+        the data determined.
     offsets : {"per-log", "common", "none"}
         Constant torque offsets per joint (a torque sensor's bias, a drive's asymmetry).  ``"per-log"``: one
         per log and joint, fitted with the rest so that they do not bias the parameters, but not kept in the
-        model (a joint-torque sensor's bias changes from run to run); reported as ``sensor_bias``.
+        model (a joint-torque sensor's bias changes from run to run); reported as ``bias{j}@log{k}``.
         ``"common"``: one per joint shared by every log, kept in the model's friction (Gautier's offset
-        term).  ``"none"``: no offsets.  The motion must separate an offset from gravity (a joint whose
-        gravity torque hardly changes over the motion cannot tell them apart).
+        term).  ``"none"``: no offsets.
+    load : bool
+        Fit a load-dependent friction per joint (a fraction of |tau_m|, bounded by :data:`MAX_LOAD`).
+    torque_delay_s, torque_bandwidth_hz : float
+        The drive's logging delay and first-order current filter, undone on tau_m before the fit.
+    armature : bool or None
+        Fit a reflected rotor inertia per joint (default: whenever the model can carry one and ``fit`` is
+        not ``"friction"``).
+    uncertainty : NominalUncertainty or None
+        The prior (default :class:`NominalUncertainty`).
+    forms : sequence of str
+        ``fit="auto"``: the friction forms to choose from (:data:`impactid.calibration.friction.FORMS`).
+    folds : int
+        ``fit="auto"``: contiguous folds for the held-out choice.
+    quadrature : {"auto", "left", "midpoint"}
+        Where each increment's velocity-dependent terms and torque are taken.  ``"left"``: at its first sample,
+        exact when the log samples every control tick of a zero-order-hold torque integrated semi-implicitly (the
+        simulated plant; a robot logged at its control rate).  ``"midpoint"``: at the mean of its two samples,
+        second-order accurate when a log step spans many control ticks (a 100 Hz log of a 1 kHz controller: on
+        the realistic UR10 plant the left rule biases the viscous coefficients by 3 %, the midpoint rule does not).
+        ``"auto"``: left at steps up to :data:`LEFT_QUADRATURE_MAX_DT`, midpoint above.
 
     Raises
     ------
     CalibrationError
-        Too little data, or parameters the motion does not excite (named).
+        Unusable data: too few collision-free windows, joints that do not move at all, bad options.
+
+    Notes
+    -----
+    The solves run with one BLAS thread: small dense factorizations on a busy machine are an order of
+    magnitude slower with more (measured here: 1.0 s against 0.07 s for one SVD of the fit's Jacobian).
     """
+    from threadpoolctl import threadpool_limits
+
+    with threadpool_limits(limits=1):
+        return _calibrate(logs, nominal, window_s, friction, fit, offsets, load, torque_delay_s, torque_bandwidth_hz,
+                          armature, uncertainty, forms, folds, quadrature)
+
+
+def _calibrate(logs: Sequence[Log], nominal: RobotModel, window_s: float, friction: bool, fit: str, offsets: str,
+               load: bool, torque_delay_s: float, torque_bandwidth_hz: float, armature: bool | None,
+               uncertainty: NominalUncertainty | None, forms: Sequence[str], folds: int,
+               quadrature: str) -> CalibrationResult:
+    t_start = time.perf_counter()
+    if quadrature not in QUADRATURES:
+        raise CalibrationError(f"quadrature must be one of {', '.join(QUADRATURES)}, got {quadrature!r}")
     if not logs:
         raise CalibrationError("no logs to calibrate from")
     if fit not in FIT_MODES:
         raise CalibrationError(f"fit must be one of {', '.join(FIT_MODES)}, got {fit!r}")
     if offsets not in OFFSET_MODES:
         raise CalibrationError(f"offsets must be one of {', '.join(OFFSET_MODES)}, got {offsets!r}")
-    common = offsets == "common" and friction
-    per_log = offsets == "per-log"
-    load = bool(load) and friction
+    unknown = sorted(set(forms) - set(fr.FORMS))
+    if unknown or not forms:
+        raise CalibrationError(f"friction forms must be among {', '.join(fr.FORMS)}, got {list(forms)!r}")
+    if not (isinstance(folds, int) and 2 <= folds <= 10):
+        raise CalibrationError(f"folds must be 2..10, got {folds!r}")
     for name, value, top in (("torque_delay_s", torque_delay_s, 0.1), ("torque_bandwidth_hz", torque_bandwidth_hz, 1e6)):
         if not (isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value) and 0 <= value <= top):
             raise CalibrationError(f"{name} must be a number in 0..{top:g}, got {value!r}")
     if not (isinstance(window_s, (int, float)) and np.isfinite(window_s) and window_s > 0):
         raise CalibrationError(f"the window must be a positive number of seconds, got {window_s!r}")
+    if fit != "friction" and not friction and fit == "auto":
+        fit = "all"
+    if fit == "friction" and not friction:
+        raise CalibrationError("--fit friction fits the friction: it cannot be combined with --no-friction")
+    uncertainty = uncertainty or NominalUncertainty()
     n = nominal.n_joints
     for log in logs:
         if log.n_joints != n:
             raise CalibrationError(f"a log has {log.n_joints} joints, the model ({nominal.robot}) has {n}")
         if not log.uniform:
             raise CalibrationError("a log's clock jitters; resample it first (Log.resampled())")
+    rigid = fit != "friction"
+    use_armature = (nominal.supports_armature and rigid) if armature is None else bool(armature)
+    if use_armature and not nominal.supports_armature:
+        raise CalibrationError(f"{nominal.robot}: this model cannot carry a reflected rotor inertia")
+    common, per_log = offsets == "common", offsets == "per-log"
+    load = bool(load) and friction
     smoothing = nominal.friction.smoothing
-    base = None if nominal.planar else base_parameters(nominal)
-    rb_names = nominal.parameter_names if base is None else base.names
-    kinds = ("fv", "fc") + (("off",) if common else ()) + (("fl",) if load else ())
-    friction_names = tuple(f"{kind}{i + 1}" for kind in kinds for i in range(n)) if friction else ()
-    friction_floors = np.array([MAX_LOAD_ERROR if name.startswith("fl") else MAX_FRICTION_ERROR for name in friction_names])
     if torque_delay_s or torque_bandwidth_hz:
         logs = [dataclasses.replace(log, tau_m=unfiltered(advanced(log.tau_m, torque_delay_s, log.dt), torque_bandwidth_hz, log.dt))
                 for log in logs]
-    bias_names = tuple(f"bias{j + 1}@log{k + 1}" for k in range(len(logs)) for j in range(n)) if per_log else ()
-    names = tuple(rb_names) + friction_names + bias_names
-    parts = []
-    n_samples = 0
-    for log in logs:
+    blocks: list[_Block] = []
+    for k, log in enumerate(logs):
         window = int(round(window_s / log.dt))
         if window < 1:
             raise CalibrationError(f"window {window_s!r} s is shorter than the sample period {log.dt!r} s")
         if window >= log.n_samples:
             raise CalibrationError(f"window {window_s!r} s is as long as a whole log ({log.n_samples * log.dt:g} s)")
-        a, b = _windows(log, nominal, base, window, friction, smoothing, common, load)
-        if per_log:  # this log's bias enters each window sum as window_s x bias
-            bias = np.zeros(a.shape[:2] + (len(bias_names),))
-            k = len(parts)
-            bias[:, :, k * n:(k + 1) * n] = window * log.dt * np.eye(n)
-            a = np.concatenate([a, bias], axis=-1)
-        parts.append((a, b))
-        n_samples += a.shape[0] * window
-    a = np.concatenate([p[0] for p in parts]).reshape(-1, len(names))
-    b = np.concatenate([p[1] for p in parts]).reshape(-1)
-    n_windows = a.shape[0] // n
-    n_fit = len(names) if fit == "all" else len(friction_names)
-    if a.shape[0] < 3 * n_fit:
+        midpoint = quadrature == "midpoint" or (quadrature == "auto" and log.dt > LEFT_QUADRATURE_MAX_DT)
+        block = _block(log, nominal, window, smoothing, k, midpoint)
+        if block is not None:
+            blocks.append(block)
+    n_windows = sum(b.tau.shape[0] for b in blocks)
+    if n_windows < MIN_WINDOWS:
         raise CalibrationError(
-            f"too little collision-free data: {n_windows} windows of {window_s:g} s give {a.shape[0]} equations, "
-            f"at least {3 * n_fit} are needed for {n_fit} parameters (record a longer motion, e.g. 10 s of "
-            "'impactid simulate --scenario excitation')"
-        )
-    phi_nominal = nominal.parameters()
-    rb_nominal = phi_nominal if base is None else base.reduce(phi_nominal)
-    limit = np.concatenate([_error_limits(nominal, base, rb_nominal, friction_floors), np.full(len(bias_names), np.inf)])
-    n_rb = len(rb_names)
-    nuisance = np.arange(n_rb + len(friction_names), len(names))
-    if fit == "all":
-        chosen = np.arange(len(names))
-        fitted = _solve(a, b, names, limit)
-        if fitted.problem:
-            raise CalibrationError(
-                f"the data cannot determine {fitted.problem}; record a longer or richer collision-free motion (e.g. "
-                "'impactid simulate --scenario excitation'), or fit only what it determines (--fit auto or "
-                "--fit friction)"
-            )
-        values, std, condition, resid = fitted.values, fitted.std, fitted.condition, fitted.resid
-        loads = [(name, v) for name, v in zip(names, values) if name.startswith("fl") and abs(v) > MAX_LOAD]
-        if loads:
-            raise CalibrationError(
-                f"the load-dependent friction {loads[0][0]} = {loads[0][1]:.3g} is not physical (> {MAX_LOAD:g}): it is "
-                "absorbing rigid-body model error; fit without --load-friction, or with --fit auto")
-    else:
-        if not friction:
-            raise CalibrationError(f"--fit {fit} fits the friction: it cannot be combined with --no-friction")
-        b = b - a[:, :n_rb] @ rb_nominal  # what the nominal rigid-body model leaves
-        friction_cols = _determined_friction(a, b, names, np.arange(n_rb, n_rb + len(friction_names)), nuisance,
-                                             friction_floors)
-        if friction_cols.size == nuisance.size:
-            raise CalibrationError("the data cannot determine any friction coefficient; record a longer "
-                                   "collision-free motion in which every joint moves both ways")
-        limit[n_rb:] = np.inf  # friction is judged by _determined_friction
-        chosen = (_excited_columns(a, b, names, limit, n_rb, friction_cols) if fit == "auto" else friction_cols)
-        fitted = _solve(a[:, chosen], b, tuple(names[i] for i in chosen), limit[chosen])
-        values = np.concatenate([rb_nominal, np.zeros(len(friction_names) + len(bias_names))])
-        values[chosen] += fitted.values
-        std = np.full(len(names), np.nan)
-        std[chosen] = fitted.std
-        condition, resid = fitted.condition, fitted.resid
-    kept = tuple(names[i] for i in range(n_rb + len(friction_names)) if i not in set(chosen.tolist())) if fit != "all" else ()
-    rb = values[:n_rb]
-    phi = rb if base is None else base.expand(rb, phi_nominal)
-    try:
-        model = nominal.with_parameters(phi, source="calibrated")
-    except ValueError as exc:
-        raise CalibrationError(f"the fit gives non-physical parameters ({exc})") from None
-    if model.planar and min(model.parameters()[:3]) <= 0:  # type: ignore[attr-defined]
-        raise CalibrationError("the fit gives non-physical parameters (an inertia a_i not positive)")
-    def kind(name: str) -> tuple[float, ...]:
-        if name not in kinds or not friction:
-            return (0.0,) * n
-        start = n_rb + kinds.index(name) * n
-        return tuple(float(x) for x in values[start:start + n])
+            f"too little collision-free data: {n_windows} windows of {window_s:g} s, at least {MIN_WINDOWS} are "
+            "needed (record a longer motion, e.g. 10 s of 'impactid excite')")
+    speed = np.concatenate([np.stack([np.abs(f.v).max(axis=1) for f in b.features], axis=1) for b in blocks])
+    moving = speed.max(axis=0) > MIN_SPEED
+    if not moving.any():
+        raise CalibrationError("the motion does not excite the dynamics at all (no joint moves; the joints must move)")
+    taus = np.concatenate([b.tau for b in blocks])
+    torque_scale = np.maximum(uncertainty.friction_share * np.percentile(np.abs(taus), 99, axis=0), uncertainty.friction_floor)
+    speed_scale = np.maximum(np.percentile(speed, 90, axis=0), 0.1)
+    base = base_parameters(nominal, armature=use_armature) if rigid else None
 
-    positive = {k: tuple(max(x, 0.0) for x in kind(k)) for k in ("fv", "fc", "fl")}
-    model = model.with_friction(JointFriction(positive["fv"], positive["fc"], smoothing, offset=kind("off"),
-                                              load=tuple(min(x, 0.5) for x in positive["fl"])))
+    def problem(joint_forms: Sequence[fr.JointForm | None], fixed: list[np.ndarray] | None = None) -> _Problem:
+        held = fixed is not None
+        return _Problem(blocks, nominal, rigid=rigid and not held, armature=use_armature and not held, forms=joint_forms,
+                        load=load, common=common, per_log=per_log, n_logs=len(logs), uncertainty=uncertainty,
+                        torque_scale=torque_scale, speed_scale=speed_scale, moving=moving, fixed=fixed)
+
+    plain = [fr.JointForm("coulomb") if friction else None for _ in range(n)]
+    prob = problem(plain)
+    x, rms = _weighted_fit(prob, prob.x0)
+    selection: dict[str, Any] = {}
+    chosen = plain
+    if fit == "auto" and friction:
+        chosen, selection, x = _choose_forms(problem, prob, x, forms, folds)
+        prob = problem(chosen)
+        x, rms = _weighted_fit(prob, x, _sigma_of(selection))
+    values, cov, mean, std, names = prob.posterior(x)
+    post_std = np.sqrt(np.maximum(np.diag(cov), 0.0))
+    model = _model_of(prob, x, nominal, chosen, smoothing)
+    try:
+        from impactid.model.files import check_physical
+
+        check_physical(model)
+    except ValueError as exc:  # the parametrization makes this unreachable; say so if it is not
+        raise CalibrationError(f"the fit gives a model that is not physically consistent ({exc})") from None
     total_mass = None
     if model.planar and all(log.base_wrench is not None for log in logs):
         total_mass = _total_mass(logs, model)
         model = dataclasses.replace(model, total_mass=total_mass)  # type: ignore[type-var]
+    # base parameters: what the data determined
+    # base parameters (rigid body and rotor inertia): what the data determined
+    if rigid:
+        n_rb = len(prob.rb_names)
+        ext = np.concatenate([np.arange(prob.rb.start, prob.rb.stop), np.arange(prob.arm.start, prob.arm.stop)])
+        n_arm = prob.arm.stop - prob.arm.start
+        if prob.planar:  # its nine lumped parameters, linearized from its coordinates
+            lift = scipy.linalg.block_diag(prob.phi_jacobian(x), np.eye(n_arm))
+            ext_values = np.concatenate([prob.phi(x), values[prob.arm]])
+        else:
+            lift = np.eye(ext.size)
+            ext_values = values[ext]
+        mat = base.matrix @ lift
+        base_names, base_values = base.names, base.matrix @ ext_values
+        base_std = np.sqrt(np.maximum(np.einsum("ij,jk,ik->i", mat, cov[np.ix_(ext, ext)], mat), 0.0))
+        base_prior = np.sqrt(np.einsum("ij,j,ij->i", mat, std[ext] ** 2, mat))
+        regressor = np.concatenate([p["a"] for p in prob.parts]).reshape(-1, n_rb)
+        if n_arm:
+            qdd = np.concatenate([p["qdd"] for p in prob.parts])
+            regressor = np.concatenate([regressor, (qdd[:, :, None] * np.eye(n)).reshape(-1, n)], axis=1)
+        a_base = regressor[:, base.independent]
+    else:
+        base_names, base_values, base_std, base_prior = (), None, None, None
+        a_base = np.zeros((prob.n_rows * n, 0))
+    condition = _condition(prob, x, a_base)
+    weak_names = tuple(f"joint{j + 1}" for j in range(n) if not moving[j])
+    with np.errstate(invalid="ignore", divide="ignore"):
+        undetermined = [nm for nm, s, p in zip(names, post_std, std) if np.isfinite(p) and s > DETERMINED_RATIO * p]
+    resid = prob.data_residual(x)
+    fit_time = time.perf_counter() - t_start
     return CalibrationResult(
-        model=model, names=names, values=values, std_errors=std,
-        fit_rms_nm=float(np.sqrt(np.mean(resid**2))) / window_s, condition_number=condition,
-        n_windows=n_windows, n_samples=n_samples, total_mass_kg=total_mass,
-        nominal_values=np.concatenate([rb_nominal, np.zeros(len(friction_names) + len(bias_names))]),
-        kept_nominal=kept, fit=fit,
+        model=model, names=tuple(names), values=values, std_errors=post_std,
+        fit_rms_nm=float(np.sqrt(np.mean(resid**2))), condition_number=condition, n_windows=n_windows,
+        n_samples=sum(b.samples for b in blocks), total_mass_kg=total_mass, nominal_values=mean,
+        kept_nominal=tuple(undetermined), fit=fit, prior_std=std, joint_rms_nm=np.sqrt(np.mean(resid**2, axis=0)),
+        joint_sigma_nm=prob.sigma.copy(), base_names=tuple(base_names), base_values=base_values, base_std=base_std,
+        base_prior_std=base_prior,
+        friction_forms=tuple("none" if f is None else f.label() for f in chosen), selection=selection,
+        weak=weak_names, fit_time_s=fit_time, uncertainty=uncertainty,
     )
 
 
-@dataclass(frozen=True)
-class _Fit:
-    values: np.ndarray
-    std: np.ndarray
-    condition: float
-    resid: np.ndarray
-    problem: str  # empty when every parameter is determined
-
-
-def _solve(a: np.ndarray, b: np.ndarray, names: Sequence[str], limit: np.ndarray) -> _Fit:
-    """Least squares with columns scaled to unit norm, standard errors from the residual, and the verdict."""
-    norms = np.linalg.norm(a, axis=0)
-    if np.any(norms == 0):
-        dead = [name for name, x in zip(names, norms) if x == 0]
-        return _Fit(np.zeros(len(names)), np.full(len(names), np.inf), float("inf"), b,
-                    f"{', '.join(dead[:6])}: the motion does not excite them at all (the joints must move)")
-    scaled = a / norms
-    u, s, vt = np.linalg.svd(scaled, full_matrices=False)
-    condition = float(s[0] / s[-1]) if s[-1] > 0 else float("inf")
-    values = (vt.T @ ((u.T @ b) / s)) / norms
-    resid = b - a @ values
-    sigma2 = float(resid @ resid) / max(a.shape[0] - len(names), 1)
-    std = np.sqrt(np.maximum(np.diag((vt.T / s**2) @ vt) * sigma2, 0.0)) / norms
-    poor = [name for name, e, lim in zip(names, std, limit) if e > lim]
-    problem = ""
-    if condition > MAX_CONDITION or poor:
-        weakest = names[int(np.argmax(np.abs(vt[-1])))]
-        which = ", ".join(poor[:6]) + (f" and {len(poor) - 6} more" if len(poor) > 6 else "") if poor else weakest
-        problem = f"{which} (condition number {condition:.3g}, limit {MAX_CONDITION:g})"
-    return _Fit(values, std, condition, resid, problem)
-
-
-def _determined_friction(a: np.ndarray, b: np.ndarray, names: Sequence[str], candidates: np.ndarray,
-                         always: np.ndarray, floors: np.ndarray) -> np.ndarray:
-    """Columns ``always`` plus those of ``candidates`` (friction coefficients) the data determines: fit them
-    all, drop the least determined candidate whose standard error exceeds max(its floor, FRICTION_RELATIVE_ERROR
-    x |value|) (``floors``: one per candidate, MAX_FRICTION_ERROR or MAX_LOAD_ERROR), refit, repeat."""
-    floor_of = {int(i): float(f) for i, f in zip(candidates, floors)}
-    cols = [int(i) for i in candidates]
-    while cols:
-        every = np.concatenate([np.asarray(cols, dtype=int), always]).astype(int)
-        fitted = _solve(a[:, every], b, [names[i] for i in every], np.full(every.size, np.inf))
-        values, std = fitted.values[:len(cols)], fitted.std[:len(cols)]
-        bound = np.maximum([floor_of[i] for i in cols], FRICTION_RELATIVE_ERROR * np.abs(values))
-        excess = std / bound
-        implausible = np.array([names[i].startswith("fl") and abs(v) > MAX_LOAD for i, v in zip(cols, values)])
-        excess = np.where(implausible, np.inf, excess)
-        if not np.isfinite(fitted.condition) or fitted.condition > MAX_CONDITION:
-            excess = np.where(np.isfinite(excess), excess, np.inf)
-        worst = int(np.argmax(excess))
-        if excess[worst] <= 1.0 and fitted.condition <= MAX_CONDITION:
+def _weighted_fit(prob: _Problem, x0: np.ndarray, sigma: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """The per-joint weighting loop: start from ``sigma`` (default: each joint's rms residual at ``x0``), fit,
+    re-measure each joint's level (inflated for correlation), refit, until the levels settle (within
+    :data:`REWEIGHT_TOLERANCE`) or :data:`REWEIGHTINGS` fits."""
+    prob.sigma = np.asarray(sigma, dtype=float) if sigma is not None else prob.reweight(x0, 0.0)[0]
+    x = x0
+    rms = prob.sigma
+    for _ in range(REWEIGHTINGS):
+        x = prob.solve(x)
+        rms, level = prob.reweight(x, float(len(x)))
+        settled = np.max(np.abs(level / prob.sigma - 1.0)) < REWEIGHT_TOLERANCE
+        prob.sigma = level
+        if settled:
             break
-        cols.pop(worst)
-    return np.sort(np.concatenate([np.asarray(cols, dtype=int), always]).astype(int))
+    return x, rms
 
 
-def _excited_columns(a: np.ndarray, b: np.ndarray, names: Sequence[str], limit: np.ndarray, n_rb: int,
-                     fr: np.ndarray) -> np.ndarray:
-    """Columns ``fr`` (friction, offsets) plus the rigid-body columns the data determines: start from all of
-    them and drop, one at a time, the least determined (largest standard error over its bound, or the
-    largest share of the weakest singular direction while the condition number is too high)."""
-    rb = list(range(n_rb))
-    while True:
-        cols = np.concatenate([np.asarray(rb, dtype=int), fr]).astype(int)
-        fitted = _solve(a[:, cols], b, [names[i] for i in cols], limit[cols])
-        if not fitted.problem or not rb:
-            return np.sort(cols)
-        ratio = fitted.std[:len(rb)] / limit[rb]
-        if fitted.condition > MAX_CONDITION or not np.all(np.isfinite(ratio)):
-            scaled = a[:, cols] / np.maximum(np.linalg.norm(a[:, cols], axis=0), 1e-300)
-            weakest = np.abs(np.linalg.svd(scaled, full_matrices=False)[2][-1][:len(rb)])
-            rb.pop(int(np.argmax(weakest)))
-        else:
-            rb.pop(int(np.argmax(ratio)))
+def _sigma_of(selection: dict[str, Any]) -> np.ndarray:
+    return np.asarray(selection.pop("_sigma"), dtype=float)
+
+
+def _choose_forms(problem: Any, prob: _Problem, x: np.ndarray, forms: Sequence[str], folds: int
+                  ) -> tuple[list[fr.JointForm], dict[str, Any], np.ndarray]:
+    """Each joint's friction form by held-out error.
+
+    Each block's windows are cut into ``folds`` contiguous stretches.  For each fold, the rigid body and
+    rotor inertia are fitted (with viscous-Coulomb friction) on the other folds only; then every candidate
+    friction form is fitted on those folds with that rigid body held, and scored on the fold neither saw.
+    A joint gets the simplest form unless a richer one lowers its held-out error by :data:`SELECTION_MARGIN`;
+    then, the same way, a position-dependent offset or not.
+    """
+    n = prob.n
+    sigma = prob.sigma.copy()
+    splits = [np.minimum((folds * np.arange(b.tau.shape[0])) // max(b.tau.shape[0], 1), folds - 1) for b in prob.blocks]
+    held = []
+    for k in range(folds):
+        train = [np.flatnonzero(sp != k) for sp in splits]
+        test = [np.flatnonzero(sp == k) for sp in splits]
+        prob.select(train)
+        xk = prob.solve(x, max_nfev=40)
+        prob.select(None)
+        held.append(([prob.known(xk, part) for part in prob.parts], train, test, xk))
+
+    def held_out(joint_forms: list[fr.JointForm]) -> np.ndarray:
+        """Held-out rms per fold and joint (folds, n), N m."""
+        out = np.zeros((folds, n))
+        for k, (fixed, train, test, xk) in enumerate(held):
+            cand = problem(joint_forms, fixed=fixed)
+            cand.sigma = sigma
+            start = _transfer(prob, xk, cand)
+            cand.select(train)
+            xs = cand.solve(start, max_nfev=100)
+            cand.select(test)
+            out[k] = np.sqrt(np.mean(cand.data_residual(xs) ** 2, axis=0))
+        cand.select(None)
+        return out
+
+    def better(richer: np.ndarray, simpler: np.ndarray) -> np.ndarray:
+        """Per joint: lower pooled held-out error by the margin, and lower on every fold."""
+        pooled = np.sqrt(np.mean(richer**2, axis=0)) < (1.0 - SELECTION_MARGIN) * np.sqrt(np.mean(simpler**2, axis=0))
+        return pooled & np.all(richer < simpler, axis=0)
+
+    simplest = "coulomb" if "coulomb" in forms else forms[0]
+    errors = {form: held_out([fr.JointForm(form) for _ in range(n)]) for form in forms}
+    best = []
+    current = np.empty((folds, n))
+    for j in range(n):
+        pick = simplest
+        for form in forms:
+            if form != pick and better(errors[form][:, j:j + 1], errors[pick][:, j:j + 1])[0]:
+                pick = form
+        best.append(pick)
+        current[:, j] = errors[pick][:, j]
+    with_position = held_out([fr.JointForm(f, position=True) for f in best])
+    use = better(with_position, current)
+    chosen = [fr.JointForm(f, position=bool(use[j])) for j, f in enumerate(best)]
+    table = {form: errors[form].tolist() for form in forms}
+    table["chosen+position"] = with_position.tolist()
+    selection = {"held_out_rms_nm": table, "folds": folds, "chosen": [c.label() for c in chosen],
+                 "margin": SELECTION_MARGIN, "rule": "a richer form must lower the pooled held-out rms by the margin "
+                 "and the rms of every fold", "_sigma": sigma.tolist()}
+    return chosen, selection, _transfer(prob, x, problem(chosen))
+
+
+def _transfer(src: _Problem, x: np.ndarray, dst: _Problem) -> np.ndarray:
+    """A starting point for ``dst`` from the solution ``x`` of ``src``: shared quantities carried over, the
+    friction of each joint started from the viscous-Coulomb values of ``src``."""
+    out = dst.x0.copy()
+    index = {name: i for i, name in enumerate(src.names)}
+    for i, name in enumerate(dst.names):
+        if name in index:
+            out[i] = x[index[name]]
+    for j, form in enumerate(dst.forms):
+        if form is None or src.forms[j] is None:
+            continue
+        if src.forms[j] != form:
+            s = dict(zip(src.forms[j].kinds(), x[src.fric[j]]))
+            out[dst.fric[j]] = fr.start(form, s.get("fv", 0.0), s.get("fc", 0.5 * s.get("phi1", 0.0)))
+    return np.clip(out, dst.lower, dst.upper)
+
+
+def _model_of(prob: _Problem, x: np.ndarray, nominal: RobotModel, forms: Sequence[fr.JointForm | None],
+              smoothing: float) -> RobotModel:
+    """The calibrated model at the solution ``x``."""
+    n = nominal.n_joints
+    phi = prob.phi(x)
+    try:
+        model = nominal.with_parameters(phi, source="calibrated") if prob.rigid else \
+            nominal.with_parameters(nominal.parameters(), source="calibrated")
+    except ValueError as exc:
+        raise CalibrationError(f"the fit gives non-physical parameters ({exc})") from None
+    if prob.arm.stop > prob.arm.start:
+        model = model.with_armature(x[prob.arm])
+    fv, fc, fs, vs = np.zeros(n), np.zeros(n), np.zeros(n), np.full(n, 0.05)
+    sig = np.zeros((3, n))
+    sig[1] = 1.0
+    pos = np.zeros((2, n))
+    for j, form in enumerate(forms):
+        if form is None:
+            continue
+        vals = dict(zip(form.kinds(), x[prob.fric[j]]))
+        fv[j] = vals.get("fv", 0.0)
+        fc[j] = vals.get("fc", 0.0)
+        fs[j] = vals.get("fs", 0.0)
+        vs[j] = vals.get("vs", 0.05)
+        if form.form == "sigmoid":
+            sig[:, j] = vals["phi1"], vals["phi2"], vals["phi3"]
+        if form.position:
+            pos[:, j] = vals["pa"], vals["pb"]
+    load = tuple(float(v) for v in x[prob.load]) if prob.load.stop > prob.load.start else ()
+    offset = tuple(float(v) for v in x[prob.off]) if prob.off.stop > prob.off.start else ()
+    friction = JointFriction(viscous=tuple(np.maximum(fv, 0.0)), coulomb=tuple(np.maximum(fc, 0.0)), smoothing=smoothing,
+                             offset=offset, load=tuple(min(max(v, 0.0), 0.5) for v in load),
+                             stribeck=tuple(np.maximum(fs, 0.0)), stribeck_velocity=tuple(vs),
+                             sigmoid=tuple(map(tuple, sig)) if sig[0].any() else (),
+                             position=tuple(map(tuple, pos)) if pos.any() else ())
+    return model.with_friction(friction)
+
+
+def _condition(prob: _Problem, x: np.ndarray, a_base: np.ndarray) -> float:
+    """Condition number of the weighted base regressor with the other fitted columns (unit-norm columns)."""
+    data = prob._data_jacobian(x, phi_space=True)
+    others = np.ones(len(prob.names), dtype=bool)
+    others[prob.rb] = False
+    others[prob.arm] = False
+    others[prob.bias] = False
+    mat = np.concatenate([a_base, data[:, others]], axis=1) / np.tile(prob.sigma, prob.n_rows)[:, None]
+    norms = np.linalg.norm(mat, axis=0)
+    mat = mat[:, norms > 0] / norms[norms > 0]
+    if mat.shape[1] == 0:
+        return float("inf")
+    s = np.linalg.svd(mat, compute_uv=False)
+    return float(s[0] / s[-1]) if s[-1] > 0 else float("inf")
 
 
 def _total_mass(logs: Sequence[Log], model: RobotModel) -> float:

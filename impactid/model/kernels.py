@@ -3,7 +3,8 @@
 numpy on arrays of three entries costs tens of microseconds per control tick; these numba
 functions evaluate the same formulas as :class:`impactid.model.planar3.Planar3Model` on one sample
 in about a microsecond.  ``theta`` is the model's lumped-parameter vector (9,), ``fric`` its friction
-(10,: viscous, Coulomb, smoothing, offset; see ``JointFriction.as_array``), ``grav`` the gravity magnitude.
+(10,: viscous, Coulomb, smoothing, offset; see ``JointFriction.as_array``) and optionally its reflected rotor
+inertia (13,: the armature after the friction), ``grav`` the gravity magnitude.
 :func:`sos_step` is generic (any number of channels).
 The returned "g" includes the model's friction: it enters every balance exactly where gravity does.
 The tests hold the kernels equal to the vectorized model.
@@ -33,6 +34,9 @@ def dynamics_terms(theta: np.ndarray, fric: np.ndarray, grav: float, q: np.ndarr
     m[1, 1] = a2 + a3 + 2 * b23 * c3
     m[1, 2] = m[2, 1] = a3 + b23 * c3
     m[2, 2] = a3
+    if fric.shape[0] >= 13:  # a reflected rotor inertia per joint after the friction (Planar3Model.armature)
+        for i in range(3):
+            m[i, i] += fric[10 + i]
     # dM/dq2 (entries 00, 01, 02) and dM/dq3 (entries 00, 01, 02, 11, 12)
     d2_00 = -2 * b12 * s2 - 2 * b13 * s23
     d2_01 = -b12 * s2 - b13 * s23

@@ -105,6 +105,9 @@ class Planar3Model(RobotModel):
         parameters); the base-wrench pipeline needs it for the arm's linear-momentum balance.
     friction : JointFriction
         Joint friction the model knows (none for the nominal model; identified by calibration).
+    armature : tuple of 3 float
+        Reflected rotor inertia per joint, kg m^2, added to the diagonal of M (zero unless identified: the
+        lumped parameters cannot carry it, since a3 enters every entry of M).
     """
 
     lengths: tuple[float, float, float]
@@ -113,6 +116,7 @@ class Planar3Model(RobotModel):
     source: str = "nominal"
     total_mass: float | None = None
     friction: JointFriction = field(default_factory=lambda: JointFriction.none(3))
+    armature: tuple[float, ...] = (0.0, 0.0, 0.0)
 
     def __post_init__(self) -> None:
         lengths = tuple(float(x) for x in self.lengths)
@@ -126,9 +130,16 @@ class Planar3Model(RobotModel):
         object.__setattr__(self, "lengths", lengths)
         object.__setattr__(self, "theta", theta)
         object.__setattr__(self, "gravity", float(self.gravity))
+        armature = tuple(float(x) for x in self.armature)
+        if len(armature) != 3 or not np.all(np.isfinite(armature)) or min(armature) < 0:
+            raise ValueError("Planar3Model needs 3 finite non-negative armature values (kg m^2)")
+        object.__setattr__(self, "armature", armature)
         # the compiled kernels' arguments, built once (not per control tick); a friction with terms the
         # kernels lack (Stribeck, sigmoid, position-dependent) takes the vectorized path instead
-        object.__setattr__(self, "_kernel", (np.asarray(theta), self.friction.as_array(), float(self.gravity)))
+        fric = self.friction.as_array()
+        if any(armature):
+            fric = np.concatenate([fric, armature])
+        object.__setattr__(self, "_kernel", (np.asarray(theta), fric, float(self.gravity)))
 
     # ---------------------------------------------------------------- identity
     @property
@@ -185,6 +196,8 @@ class Planar3Model(RobotModel):
         m[..., 1, 1] = a2 + a3 + 2 * b23 * c3
         m[..., 1, 2] = m[..., 2, 1] = a3 + b23 * c3
         m[..., 2, 2] = a3
+        if any(self.armature):
+            m = m + np.diag(self.armature)
         return m
 
     def mass_matrix_gradient(self, q: np.ndarray) -> np.ndarray:
@@ -385,7 +398,8 @@ class Planar3Model(RobotModel):
         return self.theta_array.copy()
 
     def regressor(self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> np.ndarray:
-        """Y (..., 3, 9), built term by term from the Lagrangian (:mod:`impactid.model.regressor`)."""
+        """Y (..., 3, 9), built term by term from the Lagrangian (:mod:`impactid.model.regressor`); the torque is
+        Y theta + armature * q_ddot."""
         from impactid.model.regressor import regressor as lumped_regressor
 
         return lumped_regressor(q, qd, qdd, gravity=self.gravity, friction=False)
@@ -416,6 +430,15 @@ class Planar3Model(RobotModel):
         """The same model knowing ``friction``."""
         return replace(self, friction=friction)
 
+    @property
+    def supports_armature(self) -> bool:
+        """True: the model carries a reflected rotor inertia per joint."""
+        return True
+
+    def with_armature(self, armature: Any) -> "Planar3Model":
+        """The same model with reflected rotor inertia ``armature`` (3,), kg m^2."""
+        return replace(self, armature=tuple(float(x) for x in np.asarray(armature, dtype=float).ravel()))
+
     # ---------------------------------------------------------------- serialization
     def to_dict(self) -> dict[str, Any]:
         """Plain-data form (JSON-friendly)."""
@@ -427,13 +450,14 @@ class Planar3Model(RobotModel):
             "source": self.source,
             "total_mass": self.total_mass,
             "friction": self.friction.to_dict(),
+            **({"armature": list(self.armature)} if any(self.armature) else {}),
         }
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> "Planar3Model":
         """Inverse of :meth:`to_dict`, strict: unknown or missing keys, wrong types and non-physical values
         (see :meth:`validate`) are errors naming the key."""
-        allowed = {"robot", "lengths", "theta", "gravity", "source", "total_mass", "friction"}
+        allowed = {"robot", "lengths", "theta", "gravity", "source", "total_mass", "friction", "armature"}
         unknown = sorted(set(data) - allowed)
         if unknown:
             raise ValueError(f"unknown model key {unknown[0]!r}")
@@ -464,6 +488,7 @@ class Planar3Model(RobotModel):
             source=str(data.get("source", "file")),
             total_mass=None if total_mass is None else float(total_mass),
             friction=JointFriction.from_dict(data.get("friction"), 3),
+            armature=_armature(data.get("armature", [0.0, 0.0, 0.0])),
         )
         model.validate()
         return model
@@ -490,6 +515,12 @@ def check_gravity(gravity: float) -> None:
     """Raise ValueError unless ``gravity`` is a plausible magnitude of Earth's gravity (9.0-10.5 m/s^2)."""
     if not (np.isfinite(gravity) and 9.0 <= gravity <= 10.5):
         raise ValueError(f"model gravity {gravity!r} is not a magnitude of Earth's gravity (9.0-10.5 m/s^2, acting along -z)")
+
+
+def _armature(value: Any) -> tuple[float, ...]:
+    if not (isinstance(value, list) and len(value) == 3 and all(_number(x) for x in value)):
+        raise ValueError("model 'armature' must be a list of 3 numbers (kg m^2)")
+    return tuple(float(x) for x in value)
 
 
 def _number(x: Any) -> bool:
