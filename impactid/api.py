@@ -73,9 +73,12 @@ class RobotLog:
     model : RobotModel
         The model the estimators use: the robot's nominal one, or the ``--model`` file's.
     note : str or None
-        What was done to the log on the way (resampling onto a uniform grid), or None.
+        What was done to the log on the way (resampling onto a uniform grid, splitting at gaps), or None.
     source : str
         Where the log came from (its path).
+    segments : tuple of Log
+        When the clock has gaps (:attr:`impactid.io.log.Log.gaps`): the stretches between them, each on a
+        uniform clock, processed apart (``log`` is the first); empty otherwise.
     """
 
     log: Any
@@ -83,6 +86,12 @@ class RobotLog:
     model: Any
     note: str | None
     source: str
+    segments: tuple[Any, ...] = ()
+
+    @property
+    def parts(self) -> tuple[Any, ...]:
+        """The log's segments, each on a uniform clock (the log itself when its clock has no gap)."""
+        return self.segments or (self.log,)
 
 
 def read_log(path: str | Path, *, robot: str | None = None, columns: str | None = None,
@@ -126,31 +135,67 @@ def model_for(spec: Any, model_file: str | Path | None = None) -> Any:
     return nominal_model(spec)
 
 
+MIN_SEGMENT_SAMPLES = 10
+"""Segments of a log (between clock gaps) shorter than this are left out, and said so."""
+
+
 def prepare_log(log: Any, spec: Any, model: Any) -> tuple[Any, str | None]:
     """Check the log's units against the robot (:mod:`impactid.io.plausibility`) and put it on a uniform
-    clock; returns (log, note), the note saying what was resampled (None when nothing was)."""
+    clock; returns (log, note), the note saying what was resampled (None when nothing was).  A log whose clock
+    has gaps is refused here (InputError): :func:`prepare_segments` splits it."""
+    parts, note = prepare_segments(log, spec, model)
+    if len(parts) > 1:
+        raise InputError(f"{note}; this command takes one stretch at a time")
+    return parts[0], note
+
+
+def prepare_segments(log: Any, spec: Any, model: Any) -> tuple[list[Any], str | None]:
+    """:func:`prepare_log` for a log whose clock may have gaps: split at every gap (:meth:`Log.segments`),
+    each segment checked and put on a uniform clock, segments shorter than :data:`MIN_SEGMENT_SAMPLES` left
+    out; returns (segments, note), the note saying what was split, resampled and left out."""
+    from impactid.io.log import MAX_DROP_RATIO
     from impactid.io.plausibility import check_log
 
-    check_log(log, model, spec.limits())
-    note = None
-    if not log.uniform:
-        drops, longest = log.drops
-        note = (f"the clock jitters by up to {100 * log.jitter:.0f} % of its {1e3 * log.dt:.3g} ms period"
-                + (f" and drops {drops} stretch(es) of up to {1e3 * longest:.3g} ms" if drops else "")
-                + ": resampled onto a uniform grid on the log's own clock (linear interpolation)")
-        log = log.resampled()
-    return log, note
+    pieces = log.segments()
+    notes: list[str] = []
+    if len(pieces) > 1:
+        spans = ", ".join(f"{seg.t[0]:.6g}-{seg.t[-1]:.6g} s" for seg in pieces[:6]) + (", ..." if len(pieces) > 6 else "")
+        longest = max(float(seg.meta["segment"]["gap_before_s"] or 0.0) for seg in pieces)
+        notes.append(f"the clock has {len(pieces) - 1} gap(s) longer than {MAX_DROP_RATIO:g} periods (the longest "
+                     f"{longest:.3g} s): split into {len(pieces)} segments processed apart ({spans})")
+    short = [seg for seg in pieces if seg.n_samples < MIN_SEGMENT_SAMPLES]
+    if short:
+        notes.append(f"{len(short)} segment(s) shorter than {MIN_SEGMENT_SAMPLES} samples left out")
+    pieces = [seg for seg in pieces if seg.n_samples >= MIN_SEGMENT_SAMPLES]
+    if not pieces:
+        raise InputError(f"no stretch of the log between its clock's gaps has {MIN_SEGMENT_SAMPLES} samples")
+    out, resampled = [], []
+    for seg in pieces:
+        check_log(seg, model, spec.limits())
+        if not seg.uniform:
+            resampled.append(seg)
+            seg = seg.resampled()
+        out.append(seg)
+    if resampled:
+        jitter = max(seg.jitter for seg in resampled)
+        drops = sum(seg.drops[0] for seg in resampled)
+        longest = max(seg.drops[1] for seg in resampled)
+        notes.append(f"the clock jitters by up to {100 * jitter:.0f} % of its {1e3 * resampled[0].dt:.3g} ms period"
+                     + (f" and drops {drops} stretch(es) of up to {1e3 * longest:.3g} ms" if drops else "")
+                     + ": resampled onto a uniform grid on the log's own clock (linear interpolation)")
+    return out, "; ".join(notes) or None
 
 
 def open_log(path: str | Path, *, robot: str | None = None, ee: str | None = None, columns: str | None = None,
              topic: str | None = None, model_file: str | Path | None = None) -> RobotLog:
-    """Read a log, resolve its robot and model, check it and put it on a uniform clock (see
-    :func:`read_log`, :func:`robot_of`, :func:`model_for`, :func:`prepare_log`)."""
+    """Read a log, resolve its robot and model, check it and put it on a uniform clock, split at its clock's
+    gaps (see :func:`read_log`, :func:`robot_of`, :func:`model_for`, :func:`prepare_segments`)."""
     raw = read_log(path, robot=robot, columns=columns, topic=topic)
     spec = robot_of(raw, robot, ee)
     model = model_for(spec, model_file)
-    log, note = prepare_log(raw, spec, model)
-    return RobotLog(log=log, robot=spec, model=model, note=note, source=str(path))
+    parts, note = prepare_segments(raw, spec, model)
+    return RobotLog(log=parts[0], robot=spec, model=model, note=note, source=str(path),
+                    segments=tuple(parts) if len(parts) > 1 else ())
 
 
 # ------------------------------------------------------------------------------------------ simulate
@@ -159,7 +204,7 @@ PLANAR_SCENARIOS = {"paper": 3, "link1": 1, "link2": 2}
 
 
 def simulate(scenario: str = "paper", *, robot: str = "planar3", ee: str | None = None, link: int | None = None,
-             sensors: str = "ideal", seed: int = 0) -> tuple[Any, Any]:
+             sensors: str = "ideal", seed: int = 0, trajectory: str | Path | None = None) -> tuple[Any, Any]:
     """Simulate one run; returns (log with its truth, the scenario).
 
     Parameters
@@ -175,6 +220,8 @@ def simulate(scenario: str = "paper", *, robot: str = "planar3", ee: str | None 
         Sensor preset.
     seed : int
         Seed of the scenario draw and the sensor noise.
+    trajectory : path or None
+        ``scenario="excitation"``: a trajectory file from ``impactid excite`` to run instead of random sinusoids.
     """
     from impactid.plant import excitation_scenario, random_scenario, simulate as run_plant
     from impactid.robots import get_robot
@@ -186,8 +233,20 @@ def simulate(scenario: str = "paper", *, robot: str = "planar3", ee: str | None 
         raise InputError(f"--scenario {scenario} is the planar arm's; on {spec.name} use --scenario impact --link K")
     if link is not None and scenario != "impact":
         raise InputError("--link goes with --scenario impact")
+    if trajectory is not None and scenario != "excitation":
+        raise InputError("--trajectory goes with --scenario excitation")
     if scenario == "excitation":
-        drawn = excitation_scenario(scenario_rng, sensors=sensors, robot=spec)
+        designed = None
+        if trajectory is not None:
+            from impactid.calibration.excitation import ExcitationError, read_trajectory
+
+            try:
+                designed = read_trajectory(trajectory)
+            except ExcitationError as exc:
+                raise InputError(str(exc)) from None
+            if len(designed.offset) != spec.n_joints:
+                raise InputError(f"--trajectory {trajectory}: {len(designed.offset)} joints, {spec.name} has {spec.n_joints}")
+        drawn = excitation_scenario(scenario_rng, sensors=sensors, robot=spec, trajectory=designed)
     elif scenario == "two-contact":
         if spec.planar:
             raise InputError("--scenario two-contact needs an n-DoF robot (the planar arm takes one contact at a time)")
@@ -247,7 +306,9 @@ def identify(run: RobotLog | str | Path, *, estimator: Any = "momentum", thresho
     Returns
     -------
     Identification
-        Every event (``.events``, ``.collisions``, ``.first``), the residual and the thresholds used.
+        Every event (``.events``, ``.collisions``, ``.first``), the residual and the thresholds used.  A log
+        split at its clock's gaps is identified segment by segment (the thresholds from the first segment's
+        window) and the results joined in time order (the residual: the segments' one after the other).
     """
     from impactid.estimators import make
     from impactid.identification import Prior, identify_log
@@ -261,39 +322,129 @@ def identify(run: RobotLog | str | Path, *, estimator: Any = "momentum", thresho
         raise InputError("--prior-d, --prior-angle and --prior-normal apply to the planar arm only")
     if isinstance(thresholds, str):
         thresholds = thresholds_from(thresholds, est, run.robot)
-    return identify_log(run.log, est, run.model, calibrate_s=threshold_window, thresholds=thresholds, prior=prior)
+    parts = run.parts
+    first = identify_log(parts[0], est, run.model, calibrate_s=threshold_window, thresholds=thresholds, prior=prior)
+    if len(parts) == 1:
+        return first
+    # a log split at its clock's gaps: every segment apart, with the first segment's thresholds
+    later = thresholds if thresholds is not None else first.thresholds
+    results = [first] + [identify_log(seg, est, run.model, thresholds=later, prior=prior) for seg in parts[1:]]
+    from impactid.identification import Identification
+
+    offsets = np.cumsum([0] + [seg.n_samples for seg in parts[:-1]])
+    return Identification(
+        events=sorted((e for r in results for e in r.events), key=lambda e: e.t_detect),
+        residual=np.concatenate([r.residual for r in results]),
+        thresholds=first.thresholds if first.thresholds.ndim == 1 else np.concatenate([r.thresholds for r in results]),
+        glitches=[(int(k + off), ch) for r, off in zip(results, offsets) for k, ch in r.glitches])
 
 
 # ----------------------------------------------------------------------------------------- calibrate
 def calibrate(runs: Sequence[RobotLog], *, model: Any = None, window_s: float = 0.05, friction: bool = True,
-              fit: str = "all", offsets: str = "per-log", load_friction: bool = False, torque_delay_s: float = 0.0,
-              torque_bandwidth_hz: float = 0.0) -> Any:
+              fit: str = "auto", offsets: str = "per-log", load_friction: bool = False, torque_delay_s: float = 0.0,
+              torque_bandwidth_hz: float = 0.0, validate: Sequence[RobotLog] = (), holdout: float = 0.0,
+              prior_scale: float = 1.0) -> Any:
     """Identify the robot's dynamic parameters and friction from collision-free logs (all of one robot;
-    :func:`impactid.calibration.calibrate` says what each option does).  ``model`` is the nominal model to
-    start from (default: the first log's)."""
-    from impactid.calibration import calibrate as fit_model
+    :func:`impactid.calibration.calibrate` says what each option does), and validate the result on data the fit
+    did not see.
+
+    Parameters
+    ----------
+    runs : sequence of RobotLog
+        The logs to fit (every segment of each).
+    model : RobotModel or None
+        The nominal model to start from (default: the first log's).
+    validate : sequence of RobotLog
+        Held-out logs (``--validate``).
+    holdout : float
+        The last fraction of every fitted log (each of its segments) held out instead of fitted, 0..0.9.
+    prior_scale : float
+        Every spread of the prior (:class:`impactid.calibration.NominalUncertainty`) times this.
+
+    Returns
+    -------
+    CalibrationResult
+        With ``validation`` (:class:`impactid.calibration.validate.Validation`) when anything was held out.
+    """
+    from impactid.calibration import NominalUncertainty, calibrate as fit_model
+    from impactid.calibration.validate import validate as held_out_floors
 
     check_positive(window_s, "--window")
+    check_positive(prior_scale, "--prior-scale")
     for value, flag, top in ((torque_delay_s, "--torque-delay", 0.1), (torque_bandwidth_hz, "--torque-bandwidth", 1e6)):
         if not (math.isfinite(value) and 0 <= value <= top):
             raise InputError(f"{flag} must be a number in 0..{top:g}, got {value:g}")
+    if not (math.isfinite(holdout) and 0 <= holdout <= 0.9):
+        raise InputError(f"--holdout must be a fraction in 0..0.9, got {holdout:g}")
     nominal = model if model is not None else runs[0].model
-    return fit_model([r.log for r in runs], nominal, window_s=window_s, friction=friction, fit=fit, offsets=offsets,
-                     load=load_friction, torque_delay_s=torque_delay_s, torque_bandwidth_hz=torque_bandwidth_hz)
+    fitted, held, starts, sources = [], [], [], []
+    for run in runs:
+        for k, part in enumerate(run.parts):
+            name = run.source if len(run.parts) == 1 else f"{run.source}#{k + 1}"
+            if holdout > 0:
+                cut = int(round(part.n_samples * (1.0 - holdout)))
+                fitted.append(part.slice(0, cut))
+                held.append(part)
+                starts.append(cut)
+                sources.append(f"{name}: the last {100 * holdout:.0f} % ({part.t[cut] - part.t[0]:.3g}-"
+                               f"{part.t[-1] - part.t[0]:.3g} s from its start)")
+            else:
+                fitted.append(part)
+    for run in validate:
+        for k, part in enumerate(run.parts):
+            held.append(part)
+            starts.append(0)
+            sources.append(run.source if len(run.parts) == 1 else f"{run.source}#{k + 1}")
+    result = fit_model(fitted, nominal, window_s=window_s, friction=friction, fit=fit, offsets=offsets,
+                       load=load_friction, torque_delay_s=torque_delay_s, torque_bandwidth_hz=torque_bandwidth_hz,
+                       uncertainty=NominalUncertainty().scaled(prior_scale))
+    if held:
+        try:
+            check = held_out_floors(nominal, result.model.with_unidentifiable_of(nominal), held, sources, starts)
+        except ValueError as exc:
+            raise InputError(f"held-out data: {exc}") from None
+        result = replace(result, validation=check)
+    return result
+
+
+# -------------------------------------------------------------------------------------------- excite
+def excite(*, robot: str = "planar3", ee: str | None = None, duration_s: float = 10.0, rate_hz: float = 1000.0,
+           harmonics: int = 5, max_hz: float | None = None, speed: float = 1.0, seed: int = 0,
+           out: str | Path | None = None, budget: int = 1500) -> Any:
+    """Design an exciting trajectory for ``robot`` (:mod:`impactid.calibration.excitation`) and write it to ``out``
+    (CSV: a metadata line with its coefficients, then t, q, q_dot, q_ddot at ``rate_hz``); returns the design."""
+    from impactid.calibration.excitation import ExcitationError, design_excitation
+    from impactid.io.log import atomic_write_bytes
+    from impactid.robots import get_robot
+
+    check_seed(seed)
+    check_positive(rate_hz, "--rate")
+    if rate_hz > 10_000:
+        raise InputError(f"--rate must be at most 10000 Hz, got {rate_hz:g}")
+    spec = get_robot(robot or "planar3", ee)
+    try:
+        design = design_excitation(spec, duration_s=duration_s, harmonics=harmonics, max_hz=max_hz, speed=speed,
+                                   seed=seed, budget=budget)
+    except ExcitationError as exc:
+        raise InputError(str(exc)) from None
+    if out is not None:
+        atomic_write_bytes(Path(out), design.to_csv_bytes(rate_hz))
+    return design
 
 
 def open_logs(paths: Sequence[str | Path], *, robot: str | None = None, ee: str | None = None,
               columns: str | None = None, topic: str | None = None,
               model_file: str | Path | None = None) -> list[RobotLog]:
-    """Several logs of one robot: the first log decides the robot and the model, every log is read, checked
-    and put on a uniform clock (see :func:`open_log`)."""
+    """Several logs of one robot: the first log decides the robot and the model, every log is read, checked,
+    put on a uniform clock and split at its clock's gaps (see :func:`open_log`)."""
     raws = [read_log(p, robot=robot, columns=columns, topic=topic) for p in paths]
     spec = robot_of(raws[0], robot, ee)
     model = model_for(spec, model_file)
     out = []
     for path, raw in zip(paths, raws):
-        log, note = prepare_log(raw, spec, model)
-        out.append(RobotLog(log=log, robot=spec, model=model, note=note, source=str(path)))
+        parts, note = prepare_segments(raw, spec, model)
+        out.append(RobotLog(log=parts[0], robot=spec, model=model, note=note, source=str(path),
+                            segments=tuple(parts) if len(parts) > 1 else ()))
     return out
 
 
@@ -319,8 +470,12 @@ def replay(paths: Sequence[str | Path], *, free: Sequence[str | Path] = (), robo
     extra = [NamedLog(Path(p).name, read_log(p, robot=robot, columns=columns, topic=topic)) for p in free]
     spec = robot_of(loaded[0].log, robot, ee)
     model = model_for(spec, model_file)
-    prepared = [NamedLog(x.name, prepare_log(x.log, spec, model)[0]) for x in loaded]
-    free_logs = [NamedLog(x.name, prepare_log(x.log, spec, model)[0]) for x in extra] or prepared[:1]
+    def split(named: Any) -> list[Any]:  # a log whose clock has gaps: its segments, processed apart
+        parts = prepare_segments(named.log, spec, model)[0]
+        return [NamedLog(named.name if len(parts) == 1 else f"{named.name}#{k + 1}", part) for k, part in enumerate(parts)]
+
+    prepared = [part for x in loaded for part in split(x)]
+    free_logs = [part for x in extra for part in split(x)] or prepared[:1]
     if len({x.name for x in prepared}) != len(prepared):
         raise InputError("two logs have the same file name; rename one")
     results = replay_logs(prepared, free_logs, spec, model, names, false_alarms_per_hour)
@@ -436,8 +591,8 @@ def tune(*, preset: str = "realistic", config: str | Path | None = None, free_lo
             if spec.name != s.robot:
                 raise InputError(f"{path}: recorded on {spec.name}, but the scenario set {s.name!r} runs {s.robot}")
             model = model_for(spec)
-            log, _ = prepare_log(raw, spec, model)
-            real_free.append(log_run(log, model, s))
+            for part in prepare_segments(raw, spec, model)[0]:
+                real_free.append(log_run(part, model, s))
     t0 = time.perf_counter()
     n_free = 0 if real_free else max(1, int(math.ceil(free_hours * 3600 / FREE_RUN_S)))
     sset = replace(s, free_run_s=FREE_RUN_S)
@@ -522,6 +677,6 @@ def sweep(spec: str | Path, *, seed: int = 0, workers: int | None = None, execut
     return {"meta": meta, "summary": table, "parquet": parquet is not None, "out": str(out_dir)}
 
 
-__all__ = ["InputError", "RobotLog", "bench", "calibrate", "identify", "model_for", "open_log", "open_logs",
-           "prepare_log", "read_log", "render_report", "replay", "robot_of", "scenario_sets", "simulate", "sweep",
+__all__ = ["InputError", "RobotLog", "bench", "calibrate", "excite", "identify", "model_for", "open_log", "open_logs",
+           "prepare_log", "prepare_segments", "read_log", "render_report", "replay", "robot_of", "scenario_sets", "simulate", "sweep",
            "thresholds_from", "tune"]

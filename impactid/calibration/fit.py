@@ -293,6 +293,9 @@ class CalibrationResult:
         Wall time of the fit, s.
     uncertainty : NominalUncertainty
         The prior used.
+    validation : Validation or None
+        Held-out floors, nominal against calibrated (:mod:`impactid.calibration.validate`; set by
+        :func:`impactid.api.calibrate`).
     """
 
     model: RobotModel
@@ -319,6 +322,7 @@ class CalibrationResult:
     weak: tuple[str, ...] = ()
     fit_time_s: float = 0.0
     uncertainty: NominalUncertainty = field(default_factory=NominalUncertainty)
+    validation: Any = None
 
     def interval(self, name: str, level: float = 0.95) -> tuple[float, float]:
         """The posterior interval of parameter ``name`` (Gaussian, ``level`` two-sided)."""
@@ -390,6 +394,7 @@ class CalibrationResult:
             "total_mass_kg": self.total_mass_kg,
             "fit_time_s": round(self.fit_time_s, 3),
             "prior": self.uncertainty.to_dict(),
+            "validation": None if self.validation is None else self.validation.to_dict(),
         }
 
 

@@ -35,7 +35,7 @@ def _commands() -> dict[str, Callable[[argparse.Namespace], int]]:
     return {name: getattr(commands, f"cmd_{name.replace('-', '_')}") for name in COMMANDS}
 
 
-COMMANDS = ("simulate", "identify", "calibrate", "replay", "bench", "tune", "sweep", "report", "estimators", "robots",
+COMMANDS = ("simulate", "identify", "calibrate", "excite", "replay", "bench", "tune", "sweep", "report", "estimators", "robots",
             "speed")
 
 DESCRIPTION = """\
@@ -79,6 +79,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--sensors", default="ideal", choices=SENSOR_NAMES, help="sensor preset")
     p.add_argument("--seed", type=int, default=0, help="seed of the scenario draw and the sensor noise")
     p.add_argument("--out", default="run.csv", help="output log, .csv or .npz")
+    p.add_argument("--trajectory", metavar="TRAJ.csv", help="--scenario excitation: run this impactid excite file")
 
     p = add("identify", "detect, isolate and identify every collision in a log",
             "Runs an estimator over a log and the shared stage over its residual; prints one line per event "
@@ -98,19 +99,22 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print one JSON object")
 
     p = add("calibrate", "identify a robot's dynamic parameters and friction from collision-free logs",
-            "Least squares on windowed momentum increments (no acceleration needed), reduced to base parameters; "
-            "what the data cannot determine is refused by name.")
+            "The posterior mode under a stated prior centred on the nominal model, on windowed momentum increments (no "
+            "acceleration needed), weighted per joint: physically consistent links, reflected rotor inertia, friction "
+            "forms chosen by held-out error.  Prints what the data determined, each parameter's posterior interval "
+            "and how far the data moved it, and (with --validate or --holdout) the free-motion floor per joint of the "
+            "nominal and the calibrated model on data the fit did not see.")
     p.add_argument("logs", nargs="+", help="collision-free logs (for logs with truth, the contact-free parts are used)")
     _robot_arg(p, default=None)
     _log_source_args(p)
     p.add_argument("--out", default="model.json", help="model file to write")
     p.add_argument("--model", help="nominal model JSON to start from (default: the robot's nominal model)")
-    p.add_argument("--window", type=float, default=0.05, help="summing window of the fit, s")
+    p.add_argument("--window", type=float, default=0.05, help="averaging window of the fit, s")
     p.add_argument("--no-friction", action="store_true", help="do not identify joint friction")
-    p.add_argument("--fit", default="all", choices=("all", "auto", "friction"),
-                   help="all: every base parameter and the friction (refused when the data cannot determine one); "
-                        "auto: the friction and the base parameters the motion determines, the rest nominal; "
-                        "friction: the friction only")
+    p.add_argument("--fit", default="auto", choices=("all", "auto", "friction"),
+                   help="auto: rigid body (with the prior), rotor inertia and each joint's friction form chosen by "
+                        "held-out error; all: the same with viscous-Coulomb friction on every joint; friction: the "
+                        "friction only, on the nominal rigid body")
     p.add_argument("--offsets", default="per-log", choices=("per-log", "common", "none"),
                    help="constant torque offsets: fitted per log and not kept (a sensor bias that changes between "
                         "runs), common to every log and kept in the model, or none")
@@ -122,6 +126,28 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--torque-bandwidth", type=float, default=0.0, metavar="HZ",
                    help="bandwidth of a first-order filter on the logged tau_m (the drive's current loop), Hz; "
                         "undone before the fit (0: none)")
+    p.add_argument("--validate", action="append", metavar="LOG",
+                   help="a held-out collision-free log: the floors of the nominal and the calibrated model on it "
+                        "(repeatable)")
+    p.add_argument("--holdout", type=float, default=0.0, metavar="F",
+                   help="hold out the last fraction F of every log (fit on the rest) and report the floors on it")
+    p.add_argument("--prior-scale", type=float, default=1.0, metavar="S",
+                   help="every spread of the prior (the nominal model's stated uncertainty) times S")
+
+    p = add("excite", "an exciting trajectory for calibration: run it on the robot, then calibrate from its log",
+            "A band-limited Fourier trajectory (Swevers et al. 1997) inside the joint, velocity and acceleration "
+            "limits, starting and ending at rest, optimised for the condition number of the base-parameter "
+            "regressor (with rotor inertia and friction).  Writes t, q, qd, qdd per sample (CSV).")
+    _robot_arg(p, default="planar3")
+    p.add_argument("--duration", type=float, default=10.0, metavar="S", help="length of the trajectory, s")
+    p.add_argument("--out", default="traj.csv", help="trajectory file to write (.csv)")
+    p.add_argument("--rate", type=float, default=1000.0, metavar="HZ", help="sample rate of the file, Hz")
+    p.add_argument("--harmonics", type=int, default=5, help="harmonics of the Fourier series")
+    p.add_argument("--max-hz", type=float, default=None, metavar="HZ",
+                   help="highest harmonic, Hz (default: the robot's, 1 Hz for an n-DoF arm)")
+    p.add_argument("--speed", type=float, default=1.0, metavar="F",
+                   help="fraction of the joint velocity and acceleration limits to use")
+    p.add_argument("--seed", type=int, default=0, help="seed of the optimisation's starting points")
 
     p = add("replay", "what real logs show: residual floor, thresholds, detections, friction",
             "Replays logs through every estimator: the free-motion residual floor per joint, the thresholds a "

@@ -43,7 +43,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     if out.is_dir():
         raise CliError(f"--out {out}: is a folder; give a file name ending in .csv or .npz")
     log, scenario = api.simulate(args.scenario, robot=args.robot, ee=getattr(args, "ee", None), link=args.link,
-                                 sensors=args.sensors, seed=args.seed)
+                                 sensors=args.sensors, seed=args.seed, trajectory=getattr(args, "trajectory", None))
     log.save(out)
     summary = (f"wrote {out}: {log.n_samples} samples at {1 / log.dt:.0f} Hz, {scenario.robot.name}, "
                f"sensors {args.sensors}")
@@ -144,29 +144,112 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     if out.is_dir():
         raise CliError(f"--out {out}: is a folder")
     api.check_positive(args.window, "--window")
-    runs = api.open_logs(args.logs, robot=args.robot, ee=getattr(args, "ee", None), columns=args.columns,
-                         topic=args.topic, model_file=args.model)
+    options = dict(robot=args.robot, ee=getattr(args, "ee", None), columns=args.columns, topic=args.topic)
+    runs = api.open_logs(args.logs, model_file=args.model, **options)
+    held = api.open_logs(args.validate, model_file=args.model, **options) if args.validate else []
     spec = runs[0].robot
+    for run in held:
+        if run.robot.name != spec.name:
+            raise CliError(f"--validate {run.source}: recorded on {run.robot.name}, the fitted logs on {spec.name}")
     result = api.calibrate(runs, window_s=args.window, friction=not args.no_friction, fit=args.fit,
                            offsets=args.offsets, load_friction=args.load_friction, torque_delay_s=args.torque_delay,
-                           torque_bandwidth_hz=args.torque_bandwidth)
-    doc = {"model": result.model.to_dict(), "calibration": {**result.to_dict(), "logs": [str(p) for p in args.logs]}}
+                           torque_bandwidth_hz=args.torque_bandwidth, validate=held, holdout=args.holdout,
+                           prior_scale=args.prior_scale)
+    notes = {run.source: run.note for run in runs + held if run.note}
+    doc = {"model": result.model.to_dict(), "calibration": {**result.to_dict(), "logs": [str(p) for p in args.logs],
+                                                            "log_notes": notes}}
     atomic_write_bytes(out, (_json(doc) + "\n").encode())
-    print(f"calibrated {spec.name} from {result.n_samples} collision-free samples in {result.n_windows} windows of {args.window:g} s")
-    fitted = [(k, v, e) for k, v, e in zip(result.names, result.values, result.std_errors) if k not in result.kept_nominal]
-    print(f"  fit residual {result.fit_rms_nm:.4g} N m rms, condition number {result.condition_number:.3g}, "
-          f"{len(fitted)} parameters fitted (--fit {result.fit})")
-    for name, value, err in fitted[:40]:
-        print(f"  {name:>10} = {value:12.6g} ± {err:.2g}")
-    if len(fitted) > 40:
-        print(f"  ... and {len(fitted) - 40} more (in {out})")
-    if result.kept_nominal:
-        kept = result.kept_nominal
-        print(f"  kept at their nominal values (the motion does not determine them): {len(kept)} base parameters "
-              f"({', '.join(kept[:8])}{', ...' if len(kept) > 8 else ''})")
-    if spec.planar:
-        print(f"  lengths from the fit: l1 = {result.model.lengths[0]:.5f} m, l2 = {result.model.lengths[1]:.5f} m")
+    for line in calibration_lines(result, spec, notes):
+        print(line)
     print(f"wrote {out}")
+    return 0
+
+
+def _joints(values: Any, digits: int = 2) -> str:
+    return " / ".join(f"{v:.{digits}f}" for v in values)
+
+
+def calibration_lines(result: Any, spec: Any, notes: dict[str, str] | None = None, max_rows: int = 60) -> list[str]:
+    """What ``impactid calibrate`` prints: the data used, what the data determined, each parameter's posterior
+    interval and how far the data moved it, the friction forms, the held-out floors."""
+    import numpy as np
+
+    from impactid.calibration.fit import DETERMINED_RATIO, MAX_CONDITION
+
+    lines = [f"calibrated {spec.name} from {result.n_samples} collision-free samples in {result.n_windows} windows "
+             f"({result.fit_time_s:.1f} s, --fit {result.fit})"]
+    for source, note in (notes or {}).items():
+        lines.append(f"  note: {source}: {note}")
+    lines.append(f"  each joint's residual level (its weight): {_joints(result.joint_sigma_nm, 3)} N m; fit residual "
+                 f"{result.fit_rms_nm:.4g} N m rms")
+    if result.weak:
+        lines.append(f"  not moving in the data (friction stays at the prior): {', '.join(result.weak)}")
+    if result.base_names:
+        det = result.base_determined
+        undetermined = [n for n, d in zip(result.base_names, det) if not d]
+        lines.append(f"  the data determined {int(det.sum())} of {len(det)} base parameters (posterior spread <= "
+                     f"{DETERMINED_RATIO:g} x the prior's); the other {len(undetermined)} stay near nominal"
+                     + (f": {', '.join(undetermined[:8])}{', ...' if len(undetermined) > 8 else ''}" if undetermined else ""))
+        cond = result.condition_number
+        lines.append(f"  condition number of the base regressor: {cond:.3g}" + (
+            f" (above {MAX_CONDITION:g}: the motion excites some directions poorly; the prior carries them)"
+            if cond > MAX_CONDITION else ""))
+    if result.friction_forms:
+        how = " (chosen by held-out error)" if result.selection else ""
+        lines.append(f"  friction per joint{how}: {', '.join(result.friction_forms)}")
+    lines.append(f"  {'parameter':>14} {'value':>12} {'95 % interval':>27} {'moved':>8} {'data':>6}")
+    rows = []
+    share, moved = result.data_share, result.moved
+    rigid = set(result.model.parameter_names) | {"l1", "l2"}
+    for i, name in enumerate(result.names):
+        if name in rigid:
+            continue
+        lo, hi = result.interval(name)
+        prior = np.isfinite(moved[i])
+        rows.append(f"  {name:>14} {result.values[i]:12.5g} [{lo:12.5g}, {hi:12.5g}] "
+                    f"{f'{moved[i]:+.1f} sd' if prior else '':>8} {f'{100 * share[i]:5.0f}%' if prior else '  (no prior)'}")
+    if result.base_values is not None:
+        z = 1.959963984540054
+        for name, v, sd, psd in zip(result.base_names, result.base_values, result.base_std, result.base_prior_std):
+            data = 100 * max(0.0, 1.0 - (sd / psd) ** 2) if psd > 0 and np.isfinite(psd) else 100.0
+            rows.append(f"  {name:>14} {v:12.5g} [{v - z * sd:12.5g}, {v + z * sd:12.5g}] {'':>8} {data:5.0f}%")
+    lines.extend(rows[:max_rows])
+    if len(rows) > max_rows:
+        lines.append(f"  ... and {len(rows) - max_rows} more (every standard parameter's posterior is in the model file)")
+    lines.append("  (moved: how far the data moved it from the prior's mean, in prior deviations; data: the data's share of "
+                 "its information)")
+    if result.validation is not None:
+        v = result.validation
+        floors = v.floor_p95_nm
+        lines.append(f"  held-out floor per joint (momentum observer p95, N m) on {v.seconds:.1f} s the fit did not see "
+                     f"({'; '.join(v.sources)}):")
+        lines.append(f"    nominal     {_joints(floors['nominal'])}")
+        lines.append(f"    calibrated  {_joints(floors['calibrated'])}  ({_joints(v.ratio)} of nominal)")
+        errors = v.model_error_rms_nm
+        lines.append(f"  model error rms (0.2 s windows, N m): nominal {_joints(errors['nominal'], 3)}, calibrated "
+                     f"{_joints(errors['calibrated'], 3)}")
+    if spec.planar:
+        lines.append(f"  lengths from the fit: l1 = {result.model.lengths[0]:.5f} m, l2 = {result.model.lengths[1]:.5f} m")
+    return lines
+
+
+# ------------------------------------------------------------------------------------------ excite
+def cmd_excite(args: argparse.Namespace) -> int:
+    """Write an exciting trajectory for calibration (see impactid.calibration.excitation)."""
+    from impactid import api
+
+    out = Path(args.out)
+    if out.suffix.lower() != ".csv":
+        raise CliError(f"--out {out}: the trajectory file must end in .csv")
+    if out.is_dir():
+        raise CliError(f"--out {out}: is a folder")
+    design = api.excite(robot=args.robot, ee=getattr(args, "ee", None), duration_s=args.duration, rate_hz=args.rate,
+                        harmonics=args.harmonics, max_hz=args.max_hz, speed=args.speed, seed=args.seed, out=out)
+    lines = design.summary()
+    for line in lines:
+        print(line)
+    print(f"wrote {out}: {design.n_samples(args.rate)} samples at {args.rate:g} Hz (t, q, qd, qdd per joint); run it on "
+          f"the robot, record a log, then: impactid calibrate LOG --robot {design.robot} --holdout 0.3")
     return 0
 
 

@@ -15,6 +15,7 @@ reason, and the others go on.  Estimators get read-only views of the measurement
 from __future__ import annotations
 
 import contextlib
+import functools
 import math
 import signal
 import threading
@@ -154,14 +155,31 @@ def _models(task: Task, nominal: Any) -> dict[str, Any]:
     return out
 
 
+EXCITATION_BUDGET = 300
+"""Condition numbers the bench's exciting-trajectory design may compute (``impactid excite`` takes 1500)."""
+
+
+@functools.lru_cache(maxsize=8)
+def designed_excitation(robot: Any) -> Any:
+    """The exciting trajectory ``impactid excite`` designs for ``robot`` (a name, a path or a RobotSpec), seed 0,
+    with the bench's budget: the same for every set and seed of the robot (cached per process)."""
+    from impactid.calibration.excitation import design_excitation
+    from impactid.robots import get_robot
+
+    spec = get_robot(robot) if isinstance(robot, str) else robot
+    return design_excitation(spec, budget=EXCITATION_BUDGET).trajectory
+
+
 def run_excitation(task: Task) -> dict[str, Any]:
-    """Simulate the set's excitation run and calibrate a model from it (picklable, pure)."""
+    """Simulate the set's excitation run (the robot's designed exciting trajectory, :func:`designed_excitation`)
+    and calibrate a model from it (picklable, pure)."""
     from impactid.calibration import CalibrationError, calibrate
     from impactid.plant import excitation_scenario, simulate
 
     scenario_rng, noise_rng, model_rng = task.generators()
     s = task.scenario_set
-    log = simulate(excitation_scenario(scenario_rng, sensors=s.sensors, robot=s.robot), noise_rng).resampled()
+    scenario = excitation_scenario(scenario_rng, sensors=s.sensors, robot=s.robot, trajectory=designed_excitation(s.robot))
+    log = simulate(scenario, noise_rng).resampled()
     try:
         # one run does not determine every parameter (a URDF robot's inertias, a friction coefficient of a
         # joint that moves little): those keep the values of a nominal model as wrong as the runs' (never

@@ -11,17 +11,18 @@ planar arm: m along the link from its joint) or by its world point ``contact_p*`
 ``# impactid {json}`` may carry metadata (the robot, its URDF hash, the scenario).
 
 Loading is strict: a missing or unknown column, a NaN or inf, a ragged row, a token that is not a
-decimal number, time that does not increase, a gap in time, or an empty file is refused with a
-:class:`LogError` whose one-line message names the problem.
+decimal number, time that does not increase, a step far shorter than the others, or an empty file is refused
+with a :class:`LogError` whose one-line message names the problem.
 
 Time is the log's own clock.  Real controllers sample with jitter (the UR10 logs in shared/data step
 10 and 12 ms; a Panda's real-time log steps 0.7-1.6 ms) and drop packets now and then (the Panda's: 2-9
 ms): every step within ``[MIN_STEP_RATIO, MAX_STEP_RATIO]`` times the median step is jitter; a step up
 to ``MAX_DROP_RATIO`` times the median is a drop, counted (:attr:`Log.drops`) and interpolated over
-when the log is resampled; a longer step is a gap and an error.  Steps within ``UNIFORM_TOLERANCE`` of
-the median (floating-point rounding of epoch timestamps) count as uniform; a log with more jitter or with
-drops is resampled onto a uniform grid on its own clock by :meth:`Log.resampled`, which records that it
-did.
+when the log is resampled; a longer step is a **gap**: the log is read whole, and :meth:`Log.segments`
+splits it there into stretches that are processed apart (:attr:`Log.gaps`, each segment's
+``meta["segment"]``).  Steps within ``UNIFORM_TOLERANCE`` of the median (floating-point rounding of epoch
+timestamps) count as uniform; a log with more jitter or with drops is resampled onto a uniform grid on its
+own clock by :meth:`Log.resampled`, which records that it did.
 """
 
 from __future__ import annotations
@@ -44,9 +45,10 @@ UNIFORM_TOLERANCE = 1e-3
 MIN_STEP_RATIO = 0.4
 """Shortest accepted time step, as a fraction of the median step."""
 MAX_STEP_RATIO = 1.6
+"""Longest step that is jitter, as a multiple of the median step (a longer one is a drop)."""
 MAX_DROP_RATIO = 20.0
-"""Longest step accepted as a dropped stretch (times the median step): 20 ms at 1 kHz, 0.2 s at 100 Hz."""
-"""Longest accepted time step, as a multiple of the median step (a longer one is a gap)."""
+"""Longest step interpolated over as a dropped stretch (times the median step): 20 ms at 1 kHz, 0.2 s at 100
+Hz; a longer step is a gap, where :meth:`Log.segments` splits the log."""
 MAX_NPZ_BYTES = 8 * 1024**3
 """Largest uncompressed NPZ content accepted."""
 MAX_NPZ_RATIO = 50
@@ -212,13 +214,35 @@ class Log:
     @property
     def drops(self) -> tuple[int, float]:
         """Dropped stretches of the clock: (count, longest step in s); steps longer than
-        ``MAX_STEP_RATIO`` times the period (see the module docstring)."""
+        ``MAX_STEP_RATIO`` times the period, up to ``MAX_DROP_RATIO`` times (see the module docstring)."""
         return self._clock[2], self._clock[3]
 
     @property
+    def gaps(self) -> tuple[int, ...]:
+        """Samples that start a new segment: the step before each is longer than ``MAX_DROP_RATIO`` times the
+        period (empty when the clock has no gap)."""
+        return self._clock[4]
+
+    @property
     def uniform(self) -> bool:
-        """Whether the clock is uniform within :data:`UNIFORM_TOLERANCE` and drops nothing."""
-        return self.jitter <= UNIFORM_TOLERANCE and self._clock[2] == 0
+        """Whether the clock is uniform within :data:`UNIFORM_TOLERANCE`, drops nothing and has no gap."""
+        return self.jitter <= UNIFORM_TOLERANCE and self._clock[2] == 0 and not self._clock[4]
+
+    def segments(self) -> list["Log"]:
+        """The stretches between the clock's gaps, each a log of its own (copies) whose ``meta["segment"]``
+        says which part of this log it is (index from 1, count, first and last sample, start and end time on
+        the log's clock, the gap before it in s); ``[self]`` when there is no gap."""
+        if not self.gaps:
+            return [self]
+        bounds = [0, *self.gaps, self.n_samples]
+        out = []
+        for k, (a, b) in enumerate(zip(bounds[:-1], bounds[1:])):
+            part = self.slice(a, b)
+            part.meta["segment"] = {"index": k + 1, "of": len(bounds) - 1, "samples": [a, b - 1],
+                                    "t": [float(self.t[a]), float(self.t[b - 1])],
+                                    "gap_before_s": None if a == 0 else round(float(self.t[a] - self.t[a - 1]), 6)}
+            out.append(part)
+        return out
 
     @property
     def has_truth(self) -> bool:
@@ -291,6 +315,9 @@ class Log:
         """
         if self.uniform:
             return self
+        if self.gaps:
+            raise LogError(f"the clock has {len(self.gaps)} gap(s) longer than {MAX_DROP_RATIO:g} x its period (the "
+                           f"first before sample {self.gaps[0]}): resample each of Log.segments() instead")
         dt = self.dt
         t0 = float(self.t[0])
         count = int(np.floor((float(self.t[-1]) - t0) / dt + 1e-9)) + 1
@@ -564,11 +591,11 @@ def _check_finite(arr: np.ndarray, name: str) -> None:
         raise LogError(f"{name} has a non-finite value at sample {int(idx[0])}")
 
 
-def _check_time(t: np.ndarray) -> tuple[float, float, int, float]:
-    """Check the clock; return (period, jitter, drops, longest drop in s) (see :attr:`Log.dt`,
-    :attr:`Log.jitter` and :attr:`Log.drops`)."""
+def _check_time(t: np.ndarray) -> tuple[float, float, int, float, tuple[int, ...]]:
+    """Check the clock; return (period, jitter, drops, longest drop in s, gaps) (see :attr:`Log.dt`,
+    :attr:`Log.jitter`, :attr:`Log.drops` and :attr:`Log.gaps`)."""
     if t.size < 2:
-        return 1e-3, 0.0, 0, 0.0
+        return 1e-3, 0.0, 0, 0.0, ()
     steps = np.diff(t)
     bad = np.flatnonzero(steps <= 0)
     if bad.size:
@@ -576,21 +603,22 @@ def _check_time(t: np.ndarray) -> tuple[float, float, int, float]:
         raise LogError(f"time does not increase at sample {k} (t={float(t[k])!r} after {float(t[k - 1])!r})")
     dt = float(np.median(steps))
     ratio = steps / dt
-    off = np.flatnonzero((ratio > MAX_DROP_RATIO) | (ratio < MIN_STEP_RATIO))
-    if off.size:
-        k = int(off[0]) + 1
-        kind = "a gap" if ratio[k - 1] > MAX_DROP_RATIO else "a step too short"
+    short = np.flatnonzero(ratio < MIN_STEP_RATIO)
+    if short.size:
+        k = int(short[0]) + 1
         raise LogError(
-            f"time has {kind} at sample {k} (step {float(steps[k - 1]):.6g} s, median {dt:.6g} s; steps within "
-            f"{MIN_STEP_RATIO:g}-{MAX_STEP_RATIO:g} x the median are jitter, up to {MAX_DROP_RATIO:g} x a dropped "
-            "stretch)"
+            f"time has a step too short at sample {k} (step {float(steps[k - 1]):.6g} s, median {dt:.6g} s; steps "
+            f"within {MIN_STEP_RATIO:g}-{MAX_STEP_RATIO:g} x the median are jitter, up to {MAX_DROP_RATIO:g} x a dropped "
+            "stretch, longer ones split the log into segments)"
         )
-    dropped = ratio > MAX_STEP_RATIO
-    kept = ratio[~dropped]
+    gap = ratio > MAX_DROP_RATIO
+    dropped = (ratio > MAX_STEP_RATIO) & ~gap
+    kept = ratio[~dropped & ~gap]
     jitter = float(np.max(np.abs(kept - 1.0))) if t.size >= 3 and kept.size else 0.0
     regular = steps[np.abs(ratio - 1.0) <= 0.05]
     longest = float(steps[dropped].max()) if dropped.any() else 0.0
-    return float(regular.mean()) if regular.size else dt, jitter, int(dropped.sum()), longest
+    gaps = tuple(int(k) + 1 for k in np.flatnonzero(gap))
+    return float(regular.mean()) if regular.size else dt, jitter, int(dropped.sum()), longest, gaps
 
 
 def atomic_write_bytes(path: str | os.PathLike[str], data: bytes) -> None:

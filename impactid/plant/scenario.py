@@ -9,7 +9,7 @@ import numpy as np
 from impactid.plant.impacts import PROFILES, Impact
 from impactid.plant.presets import PlantPreset, plant_preset
 from impactid.plant.sensors import Friction, SensorModel
-from impactid.plant.trajectory import Move, SinusoidTrajectory, TrapezoidalTrajectory
+from impactid.plant.trajectory import FourierTrajectory, Move, SinusoidTrajectory, TrapezoidalTrajectory
 from impactid.robots.planar_arm import RobotParams
 from impactid.robots import RobotSpec, get_robot
 
@@ -30,7 +30,7 @@ class Scenario:
 
     Parameters
     ----------
-    trajectory : TrapezoidalTrajectory or SinusoidTrajectory
+    trajectory : TrapezoidalTrajectory, SinusoidTrajectory, FourierTrajectory or RecordedTrajectory
         Reference motion the controller tracks.
     impacts : tuple of Impact
         Contacts during the run.  On the planar arm they must not overlap in time.
@@ -285,7 +285,8 @@ joint limits are closer)."""
 
 
 def excitation_scenario(
-    rng: np.random.Generator, *, sensors: str = "ideal", duration: float = 10.0, robot: str | RobotSpec = "planar3"
+    rng: np.random.Generator, *, sensors: str = "ideal", duration: float = 10.0, robot: str | RobotSpec = "planar3",
+    trajectory: FourierTrajectory | SinusoidTrajectory | None = None,
 ) -> Scenario:
     """A collision-free run that excites every dynamic parameter, for calibration.
 
@@ -305,9 +306,14 @@ def excitation_scenario(
         Length of the run, s.
     robot : str or RobotSpec
         The robot.
+    trajectory : FourierTrajectory, SinusoidTrajectory or None
+        A designed exciting trajectory (``impactid excite``, :mod:`impactid.calibration.excitation`) to run
+        instead of the random sinusoids (``rng`` and ``duration`` are then unused).
     """
     spec = get_robot(robot) if isinstance(robot, str) else robot
     preset = sensor_preset(sensors, spec)
+    if trajectory is not None:
+        return Scenario(trajectory=trajectory, robot=spec, **_parts(preset), name="excitation")
     weights = np.array([1.0, 0.8, 0.6, 0.45, 0.35])
     freqs = tuple((0.1 if spec.planar else EXCITATION_BASE_HZ) * k for k in range(1, 6))
     if spec.planar:

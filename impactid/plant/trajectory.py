@@ -1,4 +1,7 @@
-"""Trapezoidal-acceleration joint profiles (the paper's law of motion).
+"""Reference joint motions: trapezoidal-acceleration profiles (the paper's law of motion), sums of sinusoids,
+band-limited Fourier series (exciting trajectories for calibration) and recorded motions.
+
+Trapezoidal profiles:
 
 A move from ``q_a`` to ``q_b`` in time ``T`` follows q(t) = q_a + (q_b - q_a) s(t / T), where the
 normalized law s has a trapezoidal acceleration: it ramps up over a fraction ``ramp`` of the move,
@@ -208,6 +211,87 @@ class SinusoidTrajectory:
             "frequencies_hz": list(self.frequencies_hz), "phases": [list(p) for p in self.phases],
             "duration": self.duration, "fade": self.fade,
         }
+
+
+@dataclass(frozen=True)
+class FourierTrajectory:
+    """A band-limited periodic exciting trajectory (Swevers, Ganseman, Tukel, De Schutter and Van Brussel, IEEE
+    Trans. Robotics and Automation 1997): per joint i,
+
+        q_i(t) = c_i + sum_l [ a_il / (w l) sin(w l t) - b_il / (w l) cos(w l t) ],   w = 2 pi base_hz,
+
+    so q_dot_i = sum_l a_il cos(w l t) + b_il sin(w l t) and q_ddot_i = w sum_l l (b_il cos(w l t) - a_il sin(w l t)).
+    With sum_l a_il = 0 and sum_l l b_il = 0 (what :mod:`impactid.calibration.excitation` designs) the motion starts
+    and ends every period at rest with zero acceleration; past ``duration`` it holds still.
+
+    Parameters
+    ----------
+    offset : tuple of float
+        c_i, rad.
+    a, b : tuple of tuple of float
+        a_il and b_il, rad/s: one row per joint, one entry per harmonic l = 1..L.
+    base_hz : float
+        w / (2 pi), Hz: the period is 1 / base_hz.
+    duration : float
+        Length of the motion, s (a whole number of periods).
+    """
+
+    offset: tuple[float, ...]
+    a: tuple[tuple[float, ...], ...]
+    b: tuple[tuple[float, ...], ...]
+    base_hz: float
+    duration: float
+
+    @property
+    def end_time(self) -> float:
+        """End of the motion, s."""
+        return self.duration
+
+    def evaluate(self, t: np.ndarray | float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Reference q, q_dot, q_ddot at times ``t`` (each (N, n)); at rest at its start pose outside
+        [0, duration]."""
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        inside = (t >= 0) & (t <= self.duration)
+        tt = np.where(inside, t, 0.0)
+        a, b = np.asarray(self.a, dtype=float), np.asarray(self.b, dtype=float)  # (n, L)
+        w = 2 * np.pi * self.base_hz
+        harm = np.arange(1, a.shape[1] + 1)
+        arg = w * harm[None, :] * tt[:, None]  # (N, L)
+        sin, cos = np.sin(arg), np.cos(arg)
+        q = np.asarray(self.offset) + (sin @ (a / (w * harm)).T) - (cos @ (b / (w * harm)).T)
+        qd = cos @ a.T + sin @ b.T
+        qdd = w * (cos @ (b * harm).T - sin @ (a * harm).T)
+        qd[~inside] = 0.0
+        qdd[~inside] = 0.0
+        return q, qd, qdd
+
+    def to_dict(self) -> dict[str, object]:
+        """Plain-data form."""
+        return {"kind": "fourier", "offset": list(self.offset), "a": [list(r) for r in self.a],
+                "b": [list(r) for r in self.b], "base_hz": self.base_hz, "duration": self.duration}
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> "FourierTrajectory":
+        """Inverse of :meth:`to_dict` (strict: the keys, their shapes, finite numbers, a positive base frequency
+        and duration)."""
+        if not isinstance(data, dict) or data.get("kind") != "fourier":
+            raise ValueError("a Fourier trajectory must be a table with kind = 'fourier'")
+        unknown = sorted(set(data) - {"kind", "offset", "a", "b", "base_hz", "duration"})
+        if unknown:
+            raise ValueError(f"unknown Fourier trajectory key {unknown[0]!r}")
+        try:
+            offset = np.asarray(data["offset"], dtype=float)
+            a, b = np.asarray(data["a"], dtype=float), np.asarray(data["b"], dtype=float)
+            base, duration = float(data["base_hz"]), float(data["duration"])
+        except (KeyError, TypeError, ValueError) as exc:
+            raise ValueError(f"a Fourier trajectory needs offset, a, b, base_hz and duration ({exc})") from None
+        if offset.ndim != 1 or a.ndim != 2 or a.shape != b.shape or a.shape[0] != offset.size:
+            raise ValueError("a Fourier trajectory's a and b must be one row per joint of offset, of equal length")
+        if not (np.all(np.isfinite(offset)) and np.all(np.isfinite(a)) and np.all(np.isfinite(b))
+                and np.isfinite(base) and base > 0 and np.isfinite(duration) and duration > 0):
+            raise ValueError("a Fourier trajectory's numbers must be finite, its base_hz and duration positive")
+        return cls(offset=tuple(offset.tolist()), a=tuple(map(tuple, a.tolist())), b=tuple(map(tuple, b.tolist())),
+                   base_hz=base, duration=duration)
 
 
 @dataclass(frozen=True)
