@@ -67,7 +67,7 @@ def test_bad_arguments_give_one_line_and_exit_2(args, needle, tmp_path, capsys, 
 
 
 @pytest.mark.parametrize("case", ["missing column", "unknown column", "nan", "inf", "text", "ragged", "backwards",
-                                  "gap", "empty", "header only", "partial truth", "semicolons", "underscores"])
+                                  "step too short", "empty", "header only", "partial truth", "semicolons", "underscores"])
 def test_every_bad_log_is_refused_by_the_cli_with_one_line_and_exit_2(case, tmp_path, capsys):
     from test_log import BAD, _csv
 

@@ -70,9 +70,11 @@ def _drop_cols(text, name):
     return "\n".join(",".join(r[:j] + r[j + 1:]) for r in rows) + "\n"
 
 
-def _gap(text):
+def _short_step(text):
+    """A timestamp moved close to its predecessor: a step of a tenth of the period."""
     lines = text.splitlines()
-    return "\n".join(lines[:10] + lines[13:]) + "\n"
+    prev, nxt = float(lines[9].split(",")[0]), float(lines[10].split(",")[0])
+    return _mutate_line(text, 10, 0, repr(prev + 0.1 * (nxt - prev)))
 
 
 BAD = {
@@ -86,7 +88,7 @@ BAD = {
     "hex float": (lambda s: _mutate_line(s, 3, 1, "0x1p3"), "'0x1p3' is not a number"),
     "ragged": (lambda s: _ragged(s), "line 3 has"),
     "backwards": (lambda s: _mutate_line(s, 10, 0, "0.0"), "time does not increase"),
-    "gap": (_gap, "time has a gap at sample 9"),
+    "step too short": (_short_step, "time has a step too short at sample 9"),
     "empty": (lambda s: "", "empty file"),
     "header only": (lambda s: s.splitlines()[0] + "\n", "a header and no samples"),
     "partial truth": (lambda s: _drop_cols(s, "fx"), "missing column 'fx'"),

@@ -102,6 +102,10 @@ SIGMA_FLOOR = 1e-7
 MAX_CORRELATION = 0.9
 """Largest lag-one correlation of the window residuals counted (a variance inflation of at most 19x)."""
 SOLVER_FTOL = 1e-8
+SOLVER_ROUND = 40
+"""Evaluations per round of the constrained solve."""
+SOLVER_ROUND_GAIN = 1e-6
+"""A round of the solve that lowers the cost by less than this fraction of it ends the solve."""
 """Relative change of the cost at which the constrained solve stops (the last digits of a posterior mode
 are far below its posterior spread)."""
 
@@ -215,7 +219,8 @@ class BaseParameters:
 def base_parameters(model: RobotModel, samples: int = 60, seed: int = 0, armature: bool = False) -> BaseParameters:
     """Base parameters of ``model`` from its regressor at seeded random states (QR with column pivoting);
     with ``armature``, over the rigid-body parameters followed by a reflected rotor inertia per joint
-    (``arm1``..: joint 1's is never separable from link 1's inertia about its axis)."""
+    (``arm1``..: a joint's rotor inertia merges with its link's inertia about the joint's axis when that enters
+    M_kk alone -- joint 1 always; joint 2 when it is perpendicular to joint 1, as on the Panda and the UR arms)."""
     rng = np.random.default_rng(seed)
     n = model.n_joints
     q = rng.uniform(-np.pi, np.pi, (samples, n))
@@ -739,7 +744,7 @@ class _Problem:
             out[self.rb] = li.from_parameters(li.parameters_of(pseudo)).ravel()
         return np.clip(out, self.lower, self.upper)
 
-    def solve(self, x0: np.ndarray | None = None, max_nfev: int = 50) -> np.ndarray:
+    def solve(self, x0: np.ndarray | None = None, max_nfev: int = 200) -> np.ndarray:
         """The posterior mode from ``x0`` (default the nominal start): a feasible Gauss-Newton step in phi
         space, then scipy's trust-region reflective least squares in the consistent coordinates."""
         x0 = self.x0 if x0 is None else x0
@@ -747,9 +752,20 @@ class _Problem:
         start = self.linear_step(x0)
         if np.sum(self.residual(start) ** 2) > np.sum(self.residual(x0) ** 2):
             start = x0
-        sol = least_squares(self.residual, start, jac=self.jacobian, bounds=(self.lower, self.upper), method="trf",
-                            x_scale="jac", max_nfev=max_nfev, xtol=1e-9, ftol=SOLVER_FTOL, gtol=1e-10)
-        return sol.x
+        # in rounds: a posterior mode on the boundary of the physical set (a link the data would make thinner than
+        # MIN_THICKNESS_M) is crawled along for many evaluations that change nothing; stop when a round gains
+        # less than SOLVER_ROUND_GAIN of the cost
+        x, cost = start, 0.5 * float(np.sum(self.residual(start) ** 2))
+        left = max_nfev
+        while left > 0:
+            sol = least_squares(self.residual, x, jac=self.jacobian, bounds=(self.lower, self.upper), method="trf",
+                                x_scale="jac", max_nfev=min(SOLVER_ROUND, left), xtol=1e-9, ftol=SOLVER_FTOL, gtol=1e-10)
+            left -= max(int(sol.nfev), 1)
+            gain = cost - float(sol.cost)
+            x, cost = sol.x, float(sol.cost)
+            if sol.status != 0 or gain < SOLVER_ROUND_GAIN * cost:
+                break
+        return x
 
     def posterior(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, list[str]]:
         """(values, covariance, prior mean, prior std, names): a URDF robot's rigid body in standard parameters,

@@ -28,10 +28,16 @@ import numpy as np
 THETA_NAMES = ("alpha", "d1", "d2", "d3", "s12", "s23", "s13", "t1", "t2", "t3")
 """The log-Cholesky coordinates of one link, in order."""
 
-LOWER = np.array([-20.0, -20.0, -20.0, -20.0] + [-np.inf] * 6)
-UPPER = np.array([10.0, 10.0, 10.0, 10.0] + [np.inf] * 6)
-"""Bounds that keep the exponentials of a fit finite (alpha and d_i in [-20, 10]: masses from e^-40 to e^20
-kg, every consistent body of a robot inside); s and t are free."""
+MIN_THICKNESS_M = 1e-3
+"""Smallest e^d_i, m.  With J = U U^T, the mass is e^(2 alpha), the centre of mass is t, and the second moment
+about the centre of mass divided by the mass is L L^T, L the upper-left 3 x 3 block of U / e^alpha: the e^d_i
+are lengths, the body's spread along the factor's axes.  Keeping them above 1 mm keeps every fitted link a
+margin inside the physical set (a body flat to rounding error would pass or fail the loader's check by chance);
+the nominal links of the named robots are at least 2.7 mm thick this way (the Panda's link 2)."""
+LOWER = np.array([-20.0] + [float(np.log(MIN_THICKNESS_M))] * 3 + [-np.inf] * 6)
+UPPER = np.array([10.0] + [float(np.log(10.0))] * 3 + [np.inf] * 6)
+"""Bounds of the coordinates: masses from e^-40 to e^20 kg (alpha in [-20, 10]), spreads from
+:data:`MIN_THICKNESS_M` to 10 m; s and t are free."""
 
 _PIN_I = ((0, 0), (0, 1), (1, 1), (0, 2), (1, 2), (2, 2))
 """Entries of the 3 x 3 inertia in Pinocchio's order (Ixx, Ixy, Iyy, Ixz, Iyz, Izz)."""
