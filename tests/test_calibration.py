@@ -191,10 +191,13 @@ def test_calibrate_cli_writes_a_model_identify_uses(tmp_path):
     doc = json.loads(model.read_text())
     assert set(doc) == {"model", "calibration"} and doc["model"]["source"] == "calibrated"
     assert doc["calibration"]["condition_number"] < 1000
-    simulated(3, 3, "drive").save(run)
+    # a run of the same plant (its friction, rotor inertia and drive): the calibrated model identifies the impact
+    assert run_cli("simulate", "--scenario", "paper", "--sensors", "realistic", "--seed", "3", "--out", str(run))[0] == 0
     code, out, err = run_cli("identify", str(run), "--model", str(model), "--json")
     assert code == 0, err
-    assert json.loads(out)["status"] == "identified"
+    found = json.loads(out)
+    assert found["status"] == "identified" and found["link"] == 3
+    assert abs(found["d_c"] - 0.108) < 0.02 and abs(found["angle_deg"] + 115.1) < 3.0
 
 
 def test_calibrate_cli_refuses_bad_data_and_writes_nothing(tmp_path):

@@ -218,7 +218,7 @@ def test_unexpected_errors_are_one_line_naming_the_input_with_debug_for_more(tmp
 
     run = tmp_path / "run.csv"
     simulated(3).save(run)
-    monkeypatch.setattr(api, "prepare_log", lambda *a: (_ for _ in ()).throw(ZeroDivisionError("boom")))
+    monkeypatch.setattr(api, "prepare_segments", lambda *a: (_ for _ in ()).throw(ZeroDivisionError("boom")))
     code, _, err = call(capsys, "identify", str(run))
     assert code == 1 and "unexpected error" in err and str(run) in err and "--debug" in err and one_line(err)
     with pytest.raises(ZeroDivisionError):

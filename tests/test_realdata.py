@@ -225,9 +225,10 @@ def test_replay_on_the_real_ur10_logs(tmp_path, capsys):
 
 @needs_data
 def test_load_friction_is_not_claimed_where_it_only_absorbs_model_error():
-    """On the real UR10's 5.7 s with the nominal rigid body, a load term fits values near 1 (it scales with
-    |tau_m|, as the nominal model's gravity error does): every load coefficient is named as not determined
-    and the model equals the fit without it; --fit all refuses with the reason."""
+    """On the real UR10's 5.7 s with the nominal rigid body, the data do not determine a load term (it scales
+    with |tau_m|, as the nominal model's gravity error does): every load coefficient is named as not determined,
+    stays within its prior's spread of zero (bounded by 0.1), and the held-out floor is no worse than without it; with
+    the rigid body fitted too, none reaches the bound (one that did would be left out, and said so)."""
     from impactid.calibration import CalibrationError, calibrate, free_motion_floor
     from impactid.model import nominal_model
 
@@ -237,8 +238,8 @@ def test_load_friction_is_not_claimed_where_it_only_absorbs_model_error():
     plain = calibrate(half, model, window_s=0.05, fit="friction")
     loaded = calibrate(half, model, window_s=0.05, fit="friction", load=True)
     assert {f"fl{j}" for j in range(1, 7)} <= set(loaded.kept_nominal)
-    assert not loaded.model.friction.load_active
+    assert max(loaded.model.friction.load) < 0.05
     test = log.slice(log.n_samples // 2, log.n_samples)
-    np.testing.assert_allclose(free_motion_floor(loaded.model, test, 0.05), free_motion_floor(plain.model, test, 0.05))
-    with pytest.raises(CalibrationError, match="not physical|cannot determine"):
-        calibrate([log], model, window_s=0.05, fit="all", load=True)
+    assert np.all(free_motion_floor(loaded.model, test, 0.05) <= 1.05 * free_motion_floor(plain.model, test, 0.05))
+    full = calibrate([log], model, window_s=0.05, fit="all", load=True)
+    assert all(v < 0.099 for k, v in zip(full.names, full.values) if k.startswith("fl"))

@@ -77,6 +77,9 @@ its prior one (the data's share of its information at least 75 %)."""
 MAX_LOAD = 0.1
 """Largest plausible load-dependent friction coefficient (a gear losing 10 % of its torque to the load
 term): the fit's bound."""
+LOAD_AT_BOUND = 0.99
+"""A load coefficient fitted at this fraction of :data:`MAX_LOAD` or more is the term soaking up rigid-body
+model error (it scales with |tau_m|, as gravity does): it is left out, said so, and the rest refitted."""
 MIN_WINDOWS = 10
 """Fewest collision-free windows a calibration accepts."""
 MIN_SPEED = 0.01
@@ -301,6 +304,8 @@ class CalibrationResult:
     validation : Validation or None
         Held-out floors, nominal against calibrated (:mod:`impactid.calibration.validate`; set by
         :func:`impactid.api.calibrate`).
+    notes : tuple of str
+        What the fit left out, and why (a load term that reached its bound).
     """
 
     model: RobotModel
@@ -328,6 +333,7 @@ class CalibrationResult:
     fit_time_s: float = 0.0
     uncertainty: NominalUncertainty = field(default_factory=NominalUncertainty)
     validation: Any = None
+    notes: tuple[str, ...] = ()
 
     def interval(self, name: str, level: float = 0.95) -> tuple[float, float]:
         """The posterior interval of parameter ``name`` (Gaussian, ``level`` two-sided)."""
@@ -400,6 +406,7 @@ class CalibrationResult:
             "fit_time_s": round(self.fit_time_s, 3),
             "prior": self.uncertainty.to_dict(),
             "validation": None if self.validation is None else self.validation.to_dict(),
+            "notes": list(self.notes),
         }
 
 
@@ -559,6 +566,7 @@ class _Problem:
                  forms: Sequence[fr.JointForm], load: bool, common: bool, per_log: bool, n_logs: int,
                  uncertainty: NominalUncertainty, torque_scale: np.ndarray, speed_scale: np.ndarray,
                  moving: np.ndarray, fixed: list[np.ndarray] | None = None) -> None:
+        # load: False, True, or one bool per joint (the joints that get a load-dependent friction term)
         if fixed is not None and (rigid or armature):
             raise ValueError("a problem with a fixed rigid-body part fits neither the rigid body nor the armature")
         self.blocks = blocks
@@ -598,7 +606,10 @@ class _Problem:
             lo, hi = fr.bounds(form)
             mean, std = fr.prior(form, float(torque_scale[j]), float(speed_scale[j]))
             self.fric.append(layout.add(_friction_names(j, form), lo, hi, mean, std, fr.start(form, 1e-6, 1e-6)))
-        self.load = layout.add([f"fl{j + 1}" for j in range(n)], 0.0, MAX_LOAD, 0.0, 0.05, 1e-6) if load else slice(0, 0)
+        mask = np.broadcast_to(np.asarray(load, dtype=bool), (n,))
+        self.load_joints = np.flatnonzero(mask)
+        self.load = layout.add([f"fl{j + 1}" for j in self.load_joints], 0.0, MAX_LOAD, 0.0, 0.05, 1e-6) \
+            if self.load_joints.size else slice(0, 0)
         self.off = layout.add([f"off{j + 1}" for j in range(n)], -np.inf, np.inf, 0.0, np.inf, 0.0) if common else slice(0, 0)
         self.bias = slice(0, 0)
         if per_log:
@@ -652,7 +663,7 @@ class _Problem:
             if form is not None:
                 out[:, j] += fr.evaluate(form, x[self.fric[j]], part["features"][j])[0]
         if self.load.stop > self.load.start:
-            out = out + part["load"] * x[self.load]
+            out[:, self.load_joints] += part["load"][:, self.load_joints] * x[self.load]
         if self.off.stop > self.off.start:
             out = out + x[self.off]
         if self.bias.stop > self.bias.start:
@@ -702,7 +713,7 @@ class _Problem:
                 if form is not None:
                     jac[:, j, self.fric[j]] = -fr.evaluate(form, x[self.fric[j]], part["features"][j])[1]
             if self.load.stop > self.load.start:
-                jac[:, np.arange(n), np.arange(self.load.start, self.load.stop)] = -part["load"]
+                jac[:, self.load_joints, np.arange(self.load.start, self.load.stop)] = -part["load"][:, self.load_joints]
             if self.off.stop > self.off.start:
                 jac[:, np.arange(n), np.arange(self.off.start, self.off.stop)] = -1.0
             if self.bias.stop > self.bias.start:
@@ -981,6 +992,20 @@ def _calibrate(logs: Sequence[Log], nominal: RobotModel, window_s: float, fricti
         chosen, selection, x = _choose_forms(problem, prob, x, forms, folds)
         prob = problem(chosen)
         x, rms = _weighted_fit(prob, x, _sigma_of(selection))
+    notes: list[str] = []
+    rejected: list[str] = []
+    if load:
+        at_bound = [int(j) for j, v in zip(prob.load_joints, x[prob.load]) if v >= LOAD_AT_BOUND * MAX_LOAD]
+        if at_bound:
+            notes.append(f"load-dependent friction of joint(s) {', '.join(str(j + 1) for j in at_bound)} left out: "
+                         f"it reached its bound {MAX_LOAD:g}, absorbing rigid-body model error (it scales with |tau_m| as "
+                         "gravity does), not friction")
+            keep = np.ones(n, dtype=bool)
+            keep[at_bound] = False
+            load = keep if keep.any() else False
+            previous, prob = prob, problem(chosen)
+            x, rms = _weighted_fit(prob, _transfer(previous, x, prob), previous.sigma)
+            rejected = [f"fl{j + 1}" for j in at_bound]
     values, cov, mean, std, names = prob.posterior(x)
     post_std = np.sqrt(np.maximum(np.diag(cov), 0.0))
     model = _model_of(prob, x, nominal, chosen, smoothing)
@@ -1022,6 +1047,7 @@ def _calibrate(logs: Sequence[Log], nominal: RobotModel, window_s: float, fricti
     weak_names = tuple(f"joint{j + 1}" for j in range(n) if not moving[j])
     with np.errstate(invalid="ignore", divide="ignore"):
         undetermined = [nm for nm, s, p in zip(names, post_std, std) if np.isfinite(p) and s > DETERMINED_RATIO * p]
+    undetermined += rejected
     resid = prob.data_residual(x)
     fit_time = time.perf_counter() - t_start
     return CalibrationResult(
@@ -1032,7 +1058,7 @@ def _calibrate(logs: Sequence[Log], nominal: RobotModel, window_s: float, fricti
         joint_sigma_nm=prob.sigma.copy(), base_names=tuple(base_names), base_values=base_values, base_std=base_std,
         base_prior_std=base_prior,
         friction_forms=tuple("none" if f is None else f.label() for f in chosen), selection=selection,
-        weak=weak_names, fit_time_s=fit_time, uncertainty=uncertainty,
+        weak=weak_names, fit_time_s=fit_time, uncertainty=uncertainty, notes=tuple(notes),
     )
 
 
@@ -1165,7 +1191,9 @@ def _model_of(prob: _Problem, x: np.ndarray, nominal: RobotModel, forms: Sequenc
             sig[:, j] = vals["phi1"], vals["phi2"], vals["phi3"]
         if form.position:
             pos[:, j] = vals["pa"], vals["pb"]
-    load = tuple(float(v) for v in x[prob.load]) if prob.load.stop > prob.load.start else ()
+    load = np.zeros(n)
+    load[prob.load_joints] = x[prob.load]
+    load = tuple(float(v) for v in load) if prob.load.stop > prob.load.start else ()
     offset = tuple(float(v) for v in x[prob.off]) if prob.off.stop > prob.off.start else ()
     friction = JointFriction(viscous=tuple(np.maximum(fv, 0.0)), coulomb=tuple(np.maximum(fc, 0.0)), smoothing=smoothing,
                              offset=offset, load=tuple(min(max(v, 0.0), 0.5) for v in load),

@@ -184,6 +184,8 @@ def calibration_lines(result: Any, spec: Any, notes: dict[str, str] | None = Non
                  f"{result.fit_rms_nm:.4g} N m rms")
     if result.weak:
         lines.append(f"  not moving in the data (friction stays at the prior): {', '.join(result.weak)}")
+    for note in result.notes:
+        lines.append(f"  note: {note}")
     if result.base_names:
         det = result.base_determined
         undetermined = [n for n, d in zip(result.base_names, det) if not d]
