@@ -37,11 +37,12 @@ prior's are what the data *determined*.
 **Friction forms chosen by held-out error.**  ``fit="auto"`` fits each candidate friction form
 (:mod:`impactid.calibration.friction`: viscous-Coulomb, + Stribeck, the Panda's sigmoid; each with or
 without a position-dependent offset) on all but one contiguous fold of the data, scores it on the fold it
-did not see, and gives each joint the form with the lowest held-out error (a richer form must beat the
-simpler by :data:`SELECTION_MARGIN`).
+did not see (the residuals averaged over :data:`FLOOR_WINDOW_S`), and gives each joint the form with the lowest
+held-out error, a richer form only where it beats the simpler significantly (:data:`SELECTION_Z`).
 
-The planar arm's lumped parameters contain the link lengths that Eq. (9) needs (b12 / g2 = b13 / g3 = l1,
-b23 / g3 = l2); the calibrated planar model takes l1 and l2 from the fit.  The planar arm's total mass,
+**The planar arm** is fitted in its physical coordinates a_i, g_i, l1, l2 (:data:`PLANAR_NAMES`; the lumped
+b12 = g2 l1, b13 = g3 l1, b23 = g3 l2 follow), with the lengths' prior at a drawing's tolerance: Eq. (9) takes
+l1 and l2 from the model, and 10 s of torques say less about them than the drawing does.  The planar arm's total mass,
 which the base-wrench pipeline needs, is identified too when every log carries a base force sensor.
 """
 
@@ -84,8 +85,10 @@ MIN_WINDOWS = 10
 """Fewest collision-free windows a calibration accepts."""
 MIN_SPEED = 0.01
 """rad/s: a joint whose speed never exceeds this does not move; its friction stays at the prior."""
-SELECTION_MARGIN = 0.02
-"""``fit="auto"``: a richer friction form must lower a joint's held-out error by this fraction."""
+SELECTION_Z = 2.0
+"""``fit="auto"``: a richer friction form must lower a joint's held-out squared error by more than this many
+standard errors of the paired difference (a relative margin would never pass where sensor noise dominates the
+error, and always where it does not)."""
 FOLDS = 3
 """``fit="auto"``: contiguous folds of each log for the held-out choice of the friction forms."""
 RANK_TOLERANCE = 1e-8
@@ -989,7 +992,7 @@ def _calibrate(logs: Sequence[Log], nominal: RobotModel, window_s: float, fricti
     selection: dict[str, Any] = {}
     chosen = plain
     if fit == "auto" and friction:
-        chosen, selection, x = _choose_forms(problem, prob, x, forms, folds)
+        chosen, selection, x = _choose_forms(problem, prob, x, forms, folds, window_s)
         prob = problem(chosen)
         x, rms = _weighted_fit(prob, x, _sigma_of(selection))
     notes: list[str] = []
@@ -1083,15 +1086,33 @@ def _sigma_of(selection: dict[str, Any]) -> np.ndarray:
     return np.asarray(selection.pop("_sigma"), dtype=float)
 
 
-def _choose_forms(problem: Any, prob: _Problem, x: np.ndarray, forms: Sequence[str], folds: int
+def _grouped(prob: _Problem, r: np.ndarray, group: int) -> np.ndarray:
+    """Window residuals (rows, n) of ``prob``'s selected windows averaged over runs of ``group`` consecutive
+    windows of each block (a trailing incomplete run dropped)."""
+    out, start = [], 0
+    for part in prob.parts:
+        w = part["tau"].shape[0]
+        chunk = r[start:start + w]
+        start += w
+        m = (w // group) * group
+        if m:
+            out.append(chunk[:m].reshape(-1, group, r.shape[1]).mean(axis=1))
+    return np.concatenate(out) if out else np.zeros((0, r.shape[1]))
+
+
+def _choose_forms(problem: Any, prob: _Problem, x: np.ndarray, forms: Sequence[str], folds: int, window_s: float
                   ) -> tuple[list[fr.JointForm], dict[str, Any], np.ndarray]:
     """Each joint's friction form by held-out error.
 
     Each block's windows are cut into ``folds`` contiguous stretches.  For each fold, the rigid body and
     rotor inertia are fitted (with viscous-Coulomb friction) on the other folds only; then every candidate
     friction form is fitted on those folds with that rigid body held, and scored on the fold neither saw.
-    A joint gets the simplest form unless a richer one lowers its held-out error by :data:`SELECTION_MARGIN`;
-    then, the same way, a position-dependent offset or not.
+    The held-out error is scored on the window residuals averaged over :data:`FLOOR_WINDOW_S` (white sensor
+    noise averages out, a friction form's error does not).  A joint keeps the simplest form unless a richer one
+    lowers its held-out error significantly (by more than :data:`SELECTION_Z` standard errors of the paired
+    difference: on the real UR10's 2.8 s the form with merely the lowest error, a sigmoid on joint 2, doubles
+    the floor on the data after it); then, the same way and on every fold too, a position-dependent offset
+    (a function of the angle can extrapolate badly to angles the fit did not see).
     """
     n = prob.n
     sigma = prob.sigma.copy()
@@ -1105,9 +1126,9 @@ def _choose_forms(problem: Any, prob: _Problem, x: np.ndarray, forms: Sequence[s
         prob.select(None)
         held.append(([prob.known(xk, part) for part in prob.parts], train, test, xk))
 
-    def held_out(joint_forms: list[fr.JointForm]) -> np.ndarray:
-        """Held-out rms per fold and joint (folds, n), N m."""
-        out = np.zeros((folds, n))
+    def held_out(joint_forms: list[fr.JointForm]) -> tuple[np.ndarray, np.ndarray]:
+        """Held-out squared window residuals (all folds' held-out windows, n) and the fold of each."""
+        errors, fold = [], []
         for k, (fixed, train, test, xk) in enumerate(held):
             cand = problem(joint_forms, fixed=fixed)
             cand.sigma = sigma
@@ -1115,34 +1136,54 @@ def _choose_forms(problem: Any, prob: _Problem, x: np.ndarray, forms: Sequence[s
             cand.select(train)
             xs = cand.solve(start, max_nfev=100)
             cand.select(test)
-            out[k] = np.sqrt(np.mean(cand.data_residual(xs) ** 2, axis=0))
+            r = _grouped(cand, cand.data_residual(xs), group)
+            errors.append(r**2)
+            fold.append(np.full(r.shape[0], k))
         cand.select(None)
-        return out
+        return np.concatenate(errors), np.concatenate(fold)
 
-    def better(richer: np.ndarray, simpler: np.ndarray) -> np.ndarray:
-        """Per joint: lower pooled held-out error by the margin, and lower on every fold."""
-        pooled = np.sqrt(np.mean(richer**2, axis=0)) < (1.0 - SELECTION_MARGIN) * np.sqrt(np.mean(simpler**2, axis=0))
-        return pooled & np.all(richer < simpler, axis=0)
+    group = max(1, int(round(FLOOR_WINDOW_S / window_s)))
+
+    def better(richer: np.ndarray, simpler: np.ndarray, fold: np.ndarray, every_fold: bool) -> np.ndarray:
+        """Per joint: the richer form lowers the held-out squared error significantly (the paired difference's
+        mean above SELECTION_Z of its standard error, the windows' lag-one correlation counted), and with
+        ``every_fold`` on every fold too."""
+        diff = simpler - richer
+        m = diff.shape[0]
+        mean = diff.mean(axis=0)
+        centred = diff - mean
+        rho = np.clip(np.sum(centred[1:] * centred[:-1], axis=0) / np.maximum(np.sum(centred**2, axis=0), 1e-300), 0, 0.9)
+        se = centred.std(axis=0) * np.sqrt((1 + rho) / (1 - rho) / max(m, 1))
+        ok = mean > SELECTION_Z * np.maximum(se, 1e-300)
+        if every_fold:
+            ok &= np.all([diff[fold == k].mean(axis=0) > 0 for k in range(folds)], axis=0)
+        return ok
+
+    def rms(errors: np.ndarray, fold: np.ndarray) -> list[list[float]]:
+        return [np.sqrt(errors[fold == k].mean(axis=0)).tolist() for k in range(folds)]
 
     simplest = "coulomb" if "coulomb" in forms else forms[0]
     errors = {form: held_out([fr.JointForm(form) for _ in range(n)]) for form in forms}
+    fold = errors[simplest][1]
     best = []
-    current = np.empty((folds, n))
+    current = np.empty_like(errors[simplest][0])
     for j in range(n):
         pick = simplest
-        for form in forms:
-            if form != pick and better(errors[form][:, j:j + 1], errors[pick][:, j:j + 1])[0]:
+        for form in forms:  # a richer form that beats the current pick significantly
+            if form != pick and better(errors[form][0][:, j:j + 1], errors[pick][0][:, j:j + 1], fold, False)[0]:
                 pick = form
         best.append(pick)
-        current[:, j] = errors[pick][:, j]
+        current[:, j] = errors[pick][0][:, j]
     with_position = held_out([fr.JointForm(f, position=True) for f in best])
-    use = better(with_position, current)
+    use = better(with_position[0], current, fold, True)  # a function of q can extrapolate badly: every fold too
     chosen = [fr.JointForm(f, position=bool(use[j])) for j, f in enumerate(best)]
-    table = {form: errors[form].tolist() for form in forms}
-    table["chosen+position"] = with_position.tolist()
+    table = {form: rms(*errors[form]) for form in forms}
+    table["chosen+position"] = rms(*with_position)
     selection = {"held_out_rms_nm": table, "folds": folds, "chosen": [c.label() for c in chosen],
-                 "margin": SELECTION_MARGIN, "rule": "a richer form must lower the pooled held-out rms by the margin "
-                 "and the rms of every fold", "_sigma": sigma.tolist()}
+                 "rule": f"a richer form must lower the held-out squared error of {FLOOR_WINDOW_S:g} s means by more than "
+                 f"{SELECTION_Z:g} standard errors of the paired difference (a position-dependent offset: on every fold "
+                 "too)",
+                 "_sigma": sigma.tolist()}
     return chosen, selection, _transfer(prob, x, problem(chosen))
 
 
