@@ -1,4 +1,5 @@
-"""The README's generated blocks (Table 3, the robots table, the real-UR10 section) from the committed reports.
+"""The README's generated blocks (Table 3, the robots table, the real-UR10 section, the calibration figures) from the
+committed reports.
 
     python tools/readme_blocks.py          # rewrite them in README.md
 
@@ -164,11 +165,45 @@ def real_block(root: Path) -> str:
     return text
 
 
+def calibration_block(root: Path) -> str:
+    """"Identify your robot" on the real UR10, from ``reports/calibration/calibration.json``
+    (``tools/calibration_report.py``)."""
+    doc = json.loads((root / "reports" / "calibration" / "calibration.json").read_text())
+    ur = doc["real_ur10"]
+    floors = ur["floor_p95_nm"]
+    head = "| joint | 1 | 2 | 3 | 4 | 5 | 6 |\n|---|---|---|---|---|---|---|\n"
+    rows = [f"| held-out floor p95, {label} [N·m] | " + " | ".join(f"{x:.2f}" for x in floors[key]) + " |"
+            for key, label in (("nominal", "nominal model"), ("friction_only", "friction only (replay)"),
+                               ("calibrated", "calibrated"))]
+    for kind, label, digits in (("fc", "Coulomb [N·m]", 1), ("fv", "viscous [N·m·s/rad]", 1),
+                                ("arm", "rotor inertia [kg·m²]", 2)):
+        cells = []
+        for j in range(1, 7):
+            post = ur["posterior"].get(f"{kind}{j}")
+            cells.append("–" if post is None else f"{post['value']:.{digits}f} ({post['interval95'][0]:.{digits}f}–"
+                         f"{post['interval95'][1]:.{digits}f})")
+        rows.append(f"| {label}, 95 % interval | " + " | ".join(cells) + " |")
+    sims = doc["simulated"]
+    worst = max(max(s["model_error_ratio"]) for s in sims)
+    inside, total = sum(s["coefficients_inside"] for s in sims), sum(s["coefficients"] for s in sims)
+    slowest = max(s["fit_time_s"] for s in sims)
+    text = head + "\n".join(rows) + "\n\n"
+    text += (f"`{ur['command']}`: {ur['held_out_s']:.1f} s held out; the data determined {ur['base_determined']} of "
+             f"{ur['base_count']} base parameters (the rest stay near nominal); friction "
+             f"{', '.join(sorted(set(ur['friction_forms'])))} on every joint (held-out choice). Rotor inertia of joints 1 "
+             "and 2 is not separable from the link inertia about the same axis (only their sum shows). On simulated "
+             f"realistic plants of {', '.join(s['robot'] for s in sims)} (10 s of `impactid excite` motion, a held-out "
+             f"free-motion run): the calibrated model's error is at most {worst:.2f} of the nominal's on every joint, "
+             f"{inside} of {total} of the plants' friction and rotor-inertia coefficients lie within their 95 % "
+             f"intervals, the longest fit took {slowest:.0f} s.\n")
+    return text
+
+
 def blocks(root: Path = ROOT) -> dict[str, str]:
     """Every generated block by its marker name."""
     return {"table3": (root / "reports" / "reference" / "table3.md").read_text(), "robots": robots_block(root),
             "real": real_block(root), "anchors": anchors_block(root), "contact": contact_block(root),
-            "detectability": detectability_block(root)}
+            "detectability": detectability_block(root), "calibration": calibration_block(root)}
 
 
 def filled(readme: str, generated: dict[str, str]) -> str:
