@@ -67,7 +67,7 @@ def test_bad_arguments_give_one_line_and_exit_2(args, needle, tmp_path, capsys, 
 
 
 @pytest.mark.parametrize("case", ["missing column", "unknown column", "nan", "inf", "text", "ragged", "backwards",
-                                  "gap", "empty", "header only", "partial truth", "semicolons", "underscores"])
+                                  "step too short", "empty", "header only", "partial truth", "semicolons", "underscores"])
 def test_every_bad_log_is_refused_by_the_cli_with_one_line_and_exit_2(case, tmp_path, capsys):
     from test_log import BAD, _csv
 
@@ -219,7 +219,7 @@ def test_unexpected_errors_are_one_line_naming_the_input_with_debug_for_more(tmp
 
     run = tmp_path / "run.csv"
     simulated(3).save(run)
-    monkeypatch.setattr(api, "prepare_log", lambda *a: (_ for _ in ()).throw(ZeroDivisionError("boom")))
+    monkeypatch.setattr(api, "prepare_segments", lambda *a: (_ for _ in ()).throw(ZeroDivisionError("boom")))
     code, _, err = call(capsys, "identify", str(run))
     assert code == 1 and "unexpected error" in err and str(run) in err and "--debug" in err and one_line(err)
     with pytest.raises(ZeroDivisionError):

@@ -70,16 +70,17 @@ def _drop_cols(text, name):
     return "\n".join(",".join(r[:j] + r[j + 1:]) for r in rows) + "\n"
 
 
-def _gap(text):
-    """30 samples missing: longer than a dropped stretch (20 periods)."""
-    lines = text.splitlines()
-    return "\n".join(lines[:10] + lines[41:]) + "\n"
-
-
 def _drop(text):
     """3 samples missing: a dropped stretch, interpolated over."""
     lines = text.splitlines()
     return "\n".join(lines[:10] + lines[13:]) + "\n"
+
+
+def _short_step(text):
+    """A timestamp moved close to its predecessor: a step of a tenth of the period."""
+    lines = text.splitlines()
+    prev, nxt = float(lines[9].split(",")[0]), float(lines[10].split(",")[0])
+    return _mutate_line(text, 10, 0, repr(prev + 0.1 * (nxt - prev)))
 
 
 BAD = {
@@ -93,7 +94,7 @@ BAD = {
     "hex float": (lambda s: _mutate_line(s, 3, 1, "0x1p3"), "'0x1p3' is not a number"),
     "ragged": (lambda s: _ragged(s), "line 3 has"),
     "backwards": (lambda s: _mutate_line(s, 10, 0, "0.0"), "time does not increase"),
-    "gap": (_gap, "time has a gap at sample 9"),
+    "step too short": (_short_step, "time has a step too short at sample 9"),
     "empty": (lambda s: "", "empty file"),
     "header only": (lambda s: s.splitlines()[0] + "\n", "a header and no samples"),
     "partial truth": (lambda s: _drop_cols(s, "fx"), "missing column 'fx'"),
@@ -153,9 +154,10 @@ def test_jittered_clocks_are_accepted_and_resampled_on_their_own_clock():
     assert epoch.uniform and epoch.resampled() is epoch
 
 
-def test_a_dropped_stretch_is_counted_and_interpolated_a_longer_gap_is_refused(tmp_path, capsys):
+def test_a_dropped_stretch_is_counted_and_interpolated_a_longer_gap_splits_the_log(tmp_path, capsys):
     """A real-time log drops packets (a Panda's: 2-9 ms at 1 kHz): up to 20 periods the log loads, the drop is
-    counted and resampled over on the log's own clock (the original samples kept); beyond, it is a gap."""
+    counted and resampled over on the log's own clock (the original samples kept); beyond, it is a gap, where
+    the log splits into segments."""
     log = simulated(0).slice(0, 600)
     keep = np.r_[0:100, 105:300, 307:600]  # two drops: steps of 6 and 8 periods
     dropped = Log(t=log.t[keep], q=log.q[keep], qd=log.qd[keep], tau_m=log.tau_m[keep])
@@ -168,8 +170,8 @@ def test_a_dropped_stretch_is_counted_and_interpolated_a_longer_gap_is_refused(t
     code, out, err = call(capsys, "identify", str(path))
     assert code == 0 and "drops 1 stretch(es) of up to" in out, err
     far = np.r_[0:100, 125:600]
-    with pytest.raises(LogError, match="time has a gap at sample 100"):
-        Log(t=log.t[far], q=log.q[far], qd=log.qd[far], tau_m=log.tau_m[far])
+    parts = Log(t=log.t[far], q=log.q[far], qd=log.qd[far], tau_m=log.tau_m[far]).segments()
+    assert [p.n_samples for p in parts] == [100, 475] and parts[1].t[0] == log.t[125]
 
 
 def _npz(arrays, compressed=False):
