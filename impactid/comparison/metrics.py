@@ -13,6 +13,11 @@
 * **Error bars** (planar arm): how often the truth lies within +-1.96 of the identified contact's own
   standard uncertainty (``error_bars``: a rate per quantity, and the median uncertainty).
 * ``detection_strong``: detection among impacts of at least 50 N.
+* **Determinability** (n-DoF): ``determinable`` is the share of all impacts whose window determines the contact's
+  point and force (the bench's view, from the truth); beside it ``claimed_determinable``,
+  ``right_link_determinable`` and ``claim_error_determinable_m`` (claims among them and their error, on any link),
+  ``claim_error_non_determinable_m`` (claims the truth does not support), ``claimed_all`` (claims over all impacts)
+  and ``stage_agrees`` (the stage's own view equals the bench's); per link the same counts.
 * **Detectable contacts** split at threshold + free-motion floor: ``detection_guaranteed`` (the model's
   error cannot hide them) and ``detection_marginal`` (above the threshold only).
 
@@ -152,7 +157,39 @@ def estimator_metrics(
             "statuses": _counts([r.get("status", "none") for r in recs]),
         }
     out["per_link"] = per_link
+    out.update(_determinability(impact_records, rng))
+    for link in links:
+        recs = [r for r in impact_records if r.get("impact_link") == link]
+        det = [r for r in recs if r.get("determinable")]
+        per_link[str(link)].update({
+            "determinable": len(det),
+            "claimed_determinable": sum(r.get("claim_error_m") is not None for r in det),
+            "right_link_determinable": sum(bool(r.get("isolated_correctly")) for r in det),
+            "claimed_all": sum(r.get("claim_error_m") is not None for r in recs),
+        })
     return out
+
+
+def _determinability(records: list[dict[str, Any]], rng: np.random.Generator) -> dict[str, Any]:
+    """Claims against the bench's view of determinability (see the module docstring); empty without it."""
+    scored = [r for r in records if "determinable" in r]
+    if not scored:
+        return {}
+    det = [r for r in scored if r["determinable"]]
+    non = [r for r in scored if not r["determinable"]]
+    claimed = [r for r in det if r.get("claim_error_m") is not None]
+    viewed = [r for r in scored if "stage_determinable" in r]
+    return {
+        "determinable": rate(len(det), len(records)),
+        "claimed_determinable": rate(len(claimed), len(det)),
+        "right_link_determinable": rate(sum(bool(r.get("isolated_correctly")) for r in det), len(det)),
+        "claim_error_determinable_m": spread_stats([r["claim_error_m"] for r in claimed], rng),
+        "claims_non_determinable": sum(r.get("claim_error_m") is not None for r in non),
+        "claim_error_non_determinable_m": spread_stats([r["claim_error_m"] for r in non
+                                                        if r.get("claim_error_m") is not None], rng),
+        "claimed_all": rate(sum(r.get("claim_error_m") is not None for r in records), len(records)),
+        "stage_agrees": rate(sum(bool(r["stage_determinable"]) == bool(r["determinable"]) for r in viewed), len(viewed)),
+    }
 
 
 STRONG_IMPACT_N = 50.0

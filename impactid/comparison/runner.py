@@ -230,13 +230,19 @@ def _angle_between(a: np.ndarray, b: np.ndarray) -> float:
 
 def _score_impact(label: str, kind: str, residual: np.ndarray, log: Any, events: list[Any], scenario: Any,
                   thresholds: np.ndarray, planar: bool, offline: np.ndarray | None = None,
-                  floor: np.ndarray | None = None) -> dict[str, Any]:
+                  floor: np.ndarray | None = None, model: Any = None, level: np.ndarray | None = None,
+                  config: Any = None) -> dict[str, Any]:
     """Compare the events of one impact run with its truth.
 
     ``floor`` (per channel, N m) is the largest free-motion residual the thresholds were set from: a
     contact whose torque exceeds threshold + floor on some joint is detected whatever the model's error
     does at that moment (the minimum detectable fault of robust fault detection, |f| > T + max |d|);
     one between the threshold and that bound is *marginal*: the model's error may hide it.
+
+    On an n-DoF robot, with the stage's ``model``, the residual's error ``level`` (what the stage was given)
+    and its ``config``, the record also says whether the window determines the contact, from the truth
+    (:func:`_determinable`), and, wherever a point is claimed, how far it is from the truth
+    (``claim_error_m``, whichever link it was claimed on).
     """
     imp = scenario.impacts[0]
     t_end = imp.t_start + imp.duration + DETECTION_HORIZON_S
@@ -259,12 +265,19 @@ def _score_impact(label: str, kind: str, residual: np.ndarray, log: Any, events:
         rec["detectable"] = bool(np.any(settled > thresholds[:n]))
         if floor is not None:
             rec["guaranteed"] = bool(np.any(settled > thresholds[:n] + floor[:n]))
+    if not planar and kind != "scalar" and model is not None and contact.any():
+        rec.update(_determinable(model, log, imp, event, level, thresholds, offline is not None, config))
     if event is None:
         rec["status"] = "none"
         return rec
     rec.update(status=event.status, link=event.link, reason=event.reason, t_detect=event.t_detect,
                magnitude=event.magnitude, method=event.method,
                detection_delay_ms=1e3 * (event.t_detect - imp.t_start))
+    if getattr(event, "determinability", None) is not None:
+        rec["stage_determinable"] = bool(event.determinability.determined)
+        rec["stage_point_std_m"] = _finite(event.determinability.point_std_m)
+    if event.point is not None and event.point_sample is not None and log.contact_point is not None:
+        rec["claim_error_m"] = float(np.linalg.norm(event.point - log.contact_point[event.point_sample]))
     if kind == "scalar" or event.window is None:
         return rec
     rec["isolated_correctly"] = event.link == imp.link
@@ -292,6 +305,56 @@ def _score_impact(label: str, kind: str, residual: np.ndarray, log: Any, events:
                 rec["point_error_m"] = float(np.linalg.norm(event.point - log.contact_point[event.point_sample]))
                 rec["spread_m"] = event.spread_m
     return rec
+
+
+def _finite(x: float) -> float | None:
+    return float(x) if math.isfinite(x) else None
+
+
+def _determinable(model: Any, log: Any, imp: Any, event: Any, level: np.ndarray | None, thresholds: np.ndarray,
+                  offline: bool, config: Any) -> dict[str, Any]:
+    """Whether the window determines the contact, from the log's truth (the bench's view).
+
+    The window is the event's (the rows its residual describes) or, for a missed contact, the contact's rows
+    whose force is at least the stage's window fraction of its peak.  At the true point, forces and poses of
+    those rows, with the error model the stage used (the residual's level, or ``sigma`` times the thresholds),
+    :func:`impactid.identification.spatial.truth_view` gives the conditioning of the window's stacked
+    constraints (the point's and the force's uncertainty) and seeks another point that explains the true
+    torques as well, on every link that could produce them (from the last joint whose true torque exceeds twice
+    its error level).
+    """
+    from impactid.identification import StageConfig
+    from impactid.identification.spatial import truth_view
+    from impactid.identification.window import noise_levels
+
+    config = config or StageConfig()
+    n = log.n_joints
+    if event is not None and event.window is not None:
+        a, b = event.window
+        rows = np.arange(max(a - event.lag, 0), max(b - event.lag, 1))
+        lag = 0 if offline else event.lag
+    else:
+        mag = np.linalg.norm(log.force, axis=1)
+        rows = np.flatnonzero(mag >= config.window_fraction * mag.max())
+        lag = 0 if event is None else event.lag
+    rows = rows[log.contact_link[rows] == imp.link]
+    if rows.size < 2:
+        return {"determinable": False, "determinable_reason": "the window holds no sample of the contact"}
+    base = np.asarray(level, dtype=float)[:n] if level is not None else config.spatial.sigma * np.asarray(thresholds)[:n]
+    tau = log.tau_ext[rows]
+    sigma = noise_levels(tau, base, lag, config.spatial.relative_error)
+    above = np.flatnonzero(np.sqrt(np.mean(tau**2, axis=0)) > 2.0 * sigma)
+    view = truth_view(model, imp.link, imp.local_point, log.q[rows], log.force[rows], tau, base, lag, config.spatial,
+                      from_link=int(above[-1]) + 1 if above.size else 1)
+    det = view.determinability
+    reason = det.reason
+    if view.rival_m is not None:
+        reason = (reason + "; " if reason else "") + (
+            f"a point on link {view.rival_link} {100 * view.rival_m:.1f} cm away explains the true torques as well")
+    return {"determinable": view.determined, "determinable_point_std_m": _finite(det.point_std_m),
+            "determinable_force_std": _finite(det.force_std), "determinable_conditioning": det.conditioning,
+            "determinable_rival_m": view.rival_m, "link_determinable": view.link_determined,
+            "determinable_reason": reason}
 
 
 def _example(log: Any, scenario: Any, results: list[tuple[str, np.ndarray, Any, np.ndarray]], model: Any) -> dict[str, Any]:
@@ -396,7 +459,9 @@ def run_task(task: Task) -> dict[str, Any]:
         t_stage += time.perf_counter() - t2
         if scenario.impacts:
             floor = np.asarray(floors[label]) if label in floors else None
-            rec = _score_impact(label, est.output, residual, log, events, scenario, thr, model.planar, offline, floor)
+            rec = _score_impact(label, est.output, residual, log, events, scenario, thr, model.planar, offline, floor,
+                                model=model, level=np.asarray(levels[label]) if label in levels else None,
+                                config=config)
             event = next((e for e in events if e.t_detect >= scenario.impacts[0].t_start), None)
         else:
             rec = {"label": label, "detected": bool(events), "false_alarms": len(events)}

@@ -10,6 +10,7 @@ import numpy as np
 from impactid.estimators.base import Estimator
 from impactid.identification.detect import DetectorConfig, calibrate_thresholds, detect, find_glitches
 from impactid.identification.stage import STATUSES, Event, Prior, StageConfig, analyze, glitch_event, no_event
+from impactid.identification.window import SpatialPrior
 from impactid.io.log import Log
 from impactid.model.base import RobotModel
 
@@ -94,6 +95,7 @@ def identify_log(
     config: StageConfig | None = None,
     prior: Prior | None = None,
     residual_std: np.ndarray | None = None,
+    spatial_prior: SpatialPrior | None = None,
 ) -> Identification:
     """Run ``estimator`` over ``log`` and the shared stage over its residual.
 
@@ -121,6 +123,8 @@ def identify_log(
         The residual's free-motion error level per channel (per sample for a state-dependent one), for the
         events' uncertainty; by default the rms of the residual over the threshold window, or with a band
         of thresholds the band's error level along the motion (none with explicit thresholds).
+    spatial_prior : SpatialPrior or None
+        n-DoF robots: what is known of the contact (a force direction or cone, its link, a region of it).
     """
     config = config or StageConfig()
     measured, glitches = repair_glitches(log.without_truth())
@@ -156,6 +160,7 @@ def identify_log(
     events = analyze(
         residual, measured.q, model, log.t, thresholds, kind=estimator.output, config=config, prior=prior,
         delay_s=estimator.residual_delay(), identify_with=offline, residual_std=residual_std,
+        spatial_prior=spatial_prior,
     )
     events += [glitch_event(float(log.t[k]), channel, thresholds if thresholds.ndim == 1 else thresholds[k])
                for k, channel in glitches]
@@ -164,6 +169,7 @@ def identify_log(
 
 
 __all__ = [
-    "DEFAULT_CALIBRATION_S", "DetectorConfig", "Event", "Identification", "Prior", "STATUSES", "StageConfig", "analyze",
+    "DEFAULT_CALIBRATION_S", "DetectorConfig", "Event", "Identification", "Prior", "STATUSES", "SpatialPrior",
+    "StageConfig", "analyze",
     "calibrate_thresholds", "detect", "identify_log", "repair_glitches",
 ]

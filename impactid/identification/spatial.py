@@ -1,40 +1,54 @@
 """Where and how hard, in 3-D: the line of action and the contact particle filter (n-DoF robots).
 
-A point contact with force F at p on link k gives tau = J_p(q)^T F, zero on the joints past k.  Two
-methods recover (p, F) from an event's residual, and the stage picks per event:
+A point contact with force F at p on link k gives tau = J_p(q)^T F, zero on the joints past k.  The stage
+locates every event's contact over its whole window (:mod:`impactid.identification.window` holds the
+pieces):
 
-**Line of action** (link k with k >= 6 joints upstream; Haddadin et al. 2017, as in
-SchapplM/robotics-paper_icra2017).  tau = J_k^T w with w = (f, m) the contact's wrench at link k's
-origin (6 unknowns, k equations) gives the wrench; the contact lies on the line
-p(s) = (f x m) / |f|^2 + s f, and a pushing force acts where the line enters the surface along f
-(the compressive intersection).  Solved per sample of the window in the link's frame, where the point
-does not move, then the median.  It is exact on exact data; when J_k is rank-deficient or the line misses
-every candidate surface (by more than its spread), the contact particle filter takes over.
+* **Seeds.**  Where the isolated link has k >= 6 joints upstream the residual fixes the link's wrench and
+  with it the force's **line of action** (Haddadin et al. 2017): every crossing of the line with a link's
+  surface -- or, where the line passes within the surface tolerance of a link without crossing it, its
+  nearest approach -- is a seed.  Elsewhere, and beside it, the **contact particle filter** (Manuelli &
+  Tedrake 2016): candidates drawn on the surfaces of links k..n are scored over the whole window (the best
+  force per tick, summed over the window's ticks), the particles start from that window posterior, move to
+  neighbouring candidates between ticks, are reweighted by a friction-cone fit (NNLS) and resampled; the
+  best candidates of every link (a few distinct ones each) are seeds too.
+* **Fit.**  Each seed is refined in 3-D over the window (the per-tick forces eliminated), with the model's
+  surface as a prior of standard deviation tolerance / 2: the stated **surface tolerance** (the robot's,
+  unless the config gives one) is how far a real surface (a cover, paint, PyBullet's convex hull with its
+  margin) may lie from the model's mesh.  A contact within it is fitted where it is, not refused.
+* **Judgement.**  The best fit's misfit is judged against the residual's error over the window (its
+  free-motion level, how far a causal residual moves in one delay, and an error proportional to the
+  contact's own torque), never against sensor noise alone; a pull (force outside the friction cone) is no
+  contact.  Its **determinability** -- the conditioning of the window's stacked constraints at the estimate,
+  the uncertainty of the point (the surface tolerance included) and of the force, from the residual's error
+  as a bias over the window and as noise -- decides whether the point is claimed.  Another point (on this or
+  another link) that explains the window as well makes the point ``ambiguous``; when every point that
+  explains it lies on one link the link is still found (``isolated``), and when several links explain it (a
+  push through the axes of the joints between them) the reason names them.
 
-**Contact particle filter** (Manuelli & Tedrake 2016; Zurlo 2023's isolation), for every link.
-Candidates are drawn once on the collision surfaces of links k..n (area-uniform, with nearest-neighbour
-lists).  Each particle is a candidate point; its likelihood at one tick is the fit of the best force in
-a friction cone (4 rays about the inward normal, coefficient ``mu``) to the residual,
-min_a ||(tau - J_p^T V a) / sigma||, a >= 0 (non-negative least squares, solved exactly for every
-particle at once).  The filter initializes from a scan of every candidate at the first tick, then per
-tick moves particles to neighbouring candidates, reweights and resamples (systematic; seeded).  As
-the arm moves, J_p changes while the point stays fixed on the link: time is what pins the point down.
-
-Statuses, not guesses: a rank-deficient wrench with no CPF answer, a posterior spread above
-``max_spread_m``, or a best single-contact misfit above ``max_misfit`` (two contacts cannot be fit by
-one) give ``ambiguous`` or ``unidentifiable`` with the reason, never one confident point.
+Statuses, not guesses: a singular or unobservable case, a misfit no single contact explains, a rival, or an
+undetermined point gives ``ambiguous``, ``isolated`` or ``unidentifiable`` with the reason, never one
+confident point.
 """
 
 from __future__ import annotations
 
 import functools
+import math
 from dataclasses import dataclass
 from itertools import combinations
 from typing import Any
 
 import numpy as np
 
+from impactid.identification.window import (
+    Determinability, ForceModel, Kinematics, PointFit, SpatialPrior, determinability, fit_point, noise_levels, scan,
+    ticks_of,
+)
 from impactid.model.base import RobotModel
+
+DEFAULT_SURFACE_TOLERANCE_M = 0.005
+"""Surface tolerance of a robot whose source states none, m."""
 
 
 @dataclass(frozen=True)
@@ -46,52 +60,105 @@ class SpatialConfig:
     min_conditioning : float
         Smallest inverse condition number of J_k^T (k x 6) for the line of action.
     line_tolerance_m : float
-        A line of action that passes farther than this from every candidate surface counts as a miss.
+        Lines of action whose spread about their meeting point exceeds ``max_spread_m`` give no seed.
+    surface_tolerance_m : float or None
+        How far the real surface may lie from the model's mesh, m (a 2-sigma bound: the surface prior has
+        standard deviation tolerance / 2).  None: the robot's stated tolerance
+        (:attr:`impactid.robots.RobotSpec.surface_tolerance_m`), else :data:`DEFAULT_SURFACE_TOLERANCE_M`.
     particles : int
         Particles of the contact particle filter.
     candidates_per_link : int
         Candidate points drawn on each link's surface.
     ticks : int
-        Most ticks of the filter per event (the window's samples, evenly thinned).
+        Most ticks of the window used by the filter, the fit and determinability (evenly thinned).
+    scan_ticks : int
+        Ticks over which every candidate is scored (the filter's window posterior, and the seeds).
+    modes_per_link : int
+        Distinct best candidates of each link that are refined.
     mu : float
-        Friction coefficient of the cone (4 rays).
+        Friction coefficient of the cone (4 rays in the filter; the fitted force must lie within it).
     sigma : float
-        Measurement noise of the filter, in units of each joint's detection threshold.
+        Without a residual level (``residual_std``), the residual's error per joint in units of its threshold.
+    relative_error : float
+        Part of the residual's error that grows with the contact's own torque, as a fraction of each joint's
+        rms over the window (the model's inertia error times the acceleration the contact causes).
     motion_probability : float
         Chance that a particle moves to a neighbouring candidate between ticks.
     max_spread_m : float
-        Largest posterior spread (rms distance of the particles from the estimate) of a claimed point, m.
+        Largest spread of the lines of action about their meeting point for a line-of-action seed, m.
     max_misfit : float
-        Largest rms misfit of the best single contact, in units of sigma, before the event counts as
-        more than one contact.
-    max_force_spread : float
-        Largest posterior spread of the force, relative to its magnitude, of a claimed contact.
-    check_candidates, check_ticks : int
-        Candidates (drawn over every candidate link) and ticks on which the posterior spread is
-        checked, beside the particles.
+        Largest rms misfit per joint equation of the best single contact, in units of the residual's error,
+        before the event counts as more than one contact (or a contact off the surfaces by more than the
+        tolerance).
+    determined_point_m : float
+        Largest standard uncertainty of a claimed (determined) point, m.
+    determined_force : float
+        Largest relative standard uncertainty of a claimed (determined) force.
+    rival_chi2 : float
+        Another contact explains the window as well when its mean squared misfit per tick, beyond what noise
+        alone gives, exceeds the best's by at most this (units of the residual's error squared): its torques
+        differ from the best's by about two error levels or less.
+    rival_distance_m : float
+        Distinct points: farther apart than this (or three of the claim's standard uncertainties), m.
     seed : int
         Seed of the filter's randomness (the same event gives the same answer).
     """
 
     min_conditioning: float = 1e-3
     line_tolerance_m: float = 0.01
+    surface_tolerance_m: float | None = None
     particles: int = 100
     candidates_per_link: int = 3000
     ticks: int = 40
+    scan_ticks: int = 8
+    modes_per_link: int = 3
     mu: float = 1.0
     sigma: float = 0.5
+    relative_error: float = 0.05
     motion_probability: float = 0.5
     max_spread_m: float = 0.03
     max_misfit: float = 3.0
-    max_force_spread: float = 0.1
-    check_candidates: int = 600
-    check_ticks: int = 12
+    determined_point_m: float = 0.02
+    determined_force: float = 0.25
+    rival_chi2: float = 4.0
+    rival_distance_m: float = 0.03
     seed: int = 0
+
+    def __post_init__(self) -> None:
+        tol = self.surface_tolerance_m
+        if tol is not None and not (isinstance(tol, (int, float)) and math.isfinite(tol) and 0 <= tol <= 0.1):
+            raise ValueError(f"surface tolerance must be between 0 and 0.1 m, got {tol!r}")
 
 
 @dataclass(frozen=True)
 class SpatialResult:
-    """One event's 3-D answer."""
+    """One event's 3-D answer.
+
+    Attributes
+    ----------
+    status, reason : str
+    link : int
+        The contact's link (the located one when claimed or when only one link explains the window).
+    method : str or None
+        ``line of action`` or ``cpf`` (which seed gave the answer).
+    point : numpy.ndarray of shape (3,) or None
+        World point at the window's middle row, m.
+    force : numpy.ndarray of shape (3,) or None
+        Median force over the window, world frame, N.
+    spread_m : float or None
+        The point's standard uncertainty (the surface tolerance included), m.
+    misfit : float or None
+        Rms misfit per equation left to it (joint equations minus the force's rank) of the best contact, in
+        units of the residual's error.
+    determinability : Determinability or None
+        The window's conditioning at the estimate (the stage's own view).
+    offset_m : float or None
+        Signed distance of the point from the model's mesh (positive outside), m.
+    tolerance_m : float or None
+        The surface tolerance used, m.
+    links_explaining : tuple of int
+        Links on which some point explains the window as well as the best.
+    """
 
     status: str
     reason: str
@@ -101,6 +168,10 @@ class SpatialResult:
     force: np.ndarray | None = None
     spread_m: float | None = None
     misfit: float | None = None
+    determinability: Determinability | None = None
+    offset_m: float | None = None
+    tolerance_m: float | None = None
+    links_explaining: tuple[int, ...] = ()
 
 
 # ------------------------------------------------------------------------------- geometry access
@@ -125,6 +196,21 @@ def link_surfaces(model: RobotModel) -> tuple[Any, ...]:
     if urdf is None:
         raise ValueError(f"{model.robot}: no collision geometry to localize contacts on")
     return _surfaces(urdf)
+
+
+
+
+def surface_tolerance(model: RobotModel, config: SpatialConfig) -> float:
+    """The surface tolerance in force: the config's, else the robot's stated one, else the default (m)."""
+    if config.surface_tolerance_m is not None:
+        return float(config.surface_tolerance_m)
+    try:
+        from impactid.robots import get_robot
+
+        stated = getattr(get_robot(model.robot), "surface_tolerance_m", None)
+    except (ValueError, OSError):
+        stated = None
+    return float(stated) if stated is not None else DEFAULT_SURFACE_TOLERANCE_M
 
 
 # ------------------------------------------------------------------------------------ small NNLS
@@ -191,6 +277,8 @@ class Lines:
         Each row's force, world frame, N.
     kinematics : tuple or None
         Link k's rotation (R, 3, 3), origin (R, 3) and frame Jacobian (R, 6, n) at those rows (reused).
+    poses : numpy.ndarray of shape (R, n) or None
+        The joint positions at those rows.
     """
 
     link: int
@@ -199,6 +287,7 @@ class Lines:
     directions: np.ndarray
     forces: np.ndarray
     kinematics: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+    poses: np.ndarray | None = None
 
     def in_frame(self, rot: np.ndarray, origin: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The lines in a link's frame, given that link's pose at each row (rot (R, 3, 3), origin (R, 3))."""
@@ -236,7 +325,7 @@ def line_of_action(
         return "the wrench has no force"
     points = origin[keep] + np.cross(f[keep], m[keep]) / mag2[keep, None]
     return Lines(link=link, rows=rows[keep], points=points, directions=f[keep] / np.sqrt(mag2[keep])[:, None],
-                 forces=f[keep], kinematics=(rot[keep], origin[keep], frame[keep]))
+                 forces=f[keep], kinematics=(rot[keep], origin[keep], frame[keep]), poses=q_rows[rows[keep]])
 
 
 def _meeting(pts: np.ndarray, dirs: np.ndarray) -> tuple[np.ndarray, np.ndarray, bool]:
@@ -251,78 +340,60 @@ def _meeting(pts: np.ndarray, dirs: np.ndarray) -> tuple[np.ndarray, np.ndarray,
     return center, direction, crossing
 
 
-def _misfit(model: RobotModel, link: int, local: np.ndarray, q_rows: np.ndarray, tau_rows: np.ndarray,
-            weights: np.ndarray, kinematics: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
-            ) -> tuple[float, np.ndarray]:
-    """Rms weighted misfit over the rows of the best force at a fixed point (link frame) on ``link``, using
-    every joint, and the median force (world, N).  ``kinematics``: the link's (rotation, origin, frame
-    Jacobian) at the rows, when already computed."""
-    rot, origin, frame = kinematics if kinematics is not None else (
-        *model.link_pose(q_rows, link), model.frame_jacobian(q_rows, link))
-    world = origin + np.einsum("rij,j->ri", rot, local)
-    r = world - origin
-    jac = frame[:, :3, :] - np.cross(r[:, :, None], frame[:, 3:, :], axis=1)  # (R, 3, n): v_o - r x w
-    a = np.einsum("rin,n->rni", jac, weights)
-    b = tau_rows * weights
-    ata = np.einsum("rni,rnj->rij", a, a) + 1e-12 * np.eye(3)
-    force = np.linalg.solve(ata, np.einsum("rni,rn->ri", a, b)[..., None])[..., 0]
-    res = b - np.einsum("rni,ri->rn", a, force)
-    return float(np.sqrt(np.mean(np.einsum("rn,rn->r", res, res)))), np.median(force, axis=0)
+def line_seeds(model: RobotModel, lines: Lines, tolerance_m: float, config: SpatialConfig
+               ) -> tuple[list[tuple[int, np.ndarray]], float]:
+    """Seeds on the lines of action: (link, link-frame point) for every crossing of the lines' meeting line with
+    the surfaces of links ``lines.link``..n, and, for a link the line passes within ``tolerance_m`` of without
+    crossing it, its nearest approach.  Also returns how far the line missed the nearest surface (m; 0 when it
+    met one).
 
-
-def _entry_on(model: RobotModel, lines: Lines, q_rows: np.ndarray, tau_rows: np.ndarray, weights: np.ndarray,
-              config: SpatialConfig) -> tuple[int, np.ndarray, float, np.ndarray] | str:
-    """The contact on the lines: (link, world point at the middle row, spread of the lines there, force).
-
-    For each link from the isolated one to the last, the lines are expressed in that link's frame; the
-    candidates are every point where their central line crosses that link's surface.  Every candidate is scored by
-    the misfit of its best force to all joints' residuals (a point on a more distal link explains the
-    torques of the joints past the isolated link, a point on it does not), and the best kept.
+    In a link's frame the contact point is fixed while the world-fixed force turns with respect to it as the arm
+    moves, so on the contact's link every row's line passes through the point; their meeting line is the one
+    closest to all of them.  Lines that spread more than ``max_spread_m`` about it (they do not meet: the contact
+    is not on this link) give no seed there.
     """
     surfaces = link_surfaces(model)
-    q_sub, tau_sub = q_rows[lines.rows], tau_rows[lines.rows]
-    mid = len(lines.rows) // 2
-    candidates: list[tuple[float, int, np.ndarray, float, np.ndarray]] = []
-    nearest = np.inf
+    seeds: list[tuple[int, np.ndarray]] = []
+    nearest = math.inf
     for link in range(lines.link, model.n_joints + 1):
         surface = surfaces[link - 1]
         if surface is None:
             continue
         if link == lines.link and lines.kinematics is not None:
-            rot, origin, frame = lines.kinematics
+            rot, origin = lines.kinematics[0], lines.kinematics[1]
         else:
-            rot, origin = model.link_pose(q_sub, link)
-            frame = None
+            rot, origin = model.link_pose(lines.poses, link)
         pts, dirs = lines.in_frame(rot, origin)
-        center, u, crossing = _meeting(pts, dirs)
-        dist, faces = surface.ray_hits(center - 2.0 * u, u)
-        if dist.size == 0:
-            nearest = min(nearest, surface.line_distance(center, u))
+        center, u, _ = _meeting(pts, dirs)
+        rel = center[None, :] - pts
+        lateral = rel - np.einsum("ri,ri->r", rel, dirs)[:, None] * dirs
+        spread = float(np.sqrt(np.mean(np.einsum("ri,ri->r", lateral, lateral))))
+        if spread > config.max_spread_m:
             continue
-        # every crossing of the line with the surface is a candidate; their misfit over the window's rows
-        # (which the arm's motion makes differ) decides, and the ambiguity check judges the decision (a
-        # link whose collision shape is a union of overlapping pieces has crossings that are neither a clean
-        # entry nor a clean exit, so the normals do not decide)
-        along = [float(d - 2.0) for d in dist]
-        kinematics = (rot, origin, frame if frame is not None else model.frame_jacobian(q_sub, link))
-        for a in along:
-            local = center + a * u
-            rel = local[None, :] - pts
-            lateral = rel - np.einsum("ri,ri->r", rel, dirs)[:, None] * dirs
-            spread = float(np.sqrt(np.mean(np.einsum("ri,ri->r", lateral, lateral))))
-            misfit, force = _misfit(model, link, local, q_sub, tau_sub, weights, kinematics)
-            candidates.append((misfit, link, origin[mid] + rot[mid] @ local, spread, force))
-    if not candidates:
-        return f"the line of action misses the surfaces of links {lines.link}-{model.n_joints} (by {nearest * 1e3:.0f} mm)"
-    misfit, link, point, spread, force = min(candidates, key=lambda c: c[0])
-    return link, point, spread, force
+        dist, _ = surface.ray_hits(center - 2.0 * u, u)
+        if dist.size:
+            nearest = 0.0
+            seeds += [(link, center + (float(d) - 2.0) * u) for d in dist]
+            continue
+        # no crossing: the line's point nearest the surface, if within the tolerance
+        rel_v = surface.vertices - center
+        along = rel_v @ u
+        perp = rel_v - np.outer(along, u)
+        i = int(np.argmin(np.einsum("vi,vi->v", perp, perp)))
+        approach = center + along[i] * u
+        gap = abs(surface.closest(approach)[2])
+        nearest = min(nearest, gap)
+        if gap <= tolerance_m:
+            seeds.append((link, approach))
+    return seeds, nearest
 
 
 # ----------------------------------------------------------------------- contact particle filter
-def _point_terms(model: RobotModel, q: np.ndarray, link: int, local: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """World points (P, 3), point Jacobians (P, 3, n) and the link's rotation for link-frame points (P, 3)."""
-    rot, origin = model.link_pose(q, link)
-    jac = model.frame_jacobian(q, link)
+def _point_terms(model: RobotModel, q: np.ndarray, link: int, local: np.ndarray,
+                 pose: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """World points (P, 3), point Jacobians (P, 3, n) and the link's rotation for link-frame points (P, 3); ``pose``:
+    the link's rotation, origin and frame Jacobian at ``q`` when already computed."""
+    rot, origin, jac = pose if pose is not None else (*model.link_pose(q, link), model.frame_jacobian(q, link))
     world = origin + local @ rot.T
     r = world - origin
     j_p = jac[None, :3, :] - np.cross(r[:, :, None], jac[None, 3:, :], axis=1)  # J_v - [r]x J_w
@@ -330,10 +401,11 @@ def _point_terms(model: RobotModel, q: np.ndarray, link: int, local: np.ndarray)
 
 
 def _score(model: RobotModel, q: np.ndarray, tau: np.ndarray, link: int, local: np.ndarray, normals: np.ndarray,
-           weights: np.ndarray, mu: float, force: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+           weights: np.ndarray, mu: float, force: np.ndarray | None,
+           pose: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Weighted misfit (P,) and force (P, 3, world) of the best contact force at each link-frame point:
     inside the friction cone about the inward normal (NNLS over its 4 rays), or the measured ``force``."""
-    _, j_p, rot = _point_terms(model, q, link, local)
+    _, j_p, rot = _point_terms(model, q, link, local, pose)
     if force is not None:
         pred = np.einsum("pin,i->pn", j_p, force)
         return np.linalg.norm((tau[None, :] - pred) * weights, axis=1), np.broadcast_to(force, (local.shape[0], 3))
@@ -346,339 +418,535 @@ def _score(model: RobotModel, q: np.ndarray, tau: np.ndarray, link: int, local: 
 
 def _score_particles(model: RobotModel, q: np.ndarray, tau: np.ndarray, links: list[int], cands: list[Any],
                      index: np.ndarray, which: np.ndarray, weights: np.ndarray, mu: float,
-                     force: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+                     force: np.ndarray | None, poses: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] | None = None
+                     ) -> tuple[np.ndarray, np.ndarray]:
+    """One tick of the filter's scoring: every particle's cone-fit misfit (P,) and force (P, 3); ``poses``: each
+    link's rotation, origin and frame Jacobian at ``q`` when already computed."""
     res = np.empty(index.size)
     forces = np.empty((index.size, 3))
     for s, (link, cand) in enumerate(zip(links, cands)):
         sel = np.flatnonzero(which == s)
         if sel.size:
             res[sel], forces[sel] = _score(model, q, tau, link, cand.points[index[sel]], cand.normals[index[sel]],
-                                           weights, mu, force)
+                                           weights, mu, force, None if poses is None else poses[link])
     return res, forces
 
 
-def contact_particle_filter(
-    model: RobotModel, link: int, q_rows: np.ndarray, tau_rows: np.ndarray, scale: np.ndarray, config: SpatialConfig,
-    force_rows: np.ndarray | None = None,
-) -> SpatialResult:
-    """Run the filter over an event's window (see the module docstring).
+# ------------------------------------------------------------------------------------ the window
+class Window:
+    """One event's window, prepared for localization: its ticks, the residual's error per joint, the force
+    model, the surface tolerance, the candidates and the links' kinematics (computed once, reused).
 
     Parameters
     ----------
     model : RobotModel
-    link : int
-        The isolated link: candidates lie on links ``link``..n.
     q_rows, tau_rows : numpy.ndarray, shape (K, n)
-        Poses and residual torques of the window.
-    scale : numpy.ndarray, shape (n,)
-        Per-joint residual scale (the detection thresholds), N m: sigma is in these units.
+        Poses and residual torques of the window's rows.
     force_rows : numpy.ndarray of shape (K, 3) or None
-        A measured force (base-wrench residual): the fit then uses it instead of the cone.
-
-    Returns
-    -------
-    SpatialResult
-        The estimate refers to the pose of the window's middle row.
+        A measured force (base-wrench residual).
+    weights : numpy.ndarray, shape (n,)
+        1 / the residual's error per joint over the window, 1/(N m).
+    config : SpatialConfig
+    prior : SpatialPrior or None
+    force_level : numpy.ndarray of shape (3,) or None
+        The measured force's error level, N.
+    level_known : bool
+        Whether ``weights`` come from a stated error level (else from the thresholds: an exact residual is then
+        judged by its own precision).
     """
-    surfaces_ = link_surfaces(model)
-    urdf = getattr(model, "urdf")
-    links = [k for k in range(link, model.n_joints + 1) if surfaces_[k - 1] is not None]
-    if not links:
-        return SpatialResult(status="isolated", reason=f"links {link}-{model.n_joints} have no collision surface",
-                             link=link, method=None)
-    cands = [_candidates(urdf, k, config.candidates_per_link) for k in links]
-    rng = np.random.default_rng([config.seed, link, q_rows.shape[0]])
-    weights = 1.0 / (config.sigma * np.maximum(np.asarray(scale, dtype=float), 1e-9))
-    k_total = q_rows.shape[0]
-    ticks = np.unique(np.linspace(0, k_total - 1, min(config.ticks, k_total)).round().astype(int))
 
-    def force_at(tick: int) -> np.ndarray | None:
-        return None if force_rows is None else force_rows[tick]
+    def __init__(self, model: RobotModel, q_rows: np.ndarray, tau_rows: np.ndarray, force_rows: np.ndarray | None,
+                 weights: np.ndarray, config: SpatialConfig, prior: SpatialPrior | None = None,
+                 force_level: np.ndarray | None = None, level_known: bool = True) -> None:
+        self.model = model
+        self.q_rows, self.tau_rows = np.asarray(q_rows, dtype=float), np.asarray(tau_rows, dtype=float)
+        self.force_rows = None if force_rows is None else np.asarray(force_rows, dtype=float)
+        self.weights = np.asarray(weights, dtype=float)
+        self.config = config
+        self.level_known = level_known
+        self.prior = prior or SpatialPrior()
+        self.tolerance = surface_tolerance(model, config)
+        self.ticks = ticks_of(len(self.q_rows), config.ticks)
+        self.scan_ticks = ticks_of(len(self.q_rows), config.scan_ticks)
+        self.mid = len(self.q_rows) // 2
+        self.surfaces = link_surfaces(model)
+        self.urdf = getattr(model, "urdf")
+        force_ticks = None if self.force_rows is None else self.force_rows[self.ticks]
+        self.force_model = ForceModel.of(self.prior, force_ticks, force_level)
+        self._kin: dict[tuple[int, str], Kinematics] = {}
 
-    # initialization: every candidate, scored at the first tick
+    def kin(self, link: int, which: str = "fit") -> Kinematics:
+        """Link ``link`` at the fit's ticks (``"fit"``), the scan's (``"scan"``) or the middle row (``"mid"``)."""
+        key = (link, which)
+        if key not in self._kin:
+            rows = {"fit": self.ticks, "scan": self.scan_ticks, "mid": np.array([self.mid])}[which]
+            self._kin[key] = Kinematics.of(self.model, self.q_rows[rows], link)
+        return self._kin[key]
+
+    def region(self, link: int) -> tuple[np.ndarray, float] | None:
+        """The prior region on ``link`` (centre, radius), or None."""
+        if self.prior.region is None or self.prior.link != link:
+            return None
+        return np.asarray(self.prior.region, dtype=float), float(self.prior.region_radius_m)
+
+    def links_from(self, link: int) -> list[int]:
+        """Candidate links: ``link``..n with a surface (only the prior's link when one is given)."""
+        if self.prior.link is not None:
+            return [self.prior.link] if self.surfaces[self.prior.link - 1] is not None else []
+        return [k for k in range(link, self.model.n_joints + 1) if self.surfaces[k - 1] is not None]
+
+    def candidates(self, link: int) -> Any:
+        """The link's candidates (restricted to the prior region, when one is given)."""
+        cands = _candidates(self.urdf, link, self.config.candidates_per_link)
+        region = self.region(link)
+        if region is None or cands is None:
+            return cands
+        from impactid.model.geometry import Candidates
+
+        keep = np.flatnonzero(np.linalg.norm(cands.points - region[0], axis=1) <= region[1])
+        if keep.size == 0:
+            return None
+        remap = -np.ones(len(cands.points), dtype=np.int64)
+        remap[keep] = np.arange(keep.size)
+        neighbours = remap[cands.neighbours[keep]]
+        neighbours = np.where(neighbours >= 0, neighbours, np.arange(keep.size)[:, None])
+        return Candidates(link=link, points=cands.points[keep], normals=cands.normals[keep], neighbours=neighbours,
+                          spacing=cands.spacing)
+
+    def scan(self, link: int) -> tuple[Any, np.ndarray, np.ndarray]:
+        """Every candidate of ``link`` over the scan's ticks: (candidates, mean chi2 (P,), whether the best force at
+        the middle tick does not pull on the candidate's face (P,), and lies within a prior's cone)."""
+        cands = self.candidates(link)
+        if cands is None:
+            return None, np.empty(0), np.empty(0, dtype=bool)
+        kin = self.kin(link, "scan")
+        mid = len(self.scan_ticks) // 2
+        if self.force_rows is None:
+            from impactid.identification.window_kernel import scan_points
+
+            chi2, f_mid = scan_points(np.ascontiguousarray(kin.rot), np.ascontiguousarray(kin.frame),
+                                      np.ascontiguousarray(cands.points), np.ascontiguousarray(self.tau_rows[self.scan_ticks]),
+                                      np.ascontiguousarray(self.weights), mid)
+        else:
+            chi2, forces = scan(kin, cands.points, self.tau_rows[self.scan_ticks], self.weights,
+                                self.force_rows[self.scan_ticks], self.force_model.measured_weights)
+            f_mid = forces[mid]
+        inward = -(cands.normals @ kin.rot[mid].T)
+        mag = np.maximum(np.linalg.norm(f_mid, axis=1), 1e-12)
+        pushes = np.einsum("pi,pi->p", f_mid, inward) / mag >= -math.sin(math.radians(PULL_SLACK_DEG))
+        if self.prior.unit is not None:  # a prior direction: and within its cone
+            cone = math.radians(max(self.prior.cone_deg, KNOWN_CONE_SLACK_DEG))
+            pushes = pushes & (f_mid @ self.prior.unit / mag >= math.cos(cone))
+        return cands, chi2, pushes
+
+    def fit(self, link: int, local0: np.ndarray) -> PointFit:
+        """Refine a seed on ``link`` over the window (:func:`impactid.identification.window.fit_point`)."""
+        return fit_point(self.kin(link), self.surfaces[link - 1], local0, self.tau_rows[self.ticks], self.weights,
+                         self.tolerance, self.force_model, self.region(link))
+
+    def determinability(self, fit: PointFit) -> Determinability:
+        """The stage's own view: the window's conditioning at the fit (the surface prior along the normal its
+        force pushes against)."""
+        return determinability(self.kin(fit.link), fit.local, self.contact_normal(fit)[0], fit.forces, self.weights,
+                               self.tolerance,
+                               self.config.determined_point_m, self.config.determined_force, self.force_model,
+                               self.region(fit.link))
+
+    def world(self, fit: PointFit) -> np.ndarray:
+        """The fit's point at the window's middle row, world frame."""
+        kin = self.kin(fit.link, "mid")
+        return kin.origin[0] + kin.rot[0] @ fit.local
+
+    def contact_normal(self, fit: PointFit) -> tuple[np.ndarray, bool]:
+        """The surface normal the fit's force pushes against (link frame), and whether it pushes.
+
+        The normals near the point are its nearest face's and those of the candidates within
+        :data:`NEAR_NORMALS_M` or 1.5 candidate spacings (a fit a few millimetres off near an edge; a collision shape made of overlapping pieces, or a thin shell, has faces of either orientation
+        near a point); the contact's is the one whose inward direction is closest to the force at the window's
+        middle tick.  It pushes when, at some tick, the force has an inward component against one of them (to
+        within :data:`PULL_SLACK_DEG`) and, with a prior direction, lies within the prior's cone."""
+        force = np.median(fit.forces, axis=0)
+        mag = float(np.linalg.norm(force))
+        normals = [fit.normal[None]]
+        cands = _candidates(self.urdf, fit.link, self.config.candidates_per_link)
+        if cands is not None:
+            near = np.linalg.norm(cands.points - fit.local, axis=1) <= max(1.5 * cands.spacing, NEAR_NORMALS_M)
+            normals.append(cands.normals[near])
+        normals_all = np.concatenate(normals)
+        kin = self.kin(fit.link)
+        if mag == 0:
+            return fit.normal, False
+        inward = -np.einsum("tij,nj->tni", kin.rot, normals_all)  # (T, N, 3) world, at every tick
+        f_unit = fit.forces / np.maximum(np.linalg.norm(fit.forces, axis=1, keepdims=True), 1e-12)
+        cosines = np.einsum("tni,ti->tn", inward, f_unit)
+        best = int(np.argmax(cosines[len(cosines) // 2]))
+        along = True
+        if self.prior.unit is not None:
+            cone = math.radians(max(self.prior.cone_deg, KNOWN_CONE_SLACK_DEG))
+            along = float(force @ self.prior.unit) / mag >= math.cos(cone)
+        # a contact cannot pull: the force must have an inward component (to within PULL_SLACK_DEG of the
+        # tangent plane) at some tick (a world-fixed force on a turning link leaves any friction cone of the
+        # link's normal as the link turns, so the cone itself is no test)
+        return normals_all[best], along and bool(cosines.max() >= -math.sin(math.radians(PULL_SLACK_DEG)))
+
+    def pushes(self, fit: PointFit) -> bool:
+        """Whether the fit's force pushes into the surface (:meth:`contact_normal`)."""
+        return self.contact_normal(fit)[1]
+
+
+KNOWN_CONE_SLACK_DEG = 10.0
+"""A fitted force within this angle of a prior direction counts as along it, degrees."""
+OFFSET_LIMIT = 1.5
+"""A fitted point farther from the mesh than this many surface tolerances is not on the robot's surface (the
+surface prior is soft: a contact at the tolerance may fit a little beyond it)."""
+PULL_SLACK_DEG = 10.0
+"""A fitted force may point this far outward of a surface's tangent plane and still count as pushing, degrees."""
+NEAR_NORMALS_M = 0.01
+"""The surface normals within this distance of a fitted point (or 1.5 candidate spacings) are the ones its force
+may push against: a fit a few millimetres off, near an edge, sees the next face's normal."""
+
+
+def window_modes(win: Window, links: list[int], scans: dict[int, tuple[Any, np.ndarray, np.ndarray]] | None = None
+                 ) -> list[tuple[int, np.ndarray]]:
+    """Seeds from the window scan: the ``modes_per_link`` best distinct candidates of each link (farther apart
+    than ``rival_distance_m``), pushing ones first."""
+    seeds: list[tuple[int, np.ndarray]] = []
+    for link in links:
+        cands, chi2, pushes = scans[link] if scans is not None and link in scans else win.scan(link)
+        if cands is None or chi2.size == 0:
+            continue
+        order = np.argsort(np.where(pushes, chi2, chi2 + 1e12), kind="stable")
+        kept: list[np.ndarray] = []
+        for i in order[: 200]:
+            p = cands.points[i]
+            if all(np.linalg.norm(p - k) > win.config.rival_distance_m for k in kept):
+                kept.append(p)
+                if len(kept) >= win.config.modes_per_link:
+                    break
+        seeds += [(link, p) for p in kept]
+    return seeds
+
+
+def _cpf_seed(win: Window, links: list[int], scans: dict[int, tuple[Any, np.ndarray, np.ndarray]],
+              rng: np.random.Generator) -> tuple[int, np.ndarray] | None:
+    """The particle filter over the window: particles drawn from the window scan's posterior, moved, reweighted
+    by the friction-cone fit at every tick and resampled; the weighted medoid at the middle row is the seed."""
+    config = win.config
+    cands = [scans[k][0] for k in links]
+    keep = [s for s, c in enumerate(cands) if c is not None]
+    if not keep:
+        return None
+    links = [links[s] for s in keep]
+    cands = [cands[s] for s in keep]
+    chi2 = np.concatenate([scans[k][1] for k in links])
+    pushes = np.concatenate([scans[k][2] for k in links])
     all_which = np.concatenate([np.full(len(c.points), s) for s, c in enumerate(cands)])
     all_index = np.concatenate([np.arange(len(c.points)) for c in cands])
-    res0, _ = _score_particles(model, q_rows[ticks[0]], tau_rows[ticks[0]], links, cands, all_index, all_which,
-                               weights, config.mu, force_at(ticks[0]))
-    loglik0 = -0.5 * res0**2
-    prob = np.exp(loglik0 - loglik0.max())
+    loglik = -0.5 * len(win.scan_ticks) * np.where(pushes, chi2, chi2 + 1e6)
+    prob = np.exp(loglik - loglik.max())
     prob /= prob.sum()
     pick = rng.choice(all_index.size, size=config.particles, p=prob)
     index, which = all_index[pick].copy(), all_which[pick].copy()
     logw = np.zeros(config.particles)
-    for tick in ticks[1:]:
+    ticks = win.ticks
+    kins = {k: win.kin(k) for k in links}
+    for i, tick in enumerate(ticks[1:], start=1):
         move = rng.random(config.particles) < config.motion_probability
         if move.any():
-            neighbours = np.array([cands[s].neighbours[i] for s, i in zip(which[move], index[move])])
+            neighbours = np.array([cands[s].neighbours[i_] for s, i_ in zip(which[move], index[move])])
             choice = rng.integers(1, neighbours.shape[1], size=neighbours.shape[0])
             index[move] = neighbours[np.arange(neighbours.shape[0]), choice]
-        res, _ = _score_particles(model, q_rows[tick], tau_rows[tick], links, cands, index, which, weights,
-                                  config.mu, force_at(tick))
+        force = None if win.force_rows is None else win.force_rows[tick]
+        poses = {k: (kin.rot[i], kin.origin[i], kin.frame[i]) for k, kin in kins.items()}
+        res, _ = _score_particles(win.model, win.q_rows[tick], win.tau_rows[tick], links, cands, index, which,
+                                  win.weights, config.mu, force, poses)
         logw += -0.5 * res**2
         w = np.exp(logw - logw.max())
         w /= w.sum()
         if 1.0 / np.sum(w**2) < 0.5 * config.particles:
             positions = (rng.random() + np.arange(config.particles)) / config.particles
-            keep = np.minimum(np.searchsorted(np.cumsum(w), positions), config.particles - 1)
-            index, which = index[keep], which[keep]
-            logw = logw[keep] - logw[keep].max()
+            chosen = np.minimum(np.searchsorted(np.cumsum(w), positions), config.particles - 1)
+            index, which = index[chosen], which[chosen]
+            logw = logw[chosen] - logw[chosen].max()
     w = np.exp(logw - logw.max())
     w /= w.sum()
-    # the estimate: the weighted medoid of the particles at the window's middle pose, refined locally
-    mid = k_total // 2
     points = np.empty((config.particles, 3))
     for s, (lk, cand) in enumerate(zip(links, cands)):
         sel = np.flatnonzero(which == s)
         if sel.size:
-            points[sel] = _point_terms(model, q_rows[mid], lk, cand.points[index[sel]])[0]
+            kin = win.kin(lk, "mid")
+            points[sel] = kin.origin[0] + cand.points[index[sel]] @ kin.rot[0].T
     dist = np.linalg.norm(points[:, None, :] - points[None, :, :], axis=2)
     medoid = int(np.argmin(dist @ w))
-    spread = float(np.sqrt(w @ dist[medoid] ** 2))
     s_best = int(which[medoid])
-    best_link, cand = links[s_best], cands[s_best]
-    local, normal = _refine(model, q_rows, tau_rows, ticks, best_link, cand.points[index[medoid]],
-                            cand.normals[index[medoid]], cand.spacing, surfaces_[best_link - 1], weights, config,
-                            force_rows, rng)
-    sq, forces = [], []
-    for tick in ticks:
-        res, force = _score(model, q_rows[tick], tau_rows[tick], best_link, local[None], normal[None], weights,
-                            config.mu, force_at(tick))
-        sq.append(res[0] ** 2)
-        forces.append(force[0])
-    misfit = float(np.sqrt(np.mean(sq)))
-    force = np.median(np.array(forces), axis=0)
-    point = _point_terms(model, q_rows[mid], best_link, local[None])[0][0]
-    # an honest spread: the posterior over the particles and a stratified draw of every candidate,
-    # accumulated over the ticks (particles alone collapse onto one cluster after resampling)
-    draws = rng.choice(all_index.size, size=min(config.check_candidates, all_index.size), replace=False)
-    check_index = np.concatenate([index, all_index[draws]])
-    check_which = np.concatenate([which, all_which[draws]])
-    check_ticks = ticks[np.unique(np.linspace(0, len(ticks) - 1, min(config.check_ticks, len(ticks))).round().astype(int))]
-    total = np.zeros(check_index.size)
-    check_forces = np.zeros((check_index.size, 3))
-    for tick in check_ticks:
-        res, f_tick = _score_particles(model, q_rows[tick], tau_rows[tick], links, cands, check_index, check_which,
-                                       weights, config.mu, force_at(tick))
-        total += res**2
-        check_forces += f_tick / len(check_ticks)
-    best_total = sum(_score(model, q_rows[tick], tau_rows[tick], best_link, local[None], normal[None], weights,
-                            config.mu, force_at(tick))[0][0] ** 2 for tick in check_ticks)
-    post = np.exp(-0.5 * (total - min(best_total, total.min())))
-    post /= post.sum()
-    check_points = np.empty((check_index.size, 3))
-    for s_i, (lk, cd) in enumerate(zip(links, cands)):
-        sel = np.flatnonzero(check_which == s_i)
-        if sel.size:
-            check_points[sel] = _point_terms(model, q_rows[mid], lk, cd.points[check_index[sel]])[0]
-    spread = float(np.sqrt(post @ np.sum((check_points - point) ** 2, axis=1)))
-    mean_force = np.mean(np.array(forces), axis=0)
-    force_spread = float(np.sqrt(post @ np.sum((check_forces - mean_force) ** 2, axis=1)) / max(np.linalg.norm(mean_force), 1e-9))
-    local_point, local_force = _laplace(model, q_rows, ticks, best_link, local, normal, np.array(forces), weights)
-    spread = max(spread, local_point)
-    force_spread = max(force_spread, local_force)
-    if misfit > config.max_misfit:
-        return SpatialResult(status="ambiguous", link=best_link, method="cpf", spread_m=spread, misfit=misfit,
-                             reason=(f"no single contact explains the residual (best misfit {misfit:.1f} sigma > "
-                                     f"{config.max_misfit:g}): more than one contact, or a contact off the model's surfaces"))
-    if spread > config.max_spread_m:
-        return SpatialResult(status="ambiguous", link=best_link, method="cpf", spread_m=spread, misfit=misfit,
-                             force=force, reason=(f"the contact point is not determined: posterior spread "
-                                                  f"{spread * 100:.1f} cm > {config.max_spread_m * 100:g} cm"))
-    if force_spread > config.max_force_spread:
-        return SpatialResult(status="ambiguous", link=best_link, method="cpf", spread_m=spread, misfit=misfit,
-                             reason=(f"the force is not determined: posterior spread {100 * force_spread:.0f} % of its "
-                                     f"magnitude > {100 * config.max_force_spread:g} % (the contact acts near the joints' axes)"))
-    return SpatialResult(status="identified", reason="", link=best_link, method="cpf", point=point, force=force,
-                         spread_m=spread, misfit=misfit)
-
-
-def _laplace(model: RobotModel, q_rows: np.ndarray, ticks: np.ndarray, link: int, local: np.ndarray,
-             normal: np.ndarray, forces: np.ndarray, weights: np.ndarray) -> tuple[float, float]:
-    """Local (Laplace) uncertainty of a contact: the point's spread on the surface (m) and the force's
-    relative spread, from the sensitivity of the weighted residuals to moving the point in its tangent
-    plane and to each tick's force (unit noise in the weighted residual)."""
-    helper = np.array([1.0, 0.0, 0.0]) if abs(normal[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
-    e1 = np.cross(normal, helper)
-    e1 /= np.linalg.norm(e1)
-    e2 = np.cross(normal, e1)
-    info = np.zeros((2, 2))
-    blocks = []
-    for tick, force in zip(ticks, forces):
-        _, j_p, rot = _point_terms(model, q_rows[tick], link, local[None])
-        jac = model.frame_jacobian(q_rows[tick], link)
-        c = (j_p[0].T * weights[:, None])  # (n, 3): d r / d F
-        b = np.column_stack([weights * (jac[3:].T @ np.cross(rot @ e, force)) for e in (e1, e2)])  # (n, 2)
-        ctc = c.T @ c + 1e-12 * np.eye(3)
-        gain = np.linalg.solve(ctc, c.T @ b)
-        info += b.T @ b - b.T @ c @ gain
-        blocks.append((ctc, gain))
-    try:
-        cov_point = np.linalg.inv(info + 1e-18 * np.eye(2))
-    except np.linalg.LinAlgError:
-        return float("inf"), float("inf")
-    point_spread = float(np.sqrt(max(np.trace(cov_point), 0.0)))
-    ctc, gain = blocks[len(blocks) // 2]
-    cov_force = np.linalg.inv(ctc) + gain @ cov_point @ gain.T
-    magnitude = float(np.linalg.norm(forces[len(forces) // 2]))
-    return point_spread, float(np.sqrt(max(np.trace(cov_force), 0.0))) / max(magnitude, 1e-9)
-
-
-def _refine(model: RobotModel, q_rows: np.ndarray, tau_rows: np.ndarray, ticks: np.ndarray, link: int,
-            local: np.ndarray, normal: np.ndarray, spacing: float, surface: Any, weights: np.ndarray,
-            config: SpatialConfig, force_rows: np.ndarray | None, rng: np.random.Generator,
-            count: int = 300) -> tuple[np.ndarray, np.ndarray]:
-    """The best point near ``local`` on the link's surface: dense samples on the faces within three candidate
-    spacings, scored over every tick (the candidates' spacing bounds the filter's resolution)."""
-    tri = surface.vertices[surface.faces]
-    centres = tri.mean(axis=1)
-    near = np.flatnonzero(np.linalg.norm(centres - local, axis=1) <= 3.0 * max(spacing, 1e-3))
-    if near.size == 0:
-        return local, normal
-    areas = surface.face_areas[near]
-    faces = near[rng.choice(near.size, size=count, p=areas / areas.sum())]
-    u, v = rng.random(count), rng.random(count)
-    flip = u + v > 1
-    u[flip], v[flip] = 1 - u[flip], 1 - v[flip]
-    t = tri[faces]
-    pts = np.vstack([local[None], t[:, 0] + u[:, None] * (t[:, 1] - t[:, 0]) + v[:, None] * (t[:, 2] - t[:, 0])])
-    nrm = np.vstack([normal[None], surface.face_normals[faces]])
-    total = np.zeros(len(pts))
-    for tick in ticks:
-        res, _ = _score(model, q_rows[tick], tau_rows[tick], link, pts, nrm, weights, config.mu,
-                        None if force_rows is None else force_rows[tick])
-        total += res**2
-    best = int(np.argmin(total))
-    return pts[best], nrm[best]
+    return links[s_best], cands[s_best].points[index[medoid]]
 
 
 # ------------------------------------------------------------------------------------ the choice
-AMBIGUITY_TICKS = 12
-"""Rows of the window at which a second entry of the line of action is scored."""
+def _fits(win: Window, seeds: list[tuple[str, int, np.ndarray]]) -> list[tuple[str, PointFit]]:
+    """Every seed refined; fits that end within 1 mm of a better one on the same link dropped."""
+    out: list[tuple[str, PointFit]] = []
+    for method, link, local in seeds:
+        fit = win.fit(link, local)
+        if not np.all(np.isfinite(fit.local)) or not math.isfinite(fit.cost):
+            continue
+        same = [i for i, (_, f) in enumerate(out) if f.link == link and np.linalg.norm(f.local - fit.local) < 1e-3]
+        if same:
+            i = same[0]
+            if fit.cost < out[i][1].cost - 1e-9:
+                out[i] = (method, fit)
+            continue
+        out.append((method, fit))
+    return out
 
 
-LINE_WIDTH_M = 0.015
-"""Surface points this close to a claimed line of action are the alternatives it could have entered at."""
+def decide(win: Window, fits: list[tuple[str, PointFit]], isolated: int, note: str = "") -> SpatialResult:
+    """The event's answer from its refined fits (see the module docstring)."""
+    config = win.config
+    n = win.model.n_joints
+    tol_mm = 1e3 * win.tolerance
+    if not fits:
+        reason = f"links {isolated}-{n} have no candidate point that explains the residual"
+        return SpatialResult(status="isolated", reason=reason + (f"; {note}" if note else ""), link=isolated,
+                             method=None, tolerance_m=win.tolerance)
+    physical = [(m, f) for m, f in fits if win.pushes(f)]
+    pool = physical or fits
+    order = sorted(pool, key=lambda mf: mf[1].cost)
+    method, best = order[0]
+    # without a stated error level (sigma times the thresholds stands in), an exact residual is judged by its own
+    # precision where that is sound: between points of one link (the same equations left to the misfit) and for
+    # the point's uncertainty, the error scale is the best fit's own misfit per equation, at most the stand-in;
+    # between links (a more distal link's force fits more of the noise) the stand-in is kept
+    scale2 = 1.0 if win.level_known else min(1.0, max(best.chi2 / max(best.dof, 1.0), 1e-10))
 
+    def as_well(fit: PointFit) -> bool:
+        """Whether ``fit`` explains the window about as well as the best (see ``rival_chi2``)."""
+        if fit.link == best.link:
+            return (fit.chi2 - best.chi2) / scale2 <= config.rival_chi2
+        return fit.excess <= best.excess + config.rival_chi2
 
-def _free_force_misfit(model: RobotModel, q: np.ndarray, tau: np.ndarray, link: int, local: np.ndarray,
-                       weights: np.ndarray, force: np.ndarray | None) -> np.ndarray:
-    """Squared weighted misfit (P,) of the best unconstrained force (or the measured one) at link-frame points."""
-    _, j_p, _ = _point_terms(model, q, link, local)
-    a = np.swapaxes(j_p, 1, 2) * weights[None, :, None]  # (P, n, 3)
-    b = tau * weights
-    if force is None:
-        ata = np.einsum("pni,pnj->pij", a, a) + 1e-12 * np.eye(3)
-        atb = np.einsum("pni,n->pi", a, b)
-        f = np.linalg.solve(ata, atb[..., None])[..., 0]
-    else:
-        f = np.broadcast_to(force, (local.shape[0], 3))
-    res = b[None, :] - np.einsum("pni,pi->pn", a, f)
-    return np.einsum("pn,pn->p", res, res)
-
-
-def _unless_the_line_enters_twice(model: RobotModel, result: SpatialResult, q_rows: np.ndarray, tau_rows: np.ndarray,
-                                  scale: np.ndarray, config: SpatialConfig, force_rows: np.ndarray | None) -> SpatialResult:
-    """The torques fix the force's line of action, not the point on it: every surface point on the line where
-    the force pushes inwards (within the friction cone of its normal) explains them equally at one pose, and
-    only the arm's motion over the window can tell them apart.  The link's surface samples within
-    :data:`LINE_WIDTH_M` of the claimed line, with such normals and farther than ``max_spread_m`` along it,
-    are scored over the window, each with its best force (free: the torques alone must tell the points apart);
-    if one fits the torques about as well as the claim (summed squared misfit
-    within 2x + 9 s^2 of the claim's, in sigma units, with s^2 the claim's own misfit per equation capped at 1:
-    an exact residual is held to its own precision), the point is ``ambiguous``, with the distance in the
-    reason.  (Sampling the surface, not ray-casting it, also covers links whose collision shape is a union of
-    overlapping pieces.)"""
-    if result.point is None or result.force is None or np.linalg.norm(result.force) <= 0:
-        return result
-    cands = _candidates(getattr(model, "urdf"), result.link, config.candidates_per_link)
-    if cands is None:
-        return result
-    mid = len(q_rows) // 2
-    rot, origin = model.link_pose(q_rows[mid], result.link)
-    local = rot.T @ (np.asarray(result.point) - origin)
-    u = rot.T @ (np.asarray(result.force) / np.linalg.norm(result.force))
-    rel = cands.points - local
-    along = rel @ u
-    lateral = np.linalg.norm(rel - along[:, None] * u, axis=1)
-    pushes = cands.normals @ u <= -1.0 / np.sqrt(1.0 + config.mu**2)
-    rivals = np.flatnonzero((lateral <= LINE_WIDTH_M) & pushes & (np.abs(along) > config.max_spread_m))
-    if rivals.size == 0:
-        return result
-    weights = 1.0 / (config.sigma * np.maximum(np.asarray(scale, dtype=float), 1e-9))
-    ticks = np.unique(np.linspace(0, len(q_rows) - 1, min(AMBIGUITY_TICKS, len(q_rows))).round().astype(int))
-    pts = np.vstack([local[None], cands.points[rivals]])
-    total = np.zeros(len(pts))
-    for tick in ticks:
-        total += _free_force_misfit(model, q_rows[tick], tau_rows[tick], result.link, pts, weights,
-                                    None if force_rows is None else force_rows[tick])
-    rival = 1 + int(np.argmin(total[1:]))
-    # noise scale: the claim's own misfit per equation, at most sigma (an exact residual is judged exactly)
-    noise2 = min(1.0, float(total[0]) / max(len(ticks) * len(scale) - 5, 1))
-    if total[rival] > 2.0 * total[0] + 9.0 * noise2:
-        return result
-    gap = float(np.linalg.norm(pts[rival] - pts[0]))
-    return SpatialResult(
-        status="ambiguous", link=result.link, method=result.method, point=None, force=result.force, spread_m=gap,
-        reason=(f"the line of action meets link {result.link}'s surface again {100 * gap:.1f} cm away, and that point "
-                "explains the torques as well: the contact point is not determined (the force is)"),
-        misfit=result.misfit,
-    )
+    misfit = best.misfit
+    det = win.determinability(best).scaled(math.sqrt(scale2), config.determined_point_m, config.determined_force)
+    point = win.world(best)
+    force = np.median(best.forces, axis=0)
+    common = dict(method=method, misfit=misfit, determinability=det, offset_m=best.offset_m,
+                  tolerance_m=win.tolerance)
+    # links on which some point explains the window as well as the best
+    explaining = sorted({f.link for _, f in pool if as_well(f)})
+    common["links_explaining"] = tuple(explaining)
+    if not physical:
+        return SpatialResult(status="ambiguous", link=isolated, point=None, force=None, spread_m=None,
+                             reason=("no contact on links "
+                                     f"{isolated}-{n} pushes into the surface and explains the residual (the best "
+                                     "fits pull)") + (f"; {note}" if note else ""), **common)
+    if misfit > config.max_misfit:
+        return SpatialResult(status="ambiguous", link=isolated, spread_m=det.point_std_m, **common,
+                             reason=(f"no single contact explains the residual (best misfit {misfit:.1f} > "
+                                     f"{config.max_misfit:g} times the residual's error, with the surface tolerance "
+                                     f"of {tol_mm:.0f} mm): more than one contact, or a contact off the model's "
+                                     "surfaces by more than the tolerance") + (f"; {note}" if note else ""))
+    if abs(best.offset_m) > OFFSET_LIMIT * win.tolerance + 1e-4:
+        side = "outside" if best.offset_m > 0 else "inside"
+        return SpatialResult(status="ambiguous", link=isolated, spread_m=det.point_std_m, **common,
+                             reason=(f"the contact that explains the residual lies {1e3 * abs(best.offset_m):.0f} mm "
+                                     f"{side} link {best.link}'s mesh, beyond the surface tolerance of {tol_mm:.0f} mm: a "
+                                     "contact off the model's surfaces, or more than one contact")
+                             + (f"; {note}" if note else ""))
+    radius = max(config.rival_distance_m, 3.0 * det.point_std_m if math.isfinite(det.point_std_m) else 0.0)
+    rivals = [(m, f) for m, f in order[1:] if as_well(f)
+              and (f.link != best.link or np.linalg.norm(win.world(f) - point) > radius)]
+    link_found = len(explaining) == 1
+    link = best.link if link_found else isolated
+    where = ("link " + str(explaining[0])) if link_found else ("links " + ", ".join(map(str, explaining)))
+    axes = ""
+    if not link_found and len(explaining) > 1:
+        lo, hi = min(explaining), max(explaining)
+        axes = (f" (a push through the axes of joints {lo + 1}-{hi} explains them alike)" if hi > lo + 1 else
+                f" (a push through joint {hi}'s axis explains them alike)")
+    if rivals:
+        _, rival = rivals[0]
+        gap = float(np.linalg.norm(win.world(rival) - point))
+        reason = (f"the contact point is not determined: a point on link {rival.link} {100 * gap:.1f} cm away explains "
+                  f"the window as well" + ("" if link_found else f"; {where} explain it{axes}"))
+        return SpatialResult(status="isolated" if link_found else "ambiguous", link=link, point=None,
+                             force=force if det.force_std <= config.determined_force else None,
+                             spread_m=max(gap, det.point_std_m), reason=reason + (f"; {note}" if note else ""),
+                             **common)
+    if not det.determined:
+        reason = f"the window does not determine the contact: {det.reason}"
+        return SpatialResult(status="isolated" if link_found else "ambiguous", link=link, point=None,
+                             force=force if det.force_std <= config.determined_force else None,
+                             spread_m=det.point_std_m, reason=reason + (f"; {note}" if note else ""), **common)
+    reason = ""
+    on_mesh = best.chi2_on_mesh
+    if on_mesh is not None and math.sqrt(on_mesh / max(best.dof, 1.0)) > config.max_misfit:
+        reason = (f"claimed within the surface tolerance: the point lies {1e3 * abs(best.offset_m):.1f} mm "
+                  f"{'outside' if best.offset_m > 0 else 'inside'} link {best.link}'s mesh (tolerance {tol_mm:.0f} mm); "
+                  f"on the mesh the misfit would be {math.sqrt(on_mesh / max(best.dof, 1.0)):.1f} > {config.max_misfit:g}")
+    return SpatialResult(status="identified", reason=reason, link=best.link, point=point, force=force,
+                         spread_m=det.point_std_m, **common)
 
 
 def identify(
     model: RobotModel, link: int, q_rows: np.ndarray, tau_rows: np.ndarray, force_rows: np.ndarray | None,
-    scale: np.ndarray, config: SpatialConfig,
+    scale: np.ndarray, config: SpatialConfig, level: np.ndarray | None = None, lag: int = 0,
+    prior: SpatialPrior | None = None, force_level: np.ndarray | None = None,
 ) -> SpatialResult:
-    """Locate the contact of one event: the line of action where it is determined, else the particle filter.
+    """Locate the contact of one event (see the module docstring).  The point refers to the pose of the
+    window's middle row.
 
-    The point refers to the pose of the window's middle row.
+    Parameters
+    ----------
+    model : RobotModel
+    link : int
+        The isolated link (the last joint above its threshold): candidates lie on links ``link``..n.
+    q_rows, tau_rows : numpy.ndarray, shape (K, n)
+        Poses and residual torques of the window's rows (N m).
+    force_rows : numpy.ndarray of shape (K, 3) or None
+        A measured force (base-wrench residual), N.
+    scale : numpy.ndarray, shape (n,)
+        Detection thresholds per joint, N m (the error level's stand-in when ``level`` is None).
+    config : SpatialConfig
+    level : numpy.ndarray of shape (n,) or None
+        The residual's free-motion error level per joint (rms), N m.
+    lag : int
+        Samples a causal residual lags the contact (0 for an offline estimate).
+    prior : SpatialPrior or None
+        What the caller knows of the contact.
+    force_level : numpy.ndarray of shape (3,) or None
+        The measured force's error level, N.
     """
+    win = prepare(model, q_rows, tau_rows, force_rows, scale, config, level, lag, prior, force_level)
+    links = win.links_from(link)
+    if not links:
+        return SpatialResult(status="isolated", reason=f"links {link}-{model.n_joints} have no collision surface",
+                             link=link, method=None)
+    seeds: list[tuple[str, int, np.ndarray]] = []
     note = ""
-    if force_rows is None:
-        found = _by_line_of_action(model, link, q_rows, tau_rows, scale, config)
-        if isinstance(found, SpatialResult):
-            if found.status == "identified":
-                return found
-            return SpatialResult(status=found.status, reason=found.reason, link=link, method=found.method,
-                                 point=found.point, force=found.force, spread_m=found.spread_m)
-        note = found
-    result = contact_particle_filter(model, link, q_rows, tau_rows, scale, config, force_rows)
-    if result.status == "identified" and force_rows is None and link < 6 <= result.link:
-        # the filter placed the contact on a link with >= 6 joints upstream (the isolated link was lower: the
-        # torques of the joints between were small): there the line of action is exact, so it refines the
-        # filter's point when it lands on the same link, near it
-        refined = _by_line_of_action(model, result.link, q_rows, tau_rows, scale, config)
-        if (isinstance(refined, SpatialResult) and refined.status == "identified" and refined.link == result.link
-                and result.point is not None and np.linalg.norm(refined.point - result.point) <= config.max_spread_m):
-            return refined
-    if result.status == "identified":
-        result = _unless_the_line_enters_twice(model, result, q_rows, tau_rows, scale, config, force_rows)
-    if result.status != "identified":
-        # not confident: the link is the one the torque pattern shows (the last joint above threshold);
-        # the filter's best guess, possibly a more distal link, goes into the reason
-        guess = f" (the filter's best candidate is on link {result.link})" if result.link != link else ""
-        reason = result.reason + guess + (f"; {note}" if note else "")
-        return SpatialResult(status=result.status, reason=reason, link=link, method=result.method, point=result.point,
-                             force=result.force, spread_m=result.spread_m, misfit=result.misfit)
-    return result
+    if force_rows is None and link >= 6 and win.prior.empty:
+        lines = line_of_action(model, link, win.q_rows, win.tau_rows, config)
+        if isinstance(lines, Lines):
+            found, missed = line_seeds(model, lines, win.tolerance, config)
+            seeds += [("line of action", k, p) for k, p in found]
+            if not found:
+                note = (f"the line of action misses the surfaces of links {link}-{model.n_joints} by "
+                        f"{1e3 * missed:.0f} mm (tolerance {1e3 * win.tolerance:.0f} mm)") if math.isfinite(missed) else \
+                    "the lines of action do not meet on a surface"
+        else:
+            note = lines
+    scans = {k: win.scan(k) for k in links}
+    rng = np.random.default_rng([config.seed, link, len(win.q_rows)])
+    cpf = _cpf_seed(win, links, scans, rng)
+    if cpf is not None:
+        seeds.append(("cpf", cpf[0], cpf[1]))
+    seeds += [("cpf", k, p) for k, p in window_modes(win, links, scans)]
+    return decide(win, _fits(win, seeds), link, note)
 
 
-def _by_line_of_action(model: RobotModel, link: int, q_rows: np.ndarray, tau_rows: np.ndarray, scale: np.ndarray,
-                       config: SpatialConfig) -> SpatialResult | str:
-    """The contact from the lines of action of link ``link``'s wrench (a result, possibly ``ambiguous``), or
-    why they do not give one (text)."""
-    lines = line_of_action(model, link, q_rows, tau_rows, config)
-    if isinstance(lines, Lines):
-        weights = 1.0 / (config.sigma * np.maximum(np.asarray(scale, dtype=float), 1e-9))
-        entry = _entry_on(model, lines, q_rows, tau_rows, weights, config)
-        if not isinstance(entry, str) and entry[2] <= config.max_spread_m:
-            hit_link, point, spread, force = entry
-            rot_mid, origin_mid = model.link_pose(q_rows[lines.rows[len(lines.rows) // 2]], hit_link)
-            rot_c, origin_c = model.link_pose(q_rows[len(q_rows) // 2], hit_link)
-            point = origin_c + rot_c @ (rot_mid.T @ (point - origin_mid))  # at the window's middle row
-            found = SpatialResult(status="identified", reason="", link=hit_link, method="line of action",
-                                  point=point, force=np.median(lines.forces, axis=0), spread_m=spread)
-            return _unless_the_line_enters_twice(model, found, q_rows, tau_rows, scale, config, None)
-        return entry if isinstance(entry, str) else (
-            f"the lines of action do not meet on a surface (spread {entry[2] * 100:.1f} cm)")
-    return lines
+def prepare(model: RobotModel, q_rows: np.ndarray, tau_rows: np.ndarray, force_rows: np.ndarray | None,
+            scale: np.ndarray, config: SpatialConfig, level: np.ndarray | None = None, lag: int = 0,
+            prior: SpatialPrior | None = None, force_level: np.ndarray | None = None) -> Window:
+    """The :class:`Window` of an event: the residual's error per joint from ``level`` (else ``sigma`` times the
+    thresholds), the lag and the contact's own torque (:func:`impactid.identification.window.noise_levels`)."""
+    scale = np.asarray(scale, dtype=float)
+    base = np.asarray(level, dtype=float) if level is not None else config.sigma * np.maximum(scale, 1e-9)
+    sigma = noise_levels(tau_rows, base, lag, config.relative_error)
+    return Window(model, q_rows, tau_rows, force_rows, 1.0 / sigma, config, prior, force_level,
+                  level_known=level is not None)
+
+
+def contact_particle_filter(
+    model: RobotModel, link: int, q_rows: np.ndarray, tau_rows: np.ndarray, scale: np.ndarray, config: SpatialConfig,
+    force_rows: np.ndarray | None = None, level: np.ndarray | None = None, lag: int = 0,
+) -> SpatialResult:
+    """The particle filter alone over an event's window (its seed and the window scan's, refined and judged
+    as :func:`identify` does, without line-of-action seeds)."""
+    win = prepare(model, q_rows, tau_rows, force_rows, scale, config, level, lag)
+    links = win.links_from(link)
+    if not links:
+        return SpatialResult(status="isolated", reason=f"links {link}-{model.n_joints} have no collision surface",
+                             link=link, method=None)
+    scans = {k: win.scan(k) for k in links}
+    cpf = _cpf_seed(win, links, scans, np.random.default_rng([config.seed, link, len(win.q_rows)]))
+    seeds = ([] if cpf is None else [("cpf", cpf[0], cpf[1])]) + [("cpf", k, p) for k, p in window_modes(win, links, scans)]
+    return decide(win, _fits(win, seeds), link)
+
+
+# ------------------------------------------------------------------------------- the bench's view
+@dataclass(frozen=True)
+class TruthView:
+    """Whether a window determines a known contact (the benchmark's view, from the log's truth).
+
+    Attributes
+    ----------
+    determinability : Determinability
+        The window's conditioning at the true contact (point, forces, poses), with the stage's error model.
+    rival_m : float or None
+        Distance of the nearest other point (on any link) that explains the true torques as well, m; None when
+        there is none.
+    rival_link : int or None
+        Its link.
+    link_determined : bool
+        No point on another link explains the true torques as well.
+    """
+
+    determinability: Determinability
+    rival_m: float | None
+    rival_link: int | None
+    link_determined: bool
+
+    @property
+    def determined(self) -> bool:
+        """Point and force determined, and no rival."""
+        return self.determinability.determined and self.rival_m is None
+
+
+def truth_view(model: RobotModel, link: int, local: np.ndarray, q_rows: np.ndarray, force_rows: np.ndarray,
+               tau_rows: np.ndarray, level: np.ndarray, lag: int, config: SpatialConfig,
+               from_link: int = 1) -> TruthView:
+    """The bench's view of a contact's determinability over a window (see :class:`TruthView`).
+
+    Parameters
+    ----------
+    model : RobotModel
+        The model the stage solves with (its kinematics are the plant's).
+    link : int
+        The true contact link.
+    local : numpy.ndarray, shape (3,)
+        The true contact point, link frame.
+    q_rows : numpy.ndarray, shape (K, n)
+        The poses the window describes.
+    force_rows : numpy.ndarray, shape (K, 3)
+        The true force at those rows, world frame.
+    tau_rows : numpy.ndarray, shape (K, n)
+        The true external torques at those rows (noise-free).
+    level : numpy.ndarray, shape (n,)
+        The residual's free-motion error level the stage uses.
+    lag : int
+        The residual's lag (samples), for its error model.
+    config : SpatialConfig
+    from_link : int
+        Rivals are sought on links ``from_link``..n.
+    """
+    win = prepare(model, q_rows, tau_rows, None, np.ones(model.n_joints), config, level, lag)
+    surface = win.surfaces[link - 1]
+    local = np.asarray(local, dtype=float)
+    normal = surface.closest(local)[1] if surface is not None else np.array([0.0, 0.0, 1.0])
+    det = determinability(win.kin(link), local, normal, np.asarray(force_rows, dtype=float)[win.ticks], win.weights,
+                          win.tolerance, config.determined_point_m, config.determined_force)
+    truth = win.kin(link, "mid")
+    true_point = truth.origin[0] + truth.rot[0] @ local
+    links = win.links_from(max(1, from_link))
+    scans = {k: win.scan(k) for k in links}
+    fits = _fits(win, [("cpf", k, p) for k, p in window_modes(win, links, scans)])
+    radius = max(config.rival_distance_m, 3.0 * det.point_std_m if math.isfinite(det.point_std_m) else 0.0)
+    rival_m, rival_link, other_link = None, None, False
+    for _, fit in fits:
+        if not win.pushes(fit) or fit.chi2 > config.rival_chi2:
+            continue
+        gap = float(np.linalg.norm(win.world(fit) - true_point))
+        if fit.link != link:
+            other_link = True
+        if (fit.link != link or gap > radius) and (rival_m is None or gap < rival_m):
+            rival_m, rival_link = gap, fit.link
+    return TruthView(determinability=det, rival_m=rival_m, rival_link=rival_link, link_determined=not other_link)

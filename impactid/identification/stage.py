@@ -18,6 +18,7 @@ import numpy as np
 
 from impactid.identification import planar, spatial
 from impactid.identification.planar import Prior
+from impactid.identification.window import SpatialPrior
 from impactid.identification.detect import DetectorConfig, Detection, detect
 from impactid.model.base import RobotModel
 
@@ -116,6 +117,18 @@ class Event:
         level was given or nothing was identified.
     magnitude_std, angle_std_deg, d_c_std : float or None
         The same for |F| (N), the force angle (degrees) and d_c (m).
+    determinability : Determinability or None
+        n-DoF: whether the window determines the contact's point and force on its link, at the estimate (the
+        stage's own view: the conditioning of the window's stacked constraints, the point's and the force's
+        standard uncertainty); None when nothing was fitted.
+    misfit : float or None
+        n-DoF: rms misfit per joint equation of the best single contact, in units of the residual's error.
+    surface_offset_m : float or None
+        n-DoF: signed distance of the fitted point from the model's mesh (positive outside), m.
+    surface_tolerance_m : float or None
+        n-DoF: the surface tolerance used, m.
+    links_explaining : tuple of int
+        n-DoF: the links on which some point explains the window as well as the best one.
     """
 
     detected: bool
@@ -143,6 +156,16 @@ class Event:
     magnitude_std: float | None = None
     angle_std_deg: float | None = None
     d_c_std: float | None = None
+    determinability: Any = None
+    misfit: float | None = None
+    surface_offset_m: float | None = None
+    surface_tolerance_m: float | None = None
+    links_explaining: tuple[int, ...] = ()
+
+    @property
+    def determinable(self) -> bool | None:
+        """n-DoF: whether the window determines the contact (the stage's own view), or None."""
+        return None if self.determinability is None else bool(self.determinability.determined)
 
     @property
     def magnitude(self) -> float | None:
@@ -186,6 +209,15 @@ class Event:
             out["magnitude_std"] = num(self.magnitude_std)
             out["angle_std_deg"] = num(self.angle_std_deg)
             out["d_c_std"] = num(self.d_c_std)
+        else:
+            det = self.determinability
+            out.update(det.to_dict() if det is not None else {
+                "determinable": None, "point_std_m": None, "force_std_rel": None, "conditioning": None,
+                "determinability_reason": None})
+            out["misfit"] = num(self.misfit)
+            out["surface_offset_m"] = num(self.surface_offset_m)
+            out["surface_tolerance_m"] = num(self.surface_tolerance_m)
+            out["links_explaining"] = list(self.links_explaining)
         if self.times is not None:
             out["window_s"] = [self.times[0], self.times[1]]
             out["describes_s"] = [self.times[2], self.times[3]]
@@ -235,6 +267,7 @@ def analyze(
     delay_s: float = 0.0,
     identify_with: np.ndarray | None = None,
     residual_std: np.ndarray | None = None,
+    spatial_prior: SpatialPrior | None = None,
 ) -> list[Event]:
     """Detect, isolate and identify every collision in one residual.
 
@@ -264,7 +297,10 @@ def analyze(
     residual_std : numpy.ndarray of shape (m,) or (N, m), or None
         The residual's error level per channel in free motion (rms, the residual's units; per sample for
         one that depends on the motion, e.g. a threshold band's): model error and noise.  The planar arm's identified events carry it propagated into the force, angle and
-        d_c (``force_std`` ...); None gives no uncertainty.
+        d_c (``force_std`` ...); None gives no uncertainty.  On an n-DoF robot it is the error the 3-D
+        localization judges misfits and determinability by (None: ``config.spatial.sigma`` times the thresholds).
+    spatial_prior : SpatialPrior or None
+        n-DoF: what is known of the contact (a force direction or cone, a link or a region of it).
 
     Returns
     -------
@@ -296,8 +332,13 @@ def analyze(
                 or np.any(residual_std < 0):
             raise ValueError(f"residual_std must be {residual.shape[1]} non-negative numbers (or one row per sample), "
                              f"got shape {residual_std.shape}")
-    events = [_one(found_k, residual, q, model, t, thresholds, kind, config, prior, lag, identify_with, residual_std)
-              for found_k in found]
+    if spatial_prior is not None and not spatial_prior.empty and model.planar:
+        raise ValueError("a 3-D prior (force direction, cone, region) applies to n-DoF robots; the planar arm "
+                         "takes --prior-d, --prior-angle, --prior-normal")
+    if spatial_prior is not None and spatial_prior.link is not None and spatial_prior.link > n:
+        raise ValueError(f"prior link {spatial_prior.link} does not exist ({model.robot} has links 1-{n})")
+    events = [_one(found_k, residual, q, model, t, thresholds, kind, config, prior, lag, identify_with, residual_std,
+                   spatial_prior) for found_k in found]
     return [e if len(events) == 1 else _with_count(e, len(events)) for e in events]
 
 
@@ -346,7 +387,7 @@ def _with_count(event: Event, count: int) -> Event:
 def _one(
     found: Detection, residual: np.ndarray, q: np.ndarray, model: RobotModel, t: np.ndarray, thresholds: np.ndarray,
     kind: str, config: StageConfig, prior: Prior, lag: int, identify_with: np.ndarray | None = None,
-    residual_std: np.ndarray | None = None,
+    residual_std: np.ndarray | None = None, spatial_prior: SpatialPrior | None = None,
 ) -> Event:
     n = q.shape[1]
     seg = slice(found.start, found.stop)
@@ -408,6 +449,17 @@ def _one(
                      d_c_on_link=result.d_c_on_link, point=result.point, method=result.method, **common, **spread)
     if not prior.empty:
         raise ValueError("priors (--prior-d, --prior-angle, --prior-normal) apply to the planar arm only")
-    found3 = spatial.identify(model, link, q_rows, tau_rows, f_rows, here[:n], config.spatial)
+    level = force_level = None
+    if residual_std is not None:
+        # a state-dependent level: its median over the samples the window describes
+        lv = np.median(residual_std[np.maximum(rows - lag, 0)], axis=0) if residual_std.ndim == 2 else residual_std
+        level = lv[:n]
+        force_level = lv[n:n + 3] if f_rows is not None and lv.size >= n + 3 else None
+    if spatial_prior is not None and not spatial_prior.empty:
+        common["prior"] = spatial_prior.describe()
+    found3 = spatial.identify(model, link, q_rows, tau_rows, f_rows, here[:n], config.spatial, level=level,
+                              lag=lag if identify_with is None else 0, prior=spatial_prior, force_level=force_level)
     return Event(link=found3.link, status=found3.status, reason=found3.reason, force=found3.force, d_c=None,
-                 d_c_on_link=None, point=found3.point, method=found3.method, spread_m=found3.spread_m, **common)
+                 d_c_on_link=None, point=found3.point, method=found3.method, spread_m=found3.spread_m,
+                 determinability=found3.determinability, misfit=found3.misfit, surface_offset_m=found3.offset_m,
+                 surface_tolerance_m=found3.tolerance_m, links_explaining=found3.links_explaining, **common)

@@ -18,6 +18,11 @@ from typing import Any
 import numpy as np
 
 
+EDGE_NORMAL_M = 1e-4
+"""Closer than this to the mesh, a point's normal is its nearest face's (the direction to a point this close to
+an edge is rounding, not geometry), m."""
+
+
 @dataclass(frozen=True, eq=False)
 class LinkSurface:
     """The collision surface of one link, in its frame.
@@ -47,6 +52,13 @@ class LinkSurface:
         n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
         norm = np.linalg.norm(n, axis=1, keepdims=True)
         return n / np.where(norm > 0, norm, 1.0)
+
+    @functools.cached_property
+    def _bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """Each face's centroid (F, 3) and the radius (F,) of the ball about it that holds the face."""
+        tri = self._triangles
+        centres = tri.mean(axis=1)
+        return centres, np.linalg.norm(tri - centres[:, None, :], axis=2).max(axis=1)
 
     @functools.cached_property
     def face_areas(self) -> np.ndarray:
@@ -106,6 +118,83 @@ class LinkSurface:
             if self.face_normals[face] @ u < 0:
                 return np.asarray(origin, dtype=float) + s * u, int(face)
         return None
+
+    def closest(self, point: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+        """The mesh point nearest ``point`` (3,): that point (3,), the outward normal there (3,) and the signed
+        distance (positive outside), m.
+
+        Exact point-triangle distances (Ericson's region tests, compiled:
+        :func:`impactid.model.mesh_kernel.closest_on_triangles`).  The sign and normal come from the nearest
+        face: its normal when the nearest point is inside it (or the point is within :data:`EDGE_NORMAL_M` of the
+        mesh); the direction to the point, signed by the face's normal, when it is off an edge or a corner.
+        """
+        from impactid.model.mesh_kernel import closest_on_triangles
+
+        p = np.ascontiguousarray(point, dtype=float)
+        face, nearest, inside = closest_on_triangles(self._triangles_c, p)
+        normal = self.face_normals[face]
+        gap = p - nearest
+        dist = float(np.sqrt(gap @ gap))
+        side = 1.0 if gap @ normal >= 0 else -1.0
+        if inside or dist < EDGE_NORMAL_M:
+            return nearest, normal, side * dist
+        return nearest, side * gap / dist, side * dist
+
+    @functools.cached_property
+    def _triangles_c(self) -> np.ndarray:
+        return np.ascontiguousarray(self._triangles, dtype=float)
+
+    def closest_reference(self, point: np.ndarray, faces: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, float]:
+        """:meth:`closest` in numpy (the reference the compiled kernel is tested against).
+
+        Exact point-triangle distances (Ericson's region tests, vectorized) over ``faces`` (indices; default
+        every face).  The sign and normal come from the nearest face (its normal when the nearest point is
+        inside it; the direction to the point, signed by the face's normal, when it is on an edge or corner).
+        """
+        p = np.asarray(point, dtype=float)
+        if faces is None:
+            # only faces that can hold the nearest point: within (nearest centre + radius) + their own radius
+            centres, radii = self._bounds
+            reach = np.sqrt(np.einsum("fi,fi->f", centres - p, centres - p))
+            faces = np.flatnonzero(reach - radii <= float(np.min(reach + radii)))
+        tri = self._triangles[faces]
+        a, b, c = tri[:, 0], tri[:, 1], tri[:, 2]
+        ab, ac, ap = b - a, c - a, p - a
+        d1, d2 = np.einsum("fi,fi->f", ab, ap), np.einsum("fi,fi->f", ac, ap)
+        bp, cp = p - b, p - c
+        d3, d4 = np.einsum("fi,fi->f", ab, bp), np.einsum("fi,fi->f", ac, bp)
+        d5, d6 = np.einsum("fi,fi->f", ab, cp), np.einsum("fi,fi->f", ac, cp)
+        va, vb, vc = d3 * d6 - d5 * d4, d5 * d2 - d1 * d6, d1 * d4 - d3 * d2
+        denom = va + vb + vc
+        safe = np.where(np.abs(denom) > 1e-300, denom, 1.0)
+        v, w = vb / safe, vc / safe
+        out = a + v[:, None] * ab + w[:, None] * ac  # inside the face
+        inside = np.ones(len(tri), dtype=bool)
+
+        def put(mask: np.ndarray, value: np.ndarray) -> None:
+            nonlocal inside
+            mask = mask & inside
+            out[mask] = value[mask]
+            inside = inside & ~mask
+
+        def ratio(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+            return (x / np.where(np.abs(y) > 1e-300, y, 1.0))[:, None]
+
+        put((d1 <= 0) & (d2 <= 0), a)
+        put((d3 >= 0) & (d4 <= d3), b)
+        put((d6 >= 0) & (d5 <= d6), c)
+        put((vc <= 0) & (d1 >= 0) & (d3 <= 0), a + ratio(d1, d1 - d3) * ab)
+        put((vb <= 0) & (d2 >= 0) & (d6 <= 0), a + ratio(d2, d2 - d6) * ac)
+        put((va <= 0) & (d4 - d3 >= 0) & (d5 - d6 >= 0), b + ratio(d4 - d3, (d4 - d3) + (d5 - d6)) * (c - b))
+        gap = p - out
+        dist2 = np.einsum("fi,fi->f", gap, gap)
+        best = int(np.argmin(dist2))
+        normal = self.face_normals[faces][best]
+        dist = float(np.sqrt(dist2[best]))
+        side = 1.0 if gap[best] @ normal >= 0 else -1.0
+        if inside[best] or dist < EDGE_NORMAL_M:  # off an edge or a corner: the direction to the point
+            return out[best], normal, side * dist
+        return out[best], side * gap[best] / dist, side * dist
 
     def line_distance(self, point: np.ndarray, direction: np.ndarray) -> float:
         """Distance of the line point + s u (any s) from the surface's vertices (how far a line misses), m."""

@@ -85,6 +85,10 @@ class RobotSpec:
         Movable joints to fix at 0.
     ee : str or None
         End link of the chain (URDFs given by path).
+    surface_tolerance_m : float
+        How far the real surface may lie from the collision meshes, m: a robot's cover, paint and its
+        meshes' simplification (a simulator's convex hulls) -- the 3-D localization's surface tolerance unless
+        one is given.
     """
 
     name: str
@@ -96,6 +100,7 @@ class RobotSpec:
     urdf_file: str | None = None
     locked: tuple[str, ...] = ()
     ee: str | None = None
+    surface_tolerance_m: float = 0.005
 
     @property
     def planar(self) -> bool:
@@ -137,7 +142,8 @@ class RobotSpec:
     def to_dict(self) -> dict[str, Any]:
         """Plain data for ``impactid robots --json`` and reports."""
         return {"name": self.name, "dof": self.n_joints, "description": self.description, "source": self.source,
-                "licence": self.licence, "sensing": self.sensing, "home": self.home_pose().tolist()}
+                "licence": self.licence, "sensing": self.sensing, "home": self.home_pose().tolist(),
+                "surface_tolerance_m": self.surface_tolerance_m}
 
 
 def _registry() -> dict[str, RobotSpec]:
@@ -158,7 +164,9 @@ def _registry() -> dict[str, RobotSpec]:
             name="iiwa", description="KUKA LBR iiwa 14 (pybullet_data model, round-number inertias)",
             source="pybullet_data kuka_iiwa/model.urdf", licence="zlib (bullet3 / pybullet_data)",
             sensing="joint-torque", home=(0.0, 0.6, 0.0, -1.3, 0.0, 0.9, 0.0),
-            urdf_file="@pybullet_data/kuka_iiwa/model.urdf"),
+            urdf_file="@pybullet_data/kuka_iiwa/model.urdf",
+            # its distal meshes are not convex: PyBullet's convex hulls (and so its contacts) lie 1-7 mm off them
+            surface_tolerance_m=0.008),
         "ur5": RobotSpec(
             name="ur5", description="Universal Robots UR5",
             source=f"example-robot-data {erd}/ur_description/urdf/ur5_robot.urdf (upstream ros-industrial)",
