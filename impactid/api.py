@@ -226,7 +226,8 @@ def thresholds_from(text: str | None, estimator: Any, spec: Any) -> Any:
 
 
 def identify(run: RobotLog | str | Path, *, estimator: Any = "momentum", threshold_window: float = 0.25,
-             thresholds: Any = None, prior: Any = None, **log_options: Any) -> Any:
+             thresholds: Any = None, prior: Any = None, surface_tolerance_m: float | None = None,
+             spatial_prior: Any = None, **log_options: Any) -> Any:
     """Detect, isolate and identify every collision in a log.
 
     Parameters
@@ -241,6 +242,10 @@ def identify(run: RobotLog | str | Path, *, estimator: Any = "momentum", thresho
         A thresholds file or comma-separated values (text), explicit per-channel values, or a band.
     prior : Prior or None
         Planar arm only: what is known of the contact.
+    surface_tolerance_m : float or None
+        n-DoF: how far the real surface may lie from the collision meshes, m (default: the robot's).
+    spatial_prior : SpatialPrior or None
+        n-DoF: what is known of the contact (a force direction or cone, its link, a region of it).
 
     Returns
     -------
@@ -257,9 +262,25 @@ def identify(run: RobotLog | str | Path, *, estimator: Any = "momentum", thresho
     prior = prior if prior is not None else Prior()
     if not prior.empty and not run.robot.planar:
         raise InputError("--prior-d, --prior-angle and --prior-normal apply to the planar arm only")
+    if spatial_prior is not None and not spatial_prior.empty and run.robot.planar:
+        raise InputError("--prior-direction, --prior-cone, --prior-link and --prior-region apply to n-DoF robots "
+                         "(the planar arm takes --prior-d, --prior-angle, --prior-normal)")
+    if spatial_prior is not None and spatial_prior.link is not None and spatial_prior.link > run.robot.n_joints:
+        raise InputError(f"--prior-link {spatial_prior.link}: {run.robot.name} has links 1-{run.robot.n_joints}")
+    config = None
+    if surface_tolerance_m is not None:
+        from impactid.identification import StageConfig
+        from impactid.identification.spatial import SpatialConfig
+
+        if not (math.isfinite(surface_tolerance_m) and 0 <= surface_tolerance_m <= 0.1):
+            raise InputError(f"--surface-tolerance must be between 0 and 0.1 m, got {surface_tolerance_m!r}")
+        if run.robot.planar:
+            raise InputError("--surface-tolerance applies to n-DoF robots (3-D localization)")
+        config = StageConfig(spatial=SpatialConfig(surface_tolerance_m=float(surface_tolerance_m)))
     if isinstance(thresholds, str):
         thresholds = thresholds_from(thresholds, est, run.robot)
-    return identify_log(run.log, est, run.model, calibrate_s=threshold_window, thresholds=thresholds, prior=prior)
+    return identify_log(run.log, est, run.model, calibrate_s=threshold_window, thresholds=thresholds, prior=prior,
+                        config=config, spatial_prior=spatial_prior)
 
 
 # ----------------------------------------------------------------------------------------- calibrate

@@ -95,6 +95,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--prior-d", type=float, help="planar3: known contact point, m from the link's joint")
     p.add_argument("--prior-angle", type=float, help="planar3: known force direction atan2(Fz, Fx), degrees")
     p.add_argument("--prior-normal", action="store_true", help="planar3: the force is normal to the contact link")
+    p.add_argument("--surface-tolerance", type=float, metavar="M",
+                   help="n-DoF: how far the real surface may lie from the collision meshes, m (default: the robot's, "
+                        "e.g. 0.008 for the iiwa)")
+    p.add_argument("--prior-direction", metavar="X,Y,Z",
+                   help="n-DoF: the force's direction in the world frame (a known contact normal)")
+    p.add_argument("--prior-cone", type=float, default=0.0, metavar="DEG",
+                   help="n-DoF: the force lies within DEG of --prior-direction (default 0: the direction is known)")
+    p.add_argument("--prior-link", type=int, metavar="K", help="n-DoF: the contact is on link K")
+    p.add_argument("--prior-region", metavar="X,Y,Z",
+                   help="n-DoF: the contact lies within --prior-radius of this point of --prior-link's frame, m")
+    p.add_argument("--prior-radius", type=float, default=0.05, metavar="M", help="radius of --prior-region, m")
     p.add_argument("--json", action="store_true", help="print one JSON object")
 
     p = add("calibrate", "identify a robot's dynamic parameters and friction from collision-free logs",

@@ -79,10 +79,42 @@ def _event_line(event: Any, planar: bool) -> str:
                      + (f" +- {100 * event.spread_m:.1f} cm" if event.spread_m is not None else ""))
     if event.method:
         parts.append(f"[{event.method}]")
+    det = getattr(event, "determinability", None)
+    if det is not None and not planar:
+        parts.append(det.describe())
     line = "  ".join(parts)
     if event.reason:
         line += f"  ({event.reason})"
     return line
+
+
+def _triple(text: str | None, flag: str) -> tuple[float, float, float] | None:
+    if text is None:
+        return None
+    try:
+        values = tuple(float(x) for x in text.split(","))
+    except ValueError:
+        raise CliError(f"{flag} {text!r}: expected three comma-separated numbers") from None
+    if len(values) != 3 or not all(math.isfinite(v) for v in values):
+        raise CliError(f"{flag} {text!r}: expected three finite comma-separated numbers")
+    return values  # type: ignore[return-value]
+
+
+def _spatial_prior(args: argparse.Namespace) -> Any:
+    """The n-DoF prior of ``identify``'s flags, or None when none is given."""
+    from impactid.identification import SpatialPrior
+
+    direction = _triple(args.prior_direction, "--prior-direction")
+    region = _triple(args.prior_region, "--prior-region")
+    if direction is None and args.prior_cone:
+        raise CliError("--prior-cone needs --prior-direction")
+    if direction is None and region is None and args.prior_link is None:
+        return None
+    try:
+        return SpatialPrior(direction=direction, cone_deg=float(args.prior_cone), link=args.prior_link, region=region,
+                            region_radius_m=float(args.prior_radius))
+    except ValueError as exc:
+        raise CliError(str(exc)) from None
 
 
 def cmd_identify(args: argparse.Namespace) -> int:
@@ -98,7 +130,8 @@ def cmd_identify(args: argparse.Namespace) -> int:
     estimator = make(args.estimator)
     prior = Prior(d=args.prior_d, angle_deg=args.prior_angle, normal=args.prior_normal)
     result = api.identify(run, estimator=estimator, threshold_window=args.threshold_window,
-                          thresholds=args.thresholds, prior=prior)
+                          thresholds=args.thresholds, prior=prior, surface_tolerance_m=args.surface_tolerance,
+                          spatial_prior=_spatial_prior(args))
     planar = spec.planar
     first = result.first
     if args.json:
@@ -242,8 +275,8 @@ def cmd_speed(args: argparse.Namespace) -> int:
     if "localization" in results:
         loc = results["localization"]
         print(f"  line of action: {loc['line_of_action_ms']:.3f} ms per event; contact particle filter: "
-              f"{loc['cpf_tick_ms']:.3f} ms per tick with {loc['particles']} particles "
-              f"({loc['cpf_event_ms']:.1f} ms per event)")
+              f"{loc['cpf_tick_ms']:.3f} ms per tick with {loc['particles']:.0f} particles "
+              f"({loc['cpf_event_ms']:.1f} ms per event); a whole event located: {loc['locate_event_ms']:.1f} ms")
     return 0
 
 

@@ -320,12 +320,10 @@ def _determinable(model: Any, log: Any, imp: Any, event: Any, level: np.ndarray 
     those rows, with the error model the stage used (the residual's level, or ``sigma`` times the thresholds),
     :func:`impactid.identification.spatial.truth_view` gives the conditioning of the window's stacked
     constraints (the point's and the force's uncertainty) and seeks another point that explains the true
-    torques as well, on every link that could produce them (from the last joint whose true torque exceeds twice
-    its error level).
+    torques as well, on every link that could produce them.
     """
     from impactid.identification import StageConfig
     from impactid.identification.spatial import truth_view
-    from impactid.identification.window import noise_levels
 
     config = config or StageConfig()
     n = log.n_joints
@@ -341,11 +339,8 @@ def _determinable(model: Any, log: Any, imp: Any, event: Any, level: np.ndarray 
     if rows.size < 2:
         return {"determinable": False, "determinable_reason": "the window holds no sample of the contact"}
     base = np.asarray(level, dtype=float)[:n] if level is not None else config.spatial.sigma * np.asarray(thresholds)[:n]
-    tau = log.tau_ext[rows]
-    sigma = noise_levels(tau, base, lag, config.spatial.relative_error)
-    above = np.flatnonzero(np.sqrt(np.mean(tau**2, axis=0)) > 2.0 * sigma)
-    view = truth_view(model, imp.link, imp.local_point, log.q[rows], log.force[rows], tau, base, lag, config.spatial,
-                      from_link=int(above[-1]) + 1 if above.size else 1)
+    view = truth_view(model, imp.link, imp.local_point, log.q[rows], log.force[rows], log.tau_ext[rows], base, lag,
+                      config.spatial)
     det = view.determinability
     reason = det.reason
     if view.rival_m is not None:
@@ -353,7 +348,8 @@ def _determinable(model: Any, log: Any, imp: Any, event: Any, level: np.ndarray 
             f"a point on link {view.rival_link} {100 * view.rival_m:.1f} cm away explains the true torques as well")
     return {"determinable": view.determined, "determinable_point_std_m": _finite(det.point_std_m),
             "determinable_force_std": _finite(det.force_std), "determinable_conditioning": det.conditioning,
-            "determinable_rival_m": view.rival_m, "link_determinable": view.link_determined,
+            "determinable_rival_m": view.rival_m, "determinable_rival_chi2": _finite(view.rival_chi2),
+            "link_determinable": view.link_determined,
             "determinable_reason": reason}
 
 
@@ -392,6 +388,18 @@ def _example(log: Any, scenario: Any, results: list[tuple[str, np.ndarray, Any, 
     return out
 
 
+def stage_config(scenario_set: ScenarioSet) -> Any:
+    """The shared stage's settings for a set (its surface tolerance, when it states one)."""
+    from dataclasses import replace
+
+    from impactid.identification import StageConfig
+
+    config = StageConfig()
+    if scenario_set.surface_tolerance_m is not None:
+        config = replace(config, spatial=replace(config.spatial, surface_tolerance_m=scenario_set.surface_tolerance_m))
+    return config
+
+
 def run_task(task: Task) -> dict[str, Any]:
     """Simulate one run and pass it through every estimator of its set (picklable, pure).
 
@@ -403,7 +411,7 @@ def run_task(task: Task) -> dict[str, Any]:
         ``example``.
     """
     from impactid.calibration import free_motion_floor
-    from impactid.identification import StageConfig, analyze
+    from impactid.identification import analyze
     from impactid.plant import simulate
 
     t0 = time.perf_counter()
@@ -428,7 +436,7 @@ def run_task(task: Task) -> dict[str, Any]:
             out["floor_nm"] = {v: free_motion_floor(m, log).tolist() for v, m in models.items()}
     examples = []
     t_est = t_stage = 0.0
-    config = StageConfig()
+    config = stage_config(task.scenario_set)
     for spec, variant, label in task.scenario_set.labels():
         model = models.get(variant)
         if model is None:

@@ -26,6 +26,7 @@ A benchmark file holds one or more ``[[set]]`` tables::
     calibrate_load_friction = false   # calibration fits load-dependent friction too (a fraction of |tau_m|)
     drive_torque_delay_s = 0.0        # the drive's data sheet: how late tau_m is logged (calibration undoes it)
     drive_torque_bandwidth_hz = 0.0   # ... and the bandwidth of its current filter (0: none)
+    surface_tolerance_m = 0.005       # n-DoF: how far the real surface may lie from the meshes (default: the robot's)
 
 Unknown keys are errors that name the key; so are unknown robots, sensors, profiles and links, values
 of the wrong type, non-finite numbers and run counts beyond :data:`MAX_RUNS`.
@@ -109,6 +110,7 @@ class ScenarioSet:
     calibrate_load_friction: bool = False
     drive_torque_delay_s: float = 0.0
     drive_torque_bandwidth_hz: float = 0.0
+    surface_tolerance_m: float | None = None
 
     def labels(self) -> list[tuple[EstimatorSpec, str, str]]:
         """(spec, model variant, label) of every column this set produces."""
@@ -292,6 +294,12 @@ def parse_set(data: dict[str, Any], where: str) -> ScenarioSet:
             if not (_number(data[key]) and 0 <= data[key] <= top):
                 raise _fail(where, f"{key!r} must be a number in 0..{top:g}")
             kw[key] = float(data[key])
+    if "surface_tolerance_m" in data:
+        if spec.planar:
+            raise _fail(where, "'surface_tolerance_m' applies to n-DoF robots (3-D localization)")
+        if not (_number(data["surface_tolerance_m"]) and 0 <= data["surface_tolerance_m"] <= 0.1):
+            raise _fail(where, "'surface_tolerance_m' must be a number of metres in 0..0.1")
+        kw["surface_tolerance_m"] = float(data["surface_tolerance_m"])
     return ScenarioSet(**kw)
 
 

@@ -138,7 +138,9 @@ def _time_one(est: Any, model: Any, log: Log, samples: list[Any], repeats: int) 
 
 def measure_localization(robot: str, repeats: int = 3, seed: int = 0) -> dict[str, float]:
     """Cost of 3-D localization on one simulated impact of ``robot``: the line of action per event (a
-    link-7/6 contact), one contact-particle-filter tick, and a whole CPF event."""
+    link-7/6 contact: the wrench's lines, their crossings with the surfaces and the 3-D fit of each crossing over
+    the window), one contact-particle-filter tick, a whole CPF event (the window scan, the filter, the fits and
+    the judgement), and a whole event of the stage (``locate_event_ms``)."""
     from impactid.estimators import make
     from impactid.identification import identify_log, spatial
     from impactid.model import nominal_model
@@ -160,19 +162,21 @@ def measure_localization(robot: str, repeats: int = 3, seed: int = 0) -> dict[st
         rows = np.arange(*event.window)
         q_rows, tau_rows = log.q[rows], res.residual[rows]
         k = event.link or link
+        level = np.sqrt(np.mean(res.residual[:250] ** 2, axis=0))[:n]
         if key == "line_of_action_ms":
-            weights = 1.0 / (config.sigma * res.thresholds[:n])
-
             def loa() -> None:
-                lines = spatial.line_of_action(model, max(k, 6), q_rows, tau_rows, config)
-                if isinstance(lines, spatial.Lines):
-                    spatial._entry_on(model, lines, q_rows, tau_rows, weights, config)  # noqa: SLF001
+                win = spatial.prepare(model, q_rows, tau_rows, None, res.thresholds[:n], config, level)
+                seeds, _ = spatial.line_of_action_seeds(win, max(k, 6))
+                spatial._fits(win, seeds)  # noqa: SLF001
 
             loa()
             out[key] = 1e3 * _best(loa, repeats)
+            out["locate_event_ms"] = 1e3 * _best(lambda: spatial.identify(model, k, q_rows, tau_rows, None,
+                                                                          res.thresholds[:n], config, level), repeats)
         else:
             out[key] = 1e3 * _best(lambda: spatial.contact_particle_filter(model, k, q_rows, tau_rows,
-                                                                            res.thresholds[:n], config), repeats)
+                                                                            res.thresholds[:n], config, level=level),
+                                   repeats)
             out["cpf_tick_ms"] = _cpf_tick(model, k, q_rows, tau_rows, res.thresholds[:n], config, repeats)
     return out
 
@@ -191,6 +195,8 @@ def _cpf_tick(model: Any, link: int, q_rows: np.ndarray, tau_rows: np.ndarray, s
     weights = 1.0 / (config.sigma * np.maximum(scale, 1e-9))
     logw = np.zeros(config.particles)
     q, tau = q_rows[len(q_rows) // 2], tau_rows[len(tau_rows) // 2]
+    # the filter computes its links' kinematics once per window (with the fit's); a tick reuses them
+    poses = {k: (*model.link_pose(q, k), model.frame_jacobian(q, k)) for k in links}
 
     def tick() -> None:
         nonlocal logw
@@ -198,7 +204,8 @@ def _cpf_tick(model: Any, link: int, q_rows: np.ndarray, tau_rows: np.ndarray, s
         neighbours = np.array([cands[s].neighbours[i] for s, i in zip(which[move], index[move])])
         if neighbours.size:
             index[move] = neighbours[np.arange(len(neighbours)), rng.integers(1, neighbours.shape[1], len(neighbours))]
-        res, _ = spatial._score_particles(model, q, tau, links, cands, index, which, weights, config.mu, None)  # noqa: SLF001
+        res, _ = spatial._score_particles(model, q, tau, links, cands, index, which, weights, config.mu, None,  # noqa: SLF001
+                                          poses)
         logw = logw - 0.5 * res**2
         w = np.exp(logw - logw.max())
         w /= w.sum()

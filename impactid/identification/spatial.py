@@ -99,7 +99,7 @@ class SpatialConfig:
         alone gives, exceeds the best's by at most this (units of the residual's error squared): its torques
         differ from the best's by about two error levels or less.
     rival_distance_m : float
-        Distinct points: farther apart than this (or three of the claim's standard uncertainties), m.
+        Distinct points: farther apart than this (or two of the claim's standard uncertainties), m.
     seed : int
         Seed of the filter's randomness (the same event gives the same answer).
     """
@@ -109,7 +109,7 @@ class SpatialConfig:
     surface_tolerance_m: float | None = None
     particles: int = 100
     candidates_per_link: int = 3000
-    ticks: int = 40
+    ticks: int = 24
     scan_ticks: int = 8
     modes_per_link: int = 3
     mu: float = 1.0
@@ -297,21 +297,26 @@ class Lines:
 
 
 def line_of_action(
-    model: RobotModel, link: int, q_rows: np.ndarray, tau_rows: np.ndarray, config: SpatialConfig, max_rows: int = 60
+    model: RobotModel, link: int, q_rows: np.ndarray, tau_rows: np.ndarray, config: SpatialConfig, max_rows: int = 60,
+    kinematics: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None,
 ) -> Lines | str:
     """The contact's lines of action from tau = J_k^T w, or why they are not determined.
 
     The wrench w = (f, m) at link k's origin is solved at up to ``max_rows`` rows of the window (least
     squares, 6 unknowns from k equations); each gives a line (f x m) / |f|^2 + s f.  The contact point
     is fixed on its link while the world-fixed force turns with respect to it as the arm moves, so in
-    the contact link's frame every line passes through the contact point.
+    the contact link's frame every line passes through the contact point.  ``kinematics``: the rows (R,) and
+    link k's rotation, origin and frame Jacobian there, when already computed.
     """
     if link < 6:
         return f"no line of action: the isolated link {link} has {link} joints upstream, it needs 6"
-    rows = np.unique(np.linspace(0, len(q_rows) - 1, min(max_rows, len(q_rows))).round().astype(int))
-    frame = model.frame_jacobian(q_rows[rows], link)
+    if kinematics is not None:
+        rows, rot, origin, frame = kinematics
+    else:
+        rows = np.unique(np.linspace(0, len(q_rows) - 1, min(max_rows, len(q_rows))).round().astype(int))
+        frame = model.frame_jacobian(q_rows[rows], link)
+        rot, origin = model.link_pose(q_rows[rows], link)
     jac = frame[:, :, :link]  # (R, 6, k): tau[:k] = J^T w
-    rot, origin = model.link_pose(q_rows[rows], link)
     normal = np.einsum("rim,rjm->rij", jac, jac)
     eig = np.linalg.eigvalsh(normal[:: max(1, len(rows) // 8)])  # the conditioning varies slowly over a window
     cond = float(np.median(np.sqrt(np.maximum(eig[:, 0], 0.0) / np.maximum(eig[:, -1], 1e-300))))
@@ -340,8 +345,8 @@ def _meeting(pts: np.ndarray, dirs: np.ndarray) -> tuple[np.ndarray, np.ndarray,
     return center, direction, crossing
 
 
-def line_seeds(model: RobotModel, lines: Lines, tolerance_m: float, config: SpatialConfig
-               ) -> tuple[list[tuple[int, np.ndarray]], float]:
+def line_seeds(model: RobotModel, lines: Lines, tolerance_m: float, config: SpatialConfig,
+               poses: Any = None) -> tuple[list[tuple[int, np.ndarray]], float]:
     """Seeds on the lines of action: (link, link-frame point) for every crossing of the lines' meeting line with
     the surfaces of links ``lines.link``..n, and, for a link the line passes within ``tolerance_m`` of without
     crossing it, its nearest approach.  Also returns how far the line missed the nearest surface (m; 0 when it
@@ -361,6 +366,8 @@ def line_seeds(model: RobotModel, lines: Lines, tolerance_m: float, config: Spat
             continue
         if link == lines.link and lines.kinematics is not None:
             rot, origin = lines.kinematics[0], lines.kinematics[1]
+        elif poses is not None:
+            rot, origin = poses(link)
         else:
             rot, origin = model.link_pose(lines.poses, link)
         pts, dirs = lines.in_frame(rot, origin)
@@ -370,10 +377,14 @@ def line_seeds(model: RobotModel, lines: Lines, tolerance_m: float, config: Spat
         spread = float(np.sqrt(np.mean(np.einsum("ri,ri->r", lateral, lateral))))
         if spread > config.max_spread_m:
             continue
-        dist, _ = surface.ray_hits(center - 2.0 * u, u)
+        dist, faces = surface.ray_hits(center - 2.0 * u, u)
         if dist.size:
             nearest = 0.0
-            seeds += [(link, center + (float(d) - 2.0) * u) for d in dist]
+            # every crossing is a seed (entries and exits alike: the force turns in the link's frame as the link
+            # turns, and a mesh with double-sided parts or inner walls has faces of both orientations; the fits'
+            # push test decides); coincident faces give one seed
+            kept = np.unique(np.round(dist, 6))
+            seeds += [(link, center + (float(d) - 2.0) * u) for d in kept]
             continue
         # no crossing: the line's point nearest the surface, if within the tolerance
         rel_v = surface.vertices - center
@@ -489,6 +500,13 @@ class Window:
             return None
         return np.asarray(self.prior.region, dtype=float), float(self.prior.region_radius_m)
 
+    def inside_region(self, fit: PointFit) -> bool:
+        """Whether a fit lies where the prior allows (on the prior's link, within its region)."""
+        if self.prior.link is not None and fit.link != self.prior.link:
+            return False
+        region = self.region(fit.link)
+        return region is None or float(np.linalg.norm(fit.local - region[0])) <= region[1]
+
     def links_from(self, link: int) -> list[int]:
         """Candidate links: ``link``..n with a surface (only the prior's link when one is given)."""
         if self.prior.link is not None:
@@ -596,6 +614,8 @@ class Window:
 
 KNOWN_CONE_SLACK_DEG = 10.0
 """A fitted force within this angle of a prior direction counts as along it, degrees."""
+SAME_SEED_M = 0.002
+"""Seeds on one link closer than this are fitted once, m."""
 OFFSET_LIMIT = 1.5
 """A fitted point farther from the mesh than this many surface tolerances is not on the robot's surface (the
 surface prior is soft: a contact at the tolerance may fit a little beyond it)."""
@@ -686,7 +706,11 @@ def _cpf_seed(win: Window, links: list[int], scans: dict[int, tuple[Any, np.ndar
 def _fits(win: Window, seeds: list[tuple[str, int, np.ndarray]]) -> list[tuple[str, PointFit]]:
     """Every seed refined; fits that end within 1 mm of a better one on the same link dropped."""
     out: list[tuple[str, PointFit]] = []
+    started: list[tuple[int, np.ndarray]] = []
     for method, link, local in seeds:
+        if any(k == link and np.linalg.norm(p - local) < SAME_SEED_M for k, p in started):
+            continue  # a coincident shell's crossing, or a mode the filter also found: one fit is enough
+        started.append((link, np.asarray(local, dtype=float)))
         fit = win.fit(link, local)
         if not np.all(np.isfinite(fit.local)) or not math.isfinite(fit.cost):
             continue
@@ -700,6 +724,24 @@ def _fits(win: Window, seeds: list[tuple[str, int, np.ndarray]]) -> list[tuple[s
     return out
 
 
+VALLEY_STEPS = (1.2, 2.0)
+"""Along the point's least determined direction, seeds this many ``rival_distance_m`` away on either side (on the
+surface) look for a second solution the local uncertainty does not see (a flat valley of the misfit)."""
+
+
+def valley_seeds(win: Window, fit: PointFit, det: Determinability) -> list[tuple[str, int, np.ndarray]]:
+    """Seeds along ``fit``'s least determined direction (see :data:`VALLEY_STEPS`), put on the mesh."""
+    if det.axis is None:
+        return []
+    surface = win.surfaces[fit.link - 1]
+    out = []
+    for step in VALLEY_STEPS:
+        for sign in (1.0, -1.0):
+            probe = fit.local + sign * step * win.config.rival_distance_m * det.axis
+            out.append(("cpf", fit.link, surface.closest(probe)[0]))
+    return out
+
+
 def decide(win: Window, fits: list[tuple[str, PointFit]], isolated: int, note: str = "") -> SpatialResult:
     """The event's answer from its refined fits (see the module docstring)."""
     config = win.config
@@ -709,6 +751,7 @@ def decide(win: Window, fits: list[tuple[str, PointFit]], isolated: int, note: s
         reason = f"links {isolated}-{n} have no candidate point that explains the residual"
         return SpatialResult(status="isolated", reason=reason + (f"; {note}" if note else ""), link=isolated,
                              method=None, tolerance_m=win.tolerance)
+    fits = [(m, f) for m, f in fits if win.inside_region(f)]
     physical = [(m, f) for m, f in fits if win.pushes(f)]
     pool = physical or fits
     order = sorted(pool, key=lambda mf: mf[1].cost)
@@ -727,6 +770,10 @@ def decide(win: Window, fits: list[tuple[str, PointFit]], isolated: int, note: s
 
     misfit = best.misfit
     det = win.determinability(best).scaled(math.sqrt(scale2), config.determined_point_m, config.determined_force)
+    if det.determined:  # look along the valley for a second solution the local uncertainty cannot see
+        extra = [mf for mf in _fits(win, valley_seeds(win, best, det)) if win.pushes(mf[1]) and win.inside_region(mf[1])]
+        pool = pool + extra
+        order = sorted(pool, key=lambda mf: mf[1].cost)
     point = win.world(best)
     force = np.median(best.forces, axis=0)
     common = dict(method=method, misfit=misfit, determinability=det, offset_m=best.offset_m,
@@ -735,11 +782,13 @@ def decide(win: Window, fits: list[tuple[str, PointFit]], isolated: int, note: s
     explaining = sorted({f.link for _, f in pool if as_well(f)})
     common["links_explaining"] = tuple(explaining)
     if not physical:
+        common["determinability"] = det.but("the best fits pull")
         return SpatialResult(status="ambiguous", link=isolated, point=None, force=None, spread_m=None,
                              reason=("no contact on links "
                                      f"{isolated}-{n} pushes into the surface and explains the residual (the best "
                                      "fits pull)") + (f"; {note}" if note else ""), **common)
     if misfit > config.max_misfit:
+        common["determinability"] = det.but("no single contact explains the residual")
         return SpatialResult(status="ambiguous", link=isolated, spread_m=det.point_std_m, **common,
                              reason=(f"no single contact explains the residual (best misfit {misfit:.1f} > "
                                      f"{config.max_misfit:g} times the residual's error, with the surface tolerance "
@@ -747,12 +796,13 @@ def decide(win: Window, fits: list[tuple[str, PointFit]], isolated: int, note: s
                                      "surfaces by more than the tolerance") + (f"; {note}" if note else ""))
     if abs(best.offset_m) > OFFSET_LIMIT * win.tolerance + 1e-4:
         side = "outside" if best.offset_m > 0 else "inside"
+        common["determinability"] = det.but("the best point lies beyond the surface tolerance")
         return SpatialResult(status="ambiguous", link=isolated, spread_m=det.point_std_m, **common,
                              reason=(f"the contact that explains the residual lies {1e3 * abs(best.offset_m):.0f} mm "
                                      f"{side} link {best.link}'s mesh, beyond the surface tolerance of {tol_mm:.0f} mm: a "
                                      "contact off the model's surfaces, or more than one contact")
                              + (f"; {note}" if note else ""))
-    radius = max(config.rival_distance_m, 3.0 * det.point_std_m if math.isfinite(det.point_std_m) else 0.0)
+    radius = max(config.rival_distance_m, 2.0 * det.point_std_m if math.isfinite(det.point_std_m) else 0.0)
     rivals = [(m, f) for m, f in order[1:] if as_well(f)
               and (f.link != best.link or np.linalg.norm(win.world(f) - point) > radius)]
     link_found = len(explaining) == 1
@@ -766,6 +816,8 @@ def decide(win: Window, fits: list[tuple[str, PointFit]], isolated: int, note: s
     if rivals:
         _, rival = rivals[0]
         gap = float(np.linalg.norm(win.world(rival) - point))
+        common["determinability"] = det.but(f"a point on link {rival.link} {100 * gap:.1f} cm away explains the "
+                                            "window as well")
         reason = (f"the contact point is not determined: a point on link {rival.link} {100 * gap:.1f} cm away explains "
                   f"the window as well" + ("" if link_found else f"; {where} explain it{axes}"))
         return SpatialResult(status="isolated" if link_found else "ambiguous", link=link, point=None,
@@ -824,16 +876,8 @@ def identify(
     seeds: list[tuple[str, int, np.ndarray]] = []
     note = ""
     if force_rows is None and link >= 6 and win.prior.empty:
-        lines = line_of_action(model, link, win.q_rows, win.tau_rows, config)
-        if isinstance(lines, Lines):
-            found, missed = line_seeds(model, lines, win.tolerance, config)
-            seeds += [("line of action", k, p) for k, p in found]
-            if not found:
-                note = (f"the line of action misses the surfaces of links {link}-{model.n_joints} by "
-                        f"{1e3 * missed:.0f} mm (tolerance {1e3 * win.tolerance:.0f} mm)") if math.isfinite(missed) else \
-                    "the lines of action do not meet on a surface"
-        else:
-            note = lines
+        found, note = line_of_action_seeds(win, link)
+        seeds += found
     scans = {k: win.scan(k) for k in links}
     rng = np.random.default_rng([config.seed, link, len(win.q_rows)])
     cpf = _cpf_seed(win, links, scans, rng)
@@ -841,6 +885,29 @@ def identify(
         seeds.append(("cpf", cpf[0], cpf[1]))
     seeds += [("cpf", k, p) for k, p in window_modes(win, links, scans)]
     return decide(win, _fits(win, seeds), link, note)
+
+
+def line_of_action_seeds(win: Window, link: int) -> tuple[list[tuple[str, int, np.ndarray]], str]:
+    """The line of action's seeds for an event isolated on ``link`` (>= 6 joints upstream), or why there are
+    none (text; empty when there are seeds)."""
+    kin = win.kin(link)
+    lines = line_of_action(win.model, link, win.q_rows, win.tau_rows, win.config,
+                           kinematics=(win.ticks, kin.rot, kin.origin, kin.frame))
+    if not isinstance(lines, Lines):
+        return [], lines
+    keep = np.searchsorted(win.ticks, lines.rows)  # the lines' rows among the ticks
+
+    def poses(k: int) -> tuple[np.ndarray, np.ndarray]:
+        other = win.kin(k)
+        return other.rot[keep], other.origin[keep]
+
+    found, missed = line_seeds(win.model, lines, win.tolerance, win.config, poses)
+    if found:
+        return [("line of action", k, p) for k, p in found], ""
+    if math.isfinite(missed):
+        return [], (f"the line of action misses the surfaces of links {link}-{win.model.n_joints} by "
+                    f"{1e3 * missed:.0f} mm (tolerance {1e3 * win.tolerance:.0f} mm)")
+    return [], "the lines of action do not meet on a surface"
 
 
 def prepare(model: RobotModel, q_rows: np.ndarray, tau_rows: np.ndarray, force_rows: np.ndarray | None,
@@ -873,6 +940,12 @@ def contact_particle_filter(
 
 
 # ------------------------------------------------------------------------------- the bench's view
+TRUTH_NOISE_MARGIN = 2.0
+"""The bench's view counts a rival whose torques differ from the truth's by up to this many error levels beyond the
+stage's own test (rms per tick): the stage sees the difference through the residual's error, which can shrink it by
+about two levels (a 2-sigma fluctuation of the bias's projection on it)."""
+
+
 @dataclass(frozen=True)
 class TruthView:
     """Whether a window determines a known contact (the benchmark's view, from the log's truth).
@@ -888,12 +961,16 @@ class TruthView:
         Its link.
     link_determined : bool
         No point on another link explains the true torques as well.
+    rival_chi2 : float
+        How well the best distinct other point explains the true torques: its mean squared misfit per tick (beyond
+        what noise alone adds, for another link), in units of the residual's error; inf when none was found.
     """
 
     determinability: Determinability
     rival_m: float | None
     rival_link: int | None
     link_determined: bool
+    rival_chi2: float = math.inf
 
     @property
     def determined(self) -> bool:
@@ -903,7 +980,7 @@ class TruthView:
 
 def truth_view(model: RobotModel, link: int, local: np.ndarray, q_rows: np.ndarray, force_rows: np.ndarray,
                tau_rows: np.ndarray, level: np.ndarray, lag: int, config: SpatialConfig,
-               from_link: int = 1) -> TruthView:
+               from_link: int | None = None) -> TruthView:
     """The bench's view of a contact's determinability over a window (see :class:`TruthView`).
 
     Parameters
@@ -925,10 +1002,17 @@ def truth_view(model: RobotModel, link: int, local: np.ndarray, q_rows: np.ndarr
     lag : int
         The residual's lag (samples), for its error model.
     config : SpatialConfig
-    from_link : int
-        Rivals are sought on links ``from_link``..n.
+    from_link : int or None
+        Rivals are sought on links ``from_link``..n; None: from the last joint whose true torque exceeds what a
+        rival may leave unexplained (``sqrt(rival_chi2) + TRUTH_NOISE_MARGIN`` error levels).
     """
     win = prepare(model, q_rows, tau_rows, None, np.ones(model.n_joints), config, level, lag)
+    if from_link is None:
+        # a point on link m leaves the torques of joints past m to the residual's error: links before the last
+        # joint whose true torque exceeds what a rival may leave unexplained cannot explain it
+        bound = math.sqrt(config.rival_chi2) + TRUTH_NOISE_MARGIN
+        above = np.flatnonzero(np.sqrt(np.mean(np.asarray(tau_rows) ** 2, axis=0)) * win.weights > bound)
+        from_link = int(above[-1]) + 1 if above.size else 1
     surface = win.surfaces[link - 1]
     local = np.asarray(local, dtype=float)
     normal = surface.closest(local)[1] if surface is not None else np.array([0.0, 0.0, 1.0])
@@ -938,15 +1022,32 @@ def truth_view(model: RobotModel, link: int, local: np.ndarray, q_rows: np.ndarr
     true_point = truth.origin[0] + truth.rot[0] @ local
     links = win.links_from(max(1, from_link))
     scans = {k: win.scan(k) for k in links}
-    fits = _fits(win, [("cpf", k, p) for k, p in window_modes(win, links, scans)])
-    radius = max(config.rival_distance_m, 3.0 * det.point_std_m if math.isfinite(det.point_std_m) else 0.0)
-    rival_m, rival_link, other_link = None, None, False
+    seeds = line_of_action_seeds(win, from_link)[0] if from_link >= 6 else []
+    if surface is not None:
+        truth_fit = PointFit(link=link, local=local, normal=normal, offset_m=0.0, forces=np.asarray(force_rows)[win.ticks],
+                             chi2=0.0, cost=0.0)
+        seeds += valley_seeds(win, truth_fit, det)
+    fits = _fits(win, seeds + [("cpf", k, p) for k, p in window_modes(win, links, scans)])
+    # the stage's distance less one standard uncertainty: the stage measures it from its own estimate, which sits
+    # about that far from the truth (and anywhere in a flat valley of the misfit about it)
+    std = det.point_std_m if math.isfinite(det.point_std_m) else 0.0
+    radius = max(config.rival_distance_m, 2.0 * std) - std
+    # the true contact explains the true torques exactly; another point explains them as well when the stage's
+    # test could say so of it on noisy data: its torques differ from the truth's by less than the test's bound
+    # (``rival_chi2``; between links, beyond what noise alone adds) plus TRUTH_NOISE_MARGIN error levels
+    true_dof = win.fit(link, local).dof if surface is not None else 0.0
+    rival_m, rival_link, other_link, nearest = None, None, False, math.inf
     for _, fit in fits:
-        if not win.pushes(fit) or fit.chi2 > config.rival_chi2:
-            continue
         gap = float(np.linalg.norm(win.world(fit) - true_point))
+        if not win.pushes(fit) or (fit.link == link and gap <= radius):
+            continue
+        excess = fit.chi2 if fit.link == link else fit.excess + true_dof
+        nearest = min(nearest, excess)
+        if math.sqrt(max(excess, 0.0)) > math.sqrt(config.rival_chi2) + TRUTH_NOISE_MARGIN:
+            continue
         if fit.link != link:
             other_link = True
-        if (fit.link != link or gap > radius) and (rival_m is None or gap < rival_m):
+        if rival_m is None or gap < rival_m:
             rival_m, rival_link = gap, fit.link
-    return TruthView(determinability=det, rival_m=rival_m, rival_link=rival_link, link_determined=not other_link)
+    return TruthView(determinability=det, rival_m=rival_m, rival_link=rival_link, link_determined=not other_link,
+                     rival_chi2=nearest)

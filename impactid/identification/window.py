@@ -382,6 +382,12 @@ def _tick_solve(kin: Kinematics, local: np.ndarray, tau_ticks: np.ndarray, weigh
     return forces, res, a_tau, a, d
 
 
+_EYE3 = np.eye(3)
+NEAR_FACES_M = 0.02
+"""A fit looks for the nearest mesh point among the faces within twice this of its start while it stays within
+this of the start (a point within this of it and of the mesh has its nearest face among them), m."""
+
+
 def fit_point(kin: Kinematics, surface: Any, local0: np.ndarray, tau_ticks: np.ndarray, weights: np.ndarray,
               tolerance_m: float, force_model: ForceModel | None = None, region: tuple[np.ndarray, float] | None = None,
               iterations: int = 12, on_mesh: bool = True) -> PointFit:
@@ -426,7 +432,7 @@ def fit_point(kin: Kinematics, surface: Any, local0: np.ndarray, tau_ticks: np.n
         """Forces (T, 3), summed squared misfit, Gauss-Newton matrix (3, 3) and gradient (3,), dof."""
         if compiled:
             forces, chi, h, g, rank = tick_system(rot_c, frame_c, np.ascontiguousarray(p), tau_c, w_c)
-            return forces, float(chi), h, g, float(np.mean(len(w_c) - rank))
+            return forces, float(chi), h, g, len(w_c) - float(rank.sum()) / len(rank)
         forces, res, _, a, d = _tick_solve(kin, p, tau_ticks, weights, force_model, guess)
         # Kaufman: dr/dp = -(I - A A+) [D; 0]
         d_full = np.concatenate([d, np.zeros((t_count, a.shape[1] - d.shape[1], 3))], axis=1)
@@ -439,9 +445,22 @@ def fit_point(kin: Kinematics, surface: Any, local0: np.ndarray, tau_ticks: np.n
         return (forces, float(np.sum(res**2)), np.einsum("tmi,tmj->ij", jr, jr), np.einsum("tmi,tm->i", jr, res),
                 float(np.mean(a.shape[1] - rank)))
 
+    # the nearest mesh point is sought among the faces near the start (all faces once the point leaves them)
+    start = np.asarray(local0, dtype=float)
+    reach = NEAR_FACES_M
+    index = surface.faces_near(start, 2.0 * reach)
+    near = (index, np.ascontiguousarray(surface.vertices[surface.faces[index]], dtype=float)) if index.size else None
+
+    def nearest_on_mesh(p: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+        d = p - start
+        found = surface.closest(p, near if near is not None and d @ d < reach * reach else None)
+        if near is not None and abs(found[2]) > reach:  # farther than the subset is sure to hold: every face
+            found = surface.closest(p)
+        return found
+
     def evaluate(p: np.ndarray, guess: np.ndarray | None) -> tuple[float, float, Any]:
         forces, chi, h, g, dof = terms(p, guess)
-        closest, normal, dist = surface.closest(p)
+        closest, normal, dist = nearest_on_mesh(p)
         prior = (dist / s_tol) ** 2
         if region is not None:
             prior += float(np.sum((p - region[0]) ** 2)) / (region[1] / 2.0) ** 2
@@ -463,7 +482,7 @@ def fit_point(kin: Kinematics, surface: Any, local0: np.ndarray, tau_ticks: np.n
         step = np.zeros(3)
         for _ in range(6):
             try:
-                step = -np.linalg.solve(h + damping * (np.trace(h) / 3.0 + 1e-12) * np.eye(3), g)
+                step = -np.linalg.solve(h + damping * (np.trace(h) / 3.0 + 1e-12) * _EYE3, g)
             except np.linalg.LinAlgError:
                 break
             cand = p + step
@@ -501,9 +520,12 @@ class Determinability:
         Inverse condition number of the point's information (the window's stacked constraints with the
         forces eliminated, whitened, priors included): 0 when singular.
     determined : bool
-        Both uncertainties within their bounds.
+        Both uncertainties within their bounds (and, where the caller looked, no other point explains the window
+        as well: the local uncertainties do not see a second solution).
     reason : str
         Why not (empty when determined).
+    axis : numpy.ndarray of shape (3,) or None
+        The point's least determined direction (link frame, unit): where a second solution would lie.
     """
 
     point_std_m: float
@@ -511,6 +533,7 @@ class Determinability:
     conditioning: float
     determined: bool
     reason: str = ""
+    axis: np.ndarray | None = None
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-friendly form."""
@@ -520,6 +543,12 @@ class Determinability:
         return {"determinable": self.determined, "point_std_m": num(self.point_std_m),
                 "force_std_rel": num(self.force_std), "conditioning": float(self.conditioning),
                 "determinability_reason": self.reason}
+
+    def but(self, reason: str) -> "Determinability":
+        """The same uncertainties, not determined for ``reason`` (another point explains the window as well)."""
+        return Determinability(point_std_m=self.point_std_m, force_std=self.force_std, conditioning=self.conditioning,
+                               determined=False, reason="; ".join(r for r in (self.reason, reason) if r),
+                               axis=self.axis)
 
     def scaled(self, factor: float, max_point_m: float, max_force: float) -> "Determinability":
         """The same constraints with every error level multiplied by ``factor`` (the uncertainties scale with it)."""
@@ -532,13 +561,13 @@ class Determinability:
         if force > max_force:
             problems.append(f"the force's {100 * force:.0f} % > {100 * max_force:g} %")
         return Determinability(point_std_m=point, force_std=force, conditioning=self.conditioning,
-                               determined=not problems, reason=" and ".join(problems))
+                               determined=not problems, reason=" and ".join(problems), axis=self.axis)
 
     def describe(self) -> str:
         """One phrase for the text output."""
         point = "unbounded" if not math.isfinite(self.point_std_m) else f"+-{1e3 * self.point_std_m:.1f} mm"
         force = "unbounded" if not math.isfinite(self.force_std) else f"+-{100 * self.force_std:.0f} %"
-        return f"{'determinable' if self.determined else 'not determinable'} (point {point}, force {force})"
+        return f"{'determinable' if self.determined else 'not determinable'} (locally: point {point}, force {force})"
 
 
 def determinability(kin: Kinematics, local: np.ndarray, normal: np.ndarray, forces: np.ndarray, weights: np.ndarray,
@@ -616,8 +645,9 @@ def determinability(kin: Kinematics, local: np.ndarray, normal: np.ndarray, forc
         problems.append(f"the point's uncertainty {100 * point_std:.1f} cm > {100 * max_point_m:g} cm")
     if force_std > max_force:
         problems.append(f"the force's {100 * force_std:.0f} % > {100 * max_force:g} %")
+    eig_p, vec_p = np.linalg.eigh(0.5 * (cov_p + cov_p.T))
     return Determinability(point_std_m=point_std, force_std=force_std, conditioning=conditioning,
-                           determined=not problems, reason=" and ".join(problems))
+                           determined=not problems, reason=" and ".join(problems), axis=vec_p[:, -1])
 
 
 def ticks_of(count: int, most: int) -> np.ndarray:

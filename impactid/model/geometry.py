@@ -92,7 +92,16 @@ class LinkSurface:
 
     def ray_hits(self, origin: np.ndarray, direction: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Every crossing of the ray origin + s u (s >= 0) with the surface: distances s (H,) and faces (H,),
-        sorted by distance (Moller-Trumbore, vectorized over the faces)."""
+        sorted by distance (Moller-Trumbore, compiled: :func:`impactid.model.mesh_kernel.ray_triangles`)."""
+        from impactid.model.mesh_kernel import ray_triangles
+
+        dist, faces = ray_triangles(self._triangles_c, np.ascontiguousarray(origin, dtype=float),
+                                    np.ascontiguousarray(direction, dtype=float))
+        order = np.argsort(dist, kind="stable")
+        return dist[order], faces[order]
+
+    def ray_hits_reference(self, origin: np.ndarray, direction: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`ray_hits` in numpy (Moller-Trumbore vectorized over the faces; the kernel's reference)."""
         tri = self._triangles
         u = np.asarray(direction, dtype=float)
         e1, e2 = tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]
@@ -119,7 +128,13 @@ class LinkSurface:
                 return np.asarray(origin, dtype=float) + s * u, int(face)
         return None
 
-    def closest(self, point: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+    def faces_near(self, point: np.ndarray, radius: float) -> np.ndarray:
+        """Indices of the faces that come within ``radius`` of ``point`` (a superset: by their bounding balls)."""
+        centres, radii = self._bounds
+        gap = centres - np.asarray(point, dtype=float)
+        return np.flatnonzero(np.sqrt(np.einsum("fi,fi->f", gap, gap)) - radii <= radius)
+
+    def closest(self, point: np.ndarray, faces: Any = None) -> tuple[np.ndarray, np.ndarray, float]:
         """The mesh point nearest ``point`` (3,): that point (3,), the outward normal there (3,) and the signed
         distance (positive outside), m.
 
@@ -127,11 +142,19 @@ class LinkSurface:
         :func:`impactid.model.mesh_kernel.closest_on_triangles`).  The sign and normal come from the nearest
         face: its normal when the nearest point is inside it (or the point is within :data:`EDGE_NORMAL_M` of the
         mesh); the direction to the point, signed by the face's normal, when it is off an edge or a corner.
+        ``faces``: only these faces (indices from :meth:`faces_near`, or (indices, their triangles (K, 3, 3))),
+        when the nearest one is known to be among them.
         """
         from impactid.model.mesh_kernel import closest_on_triangles
 
         p = np.ascontiguousarray(point, dtype=float)
-        face, nearest, inside = closest_on_triangles(self._triangles_c, p)
+        if faces is None:
+            face, nearest, inside = closest_on_triangles(self._triangles_c, p)
+        else:
+            tri = faces[1] if isinstance(faces, tuple) else np.ascontiguousarray(self._triangles_c[faces])
+            index = faces[0] if isinstance(faces, tuple) else faces
+            face, nearest, inside = closest_on_triangles(tri, p)
+            face = int(index[face])
         normal = self.face_normals[face]
         gap = p - nearest
         dist = float(np.sqrt(gap @ gap))

@@ -1,8 +1,10 @@
-"""Compiled nearest point on a triangle mesh (the 3-D localization's surface prior asks for it at every step).
+"""Compiled queries on a triangle mesh (the 3-D localization asks them at every step of a fit).
 
-Same region tests as :meth:`impactid.model.geometry.LinkSurface.closest_reference` (Ericson, *Real-Time
-Collision Detection*, 5.1.5), one triangle after another: microseconds for a link's mesh instead of the
-numpy form's fraction of a millisecond (which is all call overhead on a few thousand faces).
+:func:`closest_on_triangles` runs the region tests of
+:meth:`impactid.model.geometry.LinkSurface.closest_reference` (Ericson, *Real-Time Collision Detection*,
+5.1.5) and :func:`ray_triangles` the Moller-Trumbore test of :meth:`~impactid.model.geometry.LinkSurface.ray_hits`,
+one triangle after another: microseconds for a link's mesh instead of the numpy forms' fraction of a millisecond
+(which is all call overhead on a few thousand faces).
 """
 
 from __future__ import annotations
@@ -72,3 +74,36 @@ def closest_on_triangles(tri: np.ndarray, p: np.ndarray) -> tuple:  # pragma: no
             best_point[0], best_point[1], best_point[2] = out[0], out[1], out[2]
             best_inside = inside
     return best_face, best_point, best_inside
+
+
+@jit
+def ray_triangles(tri: np.ndarray, origin: np.ndarray, u: np.ndarray) -> tuple:  # pragma: no cover - compiled
+    """Every crossing of the ray origin + s u (s >= 0) with triangles ``tri`` (F, 3, 3): distances (H,) and faces
+    (H,), unsorted (Moller-Trumbore, edges included to 1e-12)."""
+    count = tri.shape[0]
+    dist = np.empty(count)
+    faces = np.empty(count, dtype=np.int64)
+    h = 0
+    for f in range(count):
+        e1x, e1y, e1z = tri[f, 1, 0] - tri[f, 0, 0], tri[f, 1, 1] - tri[f, 0, 1], tri[f, 1, 2] - tri[f, 0, 2]
+        e2x, e2y, e2z = tri[f, 2, 0] - tri[f, 0, 0], tri[f, 2, 1] - tri[f, 0, 1], tri[f, 2, 2] - tri[f, 0, 2]
+        px, py, pz = u[1] * e2z - u[2] * e2y, u[2] * e2x - u[0] * e2z, u[0] * e2y - u[1] * e2x
+        det = e1x * px + e1y * py + e1z * pz
+        if abs(det) <= 1e-14:
+            continue
+        inv = 1.0 / det
+        tx, ty, tz = origin[0] - tri[f, 0, 0], origin[1] - tri[f, 0, 1], origin[2] - tri[f, 0, 2]
+        bu = (tx * px + ty * py + tz * pz) * inv
+        if bu < -1e-12:
+            continue
+        qx, qy, qz = ty * e1z - tz * e1y, tz * e1x - tx * e1z, tx * e1y - ty * e1x
+        bv = (qx * u[0] + qy * u[1] + qz * u[2]) * inv
+        if bv < -1e-12 or bu + bv > 1 + 1e-12:
+            continue
+        s = (e2x * qx + e2y * qy + e2z * qz) * inv
+        if s < 0:
+            continue
+        dist[h] = s
+        faces[h] = f
+        h += 1
+    return dist[:h], faces[:h]
