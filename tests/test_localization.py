@@ -347,3 +347,26 @@ def test_bad_priors_are_refused_with_their_reason():
     log, _ = _impact("iiwa", 7, 0)
     with pytest.raises(ValueError, match="prior link 9"):
         identify_log(log, make("direct"), nominal_model("iiwa"), spatial_prior=SpatialPrior(link=9))
+
+
+def test_compiled_cone_fit_equals_its_numpy_form():
+    model = nominal_model("iiwa")
+    rng = np.random.default_rng(4)
+    q = rng.uniform(-1, 1, 7)
+    surface = robot_surfaces("iiwa")[5]
+    local, normals, _ = surface.sample(rng, 60)
+    tau, weights = rng.normal(size=7) * 5, rng.uniform(0.5, 5, 7)
+    res, forces = spatial._score(model, q, tau, 6, local, normals, weights, 0.8, None)  # noqa: SLF001
+    res_ref, forces_ref = spatial._score_reference(model, q, tau, 6, local, normals, weights, 0.8)  # noqa: SLF001
+    np.testing.assert_allclose(res, res_ref, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(forces, forces_ref, rtol=1e-8, atol=1e-9)
+
+
+def test_link_kinematics_in_one_pass_equals_pose_and_jacobian():
+    model = nominal_model("panda")
+    q = np.random.default_rng(8).uniform(-1, 1, (5, 7))
+    rot, origin, frame = model.link_kinematics(q, 5)
+    r2, o2 = model.link_pose(q, 5)
+    np.testing.assert_allclose(rot, r2, atol=1e-14)
+    np.testing.assert_allclose(origin, o2, atol=1e-14)
+    np.testing.assert_allclose(frame, model.frame_jacobian(q, 5), atol=1e-14)

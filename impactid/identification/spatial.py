@@ -415,11 +415,25 @@ def _score(model: RobotModel, q: np.ndarray, tau: np.ndarray, link: int, local: 
            weights: np.ndarray, mu: float, force: np.ndarray | None,
            pose: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Weighted misfit (P,) and force (P, 3, world) of the best contact force at each link-frame point:
-    inside the friction cone about the inward normal (NNLS over its 4 rays), or the measured ``force``."""
-    _, j_p, rot = _point_terms(model, q, link, local, pose)
-    if force is not None:
-        pred = np.einsum("pin,i->pn", j_p, force)
-        return np.linalg.norm((tau[None, :] - pred) * weights, axis=1), np.broadcast_to(force, (local.shape[0], 3))
+    inside the friction cone about the inward normal (NNLS over its 4 rays: compiled,
+    :func:`impactid.identification.nnls_kernel.cone_scores`; :func:`_score_reference` is its numpy form), or the
+    measured ``force``."""
+    if force is None:
+        from impactid.identification.nnls_kernel import cone_scores
+
+        rot, _, jac = pose if pose is not None else (*model.link_pose(q, link), model.frame_jacobian(q, link))
+        return cone_scores(np.ascontiguousarray(rot), np.ascontiguousarray(jac), np.ascontiguousarray(local),
+                           np.ascontiguousarray(normals), np.ascontiguousarray(tau, dtype=float),
+                           np.ascontiguousarray(weights, dtype=float), float(mu))
+    _, j_p, _ = _point_terms(model, q, link, local, pose)
+    pred = np.einsum("pin,i->pn", j_p, force)
+    return np.linalg.norm((tau[None, :] - pred) * weights, axis=1), np.broadcast_to(force, (local.shape[0], 3))
+
+
+def _score_reference(model: RobotModel, q: np.ndarray, tau: np.ndarray, link: int, local: np.ndarray,
+                     normals: np.ndarray, weights: np.ndarray, mu: float) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`_score`'s friction-cone fit in numpy (the compiled kernel's reference)."""
+    _, j_p, rot = _point_terms(model, q, link, local)
     rays = cone_rays(normals @ rot.T, mu)  # (P, 3, 4) world
     a = np.einsum("pin,pir->pnr", j_p, rays) * weights[None, :, None]
     b = np.ascontiguousarray(np.broadcast_to(tau * weights, (local.shape[0], tau.size)))

@@ -165,7 +165,11 @@ class Kinematics:
 
     @classmethod
     def of(cls, model: RobotModel, q_ticks: np.ndarray, link: int) -> "Kinematics":
-        """Computed from the model at the ticks' poses (T, n)."""
+        """Computed from the model at the ticks' poses (T, n) (in one pass where the model offers it)."""
+        both = getattr(model, "link_kinematics", None)
+        if both is not None:
+            rot, origin, frame = both(q_ticks, link)
+            return cls(link=link, rot=rot, origin=origin, frame=frame)
         rot, origin = model.link_pose(q_ticks, link)
         return cls(link=link, rot=rot, origin=origin, frame=model.frame_jacobian(q_ticks, link))
 

@@ -280,6 +280,24 @@ class URDFModel(RobotModel):
 
         return np.array(one(q)) if q.ndim == 1 else self._each(one, (q,), (6, self.n_joints))
 
+    def link_kinematics(self, q: np.ndarray, link: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`link_pose` and :meth:`frame_jacobian` of poses q (R, n) in one pass: rotations (R, 3, 3),
+        origins (R, 3) and world-aligned frame Jacobians (R, 6, n)."""
+        self.check_link(link)
+        q = self._check(q).reshape(-1, self.n_joints)
+        model, data = self._model, self.data
+        rot = np.empty((q.shape[0], 3, 3))
+        origin = np.empty((q.shape[0], 3))
+        jac = np.empty((q.shape[0], 6, self.n_joints))
+        frame = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+        for i in range(q.shape[0]):
+            pin.computeJointJacobians(model, data, q[i])  # forward kinematics included
+            placement = data.oMi[link]
+            rot[i] = placement.rotation
+            origin[i] = placement.translation
+            jac[i] = pin.getJointJacobian(model, data, link, frame)
+        return rot, origin, jac
+
     def joint_frames(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """World positions and axes of the joints, each (..., n, 3)."""
         q = self._check(q)
