@@ -59,8 +59,6 @@ class SpatialConfig:
     ----------
     min_conditioning : float
         Smallest inverse condition number of J_k^T (k x 6) for the line of action.
-    line_tolerance_m : float
-        Lines of action whose spread about their meeting point exceeds ``max_spread_m`` give no seed.
     surface_tolerance_m : float or None
         How far the real surface may lie from the model's mesh, m (a 2-sigma bound: the surface prior has
         standard deviation tolerance / 2).  None: the robot's stated tolerance
@@ -105,7 +103,6 @@ class SpatialConfig:
     """
 
     min_conditioning: float = 1e-3
-    line_tolerance_m: float = 0.01
     surface_tolerance_m: float | None = None
     particles: int = 100
     candidates_per_link: int = 3000
@@ -333,16 +330,15 @@ def line_of_action(
                  forces=f[keep], kinematics=(rot[keep], origin[keep], frame[keep]), poses=q_rows[rows[keep]])
 
 
-def _meeting(pts: np.ndarray, dirs: np.ndarray) -> tuple[np.ndarray, np.ndarray, bool]:
-    """Least-squares meeting point of lines (R, 3) in one frame, their median direction, and whether the
-    directions spread enough (about 2 degrees) to fix the point along them."""
+def _meeting(pts: np.ndarray, dirs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Least-squares meeting point of lines (R, 3) in one frame (along them where they are parallel: the
+    minimum-norm solution) and their median direction."""
     direction = np.median(dirs, axis=0)
     direction /= np.linalg.norm(direction)
     projector = np.eye(3)[None] - dirs[:, :, None] * dirs[:, None, :]
     normal_matrix = projector.sum(axis=0)
-    crossing = bool(np.linalg.eigvalsh(normal_matrix)[0] > 1e-3 * len(pts))
     center = np.linalg.lstsq(normal_matrix, np.einsum("rij,rj->i", projector, pts), rcond=1e-6)[0]
-    return center, direction, crossing
+    return center, direction
 
 
 def line_seeds(model: RobotModel, lines: Lines, tolerance_m: float, config: SpatialConfig,
@@ -371,7 +367,7 @@ def line_seeds(model: RobotModel, lines: Lines, tolerance_m: float, config: Spat
         else:
             rot, origin = model.link_pose(lines.poses, link)
         pts, dirs = lines.in_frame(rot, origin)
-        center, u, _ = _meeting(pts, dirs)
+        center, u = _meeting(pts, dirs)
         rel = center[None, :] - pts
         lateral = rel - np.einsum("ri,ri->r", rel, dirs)[:, None] * dirs
         spread = float(np.sqrt(np.mean(np.einsum("ri,ri->r", lateral, lateral))))
@@ -455,6 +451,20 @@ def _score_particles(model: RobotModel, q: np.ndarray, tau: np.ndarray, links: l
             res[sel], forces[sel] = _score(model, q, tau, link, cand.points[index[sel]], cand.normals[index[sel]],
                                            weights, mu, force, None if poses is None else poses[link])
     return res, forces
+
+
+KNOWN_CONE_SLACK_DEG = 10.0
+"""A fitted force within this angle of a prior direction counts as along it, degrees."""
+SAME_SEED_M = 0.002
+"""Seeds on one link closer than this are fitted once, m."""
+OFFSET_LIMIT = 1.5
+"""A fitted point farther from the mesh than this many surface tolerances is not on the robot's surface (the
+surface prior is soft: a contact at the tolerance may fit a little beyond it)."""
+PULL_SLACK_DEG = 10.0
+"""A fitted force may point this far outward of a surface's tangent plane and still count as pushing, degrees."""
+NEAR_NORMALS_M = 0.01
+"""The surface normals within this distance of a fitted point (or 1.5 candidate spacings) are the ones its force
+may push against: a fit a few millimetres off, near an edge, sees the next face's normal."""
 
 
 # ------------------------------------------------------------------------------------ the window
@@ -577,9 +587,9 @@ class Window:
                          self.tolerance, self.force_model, self.region(link))
 
     def determinability(self, fit: PointFit) -> Determinability:
-        """The stage's own view: the window's conditioning at the fit (the surface prior along the normal its
-        force pushes against)."""
-        return determinability(self.kin(fit.link), fit.local, self.contact_normal(fit)[0], fit.forces, self.weights,
+        """The stage's own view: the window's conditioning at the fit (the surface prior along its nearest face's
+        normal: only its direction matters, not the face's orientation)."""
+        return determinability(self.kin(fit.link), fit.local, fit.normal, fit.forces, self.weights,
                                self.tolerance,
                                self.config.determined_point_m, self.config.determined_force, self.force_model,
                                self.region(fit.link))
@@ -589,7 +599,7 @@ class Window:
         kin = self.kin(fit.link, "mid")
         return kin.origin[0] + kin.rot[0] @ fit.local
 
-    def contact_normal(self, fit: PointFit) -> tuple[np.ndarray, bool]:
+    def contact_normal(self, fit: PointFit, slack_deg: float = PULL_SLACK_DEG) -> tuple[np.ndarray, bool]:
         """The surface normal the fit's force pushes against (link frame), and whether it pushes.
 
         The normals near the point are its nearest face's and those of the candidates within
@@ -619,25 +629,11 @@ class Window:
         # a contact cannot pull: the force must have an inward component (to within PULL_SLACK_DEG of the
         # tangent plane) at some tick (a world-fixed force on a turning link leaves any friction cone of the
         # link's normal as the link turns, so the cone itself is no test)
-        return normals_all[best], along and bool(cosines.max() >= -math.sin(math.radians(PULL_SLACK_DEG)))
+        return normals_all[best], along and bool(cosines.max() >= -math.sin(math.radians(slack_deg)))
 
-    def pushes(self, fit: PointFit) -> bool:
+    def pushes(self, fit: PointFit, slack_deg: float = PULL_SLACK_DEG) -> bool:
         """Whether the fit's force pushes into the surface (:meth:`contact_normal`)."""
-        return self.contact_normal(fit)[1]
-
-
-KNOWN_CONE_SLACK_DEG = 10.0
-"""A fitted force within this angle of a prior direction counts as along it, degrees."""
-SAME_SEED_M = 0.002
-"""Seeds on one link closer than this are fitted once, m."""
-OFFSET_LIMIT = 1.5
-"""A fitted point farther from the mesh than this many surface tolerances is not on the robot's surface (the
-surface prior is soft: a contact at the tolerance may fit a little beyond it)."""
-PULL_SLACK_DEG = 10.0
-"""A fitted force may point this far outward of a surface's tangent plane and still count as pushing, degrees."""
-NEAR_NORMALS_M = 0.01
-"""The surface normals within this distance of a fitted point (or 1.5 candidate spacings) are the ones its force
-may push against: a fit a few millimetres off, near an edge, sees the next face's normal."""
+        return self.contact_normal(fit, slack_deg)[1]
 
 
 def window_modes(win: Window, links: list[int], scans: dict[int, tuple[Any, np.ndarray, np.ndarray]] | None = None
@@ -743,13 +739,14 @@ VALLEY_STEPS = (1.2, 2.0)
 surface) look for a second solution the local uncertainty does not see (a flat valley of the misfit)."""
 
 
-def valley_seeds(win: Window, fit: PointFit, det: Determinability) -> list[tuple[str, int, np.ndarray]]:
+def valley_seeds(win: Window, fit: PointFit, det: Determinability,
+                 steps: tuple[float, ...] = VALLEY_STEPS) -> list[tuple[str, int, np.ndarray]]:
     """Seeds along ``fit``'s least determined direction (see :data:`VALLEY_STEPS`), put on the mesh."""
     if det.axis is None:
         return []
     surface = win.surfaces[fit.link - 1]
     out = []
-    for step in VALLEY_STEPS:
+    for step in steps:
         for sign in (1.0, -1.0):
             probe = fit.local + sign * step * win.config.rival_distance_m * det.axis
             out.append(("cpf", fit.link, surface.closest(probe)[0]))
@@ -819,6 +816,14 @@ def decide(win: Window, fits: list[tuple[str, PointFit]], isolated: int, note: s
     radius = max(config.rival_distance_m, 2.0 * det.point_std_m if math.isfinite(det.point_std_m) else 0.0)
     rivals = [(m, f) for m, f in order[1:] if as_well(f)
               and (f.link != best.link or np.linalg.norm(win.world(f) - point) > radius)]
+    # points of the best's own mode that explain the window as well (the line's crossings of a mesh's coincident
+    # shells or inner walls, a flat stretch of the valley) spread the point as far as they lie, whatever the local
+    # uncertainty at the best says
+    spread = max([float(np.linalg.norm(win.world(f) - point)) for _, f in order[1:]
+                  if as_well(f) and f.link == best.link and np.linalg.norm(win.world(f) - point) <= radius] + [0.0])
+    if math.isfinite(det.point_std_m) and spread > max(det.point_std_m, config.determined_point_m):
+        det = det.but(f"points {100 * spread:.1f} cm apart explain the window as well")
+        common["determinability"] = det
     link_found = len(explaining) == 1
     link = best.link if link_found else isolated
     where = ("link " + str(explaining[0])) if link_found else ("links " + ", ".join(map(str, explaining)))
@@ -842,7 +847,8 @@ def decide(win: Window, fits: list[tuple[str, PointFit]], isolated: int, note: s
         reason = f"the window does not determine the contact: {det.reason}"
         return SpatialResult(status="isolated" if link_found else "ambiguous", link=link, point=None,
                              force=force if det.force_std <= config.determined_force else None,
-                             spread_m=det.point_std_m, reason=reason + (f"; {note}" if note else ""), **common)
+                             spread_m=max(det.point_std_m, spread), reason=reason + (f"; {note}" if note else ""),
+                             **common)
     reason = ""
     on_mesh = best.chi2_on_mesh
     if on_mesh is not None and math.sqrt(on_mesh / max(best.dof, 1.0)) > config.max_misfit:
@@ -850,7 +856,7 @@ def decide(win: Window, fits: list[tuple[str, PointFit]], isolated: int, note: s
                   f"{'outside' if best.offset_m > 0 else 'inside'} link {best.link}'s mesh (tolerance {tol_mm:.0f} mm); "
                   f"on the mesh the misfit would be {math.sqrt(on_mesh / max(best.dof, 1.0)):.1f} > {config.max_misfit:g}")
     return SpatialResult(status="identified", reason=reason, link=best.link, point=point, force=force,
-                         spread_m=det.point_std_m, **common)
+                         spread_m=max(det.point_std_m, spread), **common)
 
 
 def identify(
@@ -960,6 +966,14 @@ stage's own test (rms per tick): the stage sees the difference through the resid
 about two levels (a 2-sigma fluctuation of the bias's projection on it)."""
 
 
+TRUTH_PULL_SLACK_DEG = 60.0
+"""The bench's view takes a rival whose force points up to this far outward of the tangent plane for a push (the
+stage's test allows PULL_SLACK_DEG, but it fits the rival's free force to noisy torques: on the Panda a rival that
+pulls by 30-60 degrees on the true torques was seen to push on the measured ones), degrees."""
+TRUTH_VALLEY_STEPS = (0.7, 1.2, 2.0)
+"""The bench's view probes the valley a little nearer the truth than the stage does about its estimate."""
+
+
 @dataclass(frozen=True)
 class TruthView:
     """Whether a window determines a known contact (the benchmark's view, from the log's truth).
@@ -1029,18 +1043,18 @@ def truth_view(model: RobotModel, link: int, local: np.ndarray, q_rows: np.ndarr
         from_link = int(above[-1]) + 1 if above.size else 1
     surface = win.surfaces[link - 1]
     local = np.asarray(local, dtype=float)
+    forces = np.asarray(force_rows, dtype=float)[win.ticks]
     normal = surface.closest(local)[1] if surface is not None else np.array([0.0, 0.0, 1.0])
-    det = determinability(win.kin(link), local, normal, np.asarray(force_rows, dtype=float)[win.ticks], win.weights,
-                          win.tolerance, config.determined_point_m, config.determined_force)
+    truth_fit = PointFit(link=link, local=local, normal=normal, offset_m=0.0, forces=forces, chi2=0.0, cost=0.0)
+    det = determinability(win.kin(link), local, normal, forces, win.weights, win.tolerance, config.determined_point_m,
+                          config.determined_force)
     truth = win.kin(link, "mid")
     true_point = truth.origin[0] + truth.rot[0] @ local
     links = win.links_from(max(1, from_link))
     scans = {k: win.scan(k) for k in links}
     seeds = line_of_action_seeds(win, from_link)[0] if from_link >= 6 else []
     if surface is not None:
-        truth_fit = PointFit(link=link, local=local, normal=normal, offset_m=0.0, forces=np.asarray(force_rows)[win.ticks],
-                             chi2=0.0, cost=0.0)
-        seeds += valley_seeds(win, truth_fit, det)
+        seeds += valley_seeds(win, truth_fit, det, TRUTH_VALLEY_STEPS)
     fits = _fits(win, seeds + [("cpf", k, p) for k, p in window_modes(win, links, scans)])
     # the stage's distance less one standard uncertainty: the stage measures it from its own estimate, which sits
     # about that far from the truth (and anywhere in a flat valley of the misfit about it)
@@ -1050,18 +1064,25 @@ def truth_view(model: RobotModel, link: int, local: np.ndarray, q_rows: np.ndarr
     # test could say so of it on noisy data: its torques differ from the truth's by less than the test's bound
     # (``rival_chi2``; between links, beyond what noise alone adds) plus TRUTH_NOISE_MARGIN error levels
     true_dof = win.fit(link, local).dof if surface is not None else 0.0
-    rival_m, rival_link, other_link, nearest = None, None, False, math.inf
+    bound = math.sqrt(config.rival_chi2) + TRUTH_NOISE_MARGIN
+    rival_m, rival_link, other_link, nearest, spread = None, None, False, math.inf, 0.0
     for _, fit in fits:
         gap = float(np.linalg.norm(win.world(fit) - true_point))
-        if not win.pushes(fit) or (fit.link == link and gap <= radius):
+        if not win.pushes(fit, TRUTH_PULL_SLACK_DEG):
+            continue
+        if fit.link == link and gap <= radius:
+            if math.sqrt(max(fit.chi2, 0.0)) <= bound:
+                spread = max(spread, gap)  # the truth's own mode: as far as equally good points lie
             continue
         excess = fit.chi2 if fit.link == link else fit.excess + true_dof
         nearest = min(nearest, excess)
-        if math.sqrt(max(excess, 0.0)) > math.sqrt(config.rival_chi2) + TRUTH_NOISE_MARGIN:
+        if math.sqrt(max(excess, 0.0)) > bound:
             continue
         if fit.link != link:
             other_link = True
         if rival_m is None or gap < rival_m:
             rival_m, rival_link = gap, fit.link
+    if math.isfinite(det.point_std_m) and spread > max(det.point_std_m, config.determined_point_m):
+        det = det.but(f"points {100 * spread:.1f} cm apart explain the true torques as well")
     return TruthView(determinability=det, rival_m=rival_m, rival_link=rival_link, link_determined=not other_link,
                      rival_chi2=nearest)
