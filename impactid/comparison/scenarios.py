@@ -34,6 +34,7 @@ A benchmark file holds one or more ``[[set]]`` tables::
                                       # the arm's own speed (ISO/TS 15066 Annex A; the force emerges)
     contact_kinds = ["transient", "clamping"]   # body contacts: free body region, or held against a surface
     body_regions = ["hands and fingers", "chest"]  # body contacts: regions drawn (default: all a link can meet)
+    surface_tolerance_m = 0.005       # n-DoF: how far the real surface may lie from the meshes (default: the robot's)
 
 Unknown keys are errors that name the key; so are unknown robots, sensors, profiles and links, values
 of the wrong type, non-finite numbers and run counts beyond :data:`MAX_RUNS`.
@@ -131,6 +132,7 @@ class ScenarioSet:
     body_regions: tuple[str, ...] = ()
     contacts: int = 1
     second_links: tuple[int, ...] = ()
+    surface_tolerance_m: float | None = None
 
     def labels(self) -> list[tuple[EstimatorSpec, str, str]]:
         """(spec, model variant, label) of every column this set produces."""
@@ -360,6 +362,12 @@ def parse_set(data: dict[str, Any], where: str) -> ScenarioSet:
                     or len(set(value)) != len(value):
                 raise _fail(where, f"{key!r} must be a list of distinct names from: {', '.join(known)}")
             kw[key] = tuple(value)
+    if "surface_tolerance_m" in data:
+        if spec.planar:
+            raise _fail(where, "'surface_tolerance_m' applies to n-DoF robots (3-D localization)")
+        if not (_number(data["surface_tolerance_m"]) and 0 <= data["surface_tolerance_m"] <= 0.1):
+            raise _fail(where, "'surface_tolerance_m' must be a number of metres in 0..0.1")
+        kw["surface_tolerance_m"] = float(data["surface_tolerance_m"])
     return ScenarioSet(**kw)
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 
@@ -10,6 +11,7 @@ import numpy as np
 from impactid.estimators.base import Estimator
 from impactid.identification.detect import DetectorConfig, calibrate_thresholds, detect, find_glitches
 from impactid.identification.stage import STATUSES, Event, Prior, StageConfig, analyze, glitch_event, no_event
+from impactid.identification.window import SpatialPrior
 from impactid.io.log import Log
 from impactid.model.base import RobotModel
 
@@ -98,6 +100,7 @@ def identify_log(
     config: StageConfig | None = None,
     prior: Prior | None = None,
     residual_std: np.ndarray | None = None,
+    spatial_prior: SpatialPrior | None = None,
 ) -> Identification:
     """Run ``estimator`` over ``log`` and the shared stage over its residual.
 
@@ -125,6 +128,8 @@ def identify_log(
         The residual's free-motion error level per channel (per sample for a state-dependent one), for the
         events' uncertainty; by default the rms of the residual over the threshold window, or with a band
         of thresholds the band's error level along the motion (none with explicit thresholds).
+    spatial_prior : SpatialPrior or None
+        n-DoF robots: what is known of the contact (a force direction or cone, its link, a region of it).
     """
     config = config or StageConfig()
     measured, glitches = repair_glitches(log.without_truth())
@@ -136,8 +141,9 @@ def identify_log(
         raise ValueError(f"estimator {estimator.id!r} returned non-finite values")
     baseline = estimator.detection_baseline(residual)  # adaptive thresholds' centre, if the estimator has one
     detected = residual if baseline is None else residual - baseline
-    if config.localization != estimator.localization and config == StageConfig():
-        config = StageConfig(localization=estimator.localization)  # the estimator's own pipeline (Zurlo: the CPF)
+    if config.localization != estimator.localization and config.localization == StageConfig().localization:
+        # the estimator's own pipeline (Zurlo: the CPF), unless the caller chose one
+        config = dataclasses.replace(config, localization=estimator.localization)
     if thresholds is None:
         if not (isinstance(calibrate_s, (int, float)) and math.isfinite(calibrate_s) and calibrate_s > 0):
             raise ValueError(f"the threshold window must be a positive number of seconds, got {calibrate_s!r}")
@@ -164,7 +170,7 @@ def identify_log(
     events = analyze(
         residual, measured.q, model, log.t, thresholds, kind=estimator.output, config=config, prior=prior,
         delay_s=estimator.residual_delay(), identify_with=offline, residual_std=residual_std, baseline=baseline,
-        sensor_link=measured.ft_link,
+        sensor_link=measured.ft_link, spatial_prior=spatial_prior,
     )
     events += [glitch_event(float(log.t[k]), channel, thresholds if thresholds.ndim == 1 else thresholds[k])
                for k, channel in glitches]
@@ -173,6 +179,7 @@ def identify_log(
 
 
 __all__ = [
-    "DEFAULT_CALIBRATION_S", "DetectorConfig", "Event", "Identification", "Prior", "STATUSES", "StageConfig", "analyze",
+    "DEFAULT_CALIBRATION_S", "DetectorConfig", "Event", "Identification", "Prior", "STATUSES", "SpatialPrior",
+    "StageConfig", "analyze",
     "calibrate_thresholds", "detect", "identify_log", "repair_glitches",
 ]

@@ -26,6 +26,7 @@ import numpy as np
 
 from impactid.identification import planar, planar_cpf, spatial
 from impactid.identification.planar import Prior
+from impactid.identification.window import SpatialPrior
 from impactid.identification.detect import DetectorConfig, Detection, detect
 from impactid.model.base import RobotModel
 
@@ -196,6 +197,18 @@ class Event:
         How many contacts the event holds, one of :data:`COUNTS`.
     contacts : tuple of Contact
         Each contact found (the event's own link, status, force and point are the first one's).
+    determinability : Determinability or None
+        n-DoF: whether the window determines the contact's point and force on its link, at the estimate (the
+        stage's own view: the conditioning of the window's stacked constraints, the point's and the force's
+        standard uncertainty); None when nothing was fitted.
+    misfit : float or None
+        n-DoF: rms misfit per joint equation of the best single contact, in units of the residual's error.
+    surface_offset_m : float or None
+        n-DoF: signed distance of the fitted point from the model's mesh (positive outside), m.
+    surface_tolerance_m : float or None
+        n-DoF: the surface tolerance used, m.
+    links_explaining : tuple of int
+        n-DoF: the links on which some point explains the window as well as the best one.
     """
 
     detected: bool
@@ -225,6 +238,16 @@ class Event:
     d_c_std: float | None = None
     count: str = "1"
     contacts: tuple[Contact, ...] = ()
+    determinability: Any = None
+    misfit: float | None = None
+    surface_offset_m: float | None = None
+    surface_tolerance_m: float | None = None
+    links_explaining: tuple[int, ...] = ()
+
+    @property
+    def determinable(self) -> bool | None:
+        """n-DoF: whether the window determines the contact (the stage's own view), or None."""
+        return None if self.determinability is None else bool(self.determinability.determined)
 
     @property
     def magnitude(self) -> float | None:
@@ -270,6 +293,15 @@ class Event:
             out["magnitude_std"] = num(self.magnitude_std)
             out["angle_std_deg"] = num(self.angle_std_deg)
             out["d_c_std"] = num(self.d_c_std)
+        else:
+            det = self.determinability
+            out.update(det.to_dict() if det is not None else {
+                "determinable": None, "point_std_m": None, "force_std_rel": None, "conditioning": None,
+                "determinability_reason": None})
+            out["misfit"] = num(self.misfit)
+            out["surface_offset_m"] = num(self.surface_offset_m)
+            out["surface_tolerance_m"] = num(self.surface_tolerance_m)
+            out["links_explaining"] = list(self.links_explaining)
         if self.times is not None:
             out["window_s"] = [self.times[0], self.times[1]]
             out["describes_s"] = [self.times[2], self.times[3]]
@@ -323,6 +355,7 @@ def analyze(
     residual_std: np.ndarray | None = None,
     baseline: np.ndarray | None = None,
     sensor_link: int | None = None,
+    spatial_prior: SpatialPrior | None = None,
 ) -> list[Event]:
     """Detect, isolate and identify every collision in one residual.
 
@@ -352,7 +385,8 @@ def analyze(
     residual_std : numpy.ndarray of shape (m,) or (N, m), or None
         The residual's error level per channel in free motion (rms, the residual's units; per sample for
         one that depends on the motion, e.g. a threshold band's): model error and noise.  The planar arm's identified events carry it propagated into the force, angle and
-        d_c (``force_std`` ...); None gives no uncertainty.
+        d_c (``force_std`` ...); None gives no uncertainty.  On an n-DoF robot it is the error the 3-D
+        localization judges misfits and determinability by (None: ``config.spatial.sigma`` times the thresholds).
     baseline : numpy.ndarray of shape (N, m) or None
         The centre of adaptive thresholds (an estimator's ``detection_baseline``): detection compares
         |residual - baseline| with the thresholds, and each event is identified from the residual less the
@@ -360,6 +394,8 @@ def analyze(
     sensor_link : int or None
         A multi-contact residual: the link the force/torque sensor sits at (the log's ``ft_link``); a contact
         beyond it lies on that link or a later one, a contact before it on an earlier one.
+    spatial_prior : SpatialPrior or None
+        n-DoF: what is known of the contact (a force direction or cone, a link or a region of it).
 
     Returns
     -------
@@ -401,13 +437,18 @@ def analyze(
                 or np.any(residual_std < 0):
             raise ValueError(f"residual_std must be {residual.shape[1]} non-negative numbers (or one row per sample), "
                              f"got shape {residual_std.shape}")
+    if spatial_prior is not None and not spatial_prior.empty and model.planar:
+        raise ValueError("a 3-D prior (force direction, cone, region) applies to n-DoF robots; the planar arm "
+                         "takes --prior-d, --prior-angle, --prior-normal")
+    if spatial_prior is not None and spatial_prior.link is not None and spatial_prior.link > n:
+        raise ValueError(f"prior link {spatial_prior.link} does not exist ({model.robot} has links 1-{n})")
     events = []
     for found_k in found:
         frozen = None
         if baseline is not None and identify_with is None:
             frozen = raw - baseline[found_k.start]  # the adaptive thresholds' centre when the event began
         events.append(_one(found_k, residual, q, model, t, thresholds, kind, config, prior, lag, identify_with,
-                           residual_std, frozen, sensor_link))
+                           residual_std, frozen, sensor_link, spatial_prior))
     return [e if len(events) == 1 else _with_count(e, len(events)) for e in events]
 
 
@@ -475,6 +516,7 @@ def _one(
     found: Detection, residual: np.ndarray, q: np.ndarray, model: RobotModel, t: np.ndarray, thresholds: np.ndarray,
     kind: str, config: StageConfig, prior: Prior, lag: int, identify_with: np.ndarray | None = None,
     residual_std: np.ndarray | None = None, frozen: np.ndarray | None = None, sensor_link: int | None = None,
+    spatial_prior: SpatialPrior | None = None,
 ) -> Event:
     n = q.shape[1]
     seg = slice(found.start, found.stop)
@@ -532,7 +574,7 @@ def _one(
         common["offline"] = True
     patterns = [(tau_bulk, f_bulk, here[:n], q[common["point_sample"]], q_bulk)]
     event = _solve_one(link, tau_rows, f_rows, q_rows, model, config, prior, common, residual_std, rows, lag,
-                       identify_with is not None, here)
+                       identify_with is not None, here, spatial_prior)
     return _explained(event, model, patterns, config)
 
 
@@ -619,7 +661,8 @@ def _bulk_misfit(model: RobotModel, link: int, point: np.ndarray, q_point: np.nd
 
 def _solve_one(link: int, tau_rows: np.ndarray, f_rows: np.ndarray | None, q_rows: np.ndarray, model: RobotModel,
                config: StageConfig, prior: Prior, common: dict[str, Any], residual_std: np.ndarray | None,
-               rows: np.ndarray, lag: int, offline: bool, here: np.ndarray) -> Event:
+               rows: np.ndarray, lag: int, offline: bool, here: np.ndarray,
+               spatial_prior: SpatialPrior | None = None) -> Event:
     """A single contact from its settled window: the particle filter, the planar closed forms or the 3-D choice."""
     n = q_rows.shape[1]
     identify_with = True if offline else None
@@ -660,14 +703,24 @@ def _solve_one(link: int, tau_rows: np.ndarray, f_rows: np.ndarray | None, q_row
                                            result.method, None, result.d_c),), **common, **spread)
     if not prior.empty:
         raise ValueError("priors (--prior-d, --prior-angle, --prior-normal) apply to the planar arm only")
-    found3 = _spatial(model, link, q_rows, tau_rows, f_rows, here[:n], config)
+    level = force_level = None
+    if residual_std is not None:
+        # a state-dependent level: its median over the samples the window describes
+        lv = np.median(residual_std[np.maximum(rows - lag, 0)], axis=0) if residual_std.ndim == 2 else residual_std
+        level = lv[:n]
+        force_level = lv[n:n + 3] if f_rows is not None and lv.size >= n + 3 else None
+    if spatial_prior is not None and not spatial_prior.empty:
+        common["prior"] = spatial_prior.describe()
+    found3 = _spatial(model, link, q_rows, tau_rows, f_rows, here[:n], config, level, 0 if offline else lag,
+                      spatial_prior, force_level)
     many = found3.misfit is not None and found3.misfit > config.spatial.max_misfit
     return Event(link=found3.link, status=found3.status, reason=found3.reason, force=found3.force, d_c=None,
                  d_c_on_link=None, point=found3.point, method=found3.method, spread_m=found3.spread_m,
                  count=MORE_THAN_ONE if many else "1",
                  contacts=(_contact_of(found3.link, found3.status, found3.reason, found3.force, found3.point,
-                                       found3.method, found3.spread_m, None),), **common)
-
+                                       found3.method, found3.spread_m, None),),
+                 determinability=found3.determinability, misfit=found3.misfit, surface_offset_m=found3.offset_m,
+                 surface_tolerance_m=found3.tolerance_m, links_explaining=found3.links_explaining, **common)
 
 def _contact_of(link: int | None, status: str, reason: str, force: np.ndarray | None, point: np.ndarray | None,
                 method: str | None, spread_m: float | None, d_c: float | None, where: str | None = None,
@@ -677,12 +730,15 @@ def _contact_of(link: int | None, status: str, reason: str, force: np.ndarray | 
 
 
 def _spatial(model: RobotModel, link: int, q_rows: np.ndarray, tau_rows: np.ndarray, f_rows: np.ndarray | None,
-             scale: np.ndarray, config: StageConfig) -> spatial.SpatialResult:
+             scale: np.ndarray, config: StageConfig, level: np.ndarray | None = None, lag: int = 0,
+             spatial_prior: SpatialPrior | None = None, force_level: np.ndarray | None = None) -> spatial.SpatialResult:
     """The 3-D answer: the per-link choice of :func:`spatial.identify`, or the particle filter alone when the
     estimator asks for it (``localization = "cpf"``)."""
     if config.localization != "cpf":
-        return spatial.identify(model, link, q_rows, tau_rows, f_rows, scale, config.spatial)
-    result = spatial.contact_particle_filter(model, link, q_rows, tau_rows, scale, config.spatial, f_rows)
+        return spatial.identify(model, link, q_rows, tau_rows, f_rows, scale, config.spatial, level=level, lag=lag,
+                                prior=spatial_prior, force_level=force_level)
+    result = spatial.contact_particle_filter(model, link, q_rows, tau_rows, scale, config.spatial, f_rows,
+                                             level=level, lag=lag)
     if result.status == "identified":
         return result
     guess = f" (the filter's best candidate is on link {result.link})" if result.link != link else ""
