@@ -12,7 +12,7 @@ while the arm moves: time pins it down where one tick cannot (a contact on link 
 for three unknowns per tick).
 
 Statuses, not guesses: a best single-contact misfit above ``max_misfit`` (``more than one contact``), a
-posterior spread of the point above ``max_spread_m`` or of the force above ``max_force_spread`` give
+posterior spread of the point above ``max_spread_m`` or of the force above :data:`MAX_FORCE_SPREAD` give
 ``ambiguous`` with the reason.  The settings are :class:`impactid.identification.spatial.SpatialConfig`'s.
 """
 
@@ -29,6 +29,13 @@ GRID_SPACING_M = 0.005
 PLANAR_MU = 1.5
 """Tangent of the friction cone's half-angle (56 degrees) about each side's inward normal: wider than the
 40-140 degrees from the link's axis the benchmark's planar forces are drawn in (50 degrees from the normal)."""
+
+
+CHECK_TICKS = 12
+"""Ticks of the window over which the posterior spread is accumulated (evenly thinned)."""
+
+MAX_FORCE_SPREAD = 0.1
+"""Largest posterior spread of the force, relative to its magnitude, of an identified contact."""
 
 
 def _candidates(lengths: np.ndarray, links: list[int]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -188,7 +195,7 @@ def contact_particle_filter(model: Any, link: int, q_rows: np.ndarray, tau_rows:
     force = np.array([force2[0], 0.0, force2[1]])
     point = model.contact_point(q_rows[mid], best_link, best_d)
     # the posterior over every candidate (the point is fixed: the ticks' likelihoods multiply), for the spread
-    check = ticks[np.unique(np.linspace(0, len(ticks) - 1, min(config.check_ticks, len(ticks))).round().astype(int))]
+    check = ticks[np.unique(np.linspace(0, len(ticks) - 1, min(CHECK_TICKS, len(ticks))).round().astype(int))]
     total_all = np.zeros(every.size)
     f_all = np.zeros((every.size, 2))
     for tick in check:
@@ -216,9 +223,9 @@ def contact_particle_filter(model: Any, link: int, q_rows: np.ndarray, tau_rows:
         return PlanarResult(status="ambiguous", force=force, **common,
                             reason=(f"the contact point is not determined: posterior spread {100 * spread:.1f} cm > "
                                     f"{100 * config.max_spread_m:g} cm"))
-    if force_spread > config.max_force_spread:
+    if force_spread > MAX_FORCE_SPREAD:
         return PlanarResult(status="ambiguous", force=None, **common,
                             reason=(f"the force is not determined: posterior spread {100 * force_spread:.0f} % of its "
-                                    f"magnitude > {100 * config.max_force_spread:g} %"))
+                                    f"magnitude > {100 * MAX_FORCE_SPREAD:g} %"))
     return PlanarResult(status="identified", reason="", force=force, d_c=best_d, d_c_on_link=bool(0 <= best_d <= length),
                         point=point, link=best_link, **common)
