@@ -216,7 +216,8 @@ def prepare_segments(log: Any, spec: Any, model: Any, source: str | Path | None 
         notes.append(f"{len(short)} segment(s) shorter than {MIN_SEGMENT_SAMPLES} samples left out")
     pieces = [seg for seg in pieces if seg.n_samples >= MIN_SEGMENT_SAMPLES]
     if not pieces:
-        raise InputError(f"no stretch of the log between its clock's gaps has {MIN_SEGMENT_SAMPLES} samples")
+        text = f"no stretch of the log between its clock's gaps has {MIN_SEGMENT_SAMPLES} samples"
+        raise InputError(f"{source}: {text}" if source is not None else text)
     out, resampled, physics = [], [], []
     for seg in pieces:
         try:

@@ -135,7 +135,10 @@ def test_calibrated_model_is_accepted_by_every_estimator(excitation, nominal):
     model = calibrate([excitation["drive"]], nominal, fit="auto").model
     log = simulated(1, 3, "drive")
     for name in available():
-        est = make(name).reset(model, log.dt)
+        est = make(name)
+        if est.needs - log.measured:  # a sensor this log lacks (joint-torque or force/torque sensors)
+            continue
+        est = est.reset(model, log.dt)
         batch = est.run(log)
         stream = np.array([est.update(s) for s in log.slice(0, 400).samples()])
         np.testing.assert_allclose(batch[:400], stream, atol=1e-9, err_msg=name)

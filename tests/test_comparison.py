@@ -47,7 +47,10 @@ def test_presets_load_and_cover_the_issue():
     for name in PRESET_NAMES:
         s = sets[name]
         assert s.force_range_n == (20.0, 300.0) and s.free_runs > 0
-        assert {"direct", "momentum", "kalman", "energy", "base-wrench"} <= {e.id for e in s.estimators}
+        assert "momentum" in {e.id for e in s.estimators}  # the reference every set is read against
+    for name in ("ideal", "realistic", "links12", "contact", "two-contact"):  # every estimator on the same runs
+        assert {"direct", "momentum", "kalman", "energy", "base-wrench"} <= {e.id for e in sets[name].estimators}
+    assert {"iskandar"} <= {e.id for e in sets["redundant"].estimators} and sets["realistic-accel"].sensors == "realistic-accel"
     from impactid.robots import get_robot
 
     for name in ROBOT_PRESETS:

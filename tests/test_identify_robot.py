@@ -232,7 +232,10 @@ def test_estimators_apply_every_friction_form_and_the_rotor_inertia():
     assert back.armature == model.armature and back.friction == friction
     log = simulate(excitation_scenario(np.random.default_rng(0), robot="iiwa"), np.random.default_rng(1)).slice(0, 600)
     for name in available():
-        est = make(name).reset(model, log.dt)
+        est = make(name)
+        if est.needs - log.measured:  # a sensor this log lacks (joint-torque or force/torque sensors)
+            continue
+        est = est.reset(model, log.dt)
         batch = est.run(log)
         stream = np.array([est.update(s) for s in log.slice(0, 200).samples()])
         np.testing.assert_allclose(batch[:200], stream, atol=1e-8, err_msg=name)
@@ -298,7 +301,7 @@ def test_a_gap_beyond_the_tolerance_splits_the_log_into_segments(tmp_path, capsy
     assert run.parts[1].t[0] == pytest.approx(t[5000])  # times on the log's own clock
     result = api.calibrate([run], fit="all")
     assert result.n_windows == 2 * 99  # both segments, 99 whole windows each
-    code, printed, err = call(capsys, "identify", str(path))
+    code, printed, err = call(capsys, "identify", str(path), "--threshold-window", "4")  # a real log's thresholds: over its motion
     assert code == 0 and "split into 2 segments" in printed, err
 
 

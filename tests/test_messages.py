@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 import time
 
 from conftest import call
@@ -46,7 +47,10 @@ def test_calibrate_on_an_excitation_run_does_not_advise_recording_one(tmp_path, 
     log = tmp_path / "exc.csv"
     assert call(capsys, "simulate", "--scenario", "excitation", "--robot", "ur5", "--sensors", "realistic",
                 "--out", str(log))[0] == 0
-    code, _, err = call(capsys, "calibrate", str(log), "--robot", "ur5", "--out", str(tmp_path / "m.json"))
-    assert code == 2 and "cannot determine" in err, err
-    assert "the log is an excitation run" in err and "simulate --scenario excitation" not in err, err
-    assert "other --seed values" in err
+    code, out, err = call(capsys, "calibrate", str(log), "--robot", "ur5", "--fit", "all", "--out", str(tmp_path / "m.json"))
+    # what one run cannot determine stays near the nominal model (the prior) and is named: no refusal, and no
+    # advice to record the excitation run it was given
+    assert code == 0 and (tmp_path / "m.json").is_file(), err
+    said = re.search(r"the data determined (\d+) of (\d+) base parameters", out)
+    assert said and int(said.group(1)) < int(said.group(2)) and "stay near nominal: " in out, out
+    assert "simulate --scenario excitation" not in out + err and "impactid excite" not in out + err

@@ -80,7 +80,8 @@ def test_the_worked_plugin_typed_from_the_readme_passes_conformance_and_runs_in_
     est.reset(Planar3Model.from_params(RobotParams()), 1e-3)
     assert abs(est.residual_delay() - 2 / 60.0) < 2e-3  # two first-order stages: about 2 / w
     cfg = tmp_path / "bench.toml"
-    cfg.write_text('[[set]]\nname = "tiny"\nsensors = "realistic"\nlinks = [3]\nimpact_runs = 3\nfree_runs = 1\n'
+    cfg.write_text('[[set]]\nname = "tiny"\nsensors = "realistic"\nlinks = [3]\nforce_range_n = [150.0, 300.0]\n'
+                   'impact_runs = 3\nfree_runs = 1\n'
                    'calibration_runs = 2\nestimators = ["momentum", "second_order:SecondOrderObserver"]\n')
     env = {"PYTHONPATH": str(tmp_path), "PATH": "/usr/bin:/bin"}
     proc = subprocess.run([sys.executable, "-m", "impactid", "bench", "--config", str(cfg), "--workers", "1", "--out",

@@ -327,7 +327,8 @@ def _score_impact(label: str, kind: str, residual: np.ndarray, log: Any, events:
         if floor is not None:
             rec["guaranteed"] = bool(np.any(settled > thresholds[:n] + floor[:n]))
     if not planar and kind != "scalar" and model is not None and contact.any():
-        rec.update(_determinable(model, log, imp, event, level, thresholds, offline is not None, config))
+        rec.update(_determinable(model, log, imp, event, level, thresholds, offline is not None, config,
+                                 residual if offline is None else offline))
     if event is None:
         rec["status"] = "none"
         return rec
@@ -521,18 +522,20 @@ def _finite(x: float) -> float | None:
 
 
 def _determinable(model: Any, log: Any, imp: Any, event: Any, level: np.ndarray | None, thresholds: np.ndarray,
-                  offline: bool, config: Any) -> dict[str, Any]:
+                  offline: bool, config: Any, residual: np.ndarray | None = None) -> dict[str, Any]:
     """Whether the window determines the contact, from the log's truth (the bench's view).
 
     The window is the event's (the rows its residual describes) or, for a missed contact, the contact's rows
     whose force is at least the stage's window fraction of its peak.  At the true point, forces and poses of
-    those rows, with the error model the stage used (the residual's level, or ``sigma`` times the thresholds),
+    those rows, with the error model the stage used (the residual's level, or ``sigma`` times the thresholds)
+    scaled to the residual's actual error over the window (``residual``: the one the stage identified from),
     :func:`impactid.identification.spatial.truth_view` gives the conditioning of the window's stacked
     constraints (the point's and the force's uncertainty) and seeks another point that explains the true
     torques as well, on every link that could produce them.
     """
     from impactid.identification import StageConfig
     from impactid.identification.spatial import truth_view
+    from impactid.identification.window import noise_levels
 
     config = config or StageConfig()
     n = log.n_joints
@@ -548,14 +551,21 @@ def _determinable(model: Any, log: Any, imp: Any, event: Any, level: np.ndarray 
     if rows.size < 2:
         return {"determinable": False, "determinable_reason": "the window holds no sample of the contact"}
     base = np.asarray(level, dtype=float)[:n] if level is not None else config.spatial.sigma * np.asarray(thresholds)[:n]
+    scale = 1.0
+    if residual is not None:
+        # the residual's actual error over the window, in units of the error model the stage judges it by
+        got = np.asarray(residual)[rows + (0 if offline or event is None else event.lag)][:, :n]
+        sigma = noise_levels(got, base, lag, config.spatial.relative_error)
+        scale = float(np.sqrt(np.mean(((got - log.tau_ext[rows]) / sigma) ** 2)))
     view = truth_view(model, imp.link, imp.local_point, log.q[rows], log.force[rows], log.tau_ext[rows], base, lag,
-                      config.spatial)
+                      config.spatial, error_scale=scale)
     det = view.determinability
     reason = det.reason
     if view.rival_m is not None:
         reason = (reason + "; " if reason else "") + (
             f"a point on link {view.rival_link} {100 * view.rival_m:.1f} cm away explains the true torques as well")
-    return {"determinable": view.determined, "determinable_point_std_m": _finite(det.point_std_m),
+    return {"determinable": view.determined, "determinable_error_scale": scale,
+            "determinable_point_std_m": _finite(det.point_std_m),
             "determinable_force_std": _finite(det.force_std), "determinable_conditioning": det.conditioning,
             "determinable_rival_m": view.rival_m, "determinable_rival_chi2": _finite(view.rival_chi2),
             "link_determinable": view.link_determined,

@@ -96,6 +96,10 @@ class SpatialConfig:
         Another contact explains the window as well when its mean squared misfit per tick, beyond what noise
         alone gives, exceeds the best's by at most this (units of the residual's error squared): its torques
         differ from the best's by about two error levels or less.
+    error_scale_floor : float
+        The stage judges points of one link, and the point's uncertainty, by the error the window shows (its best
+        fit's misfit per equation), down to this fraction of the stated level: a free-motion level describes the
+        whole motion, and a contact's window is often quieter.
     rival_distance_m : float
         Distinct points: farther apart than this (or two of the claim's standard uncertainties), m.
     seed : int
@@ -118,6 +122,7 @@ class SpatialConfig:
     determined_point_m: float = 0.02
     determined_force: float = 0.25
     rival_chi2: float = 4.0
+    error_scale_floor: float = 0.3
     rival_distance_m: float = 0.03
     seed: int = 0
 
@@ -588,7 +593,8 @@ class Window:
 
     def determinability(self, fit: PointFit) -> Determinability:
         """The stage's own view: the window's conditioning at the fit (the surface prior along its nearest face's
-        normal: only its direction matters, not the face's orientation)."""
+        normal: only its direction matters, not the face's orientation; near an edge the next face's may be the
+        nearest, which is the cautious choice)."""
         return determinability(self.kin(fit.link), fit.local, fit.normal, fit.forces, self.weights,
                                self.tolerance,
                                self.config.determined_point_m, self.config.determined_force, self.force_model,
@@ -767,11 +773,13 @@ def decide(win: Window, fits: list[tuple[str, PointFit]], isolated: int, note: s
     pool = physical or fits
     order = sorted(pool, key=lambda mf: mf[1].cost)
     method, best = order[0]
-    # without a stated error level (sigma times the thresholds stands in), an exact residual is judged by its own
-    # precision where that is sound: between points of one link (the same equations left to the misfit) and for
-    # the point's uncertainty, the error scale is the best fit's own misfit per equation, at most the stand-in;
-    # between links (a more distal link's force fits more of the noise) the stand-in is kept
-    scale2 = 1.0 if win.level_known else min(1.0, max(best.chi2 / max(best.dof, 1.0), 1e-10))
+    # the window is judged by the error it shows where that is sound: between points of one link (the same
+    # equations left to the misfit) and for the point's uncertainty, the error scale is the best fit's own misfit
+    # per equation, at most the stated level and at least error_scale_floor of it (the stand-in's, 1e-5, without
+    # a stated level: an exact residual is judged by its own precision); between links (a more distal link's
+    # force fits more of the noise) the stated level is kept
+    floor = config.error_scale_floor if win.level_known else 1e-5
+    scale2 = min(1.0, max(best.chi2 / max(best.dof, 1.0), floor**2))
 
     def as_well(fit: PointFit) -> bool:
         """Whether ``fit`` explains the window about as well as the best (see ``rival_chi2``)."""
@@ -960,7 +968,7 @@ def contact_particle_filter(
 
 
 # ------------------------------------------------------------------------------- the bench's view
-TRUTH_NOISE_MARGIN = 2.0
+TRUTH_NOISE_MARGIN = 1.0
 """The bench's view counts a rival whose torques differ from the truth's by up to this many error levels beyond the
 stage's own test (rms per tick): the stage sees the difference through the residual's error, which can shrink it by
 about two levels (a 2-sigma fluctuation of the bias's projection on it)."""
@@ -1008,7 +1016,7 @@ class TruthView:
 
 def truth_view(model: RobotModel, link: int, local: np.ndarray, q_rows: np.ndarray, force_rows: np.ndarray,
                tau_rows: np.ndarray, level: np.ndarray, lag: int, config: SpatialConfig,
-               from_link: int | None = None) -> TruthView:
+               from_link: int | None = None, error_scale: float = 1.0) -> TruthView:
     """The bench's view of a contact's determinability over a window (see :class:`TruthView`).
 
     Parameters
@@ -1033,6 +1041,10 @@ def truth_view(model: RobotModel, link: int, local: np.ndarray, q_rows: np.ndarr
     from_link : int or None
         Rivals are sought on links ``from_link``..n; None: from the last joint whose true torque exceeds what a
         rival may leave unexplained (``sqrt(rival_chi2) + TRUTH_NOISE_MARGIN`` error levels).
+    error_scale : float
+        The residual's actual error over the window in units of the error model's (the bench measures it
+        against the truth; clipped to ``error_scale_floor``..1 as the stage clips its own estimate): points of the
+        true link and the point's uncertainty are judged at that scale, as the stage judges them at its own.
     """
     win = prepare(model, q_rows, tau_rows, None, np.ones(model.n_joints), config, level, lag)
     if from_link is None:
@@ -1046,8 +1058,9 @@ def truth_view(model: RobotModel, link: int, local: np.ndarray, q_rows: np.ndarr
     forces = np.asarray(force_rows, dtype=float)[win.ticks]
     normal = surface.closest(local)[1] if surface is not None else np.array([0.0, 0.0, 1.0])
     truth_fit = PointFit(link=link, local=local, normal=normal, offset_m=0.0, forces=forces, chi2=0.0, cost=0.0)
+    kappa = min(1.0, max(float(error_scale), config.error_scale_floor))
     det = determinability(win.kin(link), local, normal, forces, win.weights, win.tolerance, config.determined_point_m,
-                          config.determined_force)
+                          config.determined_force).scaled(kappa, config.determined_point_m, config.determined_force)
     truth = win.kin(link, "mid")
     true_point = truth.origin[0] + truth.rot[0] @ local
     links = win.links_from(max(1, from_link))
@@ -1071,10 +1084,10 @@ def truth_view(model: RobotModel, link: int, local: np.ndarray, q_rows: np.ndarr
         if not win.pushes(fit, TRUTH_PULL_SLACK_DEG):
             continue
         if fit.link == link and gap <= radius:
-            if math.sqrt(max(fit.chi2, 0.0)) <= bound:
+            if math.sqrt(max(fit.chi2, 0.0)) / kappa <= bound:
                 spread = max(spread, gap)  # the truth's own mode: as far as equally good points lie
             continue
-        excess = fit.chi2 if fit.link == link else fit.excess + true_dof
+        excess = fit.chi2 / kappa**2 if fit.link == link else fit.excess + true_dof
         nearest = min(nearest, excess)
         if math.sqrt(max(excess, 0.0)) > bound:
             continue
