@@ -1,0 +1,383 @@
+"""The shared stage online: a streaming monitor that detects, isolates and identifies as samples arrive.
+
+:class:`Monitor` runs an estimator's streaming ``update`` per sample and an incremental copy of
+:func:`impactid.identification.detect.detect`, and emits what :func:`impactid.identification.identify_log`
+would report for the same log, as soon as the samples that decide it have arrived:
+
+- a **detection** when an excursion above the thresholds has lasted ``min_duration`` (``need`` samples:
+  ``max(1, round(min_duration / dt))``, 5 at 1 kHz with the default stage).  Its ``t_detect`` is the first
+  sample of the excursion, as offline; it is known ``need - 1`` samples later.  Its link is provisional: the
+  paper's rule (last joint whose median residual exceeds its threshold) over those ``need`` samples;
+- the **identification** (link, point, force, status: the offline event) when the event ends: every channel
+  has stayed below ``release x threshold`` for ``release_duration`` (``quiet_need`` samples, 30 at 1 kHz).
+  The event's samples are ``[start, stop)`` with ``stop`` the first quiet sample, as offline; it is known
+  ``quiet_need - 1`` samples after ``stop``.  At the end of a stream, :meth:`Monitor.finish` closes an open
+  event as ``identify_log`` closes it at the end of a log.
+
+The identification runs the offline stage (:func:`impactid.identification.stage.analyze`'s per-event
+solver) on the buffered slice of the event, inside the :meth:`Monitor.step` at which the event closes: its
+cost (a closed form on the planar arm, a line of action or a contact particle filter on an n-DoF robot) is
+paid once per event, amortised over the event's samples, and every other step costs the estimator's
+update plus a few comparisons.
+
+What differs from ``identify_log`` on the same log: the residual is the estimator's streaming ``update``,
+which equals its vectorized ``run`` to rounding (about 1e-14 N m), so forces and points agree to rounding,
+not bit for bit; indices, times, links and statuses are the same.  One-sample sensor glitches are not
+found or repaired (``identify_log`` finds them with statistics of the whole log); an event's
+``n_events`` counts the events so far, not the log's total; state-dependent threshold bands and
+estimators that identify with an offline smoother (``*-rts``) are refused.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+from typing import Any
+
+import numpy as np
+
+from impactid.estimators.base import Estimator
+from impactid.identification.detect import Detection, calibrate_thresholds
+from impactid.identification.planar import Prior
+from impactid.identification.stage import Event, StageConfig, _one
+from impactid.io.log import Sample
+from impactid.model.base import RobotModel
+
+KINDS = ("detection", "identification")
+"""What a :class:`MonitorEvent` reports: an event's detection, or its identification (when its window closed)."""
+
+
+@dataclass(frozen=True)
+class MonitorEvent:
+    """One thing the monitor learnt at one sample.
+
+    Attributes
+    ----------
+    kind : str
+        ``"detection"`` (at once; ``event.link`` provisional) or ``"identification"`` (when the event's
+        window closed: ``event`` is what :func:`identify_log` reports for it).
+    sample : int
+        Index of the sample (from the stream's first, 0) at which it became known.
+    t : float
+        That sample's time, s (the stream's clock).
+    event : Event
+        The stage's event, on the stream's clock and sample indices: for a detection ``event`` holds the
+        samples seen so far [start, sample + 1); for an identification the event's [start, stop).
+    """
+
+    kind: str
+    sample: int
+    t: float
+    event: Event
+
+    @property
+    def delay_samples(self) -> int:
+        """Samples from the event's detection (its first sample) to when this became known."""
+        assert self.event.event is not None
+        return self.sample - self.event.event[0]
+
+    @property
+    def delay_s(self) -> float:
+        """Time from the event's detection to when this became known, s."""
+        assert self.event.t_detect is not None
+        return self.t - self.event.t_detect
+
+    def to_dict(self, planar: bool = True) -> dict[str, Any]:
+        """JSON-friendly form (one line of ``impactid watch``)."""
+        out: dict[str, Any] = {"kind": self.kind, "sample": self.sample, "t": self.t,
+                               "delay_samples": self.delay_samples, "delay_s": self.delay_s}
+        out.update(self.event.to_dict(planar=planar))
+        out["event"] = None if self.event.event is None else list(self.event.event)
+        return out
+
+
+class Monitor:
+    """Collision detection, isolation and identification, one sample at a time.
+
+    Parameters
+    ----------
+    model : RobotModel
+        The dynamics model the estimator and the stage know.
+    estimator : Estimator
+        Any estimator with a streaming ``update`` (reset here with ``model`` and ``dt``); not one that
+        identifies with an offline smoother.
+    dt : float
+        The stream's sample period, s.
+    thresholds : numpy.ndarray of shape (m,) or None
+        Per-channel thresholds; None calibrates them on the first ``calibrate_s`` of the stream (assumed
+        collision-free, as :func:`identify_log` does), and detection starts after it.
+    calibrate_s : float
+        Length of the calibration segment, s (without ``thresholds``).
+    config : StageConfig or None
+        The shared stage's settings.
+    prior : Prior or None
+        Planar arm: what is known of the contact.
+    residual_std : numpy.ndarray of shape (m,) or None
+        The residual's free-motion error level, for the planar events' uncertainty (by default the rms over
+        the calibration segment, or none with explicit thresholds, as offline).
+    warmup : bool
+        Warm the estimator's kernels before the first sample (see :meth:`Estimator.warmup`).
+
+    Notes
+    -----
+    :meth:`step` returns the :class:`MonitorEvent` s that became known at that sample: a detection
+    ``need - 1`` samples after the event's first sample (``need = max(1, round(min_duration / dt))``), its
+    identification ``quiet_need - 1`` samples after the event's end (``quiet_need = max(1,
+    round(release_duration / dt))``), computed in that step (amortised: the stage's per-event cost is paid
+    once, when the window closes).  See the module's docstring for what differs from ``identify_log``.
+    """
+
+    def __init__(self, model: RobotModel, estimator: Estimator, dt: float, *, thresholds: Any = None,
+                 calibrate_s: float = 0.25, config: StageConfig | None = None, prior: Prior | None = None,
+                 residual_std: Any = None, warmup: bool = True) -> None:
+        if not isinstance(estimator, Estimator):
+            raise TypeError(f"Monitor needs an impactid Estimator instance, got {type(estimator).__name__}")
+        if type(estimator).identification_residual is not Estimator.identification_residual:
+            raise ValueError(f"estimator {estimator.id!r} identifies with an offline smoother over the whole log, which "
+                             "a stream does not have; monitor with its causal parent instead")
+        if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):
+            raise ValueError(f"the sample period must be a positive number of seconds, got {dt!r}")
+        self.model = model
+        self.estimator = estimator
+        self.dt = float(dt)
+        self.config = config or StageConfig()
+        self.prior = prior or Prior()
+        if not self.prior.empty and not model.planar:
+            raise ValueError("priors (--prior-d, --prior-angle, --prior-normal) apply to the planar arm only")
+        estimator.reset(model, self.dt)
+        self.n_channels = estimator.n_outputs
+        if thresholds is not None:
+            if hasattr(thresholds, "along"):
+                raise ValueError("a state-dependent threshold band is not supported by the monitor; give constant "
+                                 "thresholds")
+            thresholds = np.array(thresholds, dtype=float)
+            if thresholds.shape != (self.n_channels,) or not np.all(np.isfinite(thresholds)) \
+                    or not np.all(thresholds > 0):
+                shown = thresholds.tolist() if thresholds.ndim == 1 else f"an array of shape {thresholds.shape}"
+                raise ValueError(f"thresholds must be {self.n_channels} positive numbers, got {shown}")
+            self.n_calibration = 0
+        else:
+            if not (isinstance(calibrate_s, (int, float)) and math.isfinite(calibrate_s) and calibrate_s > 0):
+                raise ValueError(f"the threshold window must be a positive number of seconds, got {calibrate_s!r}")
+            self.n_calibration = int(round(calibrate_s / self.dt))
+            if self.n_calibration < 2:
+                raise ValueError(f"the threshold window of {calibrate_s:g} s must cover at least 2 samples")
+        self._given_thresholds = thresholds
+        self._given_std = None if residual_std is None else np.array(residual_std, dtype=float)
+        if self._given_std is not None and (self._given_std.shape != (self.n_channels,)
+                                            or not np.all(np.isfinite(self._given_std)) or np.any(self._given_std < 0)):
+            raise ValueError(f"residual_std must be {self.n_channels} non-negative numbers")
+        detector = self.config.detector
+        self.need = max(1, int(round(detector.min_duration / self.dt)))
+        self.quiet_need = max(1, int(round(detector.release_duration / self.dt)))
+        self.lag = int(round(max(estimator.residual_delay(), 0.0) / self.dt))
+        self._warmup = warmup
+        self.reset()
+
+    # ------------------------------------------------------------------ state
+    def reset(self) -> "Monitor":
+        """Forget every sample and event: the next :meth:`step` is the stream's first."""
+        self.estimator.reset(self.model, self.dt)
+        if self._warmup:
+            self.estimator.warmup()
+        self.thresholds: np.ndarray | None = self._given_thresholds
+        self.residual_std: np.ndarray | None = self._given_std
+        self._set_levels()
+        self.events: list[MonitorEvent] = []
+        self.residual: np.ndarray | None = None
+        self.n_samples = 0
+        self.n_collisions = 0
+        self._t: list[float] = []
+        self._q: list[np.ndarray] = []
+        self._r: list[np.ndarray] = []
+        self._base = 0  # stream index of the buffers' first entry
+        self._t01: tuple[float, float] | None = None  # the stream's first two times (its clock's period)
+        self._last_t = -math.inf
+        self._run_start = -1  # first sample of the current excursion above the thresholds (-1: none)
+        self._active: int | None = None  # first sample of the open event
+        self._quiet_start = -1  # first sample of the current quiet run in the open event (-1: none)
+        self._finished = False
+        return self
+
+    def _set_levels(self) -> None:
+        if self.thresholds is None:
+            self._thr: list[float] = []
+            self._quiet: list[float] = []
+            return
+        self._thr = self.thresholds.tolist()
+        self._quiet = (self.config.detector.release * self.thresholds).tolist()
+
+    @property
+    def collisions(self) -> list[Event]:
+        """The identified events so far (what :func:`identify_log` reports, in its ``collisions``)."""
+        return [e.event for e in self.events if e.kind == "identification"]
+
+    @property
+    def planar(self) -> bool:
+        return bool(self.model.planar)
+
+    # ------------------------------------------------------------------ stepping
+    def step(self, t: float, q: Any, qd: Any, tau_m: Any, qdd: Any = None, base_wrench: Any = None) -> list[MonitorEvent]:
+        """Process one sample; return the events that became known at it (usually none).
+
+        Parameters
+        ----------
+        t : float
+            Time, s (increasing, one period ``dt`` after the previous sample).
+        q, qd, tau_m : array-like of shape (n,)
+            Joint positions (rad), velocities (rad/s) and motor torques (N m).
+        qdd : array-like of shape (n,) or None
+            Joint accelerations (rad/s^2), when measured.
+        base_wrench : array-like of shape (3,) or (6,) or None
+            Base force/torque reading, when the estimator uses one.
+
+        Raises
+        ------
+        ValueError
+            Time that does not increase, a stream already finished, or a non-finite input (the estimator
+            names it; call :meth:`reset` to restart).
+        """
+        t = float(t)
+        if not t > self._last_t:
+            raise ValueError(f"sample time {t!r} does not follow the previous one ({self._last_t!r})")
+        if self._finished:
+            raise ValueError("the stream was finished; call reset() to start another")
+        q = np.array(q, dtype=float)
+        sample = Sample(t=t, q=q, qd=np.asarray(qd, dtype=float), tau_m=np.asarray(tau_m, dtype=float),
+                        qdd=None if qdd is None else np.asarray(qdd, dtype=float),
+                        base_wrench=None if base_wrench is None else np.asarray(base_wrench, dtype=float))
+        r = self.estimator.update(sample).copy()  # a plugin may hand back its own state array
+        self._last_t = t
+        k = self.n_samples
+        self.n_samples = k + 1
+        if k < 2:
+            self._t01 = (t, t) if k == 0 else (self._t01[0], t)  # type: ignore[index]
+        self._t.append(t)
+        self._q.append(q)
+        self._r.append(r)
+        self.residual = r
+        if self.thresholds is None:
+            if self.n_samples == self.n_calibration:
+                self._calibrate()
+            return []
+        out: list[MonitorEvent] = []
+        values = r.tolist()
+        above = False
+        quiet = True
+        for x, h, low in zip(values, self._thr, self._quiet):
+            a = abs(x)
+            if a > h:
+                above = True
+            if a > low:
+                quiet = False
+        if self._active is None:
+            if above:
+                if self._run_start < 0:
+                    self._run_start = k
+                if k - self._run_start + 1 == self.need:
+                    self._active = self._run_start
+                    self._quiet_start = -1
+                    out.append(self._detection(k))
+            else:
+                self._run_start = -1
+                self._trim(k)
+        else:
+            if quiet:
+                if self._quiet_start < 0:
+                    self._quiet_start = k
+                if k - self._quiet_start + 1 == self.quiet_need:
+                    out.append(self._identification(self._quiet_start, k))
+            else:
+                self._quiet_start = -1
+        if out:
+            self.events.extend(out)
+        return out
+
+    def finish(self) -> list[MonitorEvent]:
+        """End the stream: identify an open event as :func:`identify_log` does at a log's end (its samples
+        run to the last one, or to a trailing quiet run however short); return what became known."""
+        if self._finished:
+            return []
+        self._finished = True
+        if self._active is None:
+            return []
+        stop = self._quiet_start if self._quiet_start >= 0 else self.n_samples
+        out = [self._identification(stop, self.n_samples - 1, final=True)]
+        self.events.extend(out)
+        return out
+
+    # ------------------------------------------------------------------ internals
+    def _calibrate(self) -> None:
+        residual = np.array(self._r)
+        self.thresholds = calibrate_thresholds(residual, self.config.detector)
+        if self.residual_std is None:
+            self.residual_std = np.sqrt(np.mean(residual ** 2, axis=0))
+        self._set_levels()
+
+    def _trim(self, k: int) -> None:
+        """Drop buffered samples no future event can use (an event starting after ``k`` reads back ``lag``)."""
+        keep_from = k + 1 - self.lag
+        drop = keep_from - self._base
+        if drop > 4096:
+            del self._t[:drop], self._q[:drop], self._r[:drop]
+            self._base += drop
+
+    def _rows(self, start: int, stop: int) -> tuple[int, np.ndarray, np.ndarray, np.ndarray]:
+        """The buffered stream from ``start - lag`` (or the buffer's start) to the newest sample, with one
+        extrapolated sample after the last (as the offline stage's clock extrapolates past a log's end)."""
+        first = max(start - self.lag, 0)
+        if first < self._base:
+            raise RuntimeError("the monitor's buffer lost samples an event needs")  # a bug: _trim keeps them
+        i = first - self._base
+        t = np.array(self._t[i:] + [0.0])
+        t0, t1 = self._t01  # type: ignore[misc]
+        t[-1] = t[-2] + (t1 - t0)
+        q = np.array(self._q[i:] + [self._q[-1]])
+        r = np.array(self._r[i:] + [self._r[-1]])
+        return first, t, q, r
+
+    def _detection(self, k: int) -> MonitorEvent:
+        start = self._active
+        assert start is not None and self.thresholds is not None
+        n = self.model.n_joints
+        i = start - self._base
+        rows = np.array(self._r[i:i + self.need])
+        thr = self.thresholds
+        link = None
+        if self.estimator.output != "scalar":
+            ratio = np.abs(rows[:, :n]) / thr[:n]
+            exceeded = np.flatnonzero(np.median(ratio, axis=0) > 1.0)
+            if exceeded.size == 0:
+                exceeded = np.flatnonzero(ratio.max(axis=0) > 1.0)
+            link = int(exceeded[-1]) + 1 if exceeded.size else 1
+        event = Event(detected=True, t_detect=self._t[i], link=link, status="detected",
+                      reason="detected; identification when the event's window closes",
+                      force=None, d_c=None, d_c_on_link=None, thresholds=thr, event=(start, k + 1),
+                      prior=self.prior.describe(), peak=float(np.abs(rows).max()))
+        return MonitorEvent(kind="detection", sample=k, t=self._t[-1], event=event)
+
+    def _identification(self, stop: int, k: int, final: bool = False) -> MonitorEvent:
+        start = self._active
+        assert start is not None and self.thresholds is not None
+        first, t, q, r = self._rows(start, stop)
+        found = Detection(start=start - first, stop=stop - first)
+        event = _one(found, r, q, self.model, t, self.thresholds, self.estimator.output, self.config, self.prior,
+                     self.lag, None, self.residual_std)
+        self.n_collisions += 1
+        event = _shifted(event, first, self.n_collisions)
+        self._active = None
+        self._run_start = -1
+        self._quiet_start = -1
+        return MonitorEvent(kind="identification", sample=k, t=self._t[-1], event=event)
+
+
+def _shifted(event: Event, offset: int, count: int) -> Event:
+    """``event`` (indices on a buffered slice that starts at stream sample ``offset``) on the stream's indices."""
+    def move(pair: tuple[int, int] | None) -> tuple[int, int] | None:
+        return None if pair is None else (pair[0] + offset, pair[1] + offset)
+
+    return replace(event, event=move(event.event), window=move(event.window), n_events=count,
+                   point_sample=None if event.point_sample is None else event.point_sample + offset)
+
+
+__all__ = ["KINDS", "Monitor", "MonitorEvent"]

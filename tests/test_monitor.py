@@ -1,0 +1,126 @@
+"""The streaming monitor reports what identify_log reports on the same log, as soon as the samples that
+decide it have arrived."""
+
+import numpy as np
+import pytest
+
+from conftest import simulated, simulated_robot
+from impactid.estimators import make
+from impactid.identification import identify_log
+from impactid.identification.monitor import Monitor
+from impactid.model import nominal_model
+from impactid.robots import get_robot
+
+
+def _stream(monitor, log, finish=True):
+    out = []
+    for k in range(log.n_samples):
+        s = log.sample(k)
+        out.extend(monitor.step(s.t, s.q, s.qd, s.tau_m, s.qdd, s.base_wrench))
+    if finish:
+        out.extend(monitor.finish())
+    return out
+
+
+def _same(offline, online, planar):
+    """Every reported field equal: indices, links, statuses and methods exactly; numbers to rounding (the
+    streaming update equals the batch run to ~1e-14 N m)."""
+    a, b = offline.to_dict(planar=planar), online.to_dict(planar=planar)
+    assert a.keys() == b.keys()
+    for key in a:
+        x, y = a[key], b[key]
+        if isinstance(x, float) or (isinstance(x, list) and x and isinstance(x[0], float)):
+            assert y is not None and np.allclose(x, y, rtol=1e-9, atol=1e-9), (key, x, y)
+        else:
+            assert x == y, (key, x, y)
+    assert (offline.event, offline.window, offline.lag, offline.point_sample) == \
+        (online.event, online.window, online.lag, online.point_sample)
+
+
+CASES = [("planar3", "momentum", lambda: simulated(0)), ("planar3", "kalman", lambda: simulated(1, link=2)),
+         ("planar3", "energy", lambda: simulated(0)), ("iiwa", "momentum", lambda: simulated_robot("iiwa", 7))]
+
+
+@pytest.mark.parametrize("robot, estimator, make_log", CASES, ids=[f"{r}-{e}" for r, e, _ in CASES])
+def test_monitor_events_are_identify_logs_events(robot, estimator, make_log):
+    log = make_log()
+    model = nominal_model(get_robot(robot))
+    offline = identify_log(log, make(estimator), model).collisions
+    monitor = Monitor(model, make(estimator), log.dt)
+    emitted = _stream(monitor, log)
+    assert offline and len(monitor.collisions) == len(offline)
+    for a, b in zip(offline, monitor.collisions):
+        _same(a, b, model.planar)
+    # each event: its detection at once (when min_duration has passed), its identification when the release
+    # window has passed; nothing else
+    assert [e.kind for e in emitted] == ["detection", "identification"] * len(offline) == [e.kind for e in monitor.events]
+    for det, ident, off in zip(emitted[0::2], emitted[1::2], offline):
+        start, stop = off.event
+        assert det.event.t_detect == off.t_detect and det.sample == start + monitor.need - 1
+        assert det.t == log.t[det.sample] and det.delay_samples == monitor.need - 1
+        # the detection's link is provisional (the rule over the first samples); a scalar residual has none
+        assert det.event.link is None if estimator == "energy" else 1 <= det.event.link <= model.n_joints
+        assert ident.sample == stop + monitor.quiet_need - 1 and ident.delay_samples == ident.sample - start
+    assert [e.event for e in emitted[1::2]] == monitor.collisions
+    assert monitor.residual.shape == (monitor.n_channels,)
+
+
+@pytest.mark.parametrize("robot, make_log", [("planar3", lambda: simulated(2, link=None)),
+                                             ("iiwa", lambda: simulated_robot("iiwa", None))], ids=["planar3", "iiwa"])
+def test_free_motion_gives_no_event(robot, make_log):
+    log = make_log()
+    model = nominal_model(get_robot(robot))
+    assert identify_log(log, make("momentum"), model).collisions == []
+    monitor = Monitor(model, make("momentum"), log.dt)
+    assert _stream(monitor, log) == [] and monitor.events == []
+
+
+def test_a_stream_that_ends_inside_an_event_is_closed_as_at_a_logs_end():
+    log = simulated(0)
+    model = nominal_model(get_robot("planar3"))
+    for stop in (800, 995):  # inside the event; inside its trailing quiet run (shorter than the release time)
+        cut = log.slice(0, stop)
+        offline = identify_log(cut, make("momentum"), model).collisions
+        monitor = Monitor(model, make("momentum"), log.dt)
+        emitted = _stream(monitor, cut, finish=False)
+        assert [e.kind for e in emitted] == ["detection"]
+        last = monitor.finish()
+        assert [e.kind for e in last] == ["identification"] and last[0].sample == stop - 1
+        assert len(offline) == 1
+        _same(offline[0], monitor.collisions[0], True)
+        assert monitor.finish() == []
+
+
+def test_explicit_thresholds_and_reset_repeat_the_same_events():
+    log = simulated(0)
+    model = nominal_model(get_robot("planar3"))
+    thresholds = np.array([40.0, 20.0, 5.0])
+    offline = identify_log(log, make("momentum"), model, thresholds=thresholds).collisions
+    monitor = Monitor(model, make("momentum"), log.dt, thresholds=thresholds)
+    first = _stream(monitor, log)
+    _same(offline[0], monitor.collisions[0], True)
+    assert offline[0].force_std is None  # explicit thresholds: no error level, as offline
+    monitor.reset()
+    again = _stream(monitor, log)
+    assert [(e.kind, e.sample, e.event.link, e.event.status) for e in again] == \
+        [(e.kind, e.sample, e.event.link, e.event.status) for e in first]
+
+
+def test_monitor_refuses_what_it_cannot_do():
+    model = nominal_model(get_robot("planar3"))
+    monitor = Monitor(model, make("momentum"), 1e-3)
+    zeros = np.zeros(3)
+    monitor.step(0.0, zeros, zeros, model.gravity_torque(zeros))
+    with pytest.raises(ValueError, match="does not follow"):
+        monitor.step(0.0, zeros, zeros, model.gravity_torque(zeros))
+    with pytest.raises(ValueError, match="offline smoother"):
+        Monitor(model, make("momentum-rts"), 1e-3)
+    with pytest.raises(ValueError, match="3 positive numbers"):
+        Monitor(model, make("momentum"), 1e-3, thresholds=[1.0, 2.0])
+    with pytest.raises(ValueError, match="at least 2 samples"):
+        Monitor(model, make("momentum"), 1e-3, calibrate_s=1e-3)
+    with pytest.raises(ValueError, match="sample period"):
+        Monitor(model, make("momentum"), 0.0)
+    monitor.finish()
+    with pytest.raises(ValueError, match="finished"):
+        monitor.step(1.0, zeros, zeros, zeros)
