@@ -651,6 +651,290 @@ def sweep(spec: str | Path, *, seed: int = 0, workers: int | None = None, execut
     return {"meta": meta, "summary": table, "parquet": parquet is not None, "out": str(folder.folder)}
 
 
-__all__ = ["InputError", "RobotLog", "bench", "calibrate", "default_bench_out", "output_folder", "identify", "model_for", "open_log", "open_logs",
+
+# --------------------------------------------------------------------------------------------- online
+def monitor(robot: str | Any = "planar3", *, estimator: Any = "momentum", dt: float = 1e-3, ee: str | None = None,
+            model_file: str | Path | None = None, thresholds: Any = None, threshold_window: float = 0.25,
+            prior: Any = None, config: Any = None) -> Any:
+    """A streaming :class:`~impactid.identification.monitor.Monitor` for a robot, ready to ``step``.
+
+    Parameters
+    ----------
+    robot : str or RobotSpec
+        A robot name or a URDF path (or a spec from :func:`impactid.robots.get_robot`).
+    estimator : str or Estimator
+        An estimator id, ``module:Class``, or an instance.
+    dt : float
+        The stream's sample period, s.
+    ee, model_file
+        The chain's end link of a URDF given by path; a model JSON from ``impactid calibrate``.
+    thresholds : str, array or None
+        A thresholds file from ``impactid tune`` or comma-separated values (text), or values; None calibrates
+        them on the stream's first ``threshold_window`` seconds (assumed collision-free).
+    prior, config
+        Planar arm's prior; the shared stage's :class:`~impactid.identification.StageConfig`.
+    """
+    from impactid.estimators import make
+    from impactid.identification.monitor import Monitor
+    from impactid.robots import get_robot
+
+    check_positive(threshold_window, "--threshold-window")
+    if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):
+        raise InputError(f"--dt must be a positive finite number of seconds, got {dt!r}")
+    spec = get_robot(robot, ee) if isinstance(robot, (str, Path)) else robot
+    model = model_for(spec, model_file)
+    est = make(estimator) if isinstance(estimator, str) else estimator
+    if isinstance(thresholds, str):
+        thresholds = thresholds_from(thresholds, est, spec)
+    try:
+        return Monitor(model, est, float(dt), thresholds=thresholds, calibrate_s=threshold_window, config=config,
+                       prior=prior)
+    except ValueError as exc:
+        raise InputError(str(exc).splitlines()[0]) from exc
+
+
+def _percentiles_us(values: Any) -> dict[str, float | None]:
+    if len(values) == 0:
+        return {"p50": None, "p99": None, "max": None}
+    arr = np.frombuffer(values, dtype=float) * 1e6 if not isinstance(values, np.ndarray) else values * 1e6
+    return {"p50": float(np.percentile(arr, 50)), "p99": float(np.percentile(arr, 99)), "max": float(arr.max())}
+
+
+MAX_WARNINGS_SHOWN = 10
+"""Warnings of one kind shown on stderr by :func:`watch` before it only counts them."""
+
+
+def watch(source: Any = "-", *, robot: str | None = None, ee: str | None = None, estimator: Any = "momentum",
+          model_file: str | Path | None = None, thresholds: Any = None, threshold_window: float = 0.25,
+          columns: str | None = None, dt: float | None = None, udp: str | None = None,
+          idle_timeout: float | None = None, realtime: bool = False, on_event: Any = None,
+          on_warning: Any = None) -> dict[str, Any]:
+    """Monitor a stream of samples and report each event the moment it is known (``impactid watch``).
+
+    Parameters
+    ----------
+    source : str, Path or iterable of str
+        A file of CSV or JSON lines (:mod:`impactid.io.stream`), ``"-"`` for standard input, or lines;
+        ignored with ``udp``.
+    robot, ee, estimator, model_file, thresholds, threshold_window
+        As for :func:`monitor`.  The robot defaults to the stream's ``# impactid`` metadata, the column
+        map's, else planar3.
+    columns : str or None
+        A column map (a TOML path or a shipped map's name) for a foreign CSV.
+    dt : float or None
+        The sample period, s; by default the stream's metadata, else the first two samples' step.
+    udp : str or None
+        ``HOST:PORT`` to receive datagrams of lines from instead of ``source``.
+    idle_timeout : float or None
+        With ``udp``: end when no datagram came for this long, s (None: run until interrupted).
+    realtime : bool
+        Replay the source on its own clock: sample k is processed when ``t_k - t_0`` has passed since the
+        first; a sample whose step ends after the next one was due counts as late.
+    on_event : callable or None
+        Called with one dict per event as it becomes known (:meth:`MonitorEvent.to_dict` and ``step_us``, the
+        latency of the step that produced it, µs).
+    on_warning : callable or None
+        Called with a one-line message for each of the first :data:`MAX_WARNINGS_SHOWN` warnings of a kind
+        (malformed, out-of-order, irregular or late samples); every one is counted.
+
+    Returns
+    -------
+    dict
+        The summary: samples, per-step latency p50/p99/max (µs, ``time.perf_counter``), the events and their
+        delays, the counted bad, out-of-order, irregular and (with ``realtime``) late samples.
+    """
+    from array import array
+
+    from impactid.io.stream import META_PREFIX, SampleReader, StreamError
+    from impactid.robots import get_robot
+
+    check_positive(threshold_window, "--threshold-window")
+    check_positive(dt, "--dt")
+    check_positive(idle_timeout, "--idle-timeout")
+    if udp is not None and realtime:
+        raise InputError("--realtime replays a file on its own clock; a --udp stream already runs on the sender's")
+    if idle_timeout is not None and udp is None:
+        raise InputError("--idle-timeout applies to --udp only")
+    cmap = None
+    if columns:
+        from impactid.io.columnmap import load_column_map
+
+        cmap = load_column_map(columns)
+    if udp is not None:
+        from impactid.io.stream import parse_address, udp_lines
+
+        lines: Any = udp_lines(*parse_address(udp), idle_timeout=idle_timeout)
+    elif isinstance(source, (str, Path)):
+        lines = _text_lines(source)
+    else:
+        lines = iter(source)
+    counts = {"bad": 0, "out_of_order": 0, "irregular": 0, "late": 0}
+    shown: dict[str, int] = {}
+
+    def warn(kind: str, message: str) -> None:
+        counts[kind] += 1
+        shown[kind] = shown.get(kind, 0) + 1
+        if on_warning is not None and shown[kind] <= MAX_WARNINGS_SHOWN:
+            suffix = f" (further {kind.replace('_', '-')} samples are only counted)" if shown[kind] == MAX_WARNINGS_SHOWN else ""
+            on_warning(message + suffix)
+
+    state: dict[str, Any] = {"meta": {}, "reader": None, "monitor": None, "spec": None}
+    latencies = array("d")
+    reported: list[dict[str, Any]] = []
+
+    def emit(found: list[Any], step_s: float) -> None:
+        planar = state["spec"].planar
+        for ev in found:
+            record = ev.to_dict(planar=planar)
+            record["step_us"] = step_s * 1e6
+            reported.append({"kind": ev.kind, "sample": ev.sample, "t_detect": ev.event.t_detect,
+                             "link": ev.event.link, "status": ev.event.status, "delay_samples": ev.delay_samples,
+                             "delay_s": ev.delay_s, "step_us": step_s * 1e6})
+            if on_event is not None:
+                on_event(record)
+
+    def build(first_t: float, second_t: float | None) -> None:
+        period = dt if dt is not None else state["meta"].get("dt")
+        if not (isinstance(period, (int, float)) and math.isfinite(period) and period > 0):
+            assert second_t is not None
+            period = second_t - first_t
+        state["monitor"] = monitor(state["spec"], estimator=estimator, dt=float(period), model_file=model_file,
+                                   thresholds=thresholds, threshold_window=threshold_window)
+
+    pending: list[Any] = []  # samples before the period is known
+    timing = {"wall0": 0.0, "t0": 0.0, "last_t": -math.inf}
+    n_lines = 0
+    interrupted = False
+
+    def feed(sample: Any) -> None:
+        mon = state["monitor"]
+        period = mon.dt
+        if realtime:
+            due = timing["wall0"] + (sample.t - timing["t0"])
+            wait = due - time.perf_counter()
+            if wait > 0:
+                time.sleep(wait)
+        start = time.perf_counter()
+        try:
+            found = mon.step(sample.t, sample.q, sample.qd, sample.tau_m, sample.qdd, sample.base_wrench)
+        except ValueError as exc:
+            warn("bad", f"sample at t={sample.t!r} refused: {str(exc).splitlines()[0]}")
+            return
+        end = time.perf_counter()
+        latencies.append(end - start)
+        if realtime and end > due + period:
+            warn("late", f"sample at t={sample.t!r} processed {1e3 * (end - due):.3f} ms after it was due")
+        emit(found, end - start)
+
+    try:
+        for line in lines:
+            n_lines += 1
+            reader = state["reader"]
+            if reader is None:
+                text = line.strip().lstrip("\ufeff")
+                if cmap is None and text.startswith(META_PREFIX.strip()) and not state["meta"]:
+                    try:
+                        meta = json.loads(text[len(META_PREFIX.strip()):])
+                    except ValueError:
+                        meta = None
+                    state["meta"] = meta if isinstance(meta, dict) else {}
+                    continue
+                if cmap is None and (not text or text.startswith("#")):
+                    continue
+                named = state["meta"].get("robot")
+                wanted = robot or (cmap.robot if cmap is not None else None) or named or "planar3"
+                spec = get_robot(wanted, ee)
+                if robot and isinstance(named, str) and named != spec.name:
+                    raise InputError(f"the stream was recorded on {named!r}, not on --robot {robot!r}")
+                state["spec"] = spec
+                try:
+                    reader = state["reader"] = SampleReader(spec.n_joints, cmap)
+                except StreamError as exc:
+                    raise InputError(str(exc)) from exc
+            try:
+                sample = reader.read(line)
+            except StreamError as exc:
+                if "the header names" in str(exc) or "no column named" in str(exc):
+                    raise InputError(f"{_stream_name(source, udp)}: {exc}") from exc
+                warn("bad", f"line {n_lines}: {exc}")
+                continue
+            if sample is None:
+                continue
+            if not sample.t > timing["last_t"]:
+                warn("out_of_order", f"line {n_lines}: t={sample.t!r} does not follow t={timing['last_t']!r}: skipped")
+                continue
+            if state["monitor"] is not None:
+                period = state["monitor"].dt
+                if abs(sample.t - timing["last_t"] - period) > 0.5 * period:
+                    warn("irregular", f"line {n_lines}: a step of {1e3 * (sample.t - timing['last_t']):.4g} ms on a "
+                                      f"{1e3 * period:.4g} ms clock (the monitor assumes a uniform one)")
+            timing["last_t"] = sample.t
+            if state["monitor"] is None:
+                known = dt is not None or isinstance(state["meta"].get("dt"), (int, float))
+                pending.append(sample)
+                if not known and len(pending) < 2:
+                    continue
+                build(pending[0].t, pending[1].t if len(pending) > 1 else None)
+                timing["wall0"], timing["t0"] = time.perf_counter(), pending[0].t
+                for held in pending:
+                    feed(held)
+                pending.clear()
+                continue
+            feed(sample)
+    except KeyboardInterrupt:
+        interrupted = True
+    if state["monitor"] is None and pending:
+        warn("bad", "the stream ended after one sample: no sample period to monitor it with (give --dt)")
+    mon = state["monitor"]
+    if mon is not None:
+        start = time.perf_counter()
+        last = mon.finish()
+        emit(last, time.perf_counter() - start)
+    spec = state["spec"]
+    summary: dict[str, Any] = {
+        "kind": "summary", "robot": None if spec is None else spec.name,
+        "estimator": None if mon is None else mon.estimator.id, "dt": None if mon is None else mon.dt,
+        "samples": len(latencies), "lines": n_lines, "bad_samples": counts["bad"],
+        "out_of_order_samples": counts["out_of_order"], "irregular_steps": counts["irregular"],
+        "late_samples": counts["late"] if realtime else None,
+        "step_us": _percentiles_us(latencies),
+        "thresholds": None if mon is None or mon.thresholds is None else [float(x) for x in mon.thresholds],
+        "detection_delay_samples": None if mon is None else mon.need - 1,
+        "identification_delay_after_event_samples": None if mon is None else mon.quiet_need - 1,
+        "events": reported, "interrupted": interrupted,
+    }
+    return summary
+
+
+def _stream_name(source: Any, udp: str | None) -> str:
+    if udp is not None:
+        return f"udp {udp}"
+    return "standard input" if str(source) == "-" else str(source)
+
+
+def _text_lines(source: str | Path) -> Any:
+    """The lines of a file, or of standard input for ``"-"``."""
+    import sys
+
+    if str(source) == "-":
+        yield from sys.stdin
+        return
+    path = Path(source)
+    if not path.is_file():
+        raise InputError(f"{path}: no such file" if not path.exists() else f"{path}: not a regular file")
+    with path.open("r", encoding="utf-8", errors="replace") as fh:
+        yield from fh
+
+
+def __getattr__(name: str) -> Any:
+    """``api.Monitor`` and ``api.MonitorEvent``, imported when first asked for (``impactid --help`` stays fast)."""
+    if name in ("Monitor", "MonitorEvent"):
+        from impactid.identification import monitor as _monitor
+
+        return getattr(_monitor, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+__all__ = ["InputError", "Monitor", "MonitorEvent", "RobotLog", "bench", "calibrate", "default_bench_out", "output_folder", "identify", "model_for", "open_log", "open_logs",
            "prepare_log", "read_log", "render_report", "replay", "robot_of", "scenario_sets", "simulate", "sweep",
-           "thresholds_from", "tune"]
+           "thresholds_from", "tune", "monitor", "watch"]

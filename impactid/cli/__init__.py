@@ -44,8 +44,8 @@ def _commands() -> dict[str, Callable[[argparse.Namespace], int]]:
     return {name: getattr(commands, f"cmd_{name.replace('-', '_')}") for name in COMMANDS}
 
 
-COMMANDS = ("simulate", "identify", "calibrate", "replay", "bench", "tune", "sweep", "report", "estimators", "robots",
-            "speed")
+COMMANDS = ("simulate", "identify", "watch", "calibrate", "replay", "bench", "tune", "sweep", "report", "estimators",
+            "robots", "speed")
 
 DESCRIPTION = """\
 Collision detection, isolation and identification for collaborative robots: a fair comparison of
@@ -106,6 +106,27 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--prior-angle", type=float, help="planar3: known force direction atan2(Fz, Fx), degrees")
     p.add_argument("--prior-normal", action="store_true", help="planar3: the force is normal to the contact link")
     p.add_argument("--json", action="store_true", help="print one JSON object")
+
+    p = add("watch", "monitor a stream of samples online: print each event the moment it is known",
+            "Runs an estimator and the shared stage sample by sample over CSV or JSON lines (a file, standard input "
+            "or UDP datagrams); prints one JSON line per detection and per identification as it becomes known, "
+            "and a summary line at the end (samples, per-step latency, events' delays, bad and late samples).")
+    p.add_argument("source", nargs="?", default="-",
+                   help="file of CSV lines (impactid's columns t,q1..,qd1..,tau_m1.. or --columns) or JSON lines; "
+                        "- for standard input (default)")
+    p.add_argument("--udp", metavar="HOST:PORT", help="receive the lines as UDP datagrams on HOST:PORT instead")
+    p.add_argument("--idle-timeout", type=float, metavar="S", help="with --udp: end after S seconds without a datagram")
+    p.add_argument("--realtime", action="store_true", help="replay the source on its own clock (counts late samples)")
+    _robot_arg(p, default=None)
+    p.add_argument("--columns", metavar="MAP.toml", help="column map for a foreign CSV stream (needs velocity columns)")
+    p.add_argument("--estimator", default="momentum", help="estimator id or module:Class")
+    p.add_argument("--model", help="model JSON (from impactid calibrate); default: the robot's nominal model")
+    p.add_argument("--threshold-window", type=float, default=0.25, metavar="S",
+                   help="the stream's first S seconds, assumed collision-free, set the detection thresholds")
+    p.add_argument("--thresholds", metavar="FILE|LIST",
+                   help="thresholds file from impactid tune, or one threshold per residual channel, comma-separated")
+    p.add_argument("--dt", type=float, metavar="S",
+                   help="sample period (default: the stream's metadata, else its first step)")
 
     p = add("calibrate", "identify a robot's dynamic parameters and friction from collision-free logs",
             "Least squares on windowed momentum increments (no acceleration needed), reduced to base parameters; "
@@ -221,7 +242,7 @@ def _one_line(exc: BaseException) -> str:
 
 def _inputs(args: argparse.Namespace) -> str:
     names = []
-    for key in ("log", "logs", "config", "spec", "folder", "model", "columns"):
+    for key in ("log", "logs", "source", "udp", "config", "spec", "folder", "model", "columns"):
         value = getattr(args, key, None)
         if isinstance(value, list):
             names.extend(value)

@@ -56,6 +56,32 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     return 0
 
 
+# ------------------------------------------------------------------------------------------ watch
+def _json_line(data: Any) -> str:
+    """One line of strict JSON (NaN and infinities as null)."""
+    return json.dumps(json.loads(_json(data)), separators=(",", ":"), allow_nan=False)
+
+
+def cmd_watch(args: argparse.Namespace) -> int:
+    """Monitor a stream: one JSON line per event the moment it is known, a summary line at the end."""
+    import sys
+
+    from impactid import api
+
+    def event(record: dict[str, Any]) -> None:
+        print(_json_line(record), flush=True)
+
+    def warning(message: str) -> None:
+        print(f"impactid: warning: {message}", file=sys.stderr, flush=True)
+
+    summary = api.watch(args.source, robot=args.robot, ee=getattr(args, "ee", None), estimator=args.estimator,
+                        model_file=args.model, thresholds=args.thresholds, threshold_window=args.threshold_window,
+                        columns=args.columns, dt=args.dt, udp=args.udp, idle_timeout=args.idle_timeout,
+                        realtime=args.realtime, on_event=event, on_warning=warning)
+    print(_json_line(summary), flush=True)
+    return 130 if summary["interrupted"] else 0
+
+
 # --------------------------------------------------------------------------------------- identify
 def _event_line(event: Any, planar: bool, clock: Any) -> str:
     from impactid.util.clock import describe_time
