@@ -117,7 +117,6 @@ class Monitor:
         the calibration segment, or none with explicit thresholds, as offline).
     warmup : bool
         Warm the estimator's kernels before the first sample (see :meth:`Estimator.warmup`).
-
     Notes
     -----
     :meth:`step` returns the :class:`MonitorEvent` s that became known at that sample: a detection
@@ -286,7 +285,7 @@ class Monitor:
                 if self._quiet_start < 0:
                     self._quiet_start = k
                 if k - self._quiet_start + 1 == self.quiet_need:
-                    out.append(self._identification(self._quiet_start, k))
+                    self._close(self._quiet_start, k, out)
             else:
                 self._quiet_start = -1
         if out:
@@ -299,10 +298,10 @@ class Monitor:
         if self._finished:
             return []
         self._finished = True
-        if self._active is None:
-            return []
-        stop = self._quiet_start if self._quiet_start >= 0 else self.n_samples
-        out = [self._identification(stop, self.n_samples - 1, final=True)]
+        out: list[MonitorEvent] = []
+        if self._active is not None:
+            stop = self._quiet_start if self._quiet_start >= 0 else self.n_samples
+            self._close(stop, self.n_samples - 1, out)
         self.events.extend(out)
         return out
 
@@ -322,19 +321,14 @@ class Monitor:
             del self._t[:drop], self._q[:drop], self._r[:drop]
             self._base += drop
 
-    def _rows(self, start: int, stop: int) -> tuple[int, np.ndarray, np.ndarray, np.ndarray]:
-        """The buffered stream from ``start - lag`` (or the buffer's start) to the newest sample, with one
-        extrapolated sample after the last (as the offline stage's clock extrapolates past a log's end)."""
+    def _rows(self, start: int) -> tuple[int, list[float], list[np.ndarray], list[np.ndarray]]:
+        """The buffered stream from ``start - lag`` (or the buffer's start) to the newest sample (list copies:
+        references, no array copied)."""
         first = max(start - self.lag, 0)
         if first < self._base:
             raise RuntimeError("the monitor's buffer lost samples an event needs")  # a bug: _trim keeps them
         i = first - self._base
-        t = np.array(self._t[i:] + [0.0])
-        t0, t1 = self._t01  # type: ignore[misc]
-        t[-1] = t[-2] + (t1 - t0)
-        q = np.array(self._q[i:] + [self._q[-1]])
-        r = np.array(self._r[i:] + [self._r[-1]])
-        return first, t, q, r
+        return first, self._t[i:], self._q[i:], self._r[i:]
 
     def _detection(self, k: int) -> MonitorEvent:
         start = self._active
@@ -346,7 +340,9 @@ class Monitor:
         link = None
         if self.estimator.output != "scalar":
             ratio = np.abs(rows[:, :n]) / thr[:n]
-            exceeded = np.flatnonzero(np.median(ratio, axis=0) > 1.0)
+            ordered = np.sort(ratio, axis=0)  # the median per joint (np.median's first call costs ~15 ms)
+            middle = ordered[self.need // 2] if self.need % 2 else 0.5 * (ordered[self.need // 2 - 1] + ordered[self.need // 2])
+            exceeded = np.flatnonzero(middle > 1.0)
             if exceeded.size == 0:
                 exceeded = np.flatnonzero(ratio.max(axis=0) > 1.0)
             link = int(exceeded[-1]) + 1 if exceeded.size else 1
@@ -356,19 +352,29 @@ class Monitor:
                       prior=self.prior.describe(), peak=float(np.abs(rows).max()))
         return MonitorEvent(kind="detection", sample=k, t=self._t[-1], event=event)
 
-    def _identification(self, stop: int, k: int, final: bool = False) -> MonitorEvent:
+    def _close(self, stop: int, k: int, out: list[MonitorEvent]) -> None:
+        """The open event ends at ``stop`` (known at sample ``k``): identify it in this step."""
         start = self._active
-        assert start is not None and self.thresholds is not None
-        first, t, q, r = self._rows(start, stop)
-        found = Detection(start=start - first, stop=stop - first)
-        event = _one(found, r, q, self.model, t, self.thresholds, self.estimator.output, self.config, self.prior,
-                     self.lag, None, self.residual_std)
+        assert start is not None and self.thresholds is not None and self._t01 is not None
         self.n_collisions += 1
-        event = _shifted(event, first, self.n_collisions)
+        job = (start, stop, *self._rows(start), self._t01[1] - self._t01[0], self.n_collisions, k, self._t[-1])
         self._active = None
         self._run_start = -1
         self._quiet_start = -1
-        return MonitorEvent(kind="identification", sample=k, t=self._t[-1], event=event)
+        out.append(self._identify(*job))
+
+    def _identify(self, start: int, stop: int, first: int, t_list: list[float], q_list: list[np.ndarray],
+                  r_list: list[np.ndarray], period: float, count: int, k: int, t_k: float) -> MonitorEvent:
+        """The offline stage's solver on the event's samples (stream indices ``first``...), with one sample
+        extrapolated after the last, as the offline stage's clock extrapolates past a log's end."""
+        assert self.thresholds is not None
+        t = np.array(t_list + [t_list[-1] + period])
+        q = np.array(q_list + [q_list[-1]])
+        r = np.array(r_list + [r_list[-1]])
+        found = Detection(start=start - first, stop=stop - first)
+        event = _one(found, r, q, self.model, t, self.thresholds, self.estimator.output, self.config, self.prior,
+                     self.lag, None, self.residual_std)
+        return MonitorEvent(kind="identification", sample=k, t=t_k, event=_shifted(event, first, count))
 
 
 def _shifted(event: Event, offset: int, count: int) -> Event:
