@@ -121,6 +121,27 @@ def test_the_readme_api_snippet_runs_and_prints_the_events(capsys, monkeypatch):
     assert events and all(" s  " in line and "link " in line and "|F| = " in line for line in events)
 
 
+def test_the_readme_online_snippet_streams_identifys_events(capsys, monkeypatch):
+    """The "Online use" section's Monitor example (at most 10 lines), run as written: a detection, then the
+    identification that ``api.identify`` gives for the same log."""
+    from impactid import api
+
+    text = (ROOT / "README.md").read_text()
+    section = text[text.index("## Online use"):]
+    source = re.search(r"```python\n(.*?)```", section, re.S).group(1)
+    assert len(source.strip().splitlines()) <= 10
+    monkeypatch.chdir(ROOT)
+    exec(compile(source, "README.md (Online use)", "exec"), {})
+    out = capsys.readouterr().out.splitlines()
+    assert [line.split()[0] for line in out] == ["detection", "identification"]
+    log, _ = api.simulate("paper", seed=0)
+    offline = api.identify(api.RobotLog(log=log, robot=api.robot_of(log), model=api.model_for(api.robot_of(log)),
+                                        note=None, source="simulated")).collisions
+    assert len(offline) == 1
+    first = offline[0]
+    assert f"t = {first.t_detect:.3f} s  link {first.link}  {first.status}" in out[1]
+
+
 def _robots_rows():
     text = (ROOT / "README.md").read_text()
     block = re.search(r"<!-- robots:begin -->\n(.*?)<!-- robots:end -->", text, re.S).group(1)
