@@ -124,3 +124,22 @@ def test_monitor_refuses_what_it_cannot_do():
     monitor.finish()
     with pytest.raises(ValueError, match="finished"):
         monitor.step(1.0, zeros, zeros, zeros)
+
+
+def test_the_buffers_are_trimmed_and_the_events_unchanged(monkeypatch):
+    """A long stream keeps only what a next event can need (its lag before it): with a small trim chunk the
+    buffers are trimmed many times before the event, and the event is still identify_log's."""
+    import impactid.identification.monitor as monitor_module
+
+    monkeypatch.setattr(monitor_module, "TRIM_CHUNK", 7)
+    log = simulated(0)
+    model = nominal_model(get_robot("planar3"))
+    offline = identify_log(log, make("momentum"), model).collisions
+    monitor = Monitor(model, make("momentum"), log.dt)
+    _stream(monitor, log, finish=False)
+    assert monitor._base > 700 and len(monitor._t) <= log.n_samples - 700  # trimmed before the event at 725
+    monitor.finish()
+    _same(offline[0], monitor.collisions[0], True)
+    free = Monitor(model, make("momentum"), log.dt)
+    _stream(free, simulated(2, link=None))
+    assert len(free._t) <= free.lag + 7 + 2

@@ -44,6 +44,8 @@ from impactid.io.log import Sample
 from impactid.model.base import RobotModel
 
 KINDS = ("detection", "identification")
+TRIM_CHUNK = 4096
+"""Samples by which the buffers may outgrow what a next event can need before they are trimmed (at once)."""
 """What a :class:`MonitorEvent` reports: an event's detection, or its identification (when its window closed)."""
 
 
@@ -171,6 +173,7 @@ class Monitor:
         self.quiet_need = max(1, int(round(detector.release_duration / self.dt)))
         self.lag = int(round(max(estimator.residual_delay(), 0.0) / self.dt))
         self._warmup = warmup
+        self._trim_at = self.lag + TRIM_CHUNK
         self.reset()
 
     # ------------------------------------------------------------------ state
@@ -187,8 +190,8 @@ class Monitor:
         self.n_samples = 0
         self.n_collisions = 0
         self._t: list[float] = []
-        self._q: list[np.ndarray] = []
-        self._r: list[np.ndarray] = []
+        self._q: list[list[float]] = []
+        self._r: list[list[float]] = []
         self._base = 0  # stream index of the buffers' first entry
         self._t01: tuple[float, float] | None = None  # the stream's first two times (its clock's period)
         self._last_t = -math.inf
@@ -241,55 +244,53 @@ class Monitor:
             raise ValueError(f"sample time {t!r} does not follow the previous one ({self._last_t!r})")
         if self._finished:
             raise ValueError("the stream was finished; call reset() to start another")
-        q = np.array(q, dtype=float)
+        q = np.asarray(q, dtype=float)
         sample = Sample(t=t, q=q, qd=np.asarray(qd, dtype=float), tau_m=np.asarray(tau_m, dtype=float),
                         qdd=None if qdd is None else np.asarray(qdd, dtype=float),
                         base_wrench=None if base_wrench is None else np.asarray(base_wrench, dtype=float))
-        r = self.estimator.update(sample).copy()  # a plugin may hand back its own state array
+        r = self.estimator.update(sample)
+        values = r.tolist()  # the buffers keep plain floats: copies (a caller may reuse its arrays), exact
         self._last_t = t
         k = self.n_samples
         self.n_samples = k + 1
         if k < 2:
             self._t01 = (t, t) if k == 0 else (self._t01[0], t)  # type: ignore[index]
         self._t.append(t)
-        self._q.append(q)
-        self._r.append(r)
+        self._q.append(q.tolist())
+        self._r.append(values)
         self.residual = r
         if self.thresholds is None:
             if self.n_samples == self.n_calibration:
                 self._calibrate()
             return []
-        out: list[MonitorEvent] = []
-        values = r.tolist()
-        above = False
-        quiet = True
-        for x, h, low in zip(values, self._thr, self._quiet):
-            a = abs(x)
-            if a > h:
-                above = True
-            if a > low:
-                quiet = False
-        if self._active is None:
-            if above:
-                if self._run_start < 0:
-                    self._run_start = k
-                if k - self._run_start + 1 == self.need:
-                    self._active = self._run_start
-                    self._quiet_start = -1
-                    out.append(self._detection(k))
+        if self._active is None:  # idle: does an excursion above the thresholds start or go on?
+            for x, h in zip(values, self._thr):
+                if x > h or -x > h:
+                    break
             else:
                 self._run_start = -1
-                self._trim(k)
-        else:
-            if quiet:
-                if self._quiet_start < 0:
-                    self._quiet_start = k
-                if k - self._quiet_start + 1 == self.quiet_need:
-                    self._close(self._quiet_start, k, out)
-            else:
-                self._quiet_start = -1
-        if out:
-            self.events.extend(out)
+                if k - self._base > self._trim_at:
+                    self._trim(k)
+                return []
+            if self._run_start < 0:
+                self._run_start = k
+            if k - self._run_start + 1 < self.need:
+                return []
+            self._active = self._run_start
+            self._quiet_start = -1
+            out = [self._detection(k)]
+        else:  # in an event: is every channel quiet, and for long enough?
+            for x, low in zip(values, self._quiet):
+                if x > low or -x > low:
+                    self._quiet_start = -1
+                    return []
+            if self._quiet_start < 0:
+                self._quiet_start = k
+            if k - self._quiet_start + 1 < self.quiet_need:
+                return []
+            out = []
+            self._close(self._quiet_start, k, out)
+        self.events.extend(out)
         return out
 
     def finish(self) -> list[MonitorEvent]:
@@ -315,15 +316,13 @@ class Monitor:
 
     def _trim(self, k: int) -> None:
         """Drop buffered samples no future event can use (an event starting after ``k`` reads back ``lag``)."""
-        keep_from = k + 1 - self.lag
-        drop = keep_from - self._base
-        if drop > 4096:
+        drop = k + 1 - self.lag - self._base
+        if drop > 0:
             del self._t[:drop], self._q[:drop], self._r[:drop]
             self._base += drop
 
-    def _rows(self, start: int) -> tuple[int, list[float], list[np.ndarray], list[np.ndarray]]:
-        """The buffered stream from ``start - lag`` (or the buffer's start) to the newest sample (list copies:
-        references, no array copied)."""
+    def _rows(self, start: int) -> tuple[int, list[float], list[list[float]], list[list[float]]]:
+        """The buffered stream from ``start - lag`` (or the buffer's start) to the newest sample."""
         first = max(start - self.lag, 0)
         if first < self._base:
             raise RuntimeError("the monitor's buffer lost samples an event needs")  # a bug: _trim keeps them
@@ -363,8 +362,8 @@ class Monitor:
         self._quiet_start = -1
         out.append(self._identify(*job))
 
-    def _identify(self, start: int, stop: int, first: int, t_list: list[float], q_list: list[np.ndarray],
-                  r_list: list[np.ndarray], period: float, count: int, k: int, t_k: float) -> MonitorEvent:
+    def _identify(self, start: int, stop: int, first: int, t_list: list[float], q_list: list[list[float]],
+                  r_list: list[list[float]], period: float, count: int, k: int, t_k: float) -> MonitorEvent:
         """The offline stage's solver on the event's samples (stream indices ``first``...), with one sample
         extrapolated after the last, as the offline stage's clock extrapolates past a log's end."""
         assert self.thresholds is not None
