@@ -745,7 +745,7 @@ def watch(source: Any = "-", *, robot: str | None = None, ee: str | None = None,
     """
     from array import array
 
-    from impactid.io.stream import META_PREFIX, SampleReader, StreamError
+    from impactid.io.stream import META_PREFIX, SampleReader, StreamError, StreamHeaderError
     from impactid.robots import get_robot
 
     check_positive(threshold_window, "--threshold-window")
@@ -853,9 +853,9 @@ def watch(source: Any = "-", *, robot: str | None = None, ee: str | None = None,
                     raise InputError(str(exc)) from exc
             try:
                 sample = reader.read(line)
+            except StreamHeaderError as exc:
+                raise InputError(f"{_stream_name(source, udp)}: {exc}") from exc
             except StreamError as exc:
-                if "the header names" in str(exc) or "no column named" in str(exc):
-                    raise InputError(f"{_stream_name(source, udp)}: {exc}") from exc
                 warn("bad", f"line {n_lines}: {exc}")
                 continue
             if sample is None:

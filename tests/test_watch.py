@@ -58,14 +58,15 @@ def _json_lines(log):
 
 def test_json_lines_on_stdin_with_bad_and_out_of_order_samples_are_counted(paper_log, capsys, monkeypatch):
     lines = _json_lines(simulated(0))
-    noisy = lines[:100] + ["{not json", '{"t": 0.5}', lines[50], json.dumps({"t": 0.1005, "q1": math.inf})] + lines[100:]
+    noisy = lines[:100] + ["{not json", '{"t": 0.5}', lines[50], json.dumps({"t": 0.1005, "q1": math.inf}),
+                           "t,q1,q2,q3"] + lines[100:]
     monkeypatch.setattr("sys.stdin", io.StringIO("\n".join(noisy) + "\n"))
     code, out, err = call(capsys, "watch", "--robot", "planar3")
     assert code == 0
     records = _lines(out)
     summary = records[-1]
-    assert (summary["samples"], summary["bad_samples"], summary["out_of_order_samples"]) == (1923, 3, 1)
-    assert len(err.strip().splitlines()) == 4 and all(line.startswith("impactid: warning: line ") for line in err.splitlines())
+    assert (summary["samples"], summary["bad_samples"], summary["out_of_order_samples"]) == (1923, 4, 1)
+    assert len(err.strip().splitlines()) == 5 and all(line.startswith("impactid: warning: line ") for line in err.splitlines())
     assert "Traceback" not in err
     # the events do not depend on the bad lines: the log's own (identify reads qdd too: the JSON lines carry none,
     # the momentum observer needs none)

@@ -32,6 +32,11 @@ class StreamError(ValueError):
     """A line of a stream that is not a sample (one line, naming the problem)."""
 
 
+class StreamHeaderError(StreamError):
+    """The stream's header (its first line that is not a number, before any sample) cannot be read: nothing
+    after it can be, so this one is fatal."""
+
+
 def _names(prefix: str, n: int) -> list[str]:
     return [f"{prefix}{i + 1}" for i in range(n)]
 
@@ -57,6 +62,7 @@ class SampleReader:
         self.cmap = columns
         self.meta: dict[str, Any] = {}
         self._header: dict[str, int] | None = None
+        self._seen = False  # a header or a sample was read: a later line of names is a bad line, not a header
         self._skip = 0
         if columns is not None:
             if not columns.position:
@@ -89,12 +95,19 @@ class SampleReader:
                     self.meta = meta
             return None
         if text.startswith("{"):
-            return self._read_json(text)
+            sample = self._read_json(text)
+            self._seen = True
+            return sample
         fields = [f.strip() for f in text.split(",")]
         if not _is_number(fields[0]):
+            if self._seen:
+                raise StreamError(f"a line of names ({text[:40]!r}) after the stream's start")
             self._set_header(fields)
+            self._seen = True
             return None
-        return self._read_row(fields)
+        sample = self._read_row(fields)
+        self._seen = True
+        return sample
 
     def _set_header(self, names: list[str]) -> None:
         index: dict[str, int] = {}
@@ -103,7 +116,7 @@ class SampleReader:
         need = ["t"] + _names("q", self.n) + _names("qd", self.n) + _names("tau_m", self.n)
         missing = [name for name in need if name not in index]
         if missing:
-            raise StreamError(f"the header names no column {missing[0]!r} (a {self.n}-joint stream needs t, q1..q{self.n}, "
+            raise StreamHeaderError(f"the header names no column {missing[0]!r} (a {self.n}-joint stream needs t, q1..q{self.n}, "
                               f"qd1..qd{self.n}, tau_m1..tau_m{self.n})")
         self._header = index
         self._width = len(names)
@@ -176,7 +189,7 @@ class SampleReader:
             elif c in index:
                 out.append(index[c])
             else:
-                raise StreamError(f"no column named {c!r} in the stream's header (read through {cmap.source})")
+                raise StreamHeaderError(f"no column named {c!r} in the stream's header (read through {cmap.source})")
         return out
 
     def _read_mapped(self, text: str) -> Sample | None:
@@ -280,4 +293,4 @@ def udp_lines(host: str, port: int, idle_timeout: float | None = None) -> Any:
         sock.close()
 
 
-__all__ = ["META_PREFIX", "SampleReader", "StreamError", "parse_address", "udp_lines"]
+__all__ = ["META_PREFIX", "SampleReader", "StreamError", "StreamHeaderError", "parse_address", "udp_lines"]
