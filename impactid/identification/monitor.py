@@ -17,11 +17,12 @@ would report for the same log, as soon as the samples that decide it have arrive
 The identification runs the offline stage (:func:`impactid.identification.stage.analyze`'s per-event
 solver) on the buffered slice of the event, inside the :meth:`Monitor.step` at which the event closes: its
 cost (a closed form on the planar arm, a line of action or a contact particle filter on an n-DoF robot) is
-paid once per event, amortised over the event's samples, and every other step costs the estimator's
-update plus a few comparisons.
+paid once per event, amortised over the event's samples (that one step takes the solver's time: on the
+order of milliseconds for the closed form and the line of action, far longer for a particle filter), and
+every other step costs the estimator's update plus a few comparisons and appends.
 
 What differs from ``identify_log`` on the same log: the residual is the estimator's streaming ``update``,
-which equals its vectorized ``run`` to rounding (about 1e-14 N m), so forces and points agree to rounding,
+which equals its vectorized ``run`` to rounding (1e-14 to 1e-12 N m seen), so forces and points agree to rounding,
 not bit for bit; indices, times, links and statuses are the same.  One-sample sensor glitches are not
 found or repaired (``identify_log`` finds them with statistics of the whole log); an event's
 ``n_events`` counts the events so far, not the log's total; state-dependent threshold bands and
@@ -119,6 +120,7 @@ class Monitor:
         the calibration segment, or none with explicit thresholds, as offline).
     warmup : bool
         Warm the estimator's kernels before the first sample (see :meth:`Estimator.warmup`).
+
     Notes
     -----
     :meth:`step` returns the :class:`MonitorEvent` s that became known at that sample: a detection
