@@ -38,7 +38,8 @@ def _same(offline, online, planar):
 
 
 CASES = [("planar3", "momentum", lambda: simulated(0)), ("planar3", "kalman", lambda: simulated(1, link=2)),
-         ("planar3", "energy", lambda: simulated(0)), ("iiwa", "momentum", lambda: simulated_robot("iiwa", 7))]
+         ("planar3", "energy", lambda: simulated(0)), ("iiwa", "momentum", lambda: simulated_robot("iiwa", 7)),
+         ("ur5", "momentum", lambda: simulated_robot("ur5", 6)), ("panda", "direct", lambda: simulated_robot("panda", 7))]
 
 
 @pytest.mark.parametrize("robot, estimator, make_log", CASES, ids=[f"{r}-{e}" for r, e, _ in CASES])

@@ -1,4 +1,4 @@
-"""The ``impactid`` command: simulate, identify, calibrate, replay, bench, tune, sweep, report, speed.
+"""The ``impactid`` command: simulate, identify, watch, calibrate, replay, bench, tune, sweep, report, speed.
 
 Bad input gets one line on stderr naming the problem and exit status 2, never a traceback; anything
 unexpected gets one line naming the input and exit status 1 (``--debug`` shows the traceback).
