@@ -144,3 +144,22 @@ def test_the_buffers_are_trimmed_and_the_events_unchanged(monkeypatch):
     free = Monitor(model, make("momentum"), log.dt)
     _stream(free, simulated(2, link=None))
     assert len(free._t) <= free.lag + 7 + 2
+
+
+def test_many_events_in_one_stream_are_each_identify_logs():
+    """Thresholds and a release tight enough that a noisy log holds many events (one starting at sample 7,
+    some two samples long): each is identify_log's; ``n_events`` counts the events so far."""
+    from impactid.identification import DetectorConfig, StageConfig
+
+    log = simulated(0, sensors="realistic")
+    model = nominal_model(get_robot("planar3"))
+    config = StageConfig(detector=DetectorConfig(release=1.0, release_duration=0.003, min_duration=0.002))
+    thresholds = 0.3 * identify_log(log, make("momentum"), model).thresholds
+    offline = identify_log(log, make("momentum"), model, thresholds=thresholds, config=config).collisions
+    monitor = Monitor(model, make("momentum"), log.dt, thresholds=thresholds, config=config)
+    _stream(monitor, log)
+    assert len(offline) >= 5 and len(monitor.collisions) == len(offline)
+    for a, b in zip(offline, monitor.collisions):
+        _same(a, b, True)
+    assert {e.n_events for e in offline} == {len(offline)}
+    assert [e.n_events for e in monitor.collisions] == list(range(1, len(offline) + 1))
