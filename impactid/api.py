@@ -753,6 +753,8 @@ def watch(source: Any = "-", *, robot: str | None = None, ee: str | None = None,
     check_positive(idle_timeout, "--idle-timeout")
     if udp is not None and realtime:
         raise InputError("--realtime replays a file on its own clock; a --udp stream already runs on the sender's")
+    if udp is not None and isinstance(source, (str, Path)) and str(source) != "-":
+        raise InputError(f"give a source file ({source}) or --udp {udp}, not both")
     if idle_timeout is not None and udp is None:
         raise InputError("--idle-timeout applies to --udp only")
     cmap = None

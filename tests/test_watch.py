@@ -128,6 +128,7 @@ def test_watch_reads_a_foreign_csv_through_a_column_map(tmp_path, paper_log, cap
 
 @pytest.mark.parametrize("args, needle", [
     (["--udp", "localhost"], "HOST:PORT"),
+    (["run.csv", "--udp", "127.0.0.1:9"], "not both"),
     (["--idle-timeout", "1"], "--udp only"),
     (["--udp", "127.0.0.1:9", "--realtime"], "--realtime"),
     (["--estimator", "momentum-rts"], "offline smoother"),
