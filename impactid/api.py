@@ -795,9 +795,14 @@ def watch(source: Any = "-", *, robot: str | None = None, ee: str | None = None,
             if on_event is not None:
                 on_event(record)
 
-    def build(first_t: float, second_t: float | None) -> None:
+    def given_period() -> float | None:
         period = dt if dt is not None else state["meta"].get("dt")
-        if not (isinstance(period, (int, float)) and math.isfinite(period) and period > 0):
+        ok = isinstance(period, (int, float)) and not isinstance(period, bool) and math.isfinite(period) and period > 0
+        return float(period) if ok else None
+
+    def build(first_t: float, second_t: float | None) -> None:
+        period = given_period()
+        if period is None:
             assert second_t is not None
             period = second_t - first_t
         state["monitor"] = monitor(state["spec"], estimator=estimator, dt=float(period), model_file=model_file,
@@ -843,11 +848,12 @@ def watch(source: Any = "-", *, robot: str | None = None, ee: str | None = None,
                     continue
                 if cmap is None and (not text or text.startswith("#")):
                     continue
-                named = state["meta"].get("robot")
-                wanted = robot or (cmap.robot if cmap is not None else None) or named or "planar3"
+                named = state["meta"].get("robot") if cmap is None else cmap.robot
+                wanted = robot or named or "planar3"
                 spec = get_robot(wanted, ee)
                 if robot and isinstance(named, str) and named != spec.name:
-                    raise InputError(f"the stream was recorded on {named!r}, not on --robot {robot!r}")
+                    where = "the stream was recorded on" if cmap is None else f"the column map {cmap.source} is for"
+                    raise InputError(f"{where} {named!r}, not --robot {robot!r}")
                 state["spec"] = spec
                 try:
                     reader = state["reader"] = SampleReader(spec.n_joints, cmap)
@@ -872,9 +878,8 @@ def watch(source: Any = "-", *, robot: str | None = None, ee: str | None = None,
                                       f"{1e3 * period:.4g} ms clock (the monitor assumes a uniform one)")
             timing["last_t"] = sample.t
             if state["monitor"] is None:
-                known = dt is not None or isinstance(state["meta"].get("dt"), (int, float))
                 pending.append(sample)
-                if not known and len(pending) < 2:
+                if given_period() is None and len(pending) < 2:
                     continue
                 build(pending[0].t, pending[1].t if len(pending) > 1 else None)
                 timing["wall0"], timing["t0"] = time.perf_counter(), pending[0].t
