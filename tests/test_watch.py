@@ -149,3 +149,21 @@ def test_a_header_without_the_joints_columns_is_refused(tmp_path, capsys):
     path.write_text("t,q1,q2\n0.0,0.1,0.2\n")
     code, _, err = call(capsys, "watch", str(path))
     assert code == 2 and "no column 'q3'" in err and len(err.strip().splitlines()) == 1
+
+
+def test_hostile_lines_inside_a_stream_are_counted_never_fatal(paper_log, tmp_path, capsys):
+    """Garbage after the header — wrong counts, NaN, overflow, booleans, deep nesting, control characters,
+    a stray line of names — is each one counted bad line; the events are the clean log's."""
+    text = paper_log.read_text().splitlines()
+    n = 3
+    garbage = ["1,2,3", "nan," + ",".join(["0"] * (len(text[1].split(",")) - 1)), "[" * 100_000, "{" + '"a":' * 50_000,
+               json.dumps({"t": 1e300, "q": [True] * n, "qd": [0] * n, "tau_m": [0] * n}),
+               '{"t": 1e999, "q": [0, 0, 0], "qd": [0, 0, 0], "tau_m": [0, 0, 0]}', "\x00\x7f\ufffd", "t,q1,q2,q3",
+               ",".join(["1e999"] * len(text[1].split(",")))]
+    path = tmp_path / "hostile.csv"
+    path.write_text("\n".join(text[:300] + garbage + text[300:]) + "\n")
+    code, out, err = call(capsys, "watch", str(path))
+    assert code == 0 and "Traceback" not in err
+    records = _lines(out)
+    assert records[-1]["bad_samples"] == len(garbage) and records[-1]["samples"] == 1923
+    _same_as_identify(capsys, paper_log, records)
