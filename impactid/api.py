@@ -777,8 +777,8 @@ def watch(source: Any = "-", *, robot: str | None = None, ee: str | None = None,
         counts[kind] += 1
         shown[kind] = shown.get(kind, 0) + 1
         if on_warning is not None and shown[kind] <= MAX_WARNINGS_SHOWN:
-            suffix = f" (further {kind.replace('_', '-')} samples are only counted)" if shown[kind] == MAX_WARNINGS_SHOWN else ""
-            on_warning(message + suffix)
+            last = shown[kind] == MAX_WARNINGS_SHOWN
+            on_warning(message + (f" (further {kind.replace('_', '-')} samples are only counted)" if last else ""))
 
     state: dict[str, Any] = {"meta": {}, "reader": None, "monitor": None, "spec": None}
     latencies = array("d")

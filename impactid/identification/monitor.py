@@ -136,7 +136,8 @@ class Monitor:
         if not isinstance(estimator, Estimator):
             raise TypeError(f"Monitor needs an impactid Estimator instance, got {type(estimator).__name__}")
         if type(estimator).identification_residual is not Estimator.identification_residual:
-            raise ValueError(f"estimator {estimator.id!r} identifies with an offline smoother over the whole log, which "
+            raise ValueError(f"estimator {estimator.id!r} identifies with an offline smoother over the whole log, "
+                             "which "
                              "a stream does not have; monitor with its causal parent instead")
         if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):
             raise ValueError(f"the sample period must be a positive number of seconds, got {dt!r}")
@@ -221,7 +222,8 @@ class Monitor:
         return bool(self.model.planar)
 
     # ------------------------------------------------------------------ stepping
-    def step(self, t: float, q: Any, qd: Any, tau_m: Any, qdd: Any = None, base_wrench: Any = None) -> list[MonitorEvent]:
+    def step(self, t: float, q: Any, qd: Any, tau_m: Any, qdd: Any = None,
+             base_wrench: Any = None) -> list[MonitorEvent]:
         """Process one sample; return the events that became known at it (usually none).
 
         Parameters
@@ -342,7 +344,8 @@ class Monitor:
         if self.estimator.output != "scalar":
             ratio = np.abs(rows[:, :n]) / thr[:n]
             ordered = np.sort(ratio, axis=0)  # the median per joint (np.median's first call costs ~15 ms)
-            middle = ordered[self.need // 2] if self.need % 2 else 0.5 * (ordered[self.need // 2 - 1] + ordered[self.need // 2])
+            half = self.need // 2
+            middle = ordered[half] if self.need % 2 else 0.5 * (ordered[half - 1] + ordered[half])
             exceeded = np.flatnonzero(middle > 1.0)
             if exceeded.size == 0:
                 exceeded = np.flatnonzero(ratio.max(axis=0) > 1.0)

@@ -116,8 +116,8 @@ class SampleReader:
         need = ["t"] + _names("q", self.n) + _names("qd", self.n) + _names("tau_m", self.n)
         missing = [name for name in need if name not in index]
         if missing:
-            raise StreamHeaderError(f"the header names no column {missing[0]!r} (a {self.n}-joint stream needs t, q1..q{self.n}, "
-                              f"qd1..qd{self.n}, tau_m1..tau_m{self.n})")
+            raise StreamHeaderError(f"the header names no column {missing[0]!r} (a {self.n}-joint stream needs t, "
+                                    f"q1..q{self.n}, qd1..qd{self.n}, tau_m1..tau_m{self.n})")
         self._header = index
         self._width = len(names)
 
@@ -154,7 +154,8 @@ class SampleReader:
             raise StreamError("not a JSON object")
         n = self.n
 
-        def pick(names: list[str] | tuple[str, ...], key: str | None = None, required: bool = True) -> list[float] | None:
+        def pick(names: list[str] | tuple[str, ...], key: str | None = None,
+                 required: bool = True) -> list[float] | None:
             if key is not None and key in data:
                 value = data[key]
                 if not isinstance(value, list) or len(value) != len(names):
