@@ -38,7 +38,7 @@ def _same(offline, online, planar):
 
 
 CASES = [("planar3", "momentum", lambda: simulated(0)), ("planar3", "kalman", lambda: simulated(1, link=2)),
-         ("planar3", "energy", lambda: simulated(0)), ("iiwa", "momentum", lambda: simulated_robot("iiwa", 7)),
+         ("planar3", "energy", lambda: simulated(0)), ("planar3", "base-wrench", lambda: simulated(0)), ("iiwa", "momentum", lambda: simulated_robot("iiwa", 7)),
          ("ur5", "momentum", lambda: simulated_robot("ur5", 6)), ("panda", "direct", lambda: simulated_robot("panda", 7))]
 
 
