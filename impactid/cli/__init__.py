@@ -1,4 +1,4 @@
-"""The ``impactid`` command: simulate, identify, calibrate, replay, bench, tune, sweep, report, speed.
+"""The ``impactid`` command: simulate, identify, watch, calibrate, replay, bench, tune, sweep, report, speed.
 
 Bad input gets one line on stderr naming the problem and exit status 2, never a traceback; anything
 unexpected gets one line naming the input and exit status 1 (``--debug`` shows the traceback).
@@ -44,8 +44,8 @@ def _commands() -> dict[str, Callable[[argparse.Namespace], int]]:
     return {name: getattr(commands, f"cmd_{name.replace('-', '_')}") for name in COMMANDS}
 
 
-COMMANDS = ("simulate", "identify", "calibrate", "excite", "replay", "bench", "tune", "sweep", "report", "estimators", "robots",
-            "speed")
+COMMANDS = ("simulate", "identify", "watch", "calibrate", "excite", "replay", "bench", "tune", "sweep", "report",
+            "estimators", "robots", "speed")
 
 DESCRIPTION = """\
 Collision detection, isolation and identification for collaborative robots: a fair comparison of
@@ -118,6 +118,27 @@ def build_parser() -> argparse.ArgumentParser:
                    help="n-DoF: the contact lies within --prior-radius of this point of --prior-link's frame, m")
     p.add_argument("--prior-radius", type=float, default=0.05, metavar="M", help="radius of --prior-region, m")
     p.add_argument("--json", action="store_true", help="print one JSON object")
+
+    p = add("watch", "monitor a stream of samples online: print each event the moment it is known",
+            "Runs an estimator and the shared stage sample by sample over CSV or JSON lines (a file, standard input "
+            "or UDP datagrams); prints one JSON line per detection and per identification as it becomes known, "
+            "and a summary line at the end (samples, per-step latency, events' delays, bad and late samples).")
+    p.add_argument("source", nargs="?", default="-",
+                   help="file of CSV lines (impactid's columns t,q1..,qd1..,tau_m1.. or --columns) or JSON lines; "
+                        "- for standard input (default)")
+    p.add_argument("--udp", metavar="HOST:PORT", help="receive the lines as UDP datagrams on HOST:PORT instead")
+    p.add_argument("--idle-timeout", type=float, metavar="S", help="with --udp: end after S seconds without a datagram")
+    p.add_argument("--realtime", action="store_true", help="replay the source on its own clock (counts late samples)")
+    _robot_arg(p, default=None)
+    p.add_argument("--columns", metavar="MAP.toml", help="column map for a foreign CSV stream (needs velocity columns)")
+    p.add_argument("--estimator", default="momentum", help="estimator id or module:Class")
+    p.add_argument("--model", help="model JSON (from impactid calibrate); default: the robot's nominal model")
+    p.add_argument("--threshold-window", type=float, default=0.25, metavar="S",
+                   help="the stream's first S seconds, assumed collision-free, set the detection thresholds")
+    p.add_argument("--thresholds", metavar="FILE|LIST",
+                   help="thresholds file from impactid tune, or one threshold per residual channel, comma-separated")
+    p.add_argument("--dt", type=float, metavar="S",
+                   help="sample period (default: the stream's metadata, else its first step)")
 
     p = add("calibrate", "identify a robot's dynamic parameters and friction from collision-free logs",
             "The posterior mode under a stated prior centred on the nominal model, on windowed momentum increments (no "
@@ -258,7 +279,7 @@ def _one_line(exc: BaseException) -> str:
 
 def _inputs(args: argparse.Namespace) -> str:
     names = []
-    for key in ("log", "logs", "config", "spec", "folder", "model", "columns"):
+    for key in ("log", "logs", "source", "udp", "config", "spec", "folder", "model", "columns"):
         value = getattr(args, key, None)
         if isinstance(value, list):
             names.extend(value)
