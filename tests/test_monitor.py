@@ -22,17 +22,26 @@ def _stream(monitor, log, finish=True):
     return out
 
 
+def _same_fields(a, b, where):
+    """Two reports equal field by field (nested: an event's contacts): numbers to rounding, the rest exactly."""
+    if isinstance(a, dict):
+        assert isinstance(b, dict) and a.keys() == b.keys(), (where, a, b)
+        for key in a:
+            _same_fields(a[key], b[key], f"{where}.{key}")
+    elif isinstance(a, list) and a and isinstance(a[0], (dict, list)):
+        assert isinstance(b, list) and len(a) == len(b), (where, a, b)
+        for i, (x, y) in enumerate(zip(a, b)):
+            _same_fields(x, y, f"{where}[{i}]")
+    elif isinstance(a, float) or (isinstance(a, list) and a and isinstance(a[0], float)):
+        assert b is not None and np.allclose(a, b, rtol=1e-9, atol=1e-9), (where, a, b)
+    else:
+        assert a == b, (where, a, b)
+
+
 def _same(offline, online, planar):
     """Every reported field equal: indices, links, statuses and methods exactly; numbers to rounding (the
     streaming update equals the batch run to ~1e-14 N m)."""
-    a, b = offline.to_dict(planar=planar), online.to_dict(planar=planar)
-    assert a.keys() == b.keys()
-    for key in a:
-        x, y = a[key], b[key]
-        if isinstance(x, float) or (isinstance(x, list) and x and isinstance(x[0], float)):
-            assert y is not None and np.allclose(x, y, rtol=1e-9, atol=1e-9), (key, x, y)
-        else:
-            assert x == y, (key, x, y)
+    _same_fields(offline.to_dict(planar=planar), online.to_dict(planar=planar), "event")
     assert (offline.event, offline.window, offline.lag, offline.point_sample) == \
         (online.event, online.window, online.lag, online.point_sample)
 
@@ -116,6 +125,10 @@ def test_monitor_refuses_what_it_cannot_do():
         monitor.step(0.0, zeros, zeros, model.gravity_torque(zeros))
     with pytest.raises(ValueError, match="offline smoother"):
         Monitor(model, make("momentum-rts"), 1e-3)
+    with pytest.raises(ValueError, match="adaptive thresholds"):
+        Monitor(model, make("zurlo"), 1e-3)
+    with pytest.raises(ValueError, match="not supported by the monitor"):
+        Monitor(model, make("iskandar"), 1e-3)
     with pytest.raises(ValueError, match="3 positive numbers"):
         Monitor(model, make("momentum"), 1e-3, thresholds=[1.0, 2.0])
     with pytest.raises(ValueError, match="at least 2 samples"):
