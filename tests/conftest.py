@@ -74,6 +74,24 @@ def exact_model() -> Planar3Model:
     return Planar3Model.from_params(RobotParams(), source="exact")
 
 
+def streaming_matches_batch(model, log, samples: int, atol: float) -> list[str]:
+    """Every registered estimator whose signals ``log`` measures, reset on ``model``: its streaming update equals its
+    batch run over the first ``samples`` samples (to ``atol``).  Returns the estimators checked."""
+    from impactid.estimators import available, make
+
+    checked = []
+    for name in available():
+        est = make(name)
+        if est.needs - log.measured:  # a sensor this log lacks (joint-torque or force/torque sensors)
+            continue
+        est = est.reset(model, log.dt)
+        batch = est.run(log)
+        stream = np.array([est.update(s) for s in log.slice(0, samples).samples()])
+        np.testing.assert_allclose(batch[:samples], stream, atol=atol, err_msg=name)
+        checked.append(name)
+    return checked
+
+
 def call(capsys, *args):
     """Run the impactid CLI in-process: (exit code, stdout, stderr)."""
     from impactid.cli import main

@@ -7,13 +7,13 @@ import numpy as np
 import pytest
 
 from impactid.calibration import CalibrationError, calibrate, free_motion_floor
-from impactid.estimators import available, make
+from impactid.estimators import make
 from impactid.model import JointFriction, Planar3Model, lumped_parameters
 from impactid.model.regressor import PARAMETER_NAMES, increment_regressor, regressor
 from impactid.plant import Scenario, TrapezoidalTrajectory, excitation_scenario, simulate
 from impactid.robots.planar_arm import RobotParams
 
-from conftest import DRIVE, joint_torque_test_preset, simulated, with_plant
+from conftest import DRIVE, joint_torque_test_preset, simulated, streaming_matches_batch, with_plant
 
 TRUE = RobotParams()
 
@@ -134,14 +134,7 @@ def test_a_model_with_load_friction_takes_it_off_the_measured_torque(excitation,
 def test_calibrated_model_is_accepted_by_every_estimator(excitation, nominal):
     model = calibrate([excitation["drive"]], nominal, fit="auto").model
     log = simulated(1, 3, "drive")
-    for name in available():
-        est = make(name)
-        if est.needs - log.measured:  # a sensor this log lacks (joint-torque or force/torque sensors)
-            continue
-        est = est.reset(model, log.dt)
-        batch = est.run(log)
-        stream = np.array([est.update(s) for s in log.slice(0, 400).samples()])
-        np.testing.assert_allclose(batch[:400], stream, atol=1e-9, err_msg=name)
+    assert {"momentum", "kalman", "direct"} <= set(streaming_matches_batch(model, log, 400, 1e-9))
     assert Planar3Model.from_dict(json.loads(json.dumps(model.to_dict()))) == model
 
 

@@ -222,9 +222,10 @@ TOKENS = ["nan", "inf", "-inf", "1e308", "-1e308", "1e-320", "0", "-0", "1_0", "
           "9" * 40, "t", "q1", "tau_m1", "contact_link", "../../x", "1e9", "-1"]
 
 
-def mutations() -> st.SearchStrategy:
+def mutations(tokens: list[str] | None = None) -> st.SearchStrategy:
+    """Up to four edits of a text, each with a token from ``tokens`` (default :data:`TOKENS`) or any short text."""
     op = st.sampled_from(["replace", "insert", "delete", "duplicate_line", "drop_line", "swap_lines", "truncate"])
-    token = st.one_of(st.sampled_from(TOKENS), st.text(max_size=6))
+    token = st.one_of(st.sampled_from(TOKENS if tokens is None else tokens), st.text(max_size=6))
     return st.lists(st.tuples(op, st.floats(0, 1), st.floats(0, 1), token), min_size=1, max_size=4)
 
 

@@ -27,6 +27,8 @@ from impactid.io.columnmap import ColumnMapError, parse_column_map
 from impactid.io.log import Log
 
 from conftest import simulated
+from test_hostile import mutate_text
+from test_hostile import mutations as text_mutations
 from urdfs import chain_urdf
 
 
@@ -42,34 +44,8 @@ TOKENS = ["nan", "inf", "-inf", "1e308", "-1e308", "1e-320", "0", "-0", "-1", "1
 
 
 def mutations() -> st.SearchStrategy:
-    op = st.sampled_from(["replace", "insert", "delete", "duplicate_line", "drop_line", "swap_lines", "truncate"])
-    token = st.one_of(st.sampled_from(TOKENS), st.text(max_size=6))
-    return st.lists(st.tuples(op, st.floats(0, 1), st.floats(0, 1), token), min_size=1, max_size=4)
-
-
-def mutate_text(text: str, edits: list) -> str:
-    """Apply ``edits`` (op, where, where2, token) to ``text``."""
-    for op, a, b, token in edits:
-        n = len(text)
-        i, j = sorted((int(a * n), int(b * n)))
-        lines = text.split("\n")
-        k, m = int(a * (len(lines) - 1)), int(b * (len(lines) - 1))
-        if op == "replace":
-            text = text[:i] + token + text[i + 1:]
-        elif op == "insert":
-            text = text[:i] + token + text[i:]
-        elif op == "delete":
-            text = text[:i] + text[i + min(j - i, 40) + 1:]
-        elif op == "duplicate_line":
-            text = "\n".join(lines[:k + 1] + [lines[k]] + lines[k + 1:])
-        elif op == "drop_line":
-            text = "\n".join(lines[:k] + lines[k + 1:])
-        elif op == "swap_lines":
-            lines[k], lines[m] = lines[m], lines[k]
-            text = "\n".join(lines)
-        else:
-            text = text[:max(i, 1)]
-    return text
+    """The CSV fuzzer's edits, with this file's tokens (column maps and URDFs)."""
+    return text_mutations(TOKENS)
 
 
 @contextlib.contextmanager

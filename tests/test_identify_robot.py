@@ -15,7 +15,7 @@ from impactid.plant import PlantPreset, SensorModel, excitation_scenario, free_s
 from impactid.plant.sensors import Friction
 from impactid.robots import get_robot
 
-from conftest import call, with_plant
+from conftest import call, streaming_matches_batch, with_plant
 from test_realdata import DATA, needs_data
 
 
@@ -223,22 +223,13 @@ def test_estimators_apply_every_friction_form_and_the_rotor_inertia():
     """A URDF model with reflected rotor inertia and Stribeck, sigmoid and position-dependent friction: every
     estimator's batch run equals its streaming update; the model file keeps them; the momentum observer on a
     plant with exactly that rotor inertia and friction sees zero."""
-    from impactid.estimators import available, make
-
     friction = JointFriction(viscous=(0.1,) * 7, coulomb=(0.2,) * 7, stribeck=(0.1,) * 7, stribeck_velocity=(0.05,) * 7,
                              sigmoid=((0.3,) * 7, (8.0,) * 7, (0.02,) * 7), position=((0.05,) * 7, (-0.03,) * 7))
     model = nominal_model("iiwa").with_armature([0.2, 0.2, 0.1, 0.1, 0.05, 0.05, 0.02]).with_friction(friction)
     back = model_from_dict(json.loads(json.dumps(model.to_dict())), "iiwa")
     assert back.armature == model.armature and back.friction == friction
     log = simulate(excitation_scenario(np.random.default_rng(0), robot="iiwa"), np.random.default_rng(1)).slice(0, 600)
-    for name in available():
-        est = make(name)
-        if est.needs - log.measured:  # a sensor this log lacks (joint-torque or force/torque sensors)
-            continue
-        est = est.reset(model, log.dt)
-        batch = est.run(log)
-        stream = np.array([est.update(s) for s in log.slice(0, 200).samples()])
-        np.testing.assert_allclose(batch[:200], stream, atol=1e-8, err_msg=name)
+    assert {"momentum", "kalman", "direct"} <= set(streaming_matches_batch(model, log, 200, 1e-8))
     q, qd, qdd = np.random.default_rng(1).normal(size=(3, 20, 7))
     tau = model.inverse_dynamics(q, qd, qdd)
     bare = nominal_model("iiwa").inverse_dynamics(q, qd, qdd)

@@ -49,19 +49,27 @@ def _subsets(m: dict[str, Any]) -> str:
     return f"{sure['k']}/{sure['n']} · {margin} · {m.get('undetectable_contacts', 0)}"
 
 
+def _determinable(m: dict[str, Any]) -> str:
+    det = m.get("determinable")
+    if not det:
+        return "–"
+    return (f"{det['k']}/{det['n']} · {m['claimed_determinable']['k']}/{det['k']} · "
+            f"{m['right_link_determinable']['k']}/{det['k']}")
+
+
 def robots_block(root: Path) -> str:
     """The robots table over every impact (no row whose model has the plant's exact structure), from
     ``reports/robots/<robot>/results.json``."""
     rows = ["| set | estimator | detected / all impacts | of which guaranteed · marginal · too weak | isolated / detected | "
-            "isolated / isolable | points claimed / all impacts | point error median / p95 [cm] | "
-            "\\|F\\| error median / p95 [%] | false alarms | delay median [ms] |",
-            "|---|---|---|---|---|---|---|---|---|---|---|"]
+            "isolated / isolable | points claimed / all impacts | determinable / all · claimed · right link | "
+            "point error median / p95 [cm] | \\|F\\| error median / p95 [%] | false alarms | delay median [ms] |",
+            "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for robot in ROBOTS:
         results = _robot_results(root, robot)
         for name in results["order"]["sets"]:
             s = results["scenarios"][name]
             if s.get("structure_match", {}).get("nominal") or s.get("contact") == "body" or name.endswith("-contact"):
-                continue
+                continue  # simulator checks, body contacts (their own block) and two-contact sets (theirs)
             for label in ("momentum", "momentum · calibrated"):
                 m = s["estimators"].get(label)
                 if m is None or m.get("failed") or m.get("structure_match"):
@@ -69,11 +77,34 @@ def robots_block(root: Path) -> str:
                 alarms = m["false_alarms"]
                 rows.append(
                     f"| `{name}` | {label} | {_rate(m, 'detection')} | {_subsets(m)} | {_rate(m, 'isolation')} | "
-                    f"{_rate(m, 'isolation_observable')} | {_rate(m, 'points_claimed')} | "
+                    f"{_rate(m, 'isolation_observable')} | {_rate(m, 'points_claimed')} | {_determinable(m)} | "
                     f"{_median_p95(m, 'point_error_m', 100, 2)} | {_median_p95(m, 'force_error_abs_pct', 1, 1)} | "
                     f"{alarms['k']} in {alarms['hours'] * 60:.0f} min (≤ {alarms['per_hour_ci95_high']:.0f}/h) | "
                     + ("–" if m["detection_delay_ms"]["median"] is None else f"{m['detection_delay_ms']['median']:.1f}")
                     + " |")
+    return "\n".join(rows) + "\n"
+
+
+def two_contact_block(root: Path) -> str:
+    """Two contacts at once (the robots' ``-two-contact`` sets): what each estimator reports."""
+    rows = ["| set | estimator | both reported | both isolated | both isolated (both isolable) | confident wrong point | "
+            "one contact claimed | beyond the sensor: \\|F\\| error median [%] | before it: \\|F\\| error median [%] |",
+            "|---|---|---|---|---|---|---|---|---|"]
+    for robot in ROBOTS:
+        s = _robot_results(root, robot)["scenarios"].get(f"{robot}-two-contact")
+        if not s:
+            continue
+        for label, m in s["estimators"].items():
+            tc = m.get("two_contact")
+            if not tc or m.get("failed"):
+                continue
+            cells = []
+            for role in ("distal", "proximal"):
+                f = tc[role]["force_error_abs_pct"]
+                cells.append("–" if not f["n"] else f"{f['median']:.1f} ({f['n']})")
+            rows.append(f"| `{robot}-two-contact` | {label} | {_rate(tc, 'both_reported')} | {_rate(tc, 'both_isolated')} | "
+                        f"{_rate(tc, 'both_isolated_isolable')} | {tc['confident_wrong']['k']}/{tc['confident_wrong']['n']} | "
+                        f"{tc['confident_single']['k']}/{tc['confident_single']['n']} | " + " | ".join(cells) + " |")
     return "\n".join(rows) + "\n"
 
 
@@ -203,7 +234,8 @@ def blocks(root: Path = ROOT) -> dict[str, str]:
     """Every generated block by its marker name."""
     return {"table3": (root / "reports" / "reference" / "table3.md").read_text(), "robots": robots_block(root),
             "real": real_block(root), "anchors": anchors_block(root), "contact": contact_block(root),
-            "detectability": detectability_block(root), "calibration": calibration_block(root)}
+            "detectability": detectability_block(root), "calibration": calibration_block(root),
+            "two_contact": two_contact_block(root)}
 
 
 def filled(readme: str, generated: dict[str, str]) -> str:

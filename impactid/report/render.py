@@ -326,13 +326,40 @@ def _two_contact_table(results: dict[str, Any], name: str) -> list[str]:
     return [f"Contacts drawn: {md(where)}.", ""] + lines
 
 
+def _determinable_cell(row: dict[str, Any]) -> str:
+    if "determinable" not in row:
+        return "–"
+    return f"{row['determinable']} · {row['claimed_determinable']} · {row['right_link_determinable']}"
+
+
+def _determinability_table(results: dict[str, Any], name: str) -> list[str]:
+    """n-DoF: claims against whether the window determines the contact (the bench's view, from the truth)."""
+    sc = results["scenarios"][name]
+    if sc.get("planar", True):
+        return []
+    lines = ["| estimator | determinable / all impacts | points claimed / determinable | right link / determinable | "
+             "claim error where determinable, median / p95 [cm] | claims where not determinable | their error median / "
+             "p95 [cm] | points claimed / all impacts | the stage's view agrees |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    for label in labels_of(results, sc["estimators"]):
+        m = sc["estimators"][label]
+        if m.get("structure_match") or m.get("failed") or "determinable" not in m:
+            continue
+        lines.append(f"| {md(label)} | {fmt_rate(m['determinable'])} | {fmt_rate(m['claimed_determinable'])} | "
+                     f"{fmt_rate(m['right_link_determinable'])} | {fmt_spread(m['claim_error_determinable_m'], 100.0, 2)} | "
+                     f"{m['claims_non_determinable']} | {fmt_spread(m['claim_error_non_determinable_m'], 100.0, 2)} | "
+                     f"{fmt_rate(m['claimed_all'])} | {fmt_rate(m['stage_agrees'])} |")
+    return lines if len(lines) > 2 else []
+
+
 def _per_link_table(results: dict[str, Any], name: str) -> list[str]:
     sc = results["scenarios"][name]
     if sc.get("planar", True):
         return []
     lines = ["| estimator | link | impacts | detected / impacts | isolated / detected | isolated / isolable | "
-             "points claimed / impacts | point error median / p95 [cm] | \\|F\\| error median [%] | statuses |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
+             "points claimed / impacts | determinable · claimed · right link | point error median / p95 [cm] | "
+             "\\|F\\| error median [%] | statuses |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
     for label in labels_of(results, sc["estimators"]):
         m = sc["estimators"][label]
         if m.get("structure_match"):
@@ -343,7 +370,8 @@ def _per_link_table(results: dict[str, Any], name: str) -> list[str]:
             force_text = "—" if not force["n"] else f"{force['median']:.1f}"
             lines.append(f"| {md(label)} | {link} | {row['impacts']} | {fmt_rate(row['detection'], short=True)} | "
                          f"{fmt_rate(row.get('isolation'), short=True)} | {fmt_rate(row['isolation_observable'], short=True)} | "
-                         f"{fmt_rate(row['claimed'], short=True)} | {fmt_spread(row['point_error_m'], 100.0, 2)} | "
+                         f"{fmt_rate(row['claimed'], short=True)} | {_determinable_cell(row)} | "
+                         f"{fmt_spread(row['point_error_m'], 100.0, 2)} | "
                          f"{force_text} | {md(statuses)} |")
     return lines if len(lines) > 2 else []
 
@@ -485,6 +513,13 @@ def sections(results: dict[str, Any], figure_paths: dict[str, tuple[str, str]]) 
                     "decides; *too weak*: below the threshold on every joint (a push through the axes upstream, or a "
                     "weak one). *Isolable*: detected contacts whose torque on the contact link's own joint exceeds its "
                     "threshold.", ""]
+        determinable = _determinability_table(results, name)
+        if determinable:
+            out += ["*Determinable*: the window's data determine the contact's point and force on its link, judged from the "
+                    "truth (the conditioning of the window's stacked constraints at the true contact, and no other point "
+                    "that explains the true torques about as well); claims are counted among the determinable contacts "
+                    "and apart among the others; *the stage's view agrees*: its own judgement at its estimate equals the "
+                    "bench's.", ""] + determinable + [""]
         two = _two_contact_table(results, name)
         if two:
             out += ["Two contacts in every impact run, on different links and overlapping in time. *Both reported*: the "
