@@ -283,6 +283,9 @@ def test_detectable_contacts_split_at_threshold_plus_floor(quick_runs):
         for label, m in sc["estimators"].items():
             if m.get("isolation") is None:  # a scalar residual: its threshold is not in N m
                 continue
+            if label.startswith("zurlo"):  # energy AND momentum: above the joint thresholds guarantees nothing
+                assert "detection_guaranteed" not in m, (name, label)
+                continue
             assert "detection_guaranteed" in m, (name, label, sorted(m))
             sure, marginal = m["detection_guaranteed"], m["detection_marginal"]
             assert sure["n"] + marginal["n"] == m["detection_detectable"]["n"], (name, label)
@@ -291,18 +294,21 @@ def test_detectable_contacts_split_at_threshold_plus_floor(quick_runs):
 
 
 def test_table3_separates_the_papers_marks_from_measurements_on_one_line_each(quick_runs):
+    """The paper's five columns, its rows first (marked "(paper)"), then what is implemented and measured; every
+    other estimator in a second table, never as a column of the paper's."""
     text = (quick_runs[0] / "table3.md").read_text()
-    lines = [line for line in text.splitlines() if line.startswith("|")]
+    paper_table, _, rest = text.partition("\n\n")
+    lines = [line for line in paper_table.splitlines() if line.startswith("|")]
     header = lines[0]
-    for column in ("This paper", "De Luca 2006", "Buondonno 2016", "Iskandar 2021", "Zurlo 2023", "Kalman variant", "direct 30 Hz"):
-        assert column in header
-    for row in ("| Detection (paper) |", "| Isolation (paper) |", "| Identification (paper) |", "| Method |",
-                "| Needed measurements |", "| Detection, measured on `realistic` |", "| False alarms, measured |"):
-        assert row in text, row
-    assert "<br>" not in text and "measured paper" not in text and "detection only (detection only)" not in text
-    cells = [c.strip() for line in lines[2:] for c in re.split(r"(?<!\\)\|", line)[1:-1]]
-    assert max(len(c) for c in cells) <= 120, max(cells, key=len)
-    assert "not implemented" in text and "τ_m, Q, Q̇, F_base, T_base" in text
+    columns = ("This paper", "De Luca 2006", "Buondonno 2016", "Iskandar 2021", "Zurlo 2023")
+    assert all(column in header for column in columns) and header.count("|") == len(columns) + 2, header
+    rows = [line.split(" | ")[0].strip("| ") for line in lines[2:]]
+    assert rows[:5] == ["Detection (paper)", "Isolation (paper)", "Identification (paper)", "Method (paper)",
+                        "Needed measurements (paper)"], rows
+    for row in ("Implemented as", "Measurements used", "Measured on", "Detection, measured", "False alarms, measured"):
+        assert row in rows, row
+    assert "not implemented" not in text and "τ_m, Q, Q̇, F_base, T_base" in paper_table
+    assert "| kalman |" in rest and "| direct 30 Hz |" in rest  # the other estimators: rows of the second table
 
 
 def test_calibrated_rows_on_ideal_sensors_are_labelled_as_measuring_the_simulator(quick_runs):

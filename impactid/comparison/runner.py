@@ -185,6 +185,12 @@ def designed_excitation(robot: Any) -> Any:
     return design_excitation(spec, budget=EXCITATION_BUDGET).trajectory
 
 
+def _reproducible(fit: dict[str, Any]) -> dict[str, Any]:
+    """A calibration's summary without its wall time (results are the same bytes on any machine; times go under
+    ``timing``)."""
+    return {k: v for k, v in fit.items() if k != "fit_time_s"}
+
+
 def run_excitation(task: Task) -> dict[str, Any]:
     """Simulate the set's excitation run (the robot's designed exciting trajectory, :func:`designed_excitation`)
     and calibrate a model from it (picklable, pure)."""
@@ -204,7 +210,7 @@ def run_excitation(task: Task) -> dict[str, Any]:
         try:
             result = calibrate([log], start, fit="auto", load=s.calibrate_load_friction,
                                torque_delay_s=s.drive_torque_delay_s, torque_bandwidth_hz=s.drive_torque_bandwidth_hz)
-            out.update(model=result.model, fit=result.to_dict())
+            out.update(model=result.model, fit=_reproducible(result.to_dict()))
         except CalibrationError as exc:
             out["error"] = str(exc)
     if "friction" in s.variants:
@@ -212,7 +218,7 @@ def run_excitation(task: Task) -> dict[str, Any]:
         try:
             friction = calibrate([log], start, fit="friction", torque_delay_s=s.drive_torque_delay_s,
                                  torque_bandwidth_hz=s.drive_torque_bandwidth_hz)
-            out.update(friction_model=friction.model, friction_fit=friction.to_dict())
+            out.update(friction_model=friction.model, friction_fit=_reproducible(friction.to_dict()))
         except CalibrationError as exc:
             out["friction_error"] = str(exc)
     return out
@@ -324,7 +330,8 @@ def _score_impact(label: str, kind: str, residual: np.ndarray, log: Any, events:
     else:
         settled = np.median(np.abs(log.tau_ext[contact]), axis=0)
         rec["detectable"] = bool(np.any(settled > thresholds[:n]))
-        if floor is not None:
+        if floor is not None and kind != "joint_torque_and_energy":
+            # (a detection that needs a second residual too, Zurlo's energy AND momentum, guarantees nothing here)
             rec["guaranteed"] = bool(np.any(settled > thresholds[:n] + floor[:n]))
     if not planar and kind != "scalar" and model is not None and contact.any():
         rec.update(_determinable(model, log, imp, event, level, thresholds, offline is not None, config,
