@@ -221,12 +221,22 @@ def calibration_block(root: Path) -> str:
     text = head + "\n".join(rows) + "\n\n"
     text += (f"`{ur['command']}`: {ur['held_out_s']:.1f} s held out; the data determined {ur['base_determined']} of "
              f"{ur['base_count']} base parameters (the rest stay near nominal); friction "
-             f"{', '.join(sorted(set(ur['friction_forms'])))} on every joint (held-out choice). Rotor inertia of joints 1 "
-             "and 2 is not separable from the link inertia about the same axis (only their sum shows). On simulated "
+             f"{', '.join(sorted(set(ur['friction_forms'])))} on every joint (held-out choice). On simulated "
              f"realistic plants of {', '.join(s['robot'] for s in sims)} (10 s of `impactid excite` motion, a held-out "
              f"free-motion run): the calibrated model's error is at most {worst:.2f} of the nominal's on every joint, "
              f"{inside} of {total} of the plants' friction and rotor-inertia coefficients lie within their 95 % "
              f"intervals, the longest fit took {slowest:.0f} s.\n")
+    panda = doc.get("real_panda")
+    if panda:
+        floors = panda["floor_p95_nm"]
+        text += ("\nOn a real Panda's exciting trajectory (Gaz et al.'s data, GPL-3, read locally and not redistributed: "
+                 f"`tools/calibration_report.py --panda DIR`), loaded as recorded ({panda['raw']['drops']} drops of up to "
+                 f"{1e3 * panda['raw']['longest_drop_s']:.1f} ms resampled over), `--fit auto` on its first 10 s, the rest "
+                 "held out (momentum observer p95):\n\n| joint | " + " | ".join(str(j) for j in range(1, 8)) + " |\n"
+                 + "|---" * 8 + "|\n")
+        for key, label in (("nominal", "nominal (example-robot-data)"), ("published", "published model (Gaz et al.)"),
+                           ("calibrated", "calibrated")):
+            text += f"| {label} [N·m] | " + " | ".join(f"{x:.2f}" for x in floors[key]) + " |\n"
     return text
 
 

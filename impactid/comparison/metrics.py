@@ -165,7 +165,7 @@ def estimator_metrics(
             "claimed": rate(len(claimed), len(recs)),
             "isolation": rate(sum(bool(r.get("isolated_correctly")) for r in val), len(val)),
             "point_error_m": spread_stats([r["point_error_m"] for r in claimed], rng),
-            "force_error_abs_pct": spread_stats([abs(r["force_error_pct"]) for r in claimed], rng),
+            "force_error_abs_pct": spread_stats([abs(r["force_error_pct"]) for r in claimed if "force_error_pct" in r], rng),
             "direction_error_deg": spread_stats([r["direction_error_deg"] for r in claimed], rng),
             "statuses": _counts([r.get("status", "none") for r in recs]),
         }

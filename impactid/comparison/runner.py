@@ -362,7 +362,10 @@ def _score_impact(label: str, kind: str, residual: np.ndarray, log: Any, events:
         mag_true = float(np.linalg.norm(f_true))
         rec["true_magnitude"] = mag_true
         rec["force_error_n"] = event.magnitude - mag_true
-        rec["force_error_pct"] = 100.0 * (event.magnitude - mag_true) / mag_true
+        if mag_true > 0:
+            rec["force_error_pct"] = 100.0 * (event.magnitude - mag_true) / mag_true
+        else:  # the window the event describes is mostly outside the contact: a force claimed where there was none
+            rec["identified_outside_contact"] = True
         if event.magnitude_std is not None:
             rec["magnitude_std"] = event.magnitude_std
             rec["angle_std_deg"] = event.angle_std_deg
