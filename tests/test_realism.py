@@ -198,3 +198,19 @@ def test_the_smallest_detected_force_scales_with_the_threshold():
     high = smallest_force(free + ext, ext, np.array([4.0, 4.0]), dt, 100, 400, 100.0)
     assert 15.0 < low < 30.0 and 1.7 < high / low < 2.3
     assert smallest_force(free, np.zeros((n, 2)), np.array([2.0, 2.0]), dt, 100, 400, 100.0) == np.inf
+
+
+@pytest.mark.parametrize("robot", ["panda", "iiwa", "ur5", "ur10"])
+def test_every_link_of_a_body_contact_set_meets_a_person_in_some_drawn_move(robot):
+    """A body-contact set draws, for each of its links, a move in which that link's surface advances into a
+    region fast enough to collide; a link that never does (a base link turning about its own axis) would stop
+    the whole bench, so the preset leaves it out, and says why."""
+    from impactid.comparison.scenarios import preset_sets
+
+    (contact,) = [s for s in preset_sets(robot) if s.contact == "body"]
+    assert 1 not in contact.links
+    for link in contact.links:
+        scenario = human_contact_scenario(np.random.default_rng([link, 5]), link=link, robot=robot, sensors="realistic")
+        assert scenario.impacts[0].link == link
+    with pytest.raises(ValueError, match="does not move toward anything"):
+        human_contact_scenario(np.random.default_rng(0), link=1, robot=robot, attempts=5)
