@@ -499,3 +499,12 @@ def test_custom_config_runs_with_labels_and_params(tmp_path, capsys):
     assert set(results["scenarios"]["tiny"]["estimators"]) == {"direct", "momentum K=80"}
     assert results["estimators"]["momentum K=80"]["params"] == {"gain": 80.0}
     assert "not run" in (out / "table3.md").read_text()  # no kalman in this benchmark: not run, not "not implemented"
+
+
+def test_a_non_finite_figure_is_written_as_null_and_listed():
+    """results.json is strict JSON: a figure that is not finite is null, and its path is listed."""
+    from impactid.comparison.results import dumps
+
+    data = json.loads(dumps({"scenarios": {"s": {"ratio": float("nan"), "band": [1.0, float("inf")]}}, "ok": 2.0}))
+    assert data["scenarios"]["s"]["ratio"] is None and data["scenarios"]["s"]["band"] == [1.0, None]
+    assert data["non_finite"] == ["/scenarios/s/band/1", "/scenarios/s/ratio"] and data["ok"] == 2.0

@@ -7,6 +7,7 @@
 from __future__ import annotations
 
 import json
+import math
 from typing import Any
 
 import numpy as np
@@ -203,5 +204,22 @@ def build_results(raw: dict[str, Any], seed: int, quick: bool, workers: int, spe
 
 
 def dumps(results: dict[str, Any]) -> str:
-    """results.json text (sorted keys, so equal results are equal bytes)."""
-    return json.dumps(results, indent=1, sort_keys=True, allow_nan=False) + "\n"
+    """results.json text (sorted keys, so equal results are equal bytes).  A figure that is not finite (an
+    undefined ratio, a conditioning of a degenerate window) is written as null, and its path is listed under
+    ``non_finite`` so that no such value passes unseen."""
+    found: list[str] = []
+
+    def clean(value: Any, path: str) -> Any:
+        if isinstance(value, float) and not math.isfinite(value):
+            found.append(path)
+            return None
+        if isinstance(value, dict):
+            return {k: clean(v, f"{path}/{k}") for k, v in value.items()}
+        if isinstance(value, (list, tuple)):
+            return [clean(v, f"{path}/{i}") for i, v in enumerate(value)]
+        return value
+
+    out = clean(results, "")
+    if found:
+        out["non_finite"] = sorted(set(found) | set(results.get("non_finite") or ()))
+    return json.dumps(out, indent=1, sort_keys=True, allow_nan=False) + "\n"
