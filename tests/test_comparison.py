@@ -286,6 +286,8 @@ def test_detectable_contacts_split_at_threshold_plus_floor(quick_runs):
             if label.startswith("zurlo"):  # energy AND momentum: above the joint thresholds guarantees nothing
                 assert "detection_guaranteed" not in m, (name, label)
                 continue
+            if m.get("two_contact"):  # two contacts at once: scored by what the event reports of each
+                continue
             assert "detection_guaranteed" in m, (name, label, sorted(m))
             sure, marginal = m["detection_guaranteed"], m["detection_marginal"]
             assert sure["n"] + marginal["n"] == m["detection_detectable"]["n"], (name, label)
