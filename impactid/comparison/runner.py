@@ -471,7 +471,10 @@ def _score_contacts(label: str, kind: str, log: Any, events: list[Any], scenario
         c = next((c for c in contacts if c.link == t["link"]), None)
         if c is None:
             continue
-        f_true = np.median(t["force"][ta:tb], axis=0)
+        # the contact's force is the median over the samples it was solved over (its own window when it has one:
+        # two contacts need not peak together), so the truth is taken over the same samples
+        ca, cb = (ta, tb) if c.window is None else (max(c.window[0] - event.lag, 0), max(c.window[1] - event.lag, 1))
+        f_true = np.median(t["force"][ca:cb], axis=0)
         mag = float(np.linalg.norm(f_true))
         if c.force_determined and c.force is not None and mag > 0:
             rec[f"force_error_pct_{t['role']}"] = 100.0 * (float(np.linalg.norm(c.force)) - mag) / mag

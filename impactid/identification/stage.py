@@ -108,6 +108,10 @@ class Contact:
         measures it (its point may still be undetermined).
     event_misfit : float or None
         An identified contact's rms misfit over the event's bulk, sigma units (see :func:`_explained`).
+    window : (int, int) or None
+        First and one-past-last sample of the residual this contact was solved over, when it has a window of its
+        own (a multi-contact residual: two contacts need not peak together; its force is the median over it);
+        None: the event's ``window``.
     """
 
     link: int | None
@@ -121,6 +125,7 @@ class Contact:
     where: str | None = None
     force_determined: bool = False
     event_misfit: float | None = None
+    window: tuple[int, int] | None = None
 
     @property
     def magnitude(self) -> float | None:
@@ -135,7 +140,8 @@ class Contact:
         return {"link": self.link, "status": self.status, "reason": self.reason, "force": vec(self.force),
                 "magnitude": self.magnitude, "point": vec(self.point), "method": self.method,
                 "spread_m": self.spread_m, "d_c": self.d_c, "where": self.where,
-                "force_determined": self.force_determined, "event_misfit": self.event_misfit}
+                "force_determined": self.force_determined, "event_misfit": self.event_misfit,
+                "window": None if self.window is None else [int(v) for v in self.window]}
 
 
 @dataclass(frozen=True)
@@ -724,9 +730,10 @@ def _solve_one(link: int, tau_rows: np.ndarray, f_rows: np.ndarray | None, q_row
 
 def _contact_of(link: int | None, status: str, reason: str, force: np.ndarray | None, point: np.ndarray | None,
                 method: str | None, spread_m: float | None, d_c: float | None, where: str | None = None,
-                measured_force: bool = False) -> Contact:
+                measured_force: bool = False, window: tuple[int, int] | None = None) -> Contact:
     return Contact(link=link, status=status, reason=reason, force=force, point=point, method=method, spread_m=spread_m,
-                   d_c=d_c, where=where, force_determined=bool(force is not None and (status == "identified" or measured_force)))
+                   d_c=d_c, where=where, force_determined=bool(force is not None and (status == "identified" or measured_force)),
+                   window=window)
 
 
 def _spatial(model: RobotModel, link: int, q_rows: np.ndarray, tau_rows: np.ndarray, f_rows: np.ndarray | None,
@@ -795,22 +802,24 @@ def _multi(residual: np.ndarray, thresholds: np.ndarray, here: np.ndarray, rows:
         return origin_ref + rot_ref @ (rot.T @ (np.asarray(point) - origin))
 
     def solve(link: int, tau: np.ndarray, forces: np.ndarray | None, scale: np.ndarray, where: str | None,
-              poses: np.ndarray) -> None:
+              poses: np.ndarray, at: np.ndarray) -> None:
         nonlocal many
+        span = (int(at[0]), int(at[-1]) + 1)
         if model.planar:
             result = planar.identify(model, link, poses, tau, forces, prior, config.min_sin_q2,  # type: ignore[arg-type]
                                      config.min_conditioning, config.min_normal_share, config.on_link_tolerance,
                                      scale, config.spatial.sigma, config.spatial.max_misfit)
             force = result.force if result.force is not None or forces is None else np.median(forces, axis=0)
             contacts.append(_contact_of(link, result.status, result.reason, force, at_reference(result.point, link, poses),
-                                        result.method, None, result.d_c, where, measured_force=forces is not None))
+                                        result.method, None, result.d_c, where, measured_force=forces is not None,
+                                        window=span))
             many = many or (result.misfit is not None and result.misfit > config.spatial.max_misfit)
             return
         found3 = _spatial(model, link, poses, tau, forces, scale, config)
         force = found3.force if forces is None else np.median(forces, axis=0)  # beyond the sensor: measured
         contacts.append(_contact_of(found3.link, found3.status, found3.reason, force,
                                     at_reference(found3.point, found3.link, poses), found3.method, found3.spread_m,
-                                    None, where, measured_force=forces is not None))
+                                    None, where, measured_force=forces is not None, window=span))
         many = many or (found3.misfit is not None and found3.misfit > config.spatial.max_misfit)
 
     def last_above(values: np.ndarray) -> int | None:
@@ -821,18 +830,18 @@ def _multi(residual: np.ndarray, thresholds: np.ndarray, here: np.ndarray, rows:
     own, poses, wide, wide_poses = group(slice(2 * n, 2 * n + 3))
     if np.any(settled(f, slice(2 * n, 2 * n + 3), own) > 1.0):
         link = max(last_above(settled(distal, slice(0, n), own)) or n, first_beyond)
-        solve(link, distal[own], f[own], here[:n], "beyond the sensor", poses)
+        solve(link, distal[own], f[own], here[:n], "beyond the sensor", poses, own)
         patterns.append((distal[wide], f[wide], here[:n], q_ref, wide_poses))
     own, poses, wide, wide_poses = group(slice(n, 2 * n))
     before = last_above(settled(e, slice(n, 2 * n), own))
     if before is not None and sensor_link is not None:
         before = min(before, sensor_link - 1) or None
     if before is not None:
-        solve(before, e[own], None, here[n:2 * n], "before the sensor", poses)
+        solve(before, e[own], None, here[n:2 * n], "before the sensor", poses, own)
         patterns.append((e[wide], None, here[n:2 * n], q_ref, wide_poses))
     if not contacts:
         link = last_above(settled(r, slice(0, n), rows)) or 1
-        solve(link, r[rows], None, here[:n], None, q_rows)
+        solve(link, r[rows], None, here[:n], None, q_rows, rows)
         patterns.append((r[rows if bulk is None else bulk], None, here[:n], q_ref,
                          q_rows if q is None or bulk is None else q[np.maximum(bulk - lag, 0)]))
     first = contacts[0]
