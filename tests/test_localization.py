@@ -65,6 +65,75 @@ def test_scan_and_fit_kernels_equal_their_numpy_forms():
     np.testing.assert_allclose(fd, 2 * grad, rtol=1e-5)
 
 
+def test_small_array_helpers_equal_numpy_bit_for_bit():
+    from impactid.util.small import cross3, median0
+
+    rng = np.random.default_rng(4)
+    for shape in [(1, 3), (2, 3), (7, 3), (24, 3), (5,), (6,), (24, 6)]:
+        x = rng.normal(size=shape)
+        assert np.array_equal(median0(x), np.median(x, axis=0)), shape
+    a, b = rng.normal(size=(24, 3)), rng.normal(size=(24, 3))
+    assert np.array_equal(cross3(a, b), np.cross(a, b)) and np.array_equal(cross3(a[0], b[0]), np.cross(a[0], b[0]))
+
+
+def test_compiled_point_fit_equals_its_numpy_form():
+    """The whole Gauss-Newton fit in one compiled call takes the numpy loop's steps: from starts on and off the
+    mesh (near faces and every face), the same point, forces, misfits and mesh offset."""
+    model = nominal_model("iiwa")
+    rng = np.random.default_rng(2)
+    q, tau, _, point, normal, surface = _synthetic_window(model, 7, rng, rows=24, offset=0.002)
+    kin = Kinematics.of(model, q, 7)
+    tau = tau + rng.normal(scale=0.05, size=tau.shape)
+    weights = np.full(7, 20.0)
+    starts = [point, point + 0.01 * normal, point + rng.normal(scale=0.03, size=3)] + list(
+        surface.vertices[rng.integers(len(surface.vertices), size=5)])
+    for start in starts:
+        fast = window.fit_point(kin, surface, start, tau, weights, 0.005)
+        slow = window.fit_point(kin, surface, start, tau, weights, 0.005, kernel=False)
+        np.testing.assert_allclose(fast.local, slow.local, atol=1e-8)
+        np.testing.assert_allclose(fast.forces, slow.forces, rtol=1e-7, atol=1e-7)
+        np.testing.assert_allclose(fast.normal, slow.normal, atol=1e-7)
+        for name in ("chi2", "cost", "chi2_on_mesh", "offset_m", "dof"):
+            assert getattr(fast, name) == pytest.approx(getattr(slow, name), rel=1e-7, abs=1e-10), name
+    # started at the true point of a noise-free window, the fit stays there
+    q, tau, _, point, normal, surface = _synthetic_window(model, 7, rng, rows=24, offset=0.002)
+    fit = window.fit_point(Kinematics.of(model, q, 7), surface, point, tau, np.full(7, 20.0), 0.005)
+    assert np.linalg.norm(fit.local - (point + 0.002 * normal)) < 1e-3
+
+
+def test_compiled_lines_of_action_equal_their_numpy_form():
+    """The wrench per row and its line, and each link's meeting point, direction and spread of the lines, equal
+    the numpy formulas (J J^T w = J tau; f x m / |f|^2; the projectors' least squares)."""
+    from impactid.identification.window_kernel import meeting_in_frame, wrench_lines
+
+    model = nominal_model("iiwa")
+    rng = np.random.default_rng(3)
+    q, tau, force, point, normal, surface = _synthetic_window(model, 7, rng, rows=24)
+    rot, origin = model.link_pose(q, 7)
+    frame = model.frame_jacobian(q, 7)
+    cond, f, points, dirs, keep = wrench_lines(frame, tau, origin, 7, 3)
+    normal_eq = np.einsum("rim,rjm->rij", frame, frame)
+    w = np.linalg.solve(normal_eq, np.einsum("rim,rm->ri", frame, tau)[..., None])[..., 0]
+    eig = np.linalg.eigvalsh(normal_eq[::3])
+    assert cond == pytest.approx(np.median(np.sqrt(eig[:, 0] / eig[:, -1])), rel=1e-9)
+    assert keep.all()
+    np.testing.assert_allclose(f, w[:, :3], rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(f, force, rtol=1e-6)  # the wrench's force is the contact's
+    np.testing.assert_allclose(points, origin + np.cross(w[:, :3], w[:, 3:]) / np.sum(w[:, :3] ** 2, axis=1)[:, None],
+                               atol=1e-9)
+    center, u, spread = meeting_in_frame(rot, origin, points, dirs)
+    pts = np.einsum("rji,rj->ri", rot, points - origin)
+    lds = np.einsum("rji,rj->ri", rot, dirs)
+    ref_center, ref_u = spatial._meeting(pts, lds)  # noqa: SLF001 - the numpy form
+    np.testing.assert_allclose(center, ref_center, atol=1e-9)
+    np.testing.assert_allclose(u, ref_u, atol=1e-12)
+    rel = center - pts
+    lateral = rel - np.einsum("ri,ri->r", rel, lds)[:, None] * lds
+    assert spread == pytest.approx(np.sqrt(np.mean(np.sum(lateral**2, axis=1))), rel=1e-9, abs=1e-12)
+    # in the link's frame every line passes through the contact point: they meet there
+    assert spread < 1e-6 and np.linalg.norm(np.cross(point - center, u)) < 1e-6
+
+
 # ------------------------------------------------------------------------------ determinability
 def _synthetic_window(model, link, rng, rows=30, turn=0.3, offset=0.0):
     """Poses of a moving arm, a point ``offset`` m outside the mesh of ``link`` (along its face's normal), a pushing

@@ -46,6 +46,7 @@ from impactid.identification.window import (
     ticks_of,
 )
 from impactid.model.base import RobotModel
+from impactid.util.small import cross3, median0
 
 DEFAULT_SURFACE_TOLERANCE_M = 0.005
 """Surface tolerance of a robot whose source states none, m."""
@@ -318,27 +319,26 @@ def line_of_action(
         rows = np.unique(np.linspace(0, len(q_rows) - 1, min(max_rows, len(q_rows))).round().astype(int))
         frame = model.frame_jacobian(q_rows[rows], link)
         rot, origin = model.link_pose(q_rows[rows], link)
-    jac = frame[:, :, :link]  # (R, 6, k): tau[:k] = J^T w
-    normal = np.einsum("rim,rjm->rij", jac, jac)
-    eig = np.linalg.eigvalsh(normal[:: max(1, len(rows) // 8)])  # the conditioning varies slowly over a window
-    cond = float(np.median(np.sqrt(np.maximum(eig[:, 0], 0.0) / np.maximum(eig[:, -1], 1e-300))))
-    if cond < config.min_conditioning:
+    from impactid.identification.window_kernel import wrench_lines
+
+    # tau[:k] = J^T w with J (6, k) = frame[:, :k] at each row; the conditioning varies slowly over a window: it is
+    # judged at every (R // 8)-th row
+    cond, f, points, directions, keep = wrench_lines(
+        np.ascontiguousarray(frame, dtype=float), np.ascontiguousarray(tau_rows[rows], dtype=float),
+        np.ascontiguousarray(origin, dtype=float), link, max(1, len(rows) // 8))
+    cond = float(cond)
+    if not cond >= config.min_conditioning:
         return f"link {link}'s Jacobian is singular here (1/cond = {cond:.2g}); the wrench is not determined"
-    w = np.linalg.solve(normal, np.einsum("rim,rm->ri", jac, tau_rows[rows, :link])[..., None])[..., 0]
-    f, m = w[:, :3], w[:, 3:]
-    mag2 = np.einsum("ri,ri->r", f, f)
-    keep = mag2 > 0
     if not keep.any():
         return "the wrench has no force"
-    points = origin[keep] + np.cross(f[keep], m[keep]) / mag2[keep, None]
-    return Lines(link=link, rows=rows[keep], points=points, directions=f[keep] / np.sqrt(mag2[keep])[:, None],
+    return Lines(link=link, rows=rows[keep], points=points[keep], directions=directions[keep],
                  forces=f[keep], kinematics=(rot[keep], origin[keep], frame[keep]), poses=q_rows[rows[keep]])
 
 
 def _meeting(pts: np.ndarray, dirs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Least-squares meeting point of lines (R, 3) in one frame (along them where they are parallel: the
     minimum-norm solution) and their median direction."""
-    direction = np.median(dirs, axis=0)
+    direction = median0(dirs)
     direction /= np.linalg.norm(direction)
     projector = np.eye(3)[None] - dirs[:, :, None] * dirs[:, None, :]
     normal_matrix = projector.sum(axis=0)
@@ -358,6 +358,8 @@ def line_seeds(model: RobotModel, lines: Lines, tolerance_m: float, config: Spat
     closest to all of them.  Lines that spread more than ``max_spread_m`` about it (they do not meet: the contact
     is not on this link) give no seed there.
     """
+    from impactid.identification.window_kernel import meeting_in_frame
+
     surfaces = link_surfaces(model)
     seeds: list[tuple[int, np.ndarray]] = []
     nearest = math.inf
@@ -371,11 +373,8 @@ def line_seeds(model: RobotModel, lines: Lines, tolerance_m: float, config: Spat
             rot, origin = poses(link)
         else:
             rot, origin = model.link_pose(lines.poses, link)
-        pts, dirs = lines.in_frame(rot, origin)
-        center, u = _meeting(pts, dirs)
-        rel = center[None, :] - pts
-        lateral = rel - np.einsum("ri,ri->r", rel, dirs)[:, None] * dirs
-        spread = float(np.sqrt(np.mean(np.einsum("ri,ri->r", lateral, lateral))))
+        center, u, spread = meeting_in_frame(np.ascontiguousarray(rot, dtype=float),
+                                             np.ascontiguousarray(origin, dtype=float), lines.points, lines.directions)
         if spread > config.max_spread_m:
             continue
         dist, faces = surface.ray_hits(center - 2.0 * u, u)
@@ -613,7 +612,7 @@ class Window:
         near a point); the contact's is the one whose inward direction is closest to the force at the window's
         middle tick.  It pushes when, at some tick, the force has an inward component against one of them (to
         within :data:`PULL_SLACK_DEG`) and, with a prior direction, lies within the prior's cone."""
-        force = np.median(fit.forces, axis=0)
+        force = median0(fit.forces)
         mag = float(np.linalg.norm(force))
         normals = [fit.normal[None]]
         cands = _candidates(self.urdf, fit.link, self.config.candidates_per_link)
@@ -794,7 +793,7 @@ def decide(win: Window, fits: list[tuple[str, PointFit]], isolated: int, note: s
         pool = pool + extra
         order = sorted(pool, key=lambda mf: mf[1].cost)
     point = win.world(best)
-    force = np.median(best.forces, axis=0)
+    force = median0(best.forces)
     common = dict(method=method, misfit=misfit, determinability=det, offset_m=best.offset_m,
                   tolerance_m=win.tolerance)
     # links on which some point explains the window as well as the best

@@ -27,6 +27,8 @@ Units: m, N, N m; points in the link's frame unless said; forces in the world fr
 
 from __future__ import annotations
 
+import functools
+
 import math
 from dataclasses import dataclass
 from typing import Any
@@ -394,7 +396,7 @@ this of the start (a point within this of it and of the mesh has its nearest fac
 
 def fit_point(kin: Kinematics, surface: Any, local0: np.ndarray, tau_ticks: np.ndarray, weights: np.ndarray,
               tolerance_m: float, force_model: ForceModel | None = None, region: tuple[np.ndarray, float] | None = None,
-              iterations: int = 12, on_mesh: bool = True) -> PointFit:
+              iterations: int = 12, on_mesh: bool = True, kernel: bool = True) -> PointFit:
     """Gauss-Newton fit of a contact point on ``kin.link`` over the window, from ``local0``.
 
     The point moves in 3-D; the model's mesh enters as a prior on its distance d from the mesh,
@@ -421,11 +423,17 @@ def fit_point(kin: Kinematics, surface: Any, local0: np.ndarray, tau_ticks: np.n
     iterations : int
     on_mesh : bool
         Also compute the misfit with the point held on its nearest mesh point (``chi2_on_mesh``).
+    kernel : bool
+        Joint torques alone and no region: run the whole fit compiled
+        (:func:`impactid.identification.window_kernel.fit_point_loop`); False: the same steps here, in numpy
+        (the kernel's reference).
     """
     force_model = force_model or ForceModel()
     s_tol = max(tolerance_m / 2.0, 1e-4)
     t_count = len(tau_ticks)
     compiled = force_model.empty
+    if compiled and region is None and kernel:
+        return _fit_point_compiled(kin, surface, local0, tau_ticks, weights, s_tol, iterations, on_mesh)
     if compiled:
         from impactid.identification.window_kernel import tick_system
 
@@ -506,6 +514,23 @@ def fit_point(kin: Kinematics, surface: Any, local0: np.ndarray, tau_ticks: np.n
         chi_mesh = chi_m / t_count
     return PointFit(link=kin.link, local=p, normal=np.asarray(normal, dtype=float), offset_m=float(dist),
                     forces=forces, chi2=chi / t_count, cost=cost, chi2_on_mesh=chi_mesh, dof=dof)
+
+
+def _fit_point_compiled(kin: Kinematics, surface: Any, local0: np.ndarray, tau_ticks: np.ndarray, weights: np.ndarray,
+                        s_tol: float, iterations: int, on_mesh: bool) -> PointFit:
+    """:func:`fit_point` for joint torques alone and no region prior, in one compiled call."""
+    from impactid.identification.window_kernel import fit_point_loop
+    from impactid.model.geometry import EDGE_NORMAL_M
+
+    start = np.ascontiguousarray(local0, dtype=float)
+    centres, radii = surface.face_bounds
+    p, cost, chi, forces, dof, _, normal, dist, chi_mesh = fit_point_loop(
+        np.ascontiguousarray(kin.rot), np.ascontiguousarray(kin.frame), np.ascontiguousarray(tau_ticks, dtype=float),
+        np.ascontiguousarray(weights, dtype=float), start, surface.triangles, surface.all_faces_index, centres, radii,
+        surface.face_normals_c, s_tol, NEAR_FACES_M, EDGE_NORMAL_M, iterations, on_mesh)
+    t_count = len(tau_ticks)
+    return PointFit(link=kin.link, local=p, normal=normal, offset_m=float(dist), forces=forces, chi2=chi / t_count,
+                    cost=float(cost), chi2_on_mesh=chi_mesh / t_count if on_mesh else None, dof=float(dof))
 
 
 # ---------------------------------------------------------------------------------------- determinability
@@ -655,8 +680,16 @@ def determinability(kin: Kinematics, local: np.ndarray, normal: np.ndarray, forc
 
 
 def ticks_of(count: int, most: int) -> np.ndarray:
-    """Up to ``most`` evenly spread indices of ``count`` rows (0-based, sorted, unique)."""
-    return np.unique(np.linspace(0, count - 1, min(most, count)).round().astype(int))
+    """Up to ``most`` evenly spread indices of ``count`` rows (0-based, sorted, unique; read-only: the same
+    few window lengths recur, and numpy's linspace and unique cost more than the event's arithmetic)."""
+    return _ticks_of(int(count), int(most))
+
+
+@functools.lru_cache(maxsize=4096)
+def _ticks_of(count: int, most: int) -> np.ndarray:
+    ticks = np.unique(np.linspace(0, count - 1, min(most, count)).round().astype(int))
+    ticks.flags.writeable = False
+    return ticks
 
 
 __all__ = ["Determinability", "ForceModel", "Kinematics", "PointFit", "SpatialPrior", "determinability",

@@ -7,12 +7,17 @@ numpy forms.
   ridge) and the squared misfit b'b - (A'b)'F.
 * :func:`tick_system` -- one Gauss-Newton step's terms of the point fit (forces eliminated per tick, Kaufman's
   Jacobian), for a fit without extra force rows.
+* :func:`fit_point_loop` -- the whole Gauss-Newton fit of a point (its steps, damping, the nearest mesh point at
+  each step) in one call, for a fit without extra force rows or a region prior.
 """
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
+from impactid.model.mesh_kernel import closest_on_triangles
 from impactid.util.jit import jit
 
 
@@ -200,3 +205,242 @@ def tick_system(rot: np.ndarray, frame: np.ndarray, local: np.ndarray, tau: np.n
     hess[2, 0] = hess[0, 2]
     hess[2, 1] = hess[1, 2]
     return forces, chi, hess, grad, rank
+
+
+@jit
+def _nearest(tri: np.ndarray, index: np.ndarray, normals: np.ndarray, p: np.ndarray,
+             edge_m: float) -> tuple:  # pragma: no cover - compiled
+    """:meth:`impactid.model.geometry.LinkSurface.closest` on triangles ``tri`` (K, 3, 3) whose faces are
+    ``index`` (K,) of the mesh (face normals ``normals`` (F, 3)): nearest point (3,), normal (3,), signed distance."""
+    face, nearest, inside = closest_on_triangles(tri, p)
+    face = index[face]
+    gx, gy, gz = p[0] - nearest[0], p[1] - nearest[1], p[2] - nearest[2]
+    dist = math.sqrt(gx * gx + gy * gy + gz * gz)
+    nx, ny, nz = normals[face, 0], normals[face, 1], normals[face, 2]
+    side = 1.0 if gx * nx + gy * ny + gz * nz >= 0.0 else -1.0
+    normal = np.empty(3)
+    if inside or dist < edge_m:
+        normal[0], normal[1], normal[2] = nx, ny, nz
+    else:
+        normal[0], normal[1], normal[2] = side * gx / dist, side * gy / dist, side * gz / dist
+    return nearest, normal, side * dist
+
+
+@jit
+def _solve_general3(a: np.ndarray, b: np.ndarray, out: np.ndarray) -> bool:  # pragma: no cover - compiled
+    """out = a^-1 b for a 3 x 3 ``a`` (Gaussian elimination with partial pivoting, as LAPACK's gesv); False when
+    a pivot is exactly zero (what makes numpy's solve raise)."""
+    m = np.empty((3, 4))
+    for i in range(3):
+        for j in range(3):
+            m[i, j] = a[i, j]
+        m[i, 3] = b[i]
+    for c in range(3):
+        piv = c
+        for r in range(c + 1, 3):
+            if abs(m[r, c]) > abs(m[piv, c]):
+                piv = r
+        if m[piv, c] == 0.0:
+            return False
+        if piv != c:
+            for j in range(4):
+                m[c, j], m[piv, j] = m[piv, j], m[c, j]
+        for r in range(c + 1, 3):
+            f = m[r, c] / m[c, c]
+            for j in range(c, 4):
+                m[r, j] -= f * m[c, j]
+    for i in range(2, -1, -1):
+        s = m[i, 3]
+        for j in range(i + 1, 3):
+            s -= m[i, j] * out[j]
+        out[i] = s / m[i, i]
+    return True
+
+
+@jit
+def fit_point_loop(rot: np.ndarray, frame: np.ndarray, tau: np.ndarray, weights: np.ndarray, start: np.ndarray,
+                   all_tri: np.ndarray, all_index: np.ndarray, centres: np.ndarray, radii: np.ndarray,
+                   normals: np.ndarray, s_tol: float, reach: float, edge_m: float, iterations: int,
+                   on_mesh: bool) -> tuple:  # pragma: no cover - compiled
+    """The Gauss-Newton fit of :func:`impactid.identification.window.fit_point` (joint torques only, no region
+    prior) in one compiled call: the same steps, damping and stopping rule, the point's nearest mesh point sought
+    among the faces within ``2 reach`` of ``start`` (by their bounding balls: ``centres`` (F, 3), ``radii`` (F,);
+    :meth:`impactid.model.geometry.LinkSurface.faces_near`) while it stays within ``reach`` of it, among every
+    face otherwise.
+
+    Returns the point (3,), cost, summed squared misfit, forces (T, 3), dof, nearest mesh point (3,), normal
+    (3,), signed distance, and the summed squared misfit on the mesh (-1 when not computed).
+    """
+    t_count = tau.shape[0]
+    n = weights.shape[0]
+    count = 0
+    chosen = np.empty(all_tri.shape[0], dtype=np.int64)
+    for f in range(all_tri.shape[0]):
+        gx, gy, gz = centres[f, 0] - start[0], centres[f, 1] - start[1], centres[f, 2] - start[2]
+        if math.sqrt(gx * gx + gy * gy + gz * gz) - radii[f] <= 2.0 * reach:
+            chosen[count] = f
+            count += 1
+    near_index = chosen[:count].copy()
+    near_tri = np.empty((count, 3, 3))
+    for c in range(count):
+        near_tri[c] = all_tri[near_index[c]]
+    has_near = count > 0
+    inv_s2 = 1.0 / (s_tol * s_tol)
+
+    def nearest_on_mesh(p):
+        dx, dy, dz = p[0] - start[0], p[1] - start[1], p[2] - start[2]
+        if has_near and dx * dx + dy * dy + dz * dz < reach * reach:
+            closest, normal, dist = _nearest(near_tri, near_index, normals, p, edge_m)
+            if abs(dist) > reach:  # farther than the subset is sure to hold: every face
+                closest, normal, dist = _nearest(all_tri, all_index, normals, p, edge_m)
+        else:
+            closest, normal, dist = _nearest(all_tri, all_index, normals, p, edge_m)
+        return closest, normal, dist
+
+    p = start.copy()
+    forces, chi, h, g, rank = tick_system(rot, frame, p, tau, weights)
+    closest, normal, dist = nearest_on_mesh(p)
+    cost = chi + (dist / s_tol) ** 2
+    damping = 1e-3
+    hd = np.empty((3, 3))
+    rhs = np.empty(3)
+    step = np.zeros(3)
+    cand = np.empty(3)
+    for _ in range(iterations):
+        for i in range(3):
+            for j in range(3):
+                h[i, j] += normal[i] * normal[j] * inv_s2
+            g[i] += normal[i] * dist * inv_s2
+        improved = False
+        step[:] = 0.0
+        for _try in range(6):
+            diag = damping * ((h[0, 0] + h[1, 1] + h[2, 2]) / 3.0 + 1e-12)
+            for i in range(3):
+                for j in range(3):
+                    hd[i, j] = h[i, j]
+                hd[i, i] += diag
+                rhs[i] = -g[i]
+            if not _solve_general3(hd, rhs, step):
+                break
+            for i in range(3):
+                cand[i] = p[i] + step[i]
+            c_forces, c_chi, c_h, c_g, c_rank = tick_system(rot, frame, cand, tau, weights)
+            c_closest, c_normal, c_dist = nearest_on_mesh(cand)
+            c_cost = c_chi + (c_dist / s_tol) ** 2
+            if c_cost < cost:
+                p = cand.copy()
+                cost, chi, forces, h, g, rank = c_cost, c_chi, c_forces, c_h, c_g, c_rank
+                closest, normal, dist = c_closest, c_normal, c_dist
+                damping = max(damping / 3.0, 1e-6)
+                improved = True
+                break
+            damping *= 10.0
+        if not improved or math.sqrt(step[0] ** 2 + step[1] ** 2 + step[2] ** 2) < 1e-6:
+            break
+    dof = n - float(rank.sum()) / t_count
+    chi_mesh = -1.0
+    if on_mesh:
+        _, chi_mesh, _, _, _ = tick_system(rot, frame, closest, tau, weights)
+    return p, cost, chi, forces, dof, closest, normal, dist, chi_mesh
+
+
+@jit
+def wrench_lines(frame: np.ndarray, tau: np.ndarray, origin: np.ndarray, link: int,
+                 step: int) -> tuple:  # pragma: no cover - compiled
+    """The lines of action of :func:`impactid.identification.spatial.line_of_action` at rows (R,): link k's
+    world-aligned frame Jacobians ``frame`` (R, 6, n) (the first ``link`` columns used), the residual ``tau``
+    (R, >= link) and the link's origin (R, 3).  Each row's wrench w = (f, m) at the origin solves
+    (J J^T) w = J tau; its line passes through origin + f x m / |f|^2 along f.
+
+    Returns the conditioning (median over every ``step``-th row of sqrt(lambda_min / lambda_max) of J J^T),
+    the forces (R, 3), the lines' points (R, 3) and unit directions (R, 3), and which rows have a force (R,).
+    """
+    r_count = frame.shape[0]
+    normal = np.empty((r_count, 6, 6))
+    rhs = np.empty((r_count, 6))
+    for r in range(r_count):
+        for i in range(6):
+            s = 0.0
+            for m in range(link):
+                s += frame[r, i, m] * tau[r, m]
+            rhs[r, i] = s
+            for j in range(i, 6):
+                s = 0.0
+                for m in range(link):
+                    s += frame[r, i, m] * frame[r, j, m]
+                normal[r, i, j] = s
+                normal[r, j, i] = s
+    picks = np.arange(0, r_count, step)
+    conds = np.empty(picks.size)
+    for c in range(picks.size):
+        eig = np.linalg.eigvalsh(normal[picks[c]])
+        conds[c] = math.sqrt(max(eig[0], 0.0) / max(eig[5], 1e-300))
+    conds.sort()
+    mid = conds.size // 2
+    cond = conds[mid] if conds.size % 2 else (conds[mid - 1] + conds[mid]) / 2.0
+    forces = np.zeros((r_count, 3))
+    points = np.zeros((r_count, 3))
+    dirs = np.zeros((r_count, 3))
+    keep = np.zeros(r_count, dtype=np.bool_)
+    if not cond > 0.0:
+        return cond, forces, points, dirs, keep
+    for r in range(r_count):
+        w = np.linalg.solve(normal[r], rhs[r])
+        f0, f1, f2, m0, m1, m2 = w[0], w[1], w[2], w[3], w[4], w[5]
+        mag2 = f0 * f0 + f1 * f1 + f2 * f2
+        if mag2 > 0.0:
+            keep[r] = True
+            forces[r, 0], forces[r, 1], forces[r, 2] = f0, f1, f2
+            points[r, 0] = origin[r, 0] + (f1 * m2 - f2 * m1) / mag2
+            points[r, 1] = origin[r, 1] + (f2 * m0 - f0 * m2) / mag2
+            points[r, 2] = origin[r, 2] + (f0 * m1 - f1 * m0) / mag2
+            mag = math.sqrt(mag2)
+            dirs[r, 0], dirs[r, 1], dirs[r, 2] = f0 / mag, f1 / mag, f2 / mag
+    return cond, forces, points, dirs, keep
+
+
+@jit
+def meeting_in_frame(rot: np.ndarray, origin: np.ndarray, points: np.ndarray,
+                     directions: np.ndarray) -> tuple:  # pragma: no cover - compiled
+    """Lines (world points (R, 3), unit directions (R, 3)) in a link's frame (its rotation (R, 3, 3) and origin
+    (R, 3) at each line's row), their least-squares meeting point (the minimum-norm solution, rcond 1e-6), their
+    median direction (unit) and the rms lateral distance of the lines from the meeting point: what
+    :func:`impactid.identification.spatial.line_seeds` asks of each link."""
+    r_count = points.shape[0]
+    pts = np.empty((r_count, 3))
+    dirs = np.empty((r_count, 3))
+    for r in range(r_count):
+        for i in range(3):
+            sp = 0.0
+            sd = 0.0
+            for j in range(3):
+                sp += rot[r, j, i] * (points[r, j] - origin[r, j])
+                sd += rot[r, j, i] * directions[r, j]
+            pts[r, i] = sp
+            dirs[r, i] = sd
+    u = np.empty(3)
+    mid = r_count // 2
+    for i in range(3):
+        col = np.sort(dirs[:, i])
+        u[i] = col[mid] if r_count % 2 else (col[mid - 1] + col[mid]) / 2.0
+    norm = math.sqrt(u[0] * u[0] + u[1] * u[1] + u[2] * u[2])
+    for i in range(3):
+        u[i] /= norm
+    normal = np.zeros((3, 3))
+    rhs = np.zeros(3)
+    for r in range(r_count):
+        for i in range(3):
+            s = 0.0
+            for j in range(3):
+                proj = (1.0 if i == j else 0.0) - dirs[r, i] * dirs[r, j]
+                normal[i, j] += proj
+                s += proj * pts[r, j]
+            rhs[i] += s
+    center = np.linalg.lstsq(normal, rhs, rcond=1e-6)[0]
+    total = 0.0
+    for r in range(r_count):
+        rel0, rel1, rel2 = center[0] - pts[r, 0], center[1] - pts[r, 1], center[2] - pts[r, 2]
+        along = rel0 * dirs[r, 0] + rel1 * dirs[r, 1] + rel2 * dirs[r, 2]
+        l0, l1, l2 = rel0 - along * dirs[r, 0], rel1 - along * dirs[r, 1], rel2 - along * dirs[r, 2]
+        total += l0 * l0 + l1 * l1 + l2 * l2
+    return center, u, math.sqrt(total / r_count)

@@ -167,6 +167,28 @@ class LinkSurface:
     def _triangles_c(self) -> np.ndarray:
         return np.ascontiguousarray(self._triangles, dtype=float)
 
+    @property
+    def triangles(self) -> np.ndarray:
+        """Every face's corners, (F, 3, 3), C-contiguous (what the compiled kernels take)."""
+        return self._triangles_c
+
+    @functools.cached_property
+    def all_faces_index(self) -> np.ndarray:
+        """0..F-1 as int64 (the face index of every triangle, for kernels that also take a subset)."""
+        return np.arange(len(self.faces), dtype=np.int64)
+
+    @functools.cached_property
+    def face_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """Each face's centroid (F, 3) and the radius (F,) of the ball about it that holds the face, C-contiguous
+        float64 (what :meth:`faces_near` tests)."""
+        centres, radii = self._bounds
+        return np.ascontiguousarray(centres, dtype=float), np.ascontiguousarray(radii, dtype=float)
+
+    @functools.cached_property
+    def face_normals_c(self) -> np.ndarray:
+        """:attr:`face_normals`, C-contiguous float64."""
+        return np.ascontiguousarray(self.face_normals, dtype=float)
+
     def closest_reference(self, point: np.ndarray, faces: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, float]:
         """:meth:`closest` in numpy (the reference the compiled kernel is tested against).
 
