@@ -125,11 +125,37 @@ def test_link2_needs_a_prior_and_says_which_it_used():
     assert with_point.status == "identified" and abs(with_point.magnitude - 90.0) < 1e-9
 
 
-def test_contact_point_outside_the_link_is_flagged():
+def test_contact_point_outside_the_link_is_flagged_and_far_outside_refused():
+    """Just past the tip (within the link's end, OFF_LINK_M) the point is claimed and flagged; 15 cm past a 0.4 m
+    link no single contact on it explains the torques: ambiguous, no point, the reason says where it would lie."""
+    from impactid.identification.planar import OFF_LINK_M
+
     q = np.array([0.3, 1.0, -0.4])
-    residual, qs = _synthetic_residual(q, 3, 0.55, (0.0, 100.0))
+    residual, qs = _synthetic_residual(q, 3, 0.4 + 0.5 * OFF_LINK_M, (0.0, 100.0))
     event = _first(residual, qs, np.full(3, 0.5))
     assert event.status == "identified" and event.d_c_on_link is False and "outside link 3" in event.reason
+    residual, qs = _synthetic_residual(q, 3, 0.55, (0.0, 100.0))
+    event = _first(residual, qs, np.full(3, 0.5))
+    assert event.status == "ambiguous" and event.point is None and event.d_c is None
+    assert "no single contact on link 3" in event.reason and "0.550 m" in event.reason
+
+
+def test_a_force_alone_above_threshold_claims_no_point():
+    """A base-wrench residual whose joint torques all stay below their thresholds while its force channels cross
+    them: the link falls back to 1, but the torques that would place the point are noise, so no point is claimed
+    (the measured force is kept); the same contact with torques above threshold is identified."""
+    q = np.array([0.3, 1.0, -0.4])
+    phi1 = q[0]
+    force = 60.0 * np.array([-np.sin(phi1), np.cos(phi1)])
+    torques, qs = _synthetic_residual(q, 1, 0.3, force)
+    forces = np.zeros((len(qs), 3))
+    forces[100:300] = [force[0], 0.0, force[1]]
+    residual = np.column_stack([torques, forces])
+    quiet = _first(residual, qs, np.array([50.0, 50.0, 50.0, 5.0, 5.0, 5.0]), kind="joint_torque_and_force")
+    assert quiet.link == 1 and quiet.status == "isolated" and quiet.point is None and quiet.d_c is None
+    assert "no joint's torque is settled above its threshold" in quiet.reason
+    loud = _first(residual, qs, np.array([5.0, 5.0, 5.0, 5.0, 5.0, 5.0]), kind="joint_torque_and_force")
+    assert loud.link == 1 and loud.status == "identified" and abs(loud.d_c - 0.3) < 1e-9
 
 
 # ------------------------------------------------------------------------------- detection

@@ -220,6 +220,12 @@ MULTIPLE_SHARE = 0.1
 """With a measured force, a misfit above this share of the torques (and above the noise) means more than one
 contact."""
 
+OFF_LINK_M = 0.05
+"""A solved contact point farther than this off its link (before its joint or past its tip, m) is no contact on
+that link: the status is ``ambiguous`` (a contact on another link, more than one contact, or torques the model's
+error dominates), never a point claimed metres off the arm.  Within it the point is claimed and flagged (the
+link's end cap and the estimate's own uncertainty)."""
+
 
 @dataclass(frozen=True)
 class PlanarResult:
@@ -340,6 +346,13 @@ def identify(
                                     f"(normal share {observability:.3f} < {min_normal_share})"))
     d_c = float(np.median(sol.d))
     on_link = bool(-on_link_tolerance <= d_c <= length + on_link_tolerance)
+    if not -OFF_LINK_M <= d_c <= length + OFF_LINK_M:
+        return PlanarResult(status="ambiguous", method=method, force=force if method == "base wrench" else None,
+                            misfit=misfit,
+                            reason=(f"no single contact on link {link} explains the residual: the point that would "
+                                    f"lies at {d_c:.3f} m, off the link [0, {length:g}] m by more than "
+                                    f"{100 * OFF_LINK_M:.0f} cm (a contact on another link, more than one contact, "
+                                    "or torques the model's error dominates)"))
     reason = "" if on_link else f"contact point {d_c:.3f} m lies outside link {link} [0, {length:g}] m"
     point = model.contact_point(q_rows[len(q_rows) // 2], link, d_c)
     return PlanarResult(status="identified", reason=reason, method=method, force=force, d_c=d_c, d_c_on_link=on_link,

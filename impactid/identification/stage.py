@@ -560,6 +560,7 @@ def _one(
     # cross-coupling between joints, e.g. a Kalman filter's at the contact's onset, decide the link.)
     settled = np.median(np.abs(torques[rows]) / (thresholds[rows, :n] if band else thresholds[:n]), axis=0)
     exceeded = np.flatnonzero(settled > 1.0)
+    torques_settled = exceeded.size > 0
     if exceeded.size == 0:
         # only a force channel is settled above threshold: a contact near joint 1, or torques too small
         exceeded = np.flatnonzero(ratio[:, :n].max(axis=0) > 1.0)
@@ -581,7 +582,24 @@ def _one(
     patterns = [(tau_bulk, f_bulk, here[:n], q[common["point_sample"]], q_bulk)]
     event = _solve_one(link, tau_rows, f_rows, q_rows, model, config, prior, common, residual_std, rows, lag,
                        identify_with is not None, here, spatial_prior)
+    if not torques_settled and event.status == "identified":
+        event = _torques_below_thresholds(event)
     return _explained(event, model, patterns, config)
+
+
+def _torques_below_thresholds(event: Event) -> Event:
+    """An event only a force channel carries (no joint's torque settled above its threshold): the torques that
+    would place the point are within their noise, so the point is not claimed (the force, measured, is kept)."""
+    from dataclasses import replace as _replace
+
+    reason = ("the point is not determined: no joint's torque is settled above its threshold (only the measured "
+              "force is), so the torques that would place it are within their noise")
+    contacts = tuple(_replace(c, status="isolated", reason=reason, point=None, d_c=None, spread_m=None,
+                              force_determined=False) for c in event.contacts)
+    det = event.determinability
+    return _replace(event, status="isolated", reason=reason, point=None, d_c=None, d_c_on_link=None,
+                    contacts=contacts, force_std=None, magnitude_std=None, angle_std_deg=None, d_c_std=None,
+                    determinability=None if det is None else det.but("no joint's torque is settled above its threshold"))
 
 
 EVENT_FRACTION = 0.3
