@@ -101,6 +101,23 @@ def test_compiled_point_fit_equals_its_numpy_form():
     assert np.linalg.norm(fit.local - (point + 0.002 * normal)) < 1e-3
 
 
+def test_candidates_stop_at_the_last_link_given():
+    """The mismatch residual of the contacts before a force/torque sensor has none beyond it: with ``last_link``
+    no candidate, seed or explaining link lies past it (a link-7 contact's torques, searched on links 4-5, are
+    not claimed on link 7), while without it the contact is found on link 7."""
+    model = nominal_model("iiwa")
+    rng = np.random.default_rng(5)
+    q, tau, _, point, normal, surface = _synthetic_window(model, 7, rng, rows=30)
+    tau = tau + rng.normal(scale=0.02, size=tau.shape)
+    config = spatial.SpatialConfig()
+    scale = np.full(7, 0.1)
+    free = spatial.identify(model, 6, q, tau, None, scale, config, level=np.full(7, 0.02))
+    assert free.status == "identified" and free.link == 7
+    bounded = spatial.identify(model, 4, q, tau, None, scale, config, level=np.full(7, 0.02), last_link=5)
+    assert bounded.link <= 5 and all(k <= 5 for k in bounded.links_explaining)
+    assert bounded.status != "identified" or bounded.link <= 5
+
+
 def test_compiled_lines_of_action_equal_their_numpy_form():
     """The wrench per row and its line, and each link's meeting point, direction and spread of the lines, equal
     the numpy formulas (J J^T w = J tau; f x m / |f|^2; the projectors' least squares)."""

@@ -347,9 +347,10 @@ def _meeting(pts: np.ndarray, dirs: np.ndarray) -> tuple[np.ndarray, np.ndarray]
 
 
 def line_seeds(model: RobotModel, lines: Lines, tolerance_m: float, config: SpatialConfig,
-               poses: Any = None) -> tuple[list[tuple[int, np.ndarray]], float]:
+               poses: Any = None, last_link: int | None = None) -> tuple[list[tuple[int, np.ndarray]], float]:
     """Seeds on the lines of action: (link, link-frame point) for every crossing of the lines' meeting line with
-    the surfaces of links ``lines.link``..n, and, for a link the line passes within ``tolerance_m`` of without
+    the surfaces of links ``lines.link``..n (..``last_link`` when given), and, for a link the line passes within
+    ``tolerance_m`` of without
     crossing it, its nearest approach.  Also returns how far the line missed the nearest surface (m; 0 when it
     met one).
 
@@ -363,7 +364,7 @@ def line_seeds(model: RobotModel, lines: Lines, tolerance_m: float, config: Spat
     surfaces = link_surfaces(model)
     seeds: list[tuple[int, np.ndarray]] = []
     nearest = math.inf
-    for link in range(lines.link, model.n_joints + 1):
+    for link in range(lines.link, (model.n_joints if last_link is None else last_link) + 1):
         surface = surfaces[link - 1]
         if surface is None:
             continue
@@ -492,12 +493,16 @@ class Window:
     level_known : bool
         Whether ``weights`` come from a stated error level (else from the thresholds: an exact residual is then
         judged by its own precision).
+    last_link : int or None
+        The last link a contact may lie on (None: the last link of the arm): a residual of the contacts before a
+        force/torque sensor has none beyond it.
     """
 
     def __init__(self, model: RobotModel, q_rows: np.ndarray, tau_rows: np.ndarray, force_rows: np.ndarray | None,
                  weights: np.ndarray, config: SpatialConfig, prior: SpatialPrior | None = None,
-                 force_level: np.ndarray | None = None, level_known: bool = True) -> None:
+                 force_level: np.ndarray | None = None, level_known: bool = True, last_link: int | None = None) -> None:
         self.model = model
+        self.last_link = model.n_joints if last_link is None else int(last_link)
         self.q_rows, self.tau_rows = np.asarray(q_rows, dtype=float), np.asarray(tau_rows, dtype=float)
         self.force_rows = None if force_rows is None else np.asarray(force_rows, dtype=float)
         self.weights = np.asarray(weights, dtype=float)
@@ -539,7 +544,7 @@ class Window:
         """Candidate links: ``link``..n with a surface (only the prior's link when one is given)."""
         if self.prior.link is not None:
             return [self.prior.link] if self.surfaces[self.prior.link - 1] is not None else []
-        return [k for k in range(link, self.model.n_joints + 1) if self.surfaces[k - 1] is not None]
+        return [k for k in range(link, self.last_link + 1) if self.surfaces[k - 1] is not None]
 
     def candidates(self, link: int) -> Any:
         """The link's candidates (restricted to the prior region, when one is given)."""
@@ -761,7 +766,7 @@ def valley_seeds(win: Window, fit: PointFit, det: Determinability,
 def decide(win: Window, fits: list[tuple[str, PointFit]], isolated: int, note: str = "") -> SpatialResult:
     """The event's answer from its refined fits (see the module docstring)."""
     config = win.config
-    n = win.model.n_joints
+    n = win.last_link
     tol_mm = 1e3 * win.tolerance
     if not fits:
         reason = f"links {isolated}-{n} have no candidate point that explains the residual"
@@ -869,7 +874,7 @@ def decide(win: Window, fits: list[tuple[str, PointFit]], isolated: int, note: s
 def identify(
     model: RobotModel, link: int, q_rows: np.ndarray, tau_rows: np.ndarray, force_rows: np.ndarray | None,
     scale: np.ndarray, config: SpatialConfig, level: np.ndarray | None = None, lag: int = 0,
-    prior: SpatialPrior | None = None, force_level: np.ndarray | None = None,
+    prior: SpatialPrior | None = None, force_level: np.ndarray | None = None, last_link: int | None = None,
 ) -> SpatialResult:
     """Locate the contact of one event (see the module docstring).  The point refers to the pose of the
     window's middle row.
@@ -894,11 +899,14 @@ def identify(
         What the caller knows of the contact.
     force_level : numpy.ndarray of shape (3,) or None
         The measured force's error level, N.
+    last_link : int or None
+        Candidates lie on links ``link``..``last_link`` (None: ..n): the mismatch residual of the contacts before
+        a force/torque sensor has none beyond it.
     """
-    win = prepare(model, q_rows, tau_rows, force_rows, scale, config, level, lag, prior, force_level)
+    win = prepare(model, q_rows, tau_rows, force_rows, scale, config, level, lag, prior, force_level, last_link)
     links = win.links_from(link)
     if not links:
-        return SpatialResult(status="isolated", reason=f"links {link}-{model.n_joints} have no collision surface",
+        return SpatialResult(status="isolated", reason=f"links {link}-{win.last_link} have no collision surface",
                              link=link, method=None)
     seeds: list[tuple[str, int, np.ndarray]] = []
     note = ""
@@ -928,37 +936,39 @@ def line_of_action_seeds(win: Window, link: int) -> tuple[list[tuple[str, int, n
         other = win.kin(k)
         return other.rot[keep], other.origin[keep]
 
-    found, missed = line_seeds(win.model, lines, win.tolerance, win.config, poses)
+    found, missed = line_seeds(win.model, lines, win.tolerance, win.config, poses, win.last_link)
     if found:
         return [("line of action", k, p) for k, p in found], ""
     if math.isfinite(missed):
-        return [], (f"the line of action misses the surfaces of links {link}-{win.model.n_joints} by "
+        return [], (f"the line of action misses the surfaces of links {link}-{win.last_link} by "
                     f"{1e3 * missed:.0f} mm (tolerance {1e3 * win.tolerance:.0f} mm)")
     return [], "the lines of action do not meet on a surface"
 
 
 def prepare(model: RobotModel, q_rows: np.ndarray, tau_rows: np.ndarray, force_rows: np.ndarray | None,
             scale: np.ndarray, config: SpatialConfig, level: np.ndarray | None = None, lag: int = 0,
-            prior: SpatialPrior | None = None, force_level: np.ndarray | None = None) -> Window:
+            prior: SpatialPrior | None = None, force_level: np.ndarray | None = None,
+            last_link: int | None = None) -> Window:
     """The :class:`Window` of an event: the residual's error per joint from ``level`` (else ``sigma`` times the
-    thresholds), the lag and the contact's own torque (:func:`impactid.identification.window.noise_levels`)."""
+    thresholds), the lag and the contact's own torque (:func:`impactid.identification.window.noise_levels`);
+    candidates on links up to ``last_link`` (None: every link)."""
     scale = np.asarray(scale, dtype=float)
     base = np.asarray(level, dtype=float) if level is not None else config.sigma * np.maximum(scale, 1e-9)
     sigma = noise_levels(tau_rows, base, lag, config.relative_error)
     return Window(model, q_rows, tau_rows, force_rows, 1.0 / sigma, config, prior, force_level,
-                  level_known=level is not None)
+                  level_known=level is not None, last_link=last_link)
 
 
 def contact_particle_filter(
     model: RobotModel, link: int, q_rows: np.ndarray, tau_rows: np.ndarray, scale: np.ndarray, config: SpatialConfig,
-    force_rows: np.ndarray | None = None, level: np.ndarray | None = None, lag: int = 0,
+    force_rows: np.ndarray | None = None, level: np.ndarray | None = None, lag: int = 0, last_link: int | None = None,
 ) -> SpatialResult:
     """The particle filter alone over an event's window (its seed and the window scan's, refined and judged
-    as :func:`identify` does, without line-of-action seeds)."""
-    win = prepare(model, q_rows, tau_rows, force_rows, scale, config, level, lag)
+    as :func:`identify` does, without line-of-action seeds); candidates up to ``last_link`` (None: every link)."""
+    win = prepare(model, q_rows, tau_rows, force_rows, scale, config, level, lag, last_link=last_link)
     links = win.links_from(link)
     if not links:
-        return SpatialResult(status="isolated", reason=f"links {link}-{model.n_joints} have no collision surface",
+        return SpatialResult(status="isolated", reason=f"links {link}-{win.last_link} have no collision surface",
                              link=link, method=None)
     scans = {k: win.scan(k) for k in links}
     cpf = _cpf_seed(win, links, scans, np.random.default_rng([config.seed, link, len(win.q_rows)]))

@@ -756,14 +756,15 @@ def _contact_of(link: int | None, status: str, reason: str, force: np.ndarray | 
 
 def _spatial(model: RobotModel, link: int, q_rows: np.ndarray, tau_rows: np.ndarray, f_rows: np.ndarray | None,
              scale: np.ndarray, config: StageConfig, level: np.ndarray | None = None, lag: int = 0,
-             spatial_prior: SpatialPrior | None = None, force_level: np.ndarray | None = None) -> spatial.SpatialResult:
+             spatial_prior: SpatialPrior | None = None, force_level: np.ndarray | None = None,
+             last_link: int | None = None) -> spatial.SpatialResult:
     """The 3-D answer: the per-link choice of :func:`spatial.identify`, or the particle filter alone when the
-    estimator asks for it (``localization = "cpf"``)."""
+    estimator asks for it (``localization = "cpf"``); candidates up to ``last_link`` (None: every link)."""
     if config.localization != "cpf":
         return spatial.identify(model, link, q_rows, tau_rows, f_rows, scale, config.spatial, level=level, lag=lag,
-                                prior=spatial_prior, force_level=force_level)
+                                prior=spatial_prior, force_level=force_level, last_link=last_link)
     result = spatial.contact_particle_filter(model, link, q_rows, tau_rows, scale, config.spatial, f_rows,
-                                             level=level, lag=lag)
+                                             level=level, lag=lag, last_link=last_link)
     if result.status == "identified":
         return result
     guess = f" (the filter's best candidate is on link {result.link})" if result.link != link else ""
@@ -833,7 +834,9 @@ def _multi(residual: np.ndarray, thresholds: np.ndarray, here: np.ndarray, rows:
                                         window=span))
             many = many or (result.misfit is not None and result.misfit > config.spatial.max_misfit)
             return
-        found3 = _spatial(model, link, poses, tau, forces, scale, config)
+        # the mismatch holds the contacts before the sensor alone: none lies beyond it
+        last = sensor_link - 1 if where == "before the sensor" and sensor_link is not None else None
+        found3 = _spatial(model, link, poses, tau, forces, scale, config, last_link=last)
         force = found3.force if forces is None else np.median(forces, axis=0)  # beyond the sensor: measured
         contacts.append(_contact_of(found3.link, found3.status, found3.reason, force,
                                     at_reference(found3.point, found3.link, poses), found3.method, found3.spread_m,
