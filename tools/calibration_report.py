@@ -54,7 +54,7 @@ def _intervals(result, names):
 
 
 STANDSTILL_RAD_S = 1e-3
-"""A joint reads |q_dot| below this at standstill (the real UR10's log reads exactly 0 there)."""
+"""rad/s: a joint whose |q_dot| is below this stands still (the real UR10's log writes velocities to 1e-4 rad/s)."""
 
 
 def _standstill_split(models: dict, log, start: int) -> dict:
@@ -69,7 +69,15 @@ def _standstill_split(models: dict, log, start: int) -> dict:
     n = log.n_joints
     still = np.abs(log.qd[start:]) < STANDSTILL_RAD_S
     tau = log.tau_m[start:]
-    out = {"standstill_share": still.mean(axis=0).tolist(),
+    share = still.mean(axis=0)
+    # the p95 over all held-out samples is at least the (1 - 0.05 / share) quantile of |r| over the standstill ones
+    level = [1.0 - 0.05 / x if x > 0.05 else None for x in share]
+
+    def bound(values: np.ndarray, j: int) -> float | None:
+        return None if level[j] is None else float(np.quantile(np.abs(values[still[:, j], j]), level[j]))
+
+    out = {"standstill_share": share.tolist(),
+           "p95_bound_zero_at_standstill_nm": [bound(tau, j) for j in range(n)],
            "standstill_abs_torque_mean_nm": [float(np.abs(tau[still[:, j], j]).mean()) if still[:, j].any() else None
                                              for j in range(n)],
            "standstill_torque_range_nm": [[float(tau[still[:, j], j].min()), float(tau[still[:, j], j].max())]
@@ -79,6 +87,7 @@ def _standstill_split(models: dict, log, start: int) -> dict:
         out[name] = {"moving_p95_nm": [float(np.percentile(r[~still[:, j], j], 95)) for j in range(n)],
                      "standstill_mean_nm": [float(r[still[:, j], j].mean()) if still[:, j].any() else None
                                             for j in range(n)],
+                     "p95_bound_from_standstill_nm": [bound(r, j) for j in range(n)],
                      "rms_nm": np.sqrt(np.mean(r**2, axis=0)).tolist()}
     return out
 
@@ -307,11 +316,13 @@ def markdown(doc: dict) -> str:
                        ("calibrated", "calibrated")):
         lines.append(row(label, fl[key]))
     lines.append("| calibrated below friction only | " + " | ".join("yes" if b else "**no**" for b in below) + " |")
-    lines += ["", f"The same held-out half split at standstill (|q̇| < {ur['standstill_rad_s']:g} rad/s; the log reads "
-              "exactly 0 there).  At standstill a joint's friction is static: it takes whatever value up to the "
+    lines += ["", f"The same held-out half split at standstill (|q̇| < {ur['standstill_rad_s']:g} rad/s).  At standstill a joint's friction is static: it takes whatever value up to the "
               "breakaway level holds the joint, so no friction that is a function of the velocity -- friction-only "
               "or calibrated -- predicts it, and |r| there is the torque the drive holds.  Where a joint stands still "
-              "for more than 5 % of the held-out samples, that torque sets its p95.", "",
+              "for more than 5 % of the held-out samples (a share s), that torque sets its p95: the p95 over all samples is at "
+              "least the (1 − 0.05/s) quantile of |r| over the standstill ones (the bound rows; for a model with no "
+              "torque at standstill -- any odd friction on a joint without gravity, as the wrist here -- that is "
+              "the quantile of |τ_m|).", "",
               "| held-out, per joint | " + " | ".join(f"joint {j}" for j in range(1, 7)) + " |", "|---" * 7 + "|",
               row("share of samples at standstill", st["standstill_share"]),
               row("mean \|τ_m\| at standstill [N·m]", st["standstill_abs_torque_mean_nm"])]
@@ -319,6 +330,10 @@ def markdown(doc: dict) -> str:
         lines.append(row(f"p95 moving, {label} [N·m]", st[key]["moving_p95_nm"]))
     for key, label in (("friction_only", "friction only"), ("calibrated", "calibrated")):
         lines.append(row(f"mean \|r\| at standstill, {label} [N·m]", st[key]["standstill_mean_nm"]))
+    for key, label in (("friction_only", "friction only"), ("calibrated", "calibrated")):
+        lines.append(row(f"p95 bound from the standstill samples alone, {label} [N·m]",
+                         st[key]["p95_bound_from_standstill_nm"]))
+    lines.append(row("p95 bound, any model with no torque at standstill [N·m]", st["p95_bound_zero_at_standstill_nm"]))
     for key, label in (("friction_only", "friction only"), ("calibrated", "calibrated")):
         lines.append(row(f"rms of r, all held-out samples, {label} [N·m]", st[key]["rms_nm"]))
     lines += ["", "| coefficient | " + " | ".join(f"joint {j}" for j in range(1, 7)) + " |", "|---" * 7 + "|"]
