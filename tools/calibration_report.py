@@ -325,11 +325,11 @@ def markdown(doc: dict) -> str:
               "the quantile of |τ_m|).", "",
               "| held-out, per joint | " + " | ".join(f"joint {j}" for j in range(1, 7)) + " |", "|---" * 7 + "|",
               row("share of samples at standstill", st["standstill_share"]),
-              row("mean \|τ_m\| at standstill [N·m]", st["standstill_abs_torque_mean_nm"])]
+              row("mean \\|τ_m\\| at standstill [N·m]", st["standstill_abs_torque_mean_nm"])]
     for key, label in (("nominal", "nominal"), ("friction_only", "friction only"), ("calibrated", "calibrated")):
         lines.append(row(f"p95 moving, {label} [N·m]", st[key]["moving_p95_nm"]))
     for key, label in (("friction_only", "friction only"), ("calibrated", "calibrated")):
-        lines.append(row(f"mean \|r\| at standstill, {label} [N·m]", st[key]["standstill_mean_nm"]))
+        lines.append(row(f"mean \\|r\\| at standstill, {label} [N·m]", st[key]["standstill_mean_nm"]))
     for key, label in (("friction_only", "friction only"), ("calibrated", "calibrated")):
         lines.append(row(f"p95 bound from the standstill samples alone, {label} [N·m]",
                          st[key]["p95_bound_from_standstill_nm"]))
