@@ -304,8 +304,8 @@ def _two_contact_table(results: dict[str, Any], name: str) -> list[str]:
     if not labels:
         return []
     lines = ["| estimator | contacts reported (runs) | both reported | both isolated | both isolated (both isolable) | more than one or a status | "
-             "confident wrong point | one contact claimed | distal: \|F\| error median / p95 [%] (determined) | "
-             "distal: point error median [cm] (claimed) | proximal: \|F\| error median / p95 [%] (determined) | "
+             "confident wrong point | one contact claimed | distal: \\|F\\| error median / p95 [%] (determined) | "
+             "distal: point error median [cm] (claimed) | proximal: \\|F\\| error median / p95 [%] (determined) | "
              "proximal: point error median [cm] (claimed) |", "|---" * 12 + "|"]
     for label in labels:
         tc = sc["estimators"][label]["two_contact"]
