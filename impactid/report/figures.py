@@ -15,6 +15,7 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
+from matplotlib.ticker import MaxNLocator  # noqa: E402
 import numpy as np  # noqa: E402
 
 
@@ -173,7 +174,12 @@ def residual_traces(example: dict[str, Any], path: Path, title: str, style: dict
     # every estimator once: its nominal variant, or its only one (an estimator run with another model alone)
     rows = [label for label in ests if VARIANT_MARK not in label or label.split(VARIANT_MARK)[0] not in plain] or list(ests)
     cols = min(n, 7)
-    fig, axes = plt.subplots(len(rows), cols, figsize=(2.4 * cols + 1, 1.45 * len(rows) + 1), sharex=True, squeeze=False)
+    width, height = 2.4 * cols + 1, 1.45 * len(rows) + 1
+    fig, axes = plt.subplots(len(rows), cols, figsize=(width, height), sharex=True, squeeze=False)
+    # a fixed layout in inches (tight_layout over dozens of panels costs seconds a figure): the row labels on the
+    # left, the title on top, the time axis below
+    fig.subplots_adjust(left=1.0 / width, right=1.0 - 0.15 / width, bottom=0.5 / height, top=1.0 - 0.6 / height,
+                        wspace=0.3, hspace=0.25)
     imp = example["impact"]
     for i, label in enumerate(rows):
         est = ests[label]
@@ -204,14 +210,15 @@ def residual_traces(example: dict[str, Any], path: Path, title: str, style: dict
                 ax.axhline(-thr, color=st["color"], lw=0.7, ls=":")
             ax.grid(alpha=0.3)
             ax.tick_params(labelsize=6)
+            ax.yaxis.set_major_locator(MaxNLocator(4))
             if i == 0:
                 ax.set_title(f"joint {j + 1} [N·m]", fontsize=8)
             if j == 0:
                 ax.set_ylabel(label, fontsize=7)
     for ax in axes[-1]:
         ax.set_xlabel("t [s]", fontsize=7)
+    axes[-1, 0].xaxis.set_major_locator(MaxNLocator(4))
     fig.suptitle(title + " (black: true τ_ext; dotted: thresholds; shaded: contact)", fontsize=9)
-    fig.tight_layout()
     return _save(fig, path)
 
 
