@@ -204,8 +204,15 @@ def calibration_block(root: Path) -> str:
     floors = ur["floor_p95_nm"]
     head = "| joint | 1 | 2 | 3 | 4 | 5 | 6 |\n|---|---|---|---|---|---|---|\n"
     rows = [f"| held-out floor p95, {label} [N·m] | " + " | ".join(f"{x:.2f}" for x in floors[key]) + " |"
-            for key, label in (("nominal", "nominal model"), ("friction_only", "friction only (replay)"),
+            for key, label in (("nominal", "nominal model"), ("friction_only", "friction only (`--fit friction`)"),
                                ("calibrated", "calibrated"))]
+    still = ur.get("standstill")
+    if still:  # the held-out half ends at rest: what the drive holds there bounds any model's p95 from below
+        for key, label in (("friction_only", "friction only"), ("calibrated", "calibrated")):
+            rows.append(f"| moving samples only p95, {label} [N·m] | "
+                        + " | ".join(f"{x:.2f}" for x in still[key]["moving_p95_nm"]) + " |")
+        rows.append("| lower bound of the p95 the standstill samples set, calibrated [N·m] | "
+                    + " | ".join(f"{x:.2f}" for x in still["calibrated"]["p95_bound_from_standstill_nm"]) + " |")
     for kind, label, digits in (("fc", "Coulomb [N·m]", 1), ("fv", "viscous [N·m·s/rad]", 1),
                                 ("arm", "rotor inertia [kg·m²]", 2)):
         cells = []
@@ -218,6 +225,7 @@ def calibration_block(root: Path) -> str:
     worst = max(max(s["model_error_ratio"]) for s in sims)
     inside, total = sum(s["coefficients_inside"] for s in sims), sum(s["coefficients"] for s in sims)
     slowest = max(s["fit_time_s"] for s in sims)
+    covered = [s["coverage"] for s in sims if s.get("coverage")]
     text = head + "\n".join(rows) + "\n\n"
     text += (f"`{ur['command']}`: {ur['held_out_s']:.1f} s held out; the data determined {ur['base_determined']} of "
              f"{ur['base_count']} base parameters (the rest stay near nominal); friction "
@@ -225,7 +233,17 @@ def calibration_block(root: Path) -> str:
              f"realistic plants of {', '.join(s['robot'] for s in sims)} (10 s of `impactid excite` motion, a held-out "
              f"free-motion run): the calibrated model's error is at most {worst:.2f} of the nominal's on every joint, "
              f"{inside} of {total} of the plants' friction and rotor-inertia coefficients lie within their 95 % "
-             f"intervals, the longest fit took {slowest:.0f} s.\n")
+             f"intervals, the longest fit took {slowest:.0f} s.")
+    if covered:
+        k, n = sum(c["k"] for c in covered), sum(c["n"] for c in covered)
+        text += (f" Over {covered[0]['realizations']} realizations of each plant {k} of {n} coefficients lie within "
+                 "their intervals (" + ", ".join(f"{s['robot']} {s['coverage']['k']}/{s['coverage']['n']}" for s in sims
+                                                 if s.get("coverage")) + ").")
+    if still:
+        text += (" The held-out half ends at rest: there the drives hold torque against static friction, which no "
+                 "model of the motion predicts, so those samples bound every model's p95 from below (the row \"lower bound\").")
+    text += "\n"
+
     panda = doc.get("real_panda")
     if panda:
         floors = panda["floor_p95_nm"]
@@ -237,6 +255,10 @@ def calibration_block(root: Path) -> str:
         for key, label in (("nominal", "nominal (example-robot-data)"), ("published", "published model (Gaz et al.)"),
                            ("calibrated", "calibrated")):
             text += f"| {label} [N·m] | " + " | ".join(f"{x:.2f}" for x in floors[key]) + " |\n"
+        noise = panda.get("velocity_noise_p95_nm")
+        if noise:
+            text += (f"| velocity noise alone (above {panda['noise_cutoff_hz']:g} Hz), calibrated [N·m] | "
+                     + " | ".join(f"{x:.2f}" for x in noise["calibrated"]) + " |\n")
     return text
 
 
