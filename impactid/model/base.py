@@ -421,6 +421,17 @@ class RobotModel(ABC):
         """(M(q), bias_torque(q, q_dot)) in one call (shapes (..., n, n) and (..., n))."""
         return self.mass_matrix(q), self.bias_torque(q, qd)
 
+    def step_kernel(self) -> tuple[np.ndarray, int] | None:
+        """The model packed for the compiled streaming steps, or None when it has none.
+
+        Returns ``(packed, work)``: a float array (its entry 0 the kind: 0 the planar arm's analytic terms,
+        1 a serial chain of revolute joints) that :func:`impactid.model.kernels.model_inverse_dynamics` and
+        :func:`impactid.model.kernels.model_mass_and_bias` read, and the length of the scratch array they
+        need.  The compiled terms equal this model's own single-sample ones (tests); a model whose friction
+        has terms the kernels lack (:attr:`JointFriction.kernel_exact` false) has none.
+        """
+        return None
+
     def momentum_input(self, q: np.ndarray, qd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(p, w): the generalized momentum M q_dot and w = C^T q_dot - g - friction, so that
         p_dot = tau_m + w + tau_ext (the momentum observer's balance); each shaped like ``q``."""

@@ -187,6 +187,14 @@ class Planar3Model(RobotModel):
     def _kernel_args(self) -> tuple[np.ndarray, np.ndarray, float]:
         return self._kernel  # type: ignore[attr-defined]
 
+    def step_kernel(self) -> tuple[np.ndarray, int] | None:
+        """``[0, 3, gravity, theta (9), friction (10, or 13 with the armature)]`` and 18 scratch entries
+        (see :meth:`RobotModel.step_kernel`); None for a friction the kernels lack."""
+        if not self.friction.kernel_exact:
+            return None
+        theta, fric, grav = self._kernel  # type: ignore[attr-defined]
+        return np.concatenate([[0.0, 3.0, grav], theta, fric]), 18
+
     def mass_matrix(self, q: np.ndarray) -> np.ndarray:
         """Inertia matrix M(q), shape ``q.shape[:-1] + (3, 3)``, in kg m^2."""
         q = np.asarray(q, dtype=float)

@@ -240,6 +240,32 @@ class URDFModel(RobotModel):
             out = out + self.friction_torque(qd, q)
         return out
 
+    def step_kernel(self) -> tuple[np.ndarray, int] | None:
+        """The chain packed for the compiled streaming steps (:data:`impactid.model.kernels.CHAIN_BLOCK`): gravity,
+        per joint its placement, axis, link inertia and rotor inertia, then the friction; None for a branched
+        tree or a friction the kernels lack.  Its Newton-Euler pass equals Pinocchio's rnea to ~1e-13 relative
+        (tests)."""
+        cached = self.__dict__.get("_step_kernel")
+        if cached is not None:
+            return cached
+        from impactid.model.kernels import chain_work
+
+        model, n = self._model, self.n_joints
+        if not self.friction.kernel_exact or any(model.parents[k] != k - 1 for k in range(1, model.njoints)):
+            return None
+        parts = [[1.0, float(n)], np.asarray(model.gravity.linear, dtype=float)]
+        armature = np.asarray(model.armature, dtype=float)
+        for k in range(1, model.njoints):
+            placement, inertia = model.jointPlacements[k], model.inertias[k]
+            parts += [np.asarray(placement.rotation, dtype=float).ravel(), np.asarray(placement.translation, dtype=float),
+                      np.asarray(self._axes_local[k - 1], dtype=float), [float(inertia.mass)],
+                      np.asarray(inertia.lever, dtype=float), np.asarray(inertia.inertia, dtype=float).ravel(),
+                      [float(armature[k - 1])]]
+        parts.append(self.friction.as_array())
+        out = (np.ascontiguousarray(np.concatenate(parts)), chain_work(n))
+        self.__dict__["_step_kernel"] = out
+        return out
+
     def mass_and_bias(self, q: np.ndarray, qd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(M, C q_dot + g + friction) in one pass per sample."""
         q = self._check(q)

@@ -62,11 +62,36 @@ class _FunctionCache(caching.FunctionCache):
     _impl_class = _CacheImpl
 
 
-def jit(fn: Callable[..., Any]) -> Any:
-    """``numba.njit(fn)`` with its cache in :func:`cache_root` (never inside the package)."""
-    dispatcher = njit(fn)
+def jit(fn: Callable[..., Any] | None = None, **options: Any) -> Any:
+    """``numba.njit(fn, **options)`` with its cache in :func:`cache_root` (never inside the package).
+
+    ``@jit`` or ``@jit(inline="always")`` (numba's options: an inlined callee's array views then cost nothing,
+    where a call that passes them costs tens of nanoseconds each)."""
+    if fn is None:
+        return lambda f: jit(f, **options)
+    dispatcher = njit(fn, **options)
     try:
         dispatcher._cache = _FunctionCache(dispatcher.py_func)  # what Dispatcher.enable_caching() does
     except RuntimeError:  # numba found no usable locator: stay uncached
         pass
+    return dispatcher
+
+
+STEP_SIGNATURES = (
+    "int64(float64[::1], float64[::1], float64[::1], float64[::1], float64[::1])",
+    "int64(float64[::1], float64[:], float64[:], float64[:], float64[::1])",
+)
+"""The two signatures of a streaming step ``step(state, q, qd, tau, out) -> status``: contiguous and strided
+float64 vectors."""
+
+
+def seal(dispatcher: Any, signatures: tuple[str, ...] = STEP_SIGNATURES) -> Any:
+    """Compile ``dispatcher`` for ``signatures`` (from the cache when it holds them) and allow no other: a call
+    with other argument types (a list, another dtype, a matrix) then raises TypeError at once instead of
+    compiling at the control rate, and the caller converts.  Idempotent; returns the dispatcher."""
+    if not getattr(dispatcher, "_impactid_sealed", False):
+        for signature in signatures:
+            dispatcher.compile(signature)
+        dispatcher.disable_compile()
+        dispatcher._impactid_sealed = True
     return dispatcher
