@@ -137,6 +137,7 @@ class Estimator:
         self.dt_ = float(dt)
         self._load_friction = model.friction if model.friction.load_active else None  # checked once per run
         self._delay_cache: float | None = None
+        self._step = None  # a subclass's _reset_state may set a compiled step (see update)
         self._reset_state()
         return self
 
@@ -194,6 +195,24 @@ class Estimator:
         numpy.ndarray, shape (n_outputs,)
             External joint torques in N m (or the scalar residual in W for a scalar estimator).
         """
+        step = self._step
+        if step is not None:  # one compiled call: state in self._step_state, the model's terms compiled
+            out = self._step_out
+            try:
+                status = step(self._step_state, sample.q, sample.qd, getattr(sample, self._step_torque), out)
+            except TypeError:  # not float64 vectors (lists, another dtype, a missing signal): convert or say why
+                status = step(self._step_state, *self._step_inputs(sample), out)
+            if status == 4:  # the step's first sample needs Python (a Riccati solve, say): then the step again
+                self._step_start(sample)
+                status = step(self._step_state, *self._step_inputs(sample), out)
+            if status == 0:
+                return out.copy()
+            if status == 3:
+                n = self.model_.n_joints
+                raise ValueError(f"{self.id}: a sample needs {n} values of q, qd and {self._step_torque}, got "
+                                 f"{np.shape(sample.q)}, {np.shape(sample.qd)}, "
+                                 f"{np.shape(getattr(sample, self._step_torque))}")
+            self._raise_non_finite(sample)  # the step refused it before changing any state
         self._require_reset()
         if self._load_friction is not None:
             sample = dataclasses.replace(sample, tau_m=self._load_friction.transmitted(sample.tau_m, sample.qd))
@@ -201,6 +220,29 @@ class Estimator:
         if not math.isfinite(sum(out.tolist())):  # 0.2 µs; numpy's sum on a few entries costs 0.9
             self._raise_non_finite(sample)
         return out
+
+    # A compiled step (set by a subclass's _reset_state, after reset has cleared it): ``self._step(state, q, qd,
+    # tau, out) -> status`` sealed to float64 vectors (impactid.util.jit.seal), ``self._step_state`` its one state
+    # array (parameters, history, scratch), ``self._step_out`` the residual it writes, ``self._step_torque`` the
+    # sample's torque field.  Status 0: done; 1: a non-finite input, 2: a non-finite residual (the state is left
+    # as it was: call update again with a good sample, or reset); 3: the vectors do not have n entries.
+    _step: Any = None
+    _step_torque = "tau_m"
+
+    def _step_start(self, sample: Sample) -> None:
+        """Prepare the compiled step's state at its first sample (for a step that returns status 4)."""
+        raise NotImplementedError
+
+    def _step_inputs(self, sample: Sample) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """q, qd and the torque of ``sample`` as contiguous float64 vectors, for the compiled step."""
+        tau = getattr(sample, self._step_torque, None)
+        if tau is None:
+            raise ValueError(f"{self.id}: the sample has no {self._step_torque!r}")
+        out = []
+        for value in (sample.q, sample.qd, tau):
+            arr = np.ascontiguousarray(value, dtype=float)
+            out.append(arr if arr.ndim == 1 else np.zeros(0))  # a matrix is refused by the step (status 3)
+        return out[0], out[1], out[2]
 
     def _raise_non_finite(self, sample: Sample) -> None:
         self._check_sample(sample, hint="; call reset() to restart")

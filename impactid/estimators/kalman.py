@@ -35,11 +35,13 @@ is checked before it reaches the filter.
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
 
-from impactid.util.jit import jit
+from impactid.model.kernels import model_mass_and_bias
+from impactid.util.jit import jit, seal
 from impactid.estimators.base import Estimator
 from impactid.io.log import Log, Sample
 
@@ -241,6 +243,66 @@ def kinematic_run(meas: np.ndarray, x0: np.ndarray, p0: np.ndarray, f: np.ndarra
     return out
 
 
+HEAD = 8
+"""The compiled step's state array: [dt, started, load friction on, its smoothing, n, scratch length, torque noise,
+velocity variance], [random-walk variance, 0 ...] to 16, then x (2 n), P (4 n^2), M and u = tau_m - bias of the
+previous sample (n^2, n), the load coefficients, scratch (transmitted torque, bias: 2 n), the model's scratch and
+the packed model."""
+
+
+@jit
+def disturbance_stream_step(state: np.ndarray, q: np.ndarray, qd: np.ndarray, tau: np.ndarray, out: np.ndarray) -> int:
+    """One streaming step of the disturbance filter (the arithmetic of :meth:`KalmanEstimator._update_disturbance`
+    with the numba engine): status 0 done, 1/2 a non-finite input/estimate (state unchanged), 3 a vector without n
+    entries, 4 the first sample (the caller sets x and P, marks state[1] = -1 and calls again)."""
+    n = out.shape[0]
+    if q.shape[0] != n or qd.shape[0] != n or tau.shape[0] != n:
+        return 3
+    for i in range(n):
+        if not (math.isfinite(q[i]) and math.isfinite(qd[i]) and math.isfinite(tau[i])):
+            return 1
+    if state[1] == 0.0:
+        return 4
+    h = 2 * HEAD
+    m2 = 2 * n
+    nw = int(state[5])
+    x = state[h:h + m2]
+    o = h + m2
+    p = state[o:o + m2 * m2].reshape((m2, m2))
+    o += m2 * m2
+    m_prev = state[o:o + n * n]
+    o += n * n
+    u_prev = state[o:o + n]
+    o += n
+    load = state[o:o + n]
+    o += n
+    tau_t, bias = state[o:o + n], state[o + n:o + 2 * n]
+    o += 2 * n
+    work = state[o:o + nw]
+    packed = state[o + nw:]
+    if state[1] > 0.0:
+        x_new = x.copy()
+        p_new = p.copy()
+        disturbance_step(x_new, p_new, m_prev.reshape((n, n)), u_prev, qd, state[0], state[6], state[8], state[7])
+        for i in range(m2):
+            if not math.isfinite(x_new[i]):
+                return 2
+        x[:] = x_new
+        p[:, :] = p_new
+    if state[2] != 0.0:  # the model's load-dependent friction (JointFriction.transmitted)
+        for i in range(n):
+            tau_t[i] = tau[i] - load[i] * abs(tau[i]) * math.tanh(qd[i] / state[3])
+    else:
+        for i in range(n):
+            tau_t[i] = tau[i]
+    model_mass_and_bias(packed, q, qd, work, m_prev, bias)
+    for i in range(n):
+        u_prev[i] = tau_t[i] - bias[i]
+        out[i] = x[n + i]
+    state[1] = 1.0
+    return 0
+
+
 class KalmanEstimator(Estimator):
     """Kalman-filtered external torque (see the module docstring for the two designs).
 
@@ -324,6 +386,28 @@ class KalmanEstimator(Estimator):
         self._p = np.zeros((0, 0))
         self._prev: tuple[np.ndarray, np.ndarray] | None = None
         self.kf_ = self._filterpy() if self.engine == "filterpy" else None
+        kernel = self.model_.step_kernel() if self.design == "disturbance" and self.engine == "numba" else None
+        if kernel is not None:  # streaming runs compiled (Estimator.update); _update stays the reference
+            packed, nw = kernel
+            friction = self.model_.friction
+            head = [dt, 0.0, float(friction.load_active), float(friction.smoothing), float(n), float(nw),
+                    float(self.torque_noise), float(self.velocity_noise) ** 2, self._q_walk] + [0.0] * (HEAD - 1)
+            load = np.asarray(friction.load, dtype=float) if friction.load_active else np.zeros(n)
+            self._step_state = np.concatenate([head, np.zeros(2 * n + 4 * n * n + n * n + n), load,
+                                               np.zeros(2 * n + nw), packed])
+            self._step_out = np.zeros(n)
+            self._step = seal(disturbance_stream_step)
+
+    def _step_start(self, sample: Sample) -> None:
+        """The first sample of the compiled step: x = [q_dot, 0] and the steady-state covariance at q."""
+        q, qd, _ = self._step_inputs(sample)
+        n = self.model_.n_joints
+        h = 2 * HEAD
+        state = self._step_state
+        state[h:h + n] = qd
+        state[h + n:h + 2 * n] = 0.0
+        state[h + 2 * n:h + 2 * n + 4 * n * n] = self._steady_covariance(q).ravel()
+        state[1] = -1.0
 
     def _filterpy(self):  # type: ignore[no-untyped-def]
         from filterpy.kalman import KalmanFilter

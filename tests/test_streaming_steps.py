@@ -1,0 +1,131 @@
+"""The compiled streaming steps (issue 25): their model terms against the models (and thereby the PyBullet-checked
+code), and each estimator's compiled ``update`` against its Python reference ``_update``, sample by sample."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from impactid.comparison.speed import speed_log
+from impactid.estimators import make
+from impactid.model import nominal_model
+from impactid.model import kernels
+from impactid.model.base import JointFriction
+
+ROBOTS = ("planar3", "iiwa", "panda", "ur5")
+
+
+def _with_friction(model, load: bool = True):  # type: ignore[no-untyped-def]
+    n = model.n_joints
+    friction = JointFriction(viscous=tuple(0.1 + 0.05 * i for i in range(n)), coulomb=tuple(0.3 + 0.1 * i for i in range(n)),
+                             smoothing=0.02, offset=tuple(0.01 * (-1) ** i for i in range(n)),
+                             load=tuple(0.02 for _ in range(n)) if load else ())
+    model = model.with_friction(friction)
+    armature = tuple(0.01 * (i + 1) for i in range(n))
+    if model.planar:
+        return dataclasses.replace(model, armature=armature)
+    return model.with_armature(armature)
+
+
+def _models(robot: str):  # type: ignore[no-untyped-def]
+    model = nominal_model(robot, "exact")
+    return [model, _with_friction(model)]
+
+
+@pytest.mark.parametrize("robot", ROBOTS)
+def test_compiled_terms_equal_the_model(robot: str) -> None:
+    """Inverse dynamics, M and C q_dot + g + friction of the packed model equal the model's own over random
+    states (planar: bit for bit with its single-sample kernels; URDF: Pinocchio's rnea/crba to 1e-12 relative)."""
+    rng = np.random.default_rng(7)
+    for model in _models(robot):
+        packed, nw = model.step_kernel()
+        n = model.n_joints
+        work, out, m, h = np.zeros(nw), np.zeros(n), np.zeros(n * n), np.zeros(n)
+        for _ in range(100):
+            q, qd, qdd = rng.uniform(-3, 3, (3, n))
+            kernels.model_inverse_dynamics(packed, q, qd, qdd, work, out)
+            kernels.model_mass_and_bias(packed, q, qd, work, m, h)
+            ref = model.inverse_dynamics(q, qd, qdd)
+            m_ref, h_ref = model.mass_and_bias(q, qd)
+            if model.planar:
+                assert np.array_equal(out, ref) and np.array_equal(m, m_ref.ravel()) and np.array_equal(h, h_ref)
+                # and the vectorized (numpy) model, a different evaluation order
+                assert np.allclose(out, model.inverse_dynamics(q[None], qd[None], qdd[None])[0], rtol=1e-12, atol=1e-12)
+            else:
+                scale = np.abs(ref).max() + 1.0
+                assert np.abs(out - ref).max() <= 1e-12 * scale
+                assert np.abs(m - m_ref.ravel()).max() <= 1e-12 * np.abs(m_ref).max()
+                assert np.abs(h - h_ref).max() <= 1e-12 * (np.abs(h_ref).max() + 1.0)
+
+
+def test_no_kernel_for_friction_the_kernels_lack() -> None:
+    model = nominal_model("planar3", "exact")
+    stribeck = model.with_friction(JointFriction(viscous=(0.1,) * 3, coulomb=(0.2,) * 3, stribeck=(0.1,) * 3))
+    assert stribeck.step_kernel() is None
+    est = make("momentum").reset(stribeck, 1e-3)
+    assert est._step is None  # the Python path, as before
+
+
+def _pair(name: str, model, dt: float, **params):  # type: ignore[no-untyped-def]
+    fast = make(name, **params).reset(model, dt)
+    ref = make(name, **params).reset(model, dt)
+    assert fast._step is not None
+    ref._step = None  # Estimator.update then runs the Python reference, _update
+    return fast, ref
+
+
+@pytest.mark.parametrize("name", ["momentum", "kalman"])
+@pytest.mark.parametrize("robot", ["planar3", "iiwa"])
+def test_compiled_update_equals_reference(name: str, robot: str) -> None:
+    """The compiled update returns the residual of the Python update: bit for bit on the planar arm's exact model
+    (the same arithmetic); to 1e-12 relative on a URDF robot (compiled Newton-Euler vs Pinocchio) and with load
+    friction (tanh from libm vs numpy)."""
+    log = speed_log(duration=1.5, robot=robot)
+    for k, model in enumerate(_models(robot)):
+        fast, ref = _pair(name, model, log.dt)
+        a = np.array([fast.update(s) for s in log.samples()])
+        b = np.array([ref.update(s) for s in log.samples()])
+        if robot == "planar3" and k == 0:
+            assert np.array_equal(a, b)
+        else:
+            assert np.abs(a - b).max() <= 1e-12 * np.abs(b).max() + 1e-12, np.abs(a - b).max()
+        assert not np.shares_memory(a, fast._step_out)
+
+
+@pytest.mark.parametrize("name", ["momentum", "kalman"])
+def test_nan_refused_without_poisoning_the_state(name: str) -> None:
+    """A non-finite input raises the same one-line error and leaves the state as it was: the next good samples
+    give the residual of a run that never saw the bad one."""
+    log = speed_log(duration=0.2)
+    model = nominal_model("planar3", "exact")
+    fast, ref = _pair(name, model, log.dt)
+    for k in range(log.n_samples):
+        s = log.sample(k)
+        if k == 50:
+            qd = np.array(s.qd)
+            qd[1] = np.nan
+            with pytest.raises(ValueError, match=r"non-finite input 'qd'") as info:
+                fast.update(dataclasses.replace(s, qd=qd))
+            assert "\n" not in str(info.value)
+            continue
+        a, b = fast.update(s), ref.update(s) if k != 50 else None
+        assert np.array_equal(a, b)
+
+
+@pytest.mark.parametrize("name", ["momentum", "kalman"])
+def test_other_input_types(name: str) -> None:
+    """Lists, float32 and strided vectors are converted (the same residual); wrong lengths are a one-line error."""
+    log = speed_log(duration=0.1)
+    model = nominal_model("planar3", "exact")
+    fast, ref = _pair(name, model, log.dt)
+    qd_f = np.asfortranarray(log.qd)
+    for k in range(log.n_samples):
+        s = log.sample(k)
+        odd = dataclasses.replace(s, q=list(s.q), qd=qd_f[k], tau_m=s.tau_m.astype(np.float32).astype(float)
+                                  if k % 2 else s.tau_m)
+        assert np.array_equal(fast.update(odd), ref.update(odd))
+    with pytest.raises(ValueError, match="needs 3 values") as info:
+        fast.update(dataclasses.replace(log.sample(0), q=np.zeros(2)))
+    assert "\n" not in str(info.value)
