@@ -98,9 +98,19 @@ def kf_step(x: np.ndarray, p: np.ndarray, f: np.ndarray, bu: np.ndarray, q: np.n
 def _inverse(a: np.ndarray) -> np.ndarray:
     """Inverse of a small symmetric positive-definite matrix by Gauss-Jordan elimination with partial
     pivoting (no LAPACK call: a few hundred flops for n = 3, no per-call overhead)."""
+    inv = np.empty(a.shape)
+    _inverse_into(a, a.copy(), inv)
+    return inv
+
+
+@jit(inline="always")
+def _inverse_into(a: np.ndarray, m: np.ndarray, inv: np.ndarray) -> None:
+    """:func:`_inverse` into ``inv`` with ``m`` (a's shape) as scratch: the same arithmetic, no allocation."""
     n = a.shape[0]
-    m = a.copy()
-    inv = np.eye(n)
+    for r in range(n):
+        for c in range(n):
+            m[r, c] = a[r, c]
+            inv[r, c] = 1.0 if r == c else 0.0
     for col in range(n):
         piv = col
         for r in range(col + 1, n):
@@ -121,7 +131,6 @@ def _inverse(a: np.ndarray) -> np.ndarray:
                     for c in range(n):
                         m[r, c] -= f * m[col, c]
                         inv[r, c] -= f * inv[col, c]
-    return inv
 
 
 @jit
@@ -137,7 +146,21 @@ def disturbance_step(x: np.ndarray, p: np.ndarray, m_prev: np.ndarray, u_prev: n
     """
     n = z.size
     m2 = 2 * n
-    g = _inverse(m_prev)
+    disturbance_step_into(x, p, m_prev, u_prev, z, dt, torque_noise, q_walk, r_var, np.empty((n, n)),
+                          np.empty((n, n)), np.empty((m2, m2)), np.empty((m2, m2)), np.empty((n, n)),
+                          np.empty((n, n)), np.empty((n, n)), np.empty((m2, n)), np.empty(n), np.empty((m2, m2)))
+
+
+@jit(inline="always")
+def disturbance_step_into(x: np.ndarray, p: np.ndarray, m_prev: np.ndarray, u_prev: np.ndarray, z: np.ndarray,
+                          dt: float, torque_noise: float, q_walk: float, r_var: float, g: np.ndarray, w1: np.ndarray,
+                          fp: np.ndarray, pp: np.ndarray, s: np.ndarray, w2: np.ndarray, si: np.ndarray, k: np.ndarray,
+                          innov: np.ndarray, m1: np.ndarray) -> None:
+    """:func:`disturbance_step` with its scratch given (g, w1, s, w2, si (n, n); fp, pp, m1 (2n, 2n); k (2n, n);
+    innov (n,)): the same arithmetic, no allocation."""
+    n = z.size
+    m2 = 2 * n
+    _inverse_into(m_prev, w1, g)
     for i in range(n):
         for j in range(n):
             g[i, j] *= dt
@@ -147,14 +170,18 @@ def disturbance_step(x: np.ndarray, p: np.ndarray, m_prev: np.ndarray, u_prev: n
         for j in range(n):
             acc += g[i, j] * (x[n + j] + u_prev[j])
         x[i] += acc
-    fp = p.copy()
+    for r in range(m2):
+        for c in range(m2):
+            fp[r, c] = p[r, c]
     for i in range(n):
         for c in range(m2):
             acc = 0.0
             for j in range(n):
                 acc += g[i, j] * p[n + j, c]
             fp[i, c] += acc
-    pp = fp.copy()
+    for r in range(m2):
+        for c in range(m2):
+            pp[r, c] = fp[r, c]
     for r in range(m2):
         for c in range(n):
             acc = 0.0
@@ -170,20 +197,17 @@ def disturbance_step(x: np.ndarray, p: np.ndarray, m_prev: np.ndarray, u_prev: n
             pp[i, c] += sig2 * acc
         pp[n + i, n + i] += q_walk
     # update: K = P H^T S^-1, x += K (z - H x), P = (I - K H) P (I - K H)^T + K R K^T
-    s = np.empty((n, n))
     for i in range(n):
         for j in range(n):
             s[i, j] = pp[i, j]
         s[i, i] += r_var
-    si = _inverse(s)
-    k = np.zeros((m2, n))
+    _inverse_into(s, w2, si)
     for r in range(m2):
         for c in range(n):
             acc = 0.0
             for j in range(n):
                 acc += pp[r, j] * si[j, c]
             k[r, c] = acc
-    innov = np.empty(n)
     for i in range(n):
         innov[i] = z[i] - x[i]
     for r in range(m2):
@@ -191,7 +215,9 @@ def disturbance_step(x: np.ndarray, p: np.ndarray, m_prev: np.ndarray, u_prev: n
         for j in range(n):
             acc += k[r, j] * innov[j]
         x[r] += acc
-    m1 = pp.copy()
+    for r in range(m2):
+        for c in range(m2):
+            m1[r, c] = pp[r, c]
     for r in range(m2):
         for c in range(m2):
             acc = 0.0
@@ -243,63 +269,106 @@ def kinematic_run(meas: np.ndarray, x0: np.ndarray, p0: np.ndarray, f: np.ndarra
     return out
 
 
-HEAD = 8
-"""The compiled step's state array: [dt, started, load friction on, its smoothing, n, scratch length, torque noise,
-velocity variance], [random-walk variance, 0 ...] to 16, then x (2 n), P (4 n^2), M and u = tau_m - bias of the
-previous sample (n^2, n), the load coefficients, scratch (transmitted torque, bias: 2 n), the model's scratch and
-the packed model."""
+HEAD = 10
+"""Row 0 of the compiled step's state: dt, started, load friction on, its smoothing, n, the model's scratch length,
+the torque noise, the velocity variance, the random-walk variance, the packed model's length."""
+
+STEP_SIGNATURES = (
+    "int64(float64[:, ::1], float64[::1], float64[::1], float64[::1], float64[::1])",
+    "int64(float64[:, ::1], float64[:], float64[:], float64[:], float64[::1])",
+)
+
+
+def _rows(n: int) -> dict[str, int]:
+    """First row of each block of the step's 2-D state (a matrix is a block of rows: a view, no reshape)."""
+    m2 = 2 * n
+    sizes = [("head", 1), ("x", 1), ("p", m2), ("m_prev", n), ("vectors", 1), ("x_new", 1), ("p_new", m2), ("g", n),
+             ("w1", n), ("s", n), ("w2", n), ("si", n), ("fp", m2), ("pp", m2), ("m1", m2), ("k", m2), ("work", 1),
+             ("packed", 1)]
+    out, row = {}, 0
+    for name, size in sizes:
+        out[name] = row
+        row += size
+    out["total"] = row
+    return out
 
 
 @jit
 def disturbance_stream_step(state: np.ndarray, q: np.ndarray, qd: np.ndarray, tau: np.ndarray, out: np.ndarray) -> int:
     """One streaming step of the disturbance filter (the arithmetic of :meth:`KalmanEstimator._update_disturbance`
     with the numba engine): status 0 done, 1/2 a non-finite input/estimate (state unchanged), 3 a vector without n
-    entries, 4 the first sample (the caller sets x and P, marks state[1] = -1 and calls again)."""
+    entries, 4 the first sample (the caller sets x and P, marks state[0, 1] = -1 and calls again).
+
+    ``state`` is 2-D, its blocks of rows in the order of :func:`_rows`: the header, x (2n), P (2n x 2n), M of the
+    previous sample (n x n), a row of vectors (u = tau_m - bias of the previous sample, the load coefficients, the
+    transmitted torque, the bias, M flat, the innovation), then the filter's scratch, the model's scratch, the
+    packed model.
+    """
     n = out.shape[0]
     if q.shape[0] != n or qd.shape[0] != n or tau.shape[0] != n:
         return 3
     for i in range(n):
         if not (math.isfinite(q[i]) and math.isfinite(qd[i]) and math.isfinite(tau[i])):
             return 1
-    if state[1] == 0.0:
+    head = state[0]
+    if head[1] == 0.0:
         return 4
-    h = 2 * HEAD
     m2 = 2 * n
-    nw = int(state[5])
-    x = state[h:h + m2]
-    o = h + m2
-    p = state[o:o + m2 * m2].reshape((m2, m2))
-    o += m2 * m2
-    m_prev = state[o:o + n * n]
-    o += n * n
-    u_prev = state[o:o + n]
-    o += n
-    load = state[o:o + n]
-    o += n
-    tau_t, bias = state[o:o + n], state[o + n:o + 2 * n]
-    o += 2 * n
-    work = state[o:o + nw]
-    packed = state[o + nw:]
-    if state[1] > 0.0:
-        x_new = x.copy()
-        p_new = p.copy()
-        disturbance_step(x_new, p_new, m_prev.reshape((n, n)), u_prev, qd, state[0], state[6], state[8], state[7])
+    r = 1
+    x = state[r, :m2]
+    r += 1
+    p = state[r:r + m2, :m2]
+    r += m2
+    m_prev = state[r:r + n, :n]
+    r += n
+    vec = state[r]
+    u_prev, load, tau_t, bias = vec[0:n], vec[n:2 * n], vec[2 * n:3 * n], vec[3 * n:4 * n]
+    m_flat, innov = vec[4 * n:4 * n + n * n], vec[4 * n + n * n:5 * n + n * n]
+    r += 1
+    x_new = state[r, :m2]
+    r += 1
+    p_new = state[r:r + m2, :m2]
+    r += m2
+    g = state[r:r + n, :n]
+    w1 = state[r + n:r + 2 * n, :n]
+    s = state[r + 2 * n:r + 3 * n, :n]
+    w2 = state[r + 3 * n:r + 4 * n, :n]
+    si = state[r + 4 * n:r + 5 * n, :n]
+    r += 5 * n
+    fp = state[r:r + m2, :m2]
+    pp = state[r + m2:r + 2 * m2, :m2]
+    m1 = state[r + 2 * m2:r + 3 * m2, :m2]
+    k = state[r + 3 * m2:r + 4 * m2, :n]
+    r += 4 * m2
+    work = state[r, :int(head[5])]
+    packed = state[r + 1, :int(head[9])]
+    if head[1] > 0.0:
+        for i in range(m2):
+            x_new[i] = x[i]
+            for j in range(m2):
+                p_new[i, j] = p[i, j]
+        disturbance_step_into(x_new, p_new, m_prev, u_prev, qd, head[0], head[6], head[8], head[7], g, w1, fp, pp, s,
+                              w2, si, k, innov, m1)
         for i in range(m2):
             if not math.isfinite(x_new[i]):
                 return 2
-        x[:] = x_new
-        p[:, :] = p_new
-    if state[2] != 0.0:  # the model's load-dependent friction (JointFriction.transmitted)
+        for i in range(m2):
+            x[i] = x_new[i]
+            for j in range(m2):
+                p[i, j] = p_new[i, j]
+    if head[2] != 0.0:  # the model's load-dependent friction (JointFriction.transmitted)
         for i in range(n):
-            tau_t[i] = tau[i] - load[i] * abs(tau[i]) * math.tanh(qd[i] / state[3])
+            tau_t[i] = tau[i] - load[i] * abs(tau[i]) * math.tanh(qd[i] / head[3])
     else:
         for i in range(n):
             tau_t[i] = tau[i]
-    model_mass_and_bias(packed, q, qd, work, m_prev, bias)
+    model_mass_and_bias(packed, q, qd, work, m_flat, bias)
     for i in range(n):
         u_prev[i] = tau_t[i] - bias[i]
         out[i] = x[n + i]
-    state[1] = 1.0
+        for j in range(n):
+            m_prev[i, j] = m_flat[n * i + j]
+    head[1] = 1.0
     return 0
 
 
@@ -390,24 +459,30 @@ class KalmanEstimator(Estimator):
         if kernel is not None:  # streaming runs compiled (Estimator.update); _update stays the reference
             packed, nw = kernel
             friction = self.model_.friction
-            head = [dt, 0.0, float(friction.load_active), float(friction.smoothing), float(n), float(nw),
-                    float(self.torque_noise), float(self.velocity_noise) ** 2, self._q_walk] + [0.0] * (HEAD - 1)
-            load = np.asarray(friction.load, dtype=float) if friction.load_active else np.zeros(n)
-            self._step_state = np.concatenate([head, np.zeros(2 * n + 4 * n * n + n * n + n), load,
-                                               np.zeros(2 * n + nw), packed])
+            rows = _rows(n)
+            width = max(HEAD, 2 * n, 5 * n + n * n, nw, packed.size)
+            state = np.zeros((rows["total"], width))
+            state[0] = 0.0
+            state[0, :HEAD] = [dt, 0.0, float(friction.load_active), float(friction.smoothing), float(n), float(nw),
+                               float(self.torque_noise), float(self.velocity_noise) ** 2, self._q_walk,
+                               float(packed.size)]
+            if friction.load_active:
+                state[rows["vectors"], n:2 * n] = friction.load
+            state[rows["packed"], :packed.size] = packed
+            self._step_state = state
             self._step_out = np.zeros(n)
-            self._step = seal(disturbance_stream_step)
+            self._step = seal(disturbance_stream_step, STEP_SIGNATURES)
 
     def _step_start(self, sample: Sample) -> None:
         """The first sample of the compiled step: x = [q_dot, 0] and the steady-state covariance at q."""
         q, qd, _ = self._step_inputs(sample)
         n = self.model_.n_joints
-        h = 2 * HEAD
+        rows = _rows(n)
         state = self._step_state
-        state[h:h + n] = qd
-        state[h + n:h + 2 * n] = 0.0
-        state[h + 2 * n:h + 2 * n + 4 * n * n] = self._steady_covariance(q).ravel()
-        state[1] = -1.0
+        state[rows["x"], :n] = qd
+        state[rows["x"], n:2 * n] = 0.0
+        state[rows["p"]:rows["p"] + 2 * n, :2 * n] = self._steady_covariance(q)
+        state[0, 1] = -1.0
 
     def _filterpy(self):  # type: ignore[no-untyped-def]
         from filterpy.kalman import KalmanFilter
