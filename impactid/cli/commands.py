@@ -381,9 +381,14 @@ def cmd_robots(args: argparse.Namespace) -> int:
 
 
 # ------------------------------------------------------------------------------------------ speed
+def _one_line_text(exc: BaseException) -> str:
+    text = " ".join(str(exc).split())
+    return text or type(exc).__name__
+
+
 def cmd_speed(args: argparse.Namespace) -> int:
     """Time every estimator on a 10 s, 1 kHz log, and the 3-D localization of an event."""
-    from impactid.comparison.speed import measure_localization, measure_speed
+    from impactid.comparison.speed import measure_localization, measure_monitor, measure_speed
     from impactid.estimators import available, get_class
     from impactid.robots import get_robot
 
@@ -395,6 +400,10 @@ def cmd_speed(args: argparse.Namespace) -> int:
         get_class(name)  # fail early, in one line, on an unknown id
     results: dict[str, Any] = {"robot": spec.name, "estimators": measure_speed(
         [(name, name, {}) for name in names], repeats=args.repeats, robot=spec.name)}
+    try:
+        results["monitor"] = measure_monitor(spec.name, repeats=args.repeats)
+    except Exception as exc:  # noqa: BLE001 - a robot whose impact cannot be simulated is timed without it
+        results["monitor"] = {"notes": [f"no Monitor.step timing: {_one_line_text(exc)}"]}
     if not spec.planar:
         results["localization"] = measure_localization(spec.name, repeats=args.repeats)
     if args.json:
@@ -406,6 +415,13 @@ def cmd_speed(args: argparse.Namespace) -> int:
         ref = row.get("reference_us_per_sample")
         print(f"{'':<{len(spec.name) + 1}} {name:<16} {row['update_p50_us']:>16.2f} {row['update_p99_us']:>10.2f} "
               f"{row['update_us']:>10.2f} {row['batch_us_per_sample']:>18.3f} {'' if ref is None else f'{ref:.3f}':>16}")
+    mon = results["monitor"]
+    if "step_p50_us" in mon:
+        ident = "" if mon["identify_step_ms"] is None else f"; a step that identifies an event: {mon['identify_step_ms']:.1f} ms"
+        print(f"  Monitor.step ({mon['estimator']}, detection and isolation): p50 {mon['step_p50_us']:.2f} us, p99 "
+              f"{mon['step_p99_us']:.2f} us, max {mon['step_max_us']:.1f} us over {mon['n_steps']} steps{ident}")
+    else:
+        print("  " + "; ".join(mon["notes"]))
     if "localization" in results:
         loc = results["localization"]
         parts = []

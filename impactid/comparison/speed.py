@@ -136,6 +136,64 @@ def _time_one(est: Any, model: Any, log: Log, samples: list[Any], repeats: int) 
     }
 
 
+def measure_monitor(robot: str, estimator: str = "momentum", repeats: int = 3, seed: int = 0,
+                    sensors: str = "realistic") -> dict[str, Any]:
+    """Cost of :meth:`impactid.identification.monitor.Monitor.step` per sample, as a user calling it pays (the
+    arrays of one sample in, the events out), on a simulated impact (``sensors`` noise, thresholds calibrated on the
+    stream's first 0.25 s as the monitor does), with the garbage collector paused, from the repeat whose p99 is
+    lowest.
+
+    ``step_p50_us`` / ``step_p99_us`` / ``step_max_us`` cover every step after the calibration segment except those
+    that identify a closed event (detection and isolation: the estimator's update, the thresholds, the detection
+    with its provisional link); ``identify_step_ms`` is the slowest step that identified an event (the stage's
+    solver, once per event), ``detections`` / ``identifications`` what the stream produced.
+    """
+    import gc
+
+    from impactid.identification.monitor import Monitor
+    from impactid.model import nominal_model
+    from impactid.plant import random_scenario, simulate
+    from impactid.robots import get_robot
+
+    spec = get_robot(robot)
+    model = nominal_model(spec, "exact")
+    rng = [np.random.default_rng(s) for s in np.random.SeedSequence([seed, 25]).spawn(2)]
+    log = simulate(random_scenario(rng[0], link=min(3, spec.n_joints), robot=spec, sensors=sensors,
+                                   force_range=(100.0, 200.0)), rng[1])
+    mon = Monitor(model, make(estimator), log.dt)
+    rows = [(float(log.t[k]), log.q[k], log.qd[k], log.tau_m[k]) for k in range(log.n_samples)]
+    clock = time.perf_counter
+    best: dict[str, Any] | None = None
+    gc_was = gc.isenabled()
+    for _ in range(repeats):
+        mon.reset()
+        times = np.empty(len(rows))
+        kinds: list[str] = [""] * len(rows)
+        gc.disable()
+        try:
+            for k, (t, q, qd, tau) in enumerate(rows):
+                t0 = clock()
+                events = mon.step(t, q, qd, tau)
+                times[k] = clock() - t0
+                if events:
+                    kinds[k] = events[-1].kind
+        finally:
+            if gc_was:
+                gc.enable()
+        plain = np.array([k >= mon.n_calibration and kinds[k] != "identification" for k in range(len(rows))])
+        ident = [times[k] for k in range(len(rows)) if kinds[k] == "identification"]
+        row = {"step_p50_us": 1e6 * float(np.percentile(times[plain], 50)),
+               "step_p99_us": 1e6 * float(np.percentile(times[plain], 99)),
+               "step_max_us": 1e6 * float(times[plain].max()),
+               "identify_step_ms": 1e3 * float(max(ident)) if ident else None,
+               "detections": kinds.count("detection"), "identifications": len(ident),
+               "n_steps": int(plain.sum()), "estimator": estimator}
+        if best is None or row["step_p99_us"] < best["step_p99_us"]:
+            best = row
+    assert best is not None
+    return best
+
+
 def measure_localization(robot: str, repeats: int = 3, seed: int = 0) -> dict[str, Any]:
     """Cost of 3-D localization on one simulated impact of ``robot``: the line of action per event (a
     link-7/6 contact: the wrench's lines, their crossings with the surfaces and the 3-D fit of each crossing over
