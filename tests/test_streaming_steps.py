@@ -129,3 +129,17 @@ def test_other_input_types(name: str) -> None:
     with pytest.raises(ValueError, match="needs 3 values") as info:
         fast.update(dataclasses.replace(log.sample(0), q=np.zeros(2)))
     assert "\n" not in str(info.value)
+
+
+@pytest.mark.parametrize("name", ["momentum", "kalman", "direct"])
+def test_update_arrays_is_update(name: str) -> None:
+    """update_arrays (what Monitor.step calls) gives update's residual and errors, with or without a compiled step."""
+    log = speed_log(duration=0.2)
+    model = nominal_model("planar3", "exact")
+    a, b = make(name).reset(model, log.dt), make(name).reset(model, log.dt)
+    for k in range(log.n_samples):
+        s = dataclasses.replace(log.sample(k), qdd=None)
+        assert np.array_equal(a.update_arrays(s.t, s.q, s.qd, s.tau_m), b.update(s))
+    with pytest.raises(ValueError, match=r"non-finite input 'tau_m' at t=1\.5") as info:
+        a.update_arrays(1.5, log.q[0], log.qd[0], [0.0, np.inf, 0.0])
+    assert "\n" not in str(info.value)

@@ -244,6 +244,22 @@ class Estimator:
             out.append(arr if arr.ndim == 1 else np.zeros(0))  # a matrix is refused by the step (status 3)
         return out[0], out[1], out[2]
 
+    def update_arrays(self, t: float, q: Any, qd: Any, tau_m: Any) -> np.ndarray:
+        """:meth:`update` from the vectors a control loop holds (no :class:`Sample` to build when the estimator
+        streams through a compiled step on the motor torque; otherwise ``update(Sample(...))``).  The same residual,
+        the same errors."""
+        step = self._step
+        if step is not None and self._step_torque == "tau_m":
+            out = self._step_out
+            try:
+                status = step(self._step_state, q, qd, tau_m, out)
+            except TypeError:
+                status = -1
+            if status == 0:
+                return out.copy()
+        return self.update(Sample(t=t, q=np.asarray(q, dtype=float), qd=np.asarray(qd, dtype=float), qdd=None,
+                                  tau_m=np.asarray(tau_m, dtype=float)))
+
     def _raise_non_finite(self, sample: Sample) -> None:
         self._check_sample(sample, hint="; call reset() to restart")
         raise ValueError(f"{self.id}: the residual became non-finite at t={sample.t!r}")

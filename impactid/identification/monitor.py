@@ -219,6 +219,7 @@ class Monitor:
             return
         self._thr = self.thresholds.tolist()
         self._quiet = (self.config.detector.release * self.thresholds).tolist()
+        self._thr_min, self._quiet_min = min(self._thr), min(self._quiet)  # a shortcut for the channel loops
 
     @property
     def collisions(self) -> list[Event]:
@@ -257,10 +258,13 @@ class Monitor:
         if self._finished:
             raise ValueError("the stream was finished; call reset() to start another")
         q = np.asarray(q, dtype=float)
-        sample = Sample(t=t, q=q, qd=np.asarray(qd, dtype=float), tau_m=np.asarray(tau_m, dtype=float),
-                        qdd=None if qdd is None else np.asarray(qdd, dtype=float),
-                        base_wrench=None if base_wrench is None else np.asarray(base_wrench, dtype=float))
-        r = self.estimator.update(sample)
+        if qdd is None and base_wrench is None:  # the common case: no Sample to build for a compiled step
+            r = self.estimator.update_arrays(t, q, qd, tau_m)
+        else:
+            sample = Sample(t=t, q=q, qd=np.asarray(qd, dtype=float), tau_m=np.asarray(tau_m, dtype=float),
+                            qdd=None if qdd is None else np.asarray(qdd, dtype=float),
+                            base_wrench=None if base_wrench is None else np.asarray(base_wrench, dtype=float))
+            r = self.estimator.update(sample)
         values = r.tolist()  # the buffers keep plain floats: copies (a caller may reuse its arrays), exact
         self._last_t = t
         k = self.n_samples
@@ -276,10 +280,11 @@ class Monitor:
                 self._calibrate()
             return []
         if self._active is None:  # idle: does an excursion above the thresholds start or go on?
-            for x, h in zip(values, self._thr):
-                if x > h or -x > h:
-                    break
+            if max(values) <= self._thr_min and -min(values) <= self._thr_min:
+                above = False  # every channel within the lowest threshold (the common case, two C calls)
             else:
+                above = any(x > h or -x > h for x, h in zip(values, self._thr))
+            if not above:
                 self._run_start = -1
                 if k - self._base > self._trim_at:
                     self._trim(k)
@@ -292,10 +297,11 @@ class Monitor:
             self._quiet_start = -1
             out = [self._detection(k)]
         else:  # in an event: is every channel quiet, and for long enough?
-            for x, low in zip(values, self._quiet):
-                if x > low or -x > low:
-                    self._quiet_start = -1
-                    return []
+            if not (max(values) <= self._quiet_min and -min(values) <= self._quiet_min):
+                for x, low in zip(values, self._quiet):
+                    if x > low or -x > low:
+                        self._quiet_start = -1
+                        return []
             if self._quiet_start < 0:
                 self._quiet_start = k
             if k - self._quiet_start + 1 < self.quiet_need:
