@@ -34,8 +34,25 @@ def cache_root() -> Path:
     return Path(base) / "impactid" / "numba"
 
 
+SHARED_KERNELS = (Path(__file__).resolve().parent.parent / "model" / "kernels.py",)
+"""Source files whose compiled functions other modules' kernels call (the streaming steps call the model's terms):
+numba stamps a cache entry with its own file only, so an entry would outlive an edit of a kernel it calls; every
+entry's stamp here includes these files' too."""
+
+
 class _UserCacheLocator(caching.UserProvidedCacheLocator):
-    """numba's user-provided locator, pointed at :func:`cache_root` instead of ``NUMBA_CACHE_DIR``."""
+    """numba's user-provided locator, pointed at :func:`cache_root` instead of ``NUMBA_CACHE_DIR``, its stamp
+    including :data:`SHARED_KERNELS`."""
+
+    def get_source_stamp(self) -> Any:
+        stamp = super().get_source_stamp()
+        for path in SHARED_KERNELS:
+            try:
+                st = os.stat(path)
+            except OSError:
+                continue
+            stamp = (*stamp, st.st_mtime, st.st_size)
+        return stamp
 
     def __init__(self, py_func: Callable[..., Any], py_file: str) -> None:
         self._py_file = py_file
