@@ -146,7 +146,8 @@ def measure_monitor(robot: str, estimator: str = "momentum", repeats: int = 3, s
     ``step_p50_us`` / ``step_p99_us`` / ``step_max_us`` cover every step after the calibration segment except those
     that identify a closed event (detection and isolation: the estimator's update, the thresholds, the detection
     with its provisional link); ``identify_step_ms`` is the slowest step that identified an event (the stage's
-    solver, once per event), ``detections`` / ``identifications`` what the stream produced.
+    solver, once per event), the least over the repeats (the first event of a process also pays for lazy imports
+    and compilation); ``detections`` / ``identifications`` what the stream produced.
     """
     import gc
 
@@ -164,6 +165,7 @@ def measure_monitor(robot: str, estimator: str = "momentum", repeats: int = 3, s
     rows = [(float(log.t[k]), log.q[k], log.qd[k], log.tau_m[k]) for k in range(log.n_samples)]
     clock = time.perf_counter
     best: dict[str, Any] | None = None
+    identify: list[float] = []
     gc_was = gc.isenabled()
     for _ in range(repeats):
         mon.reset()
@@ -188,9 +190,12 @@ def measure_monitor(robot: str, estimator: str = "momentum", repeats: int = 3, s
                "identify_step_ms": 1e3 * float(max(ident)) if ident else None,
                "detections": kinds.count("detection"), "identifications": len(ident),
                "n_steps": int(plain.sum()), "estimator": estimator}
+        if ident:
+            identify.append(1e3 * float(max(ident)))
         if best is None or row["step_p99_us"] < best["step_p99_us"]:
             best = row
     assert best is not None
+    best["identify_step_ms"] = min(identify) if identify else None
     return best
 
 
