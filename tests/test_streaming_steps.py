@@ -71,12 +71,13 @@ def test_no_kernel_for_friction_the_kernels_lack() -> None:
 def _pair(name: str, model, dt: float, **params):  # type: ignore[no-untyped-def]
     fast = make(name, **params).reset(model, dt)
     ref = make(name, **params).reset(model, dt)
-    assert fast._step is not None
-    ref._step = None  # Estimator.update then runs the Python reference, _update
+    attr = "_direct_step" if name == "direct" else "_step"
+    assert getattr(fast, attr) is not None
+    setattr(ref, attr, None)  # Estimator.update then runs the Python reference, _update
     return fast, ref
 
 
-@pytest.mark.parametrize("name", ["momentum", "kalman"])
+@pytest.mark.parametrize("name", ["momentum", "kalman", "direct"])
 @pytest.mark.parametrize("robot", ["planar3", "iiwa"])
 def test_compiled_update_equals_reference(name: str, robot: str) -> None:
     """The compiled update returns the residual of the Python update: bit for bit on the planar arm's exact model
@@ -94,7 +95,7 @@ def test_compiled_update_equals_reference(name: str, robot: str) -> None:
         assert not np.shares_memory(a, fast._step_out)
 
 
-@pytest.mark.parametrize("name", ["momentum", "kalman"])
+@pytest.mark.parametrize("name", ["momentum", "kalman", "direct"])
 def test_nan_refused_without_poisoning_the_state(name: str) -> None:
     """A non-finite input raises the same one-line error and leaves the state as it was: the next good samples
     give the residual of a run that never saw the bad one."""
@@ -114,7 +115,7 @@ def test_nan_refused_without_poisoning_the_state(name: str) -> None:
         assert np.array_equal(a, b)
 
 
-@pytest.mark.parametrize("name", ["momentum", "kalman"])
+@pytest.mark.parametrize("name", ["momentum", "kalman", "direct"])
 def test_other_input_types(name: str) -> None:
     """Lists, float32 and strided vectors are converted (the same residual); wrong lengths are a one-line error."""
     log = speed_log(duration=0.1)
@@ -143,3 +144,33 @@ def test_update_arrays_is_update(name: str) -> None:
     with pytest.raises(ValueError, match=r"non-finite input 'tau_m' at t=1\.5") as info:
         a.update_arrays(1.5, log.q[0], log.qd[0], [0.0, np.inf, 0.0])
     assert "\n" not in str(info.value)
+
+
+def test_direct_without_measured_acceleration() -> None:
+    """Without q_ddot the compiled direct step differentiates q_dot as the Python one does (bit for bit)."""
+    log = speed_log(duration=0.3)
+    fast, ref = _pair("direct", nominal_model("planar3", "exact"), log.dt)
+    for s in log.samples():
+        s = dataclasses.replace(s, qdd=None)
+        assert np.array_equal(fast.update(s), ref.update(s))
+
+
+def test_a_subclass_that_changes_update_keeps_its_own() -> None:
+    """A subclass overriding _update streams through it, not through its parent's compiled step."""
+    from impactid.estimators.direct import DirectEstimator
+    from impactid.estimators.momentum import MomentumObserver
+
+    class Offset(DirectEstimator):
+        def _update(self, sample):  # type: ignore[no-untyped-def]
+            return super()._update(sample) + 0.5
+
+    class OffsetMomentum(MomentumObserver):
+        def _update(self, sample):  # type: ignore[no-untyped-def]
+            return super()._update(sample) + 0.5
+
+    log = speed_log(duration=0.05)
+    model = nominal_model("planar3", "exact")
+    for cls, base in ((Offset, DirectEstimator), (OffsetMomentum, MomentumObserver)):
+        a, b = cls().reset(model, log.dt), base().reset(model, log.dt)
+        for s in log.samples():
+            assert np.allclose(a.update(s), b.update(s) + 0.5, rtol=0, atol=1e-12)

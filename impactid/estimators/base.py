@@ -229,6 +229,11 @@ class Estimator:
     _step: Any = None
     _step_torque = "tau_m"
 
+    def _own_update(self, owner: type, *names: str) -> bool:
+        """Whether ``_update`` (and the other methods ``names``) are those of ``owner``, the class whose compiled
+        step reproduces them: a subclass that changes the Python update must not stream through its parent's step."""
+        return all(getattr(type(self), name) is getattr(owner, name) for name in ("_update", *names))
+
     def _step_start(self, sample: Sample) -> None:
         """Prepare the compiled step's state at its first sample (for a step that returns status 4)."""
         raise NotImplementedError

@@ -2,13 +2,76 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from impactid.estimators.base import Estimator
 from impactid.io.log import Log, Sample
+from impactid.model.kernels import model_inverse_dynamics
+from impactid.util.jit import jit, seal
 
 CHUNK = 65536
 """Samples per chunk of the batch inverse dynamics."""
+
+
+HEAD = 8
+"""The compiled step's state: [dt, started, load friction on, its smoothing, n, the model's scratch length, 0, 0],
+then n entries each of the load coefficients, the previous q_dot, and scratch (q_ddot, inverse dynamics,
+transmitted torque), then the model's scratch and the packed model."""
+
+SIGNATURES = (
+    "int64(float64[::1], float64[::1], float64[::1], float64[::1], float64[::1], float64[::1])",
+    "int64(float64[::1], float64[:], float64[:], float64[:], float64[:], float64[::1])",
+)
+NO_QDD = np.zeros(0)
+"""What the step takes for "no measured acceleration" (it then differentiates q_dot)."""
+
+
+@jit
+def direct_step(state: np.ndarray, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, tau: np.ndarray,
+                out: np.ndarray) -> int:
+    """One streaming step of Eq. (3) (the arithmetic of :meth:`DirectEstimator._update` without a filter): status 0
+    done, 1/2 a non-finite input/residual (state unchanged), 3 a vector without n entries (``qdd`` may be empty)."""
+    n = out.shape[0]
+    measured = qdd.shape[0] == n
+    if q.shape[0] != n or qd.shape[0] != n or tau.shape[0] != n or not (measured or qdd.shape[0] == 0):
+        return 3
+    for i in range(n):
+        if not (math.isfinite(q[i]) and math.isfinite(qd[i]) and math.isfinite(tau[i])):
+            return 1
+        if measured and not math.isfinite(qdd[i]):
+            return 1
+    h = HEAD
+    dt = state[0]
+    nw = int(state[5])
+    load, qd_prev, acc = state[h:h + n], state[h + n:h + 2 * n], state[h + 2 * n:h + 3 * n]
+    idv, tau_t = state[h + 3 * n:h + 4 * n], state[h + 4 * n:h + 5 * n]
+    work = state[h + 5 * n:h + 5 * n + nw]
+    packed = state[h + 5 * n + nw:]
+    for i in range(n):
+        if measured:
+            acc[i] = qdd[i]
+        elif state[1] != 0.0:
+            acc[i] = (qd[i] - qd_prev[i]) / dt
+        else:
+            acc[i] = 0.0
+    model_inverse_dynamics(packed, q, qd, acc, work, idv)
+    if state[2] != 0.0:  # the model's load-dependent friction (JointFriction.transmitted)
+        for i in range(n):
+            tau_t[i] = tau[i] - load[i] * abs(tau[i]) * math.tanh(qd[i] / state[3])
+    else:
+        for i in range(n):
+            tau_t[i] = tau[i]
+    for i in range(n):
+        value = idv[i] - tau_t[i]
+        if not math.isfinite(value):
+            return 2
+        out[i] = value
+    for i in range(n):
+        qd_prev[i] = qd[i]
+    state[1] = 1.0
+    return 0
 
 
 class DirectEstimator(Estimator):
@@ -54,6 +117,39 @@ class DirectEstimator(Estimator):
         n = self.model_.n_joints
         self._qd_prev: np.ndarray | None = None
         self._filter_state = None if self.sos_ is None else np.zeros((self.sos_.shape[0], n, 2))
+        kernel = self.model_.step_kernel() if self.sos_ is None and self._own_update(DirectEstimator) else None
+        self._direct_step = None
+        if kernel is not None:  # streaming runs compiled (update); _update stays the reference
+            packed, nw = kernel
+            friction = self.model_.friction
+            head = [self.dt_, 0.0, float(friction.load_active), float(friction.smoothing), float(n), float(nw), 0.0, 0.0]
+            load = np.asarray(friction.load, dtype=float) if friction.load_active else np.zeros(n)
+            self._step_state = np.concatenate([head, load, np.zeros(4 * n + nw), packed])
+            self._step_out = np.zeros(n)
+            self._direct_step = seal(direct_step, SIGNATURES)
+
+    def update(self, sample: Sample) -> np.ndarray:
+        """:meth:`Estimator.update`, in one compiled step when the model has one and there is no filter."""
+        step = getattr(self, "_direct_step", None)
+        if step is None:
+            return super().update(sample)
+        out = self._step_out
+        qdd = sample.qdd
+        try:
+            status = step(self._step_state, sample.q, sample.qd, NO_QDD if qdd is None else qdd, sample.tau_m, out)
+        except TypeError:  # not float64 vectors: convert (or say what is missing)
+            q, qd, tau = self._step_inputs(sample)
+            acc = NO_QDD if qdd is None else np.ascontiguousarray(qdd, dtype=float)
+            status = step(self._step_state, q, qd, acc if acc.ndim == 1 else np.zeros(q.size + 1), tau, out)
+        if status == 0:
+            return out.copy()
+        if status == 3:
+            n = self.model_.n_joints
+            raise ValueError(f"{self.id}: a sample needs {n} values of q, qd, tau_m (and qdd when given), got "
+                             f"{np.shape(sample.q)}, {np.shape(sample.qd)}, {np.shape(sample.tau_m)}"
+                             + ("" if qdd is None else f", {np.shape(qdd)}"))
+        self._raise_non_finite(sample)  # the step refused it before changing any state
+        raise AssertionError("unreachable")
 
     def _update(self, sample: Sample) -> np.ndarray:
         qd = np.asarray(sample.qd, dtype=float)

@@ -455,7 +455,8 @@ class KalmanEstimator(Estimator):
         self._p = np.zeros((0, 0))
         self._prev: tuple[np.ndarray, np.ndarray] | None = None
         self.kf_ = self._filterpy() if self.engine == "filterpy" else None
-        kernel = self.model_.step_kernel() if self.design == "disturbance" and self.engine == "numba" else None
+        kernel = (self.model_.step_kernel() if self.design == "disturbance" and self.engine == "numba"
+                  and self._own_update(KalmanEstimator, "_update_disturbance") else None)
         if kernel is not None:  # streaming runs compiled (Estimator.update); _update stays the reference
             packed, nw = kernel
             friction = self.model_.friction

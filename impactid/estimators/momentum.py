@@ -180,7 +180,7 @@ class MomentumObserver(Estimator):
             self._input_gain = k / (1.0 + a)
         self._prev: tuple[np.ndarray, ...] | None = None
         self._r = np.zeros(n)
-        kernel = self.model_.step_kernel() if self.discretization == "semi-implicit" else None
+        kernel = self.model_.step_kernel() if self.discretization == "semi-implicit" and self._own_update(MomentumObserver) else None
         if kernel is not None:  # streaming runs compiled (Estimator.update); _update stays the reference
             packed, nw = kernel
             friction = self.model_.friction
