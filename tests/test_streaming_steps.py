@@ -65,13 +65,13 @@ def test_no_kernel_for_friction_the_kernels_lack() -> None:
     stribeck = model.with_friction(JointFriction(viscous=(0.1,) * 3, coulomb=(0.2,) * 3, stribeck=(0.1,) * 3))
     assert stribeck.step_kernel() is None
     est = make("momentum").reset(stribeck, 1e-3)
-    assert est._step is None  # the Python path, as before
+    assert est._step is None and est._step_factory is None  # the Python path, as before
 
 
 def _pair(name: str, model, dt: float, **params):  # type: ignore[no-untyped-def]
     fast = make(name, **params).reset(model, dt)
     ref = make(name, **params).reset(model, dt)
-    attr = "_direct_step" if name == "direct" else "_step"
+    attr = "_direct_factory" if name == "direct" else "_step_factory"
     assert getattr(fast, attr) is not None
     setattr(ref, attr, None)  # Estimator.update then runs the Python reference, _update
     return fast, ref
@@ -174,3 +174,33 @@ def test_a_subclass_that_changes_update_keeps_its_own() -> None:
         a, b = cls().reset(model, log.dt), base().reset(model, log.dt)
         for s in log.samples():
             assert np.allclose(a.update(s), b.update(s) + 0.5, rtol=0, atol=1e-12)
+
+
+def test_chain_work_size() -> None:
+    model = nominal_model("iiwa", "exact")
+    assert model.step_kernel()[1] == kernels.chain_work(model.n_joints)
+
+
+def test_the_batch_path_loads_no_numba() -> None:
+    """run() on a log never imports numba (identify starts fast); the first streaming update loads the step."""
+    import subprocess
+    import sys
+
+    code = """
+import sys
+import numpy as np
+from impactid.estimators import make
+from impactid.io.log import Log
+from impactid.model import nominal_model
+n = 200
+log = Log(t=np.arange(n) * 1e-3, q=np.zeros((n, 3)), qd=np.zeros((n, 3)), tau_m=np.zeros((n, 3)))
+model = nominal_model("planar3", "exact")
+for name in ("momentum", "direct"):
+    make(name).reset(model, 1e-3).run(log)
+assert "numba" not in sys.modules, "numba imported on the batch path"
+est = make("momentum").reset(model, 1e-3)
+est.update(log.sample(0))
+assert "numba" in sys.modules and est._step is not None
+"""
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr[-2000:]

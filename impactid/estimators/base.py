@@ -137,7 +137,8 @@ class Estimator:
         self.dt_ = float(dt)
         self._load_friction = model.friction if model.friction.load_active else None  # checked once per run
         self._delay_cache: float | None = None
-        self._step = None  # a subclass's _reset_state may set a compiled step (see update)
+        self._step = None  # a subclass's _reset_state may set a compiled step, or its factory (see update)
+        self._step_factory = None
         self._reset_state()
         return self
 
@@ -196,6 +197,9 @@ class Estimator:
             External joint torques in N m (or the scalar residual in W for a scalar estimator).
         """
         step = self._step
+        if step is None and self._step_factory is not None:  # the first streaming update loads the step
+            step = self._step = self._step_factory()
+            self._step_factory = None
         if step is not None:  # one compiled call: state in self._step_state, the model's terms compiled
             out = self._step_out
             try:
@@ -227,6 +231,7 @@ class Estimator:
     # sample's torque field.  Status 0: done; 1: a non-finite input, 2: a non-finite residual (the state is left
     # as it was: call update again with a good sample, or reset); 3: the vectors do not have n entries.
     _step: Any = None
+    _step_factory: Any = None  # a callable returning the step, called at the first streaming update
     _step_torque = "tau_m"
 
     def _own_update(self, owner: type, *names: str) -> bool:
@@ -254,6 +259,9 @@ class Estimator:
         streams through a compiled step on the motor torque; otherwise ``update(Sample(...))``).  The same residual,
         the same errors."""
         step = self._step
+        if step is None and self._step_factory is not None:
+            step = self._step = self._step_factory()
+            self._step_factory = None
         if step is not None and self._step_torque == "tau_m":
             out = self._step_out
             try:

@@ -2,76 +2,18 @@
 
 from __future__ import annotations
 
-import math
+from typing import Any
 
 import numpy as np
 
 from impactid.estimators.base import Estimator
 from impactid.io.log import Log, Sample
-from impactid.model.kernels import model_inverse_dynamics
-from impactid.util.jit import jit, seal
+
+NO_QDD = np.zeros(0)
+"""What the compiled step takes for "no measured acceleration" (it then differentiates q_dot)."""
 
 CHUNK = 65536
 """Samples per chunk of the batch inverse dynamics."""
-
-
-HEAD = 8
-"""The compiled step's state: [dt, started, load friction on, its smoothing, n, the model's scratch length, 0, 0],
-then n entries each of the load coefficients, the previous q_dot, and scratch (q_ddot, inverse dynamics,
-transmitted torque), then the model's scratch and the packed model."""
-
-SIGNATURES = (
-    "int64(float64[::1], float64[::1], float64[::1], float64[::1], float64[::1], float64[::1])",
-    "int64(float64[::1], float64[:], float64[:], float64[:], float64[:], float64[::1])",
-)
-NO_QDD = np.zeros(0)
-"""What the step takes for "no measured acceleration" (it then differentiates q_dot)."""
-
-
-@jit
-def direct_step(state: np.ndarray, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, tau: np.ndarray,
-                out: np.ndarray) -> int:
-    """One streaming step of Eq. (3) (the arithmetic of :meth:`DirectEstimator._update` without a filter): status 0
-    done, 1/2 a non-finite input/residual (state unchanged), 3 a vector without n entries (``qdd`` may be empty)."""
-    n = out.shape[0]
-    measured = qdd.shape[0] == n
-    if q.shape[0] != n or qd.shape[0] != n or tau.shape[0] != n or not (measured or qdd.shape[0] == 0):
-        return 3
-    for i in range(n):
-        if not (math.isfinite(q[i]) and math.isfinite(qd[i]) and math.isfinite(tau[i])):
-            return 1
-        if measured and not math.isfinite(qdd[i]):
-            return 1
-    h = HEAD
-    dt = state[0]
-    nw = int(state[5])
-    load, qd_prev, acc = state[h:h + n], state[h + n:h + 2 * n], state[h + 2 * n:h + 3 * n]
-    idv, tau_t = state[h + 3 * n:h + 4 * n], state[h + 4 * n:h + 5 * n]
-    work = state[h + 5 * n:h + 5 * n + nw]
-    packed = state[h + 5 * n + nw:]
-    for i in range(n):
-        if measured:
-            acc[i] = qdd[i]
-        elif state[1] != 0.0:
-            acc[i] = (qd[i] - qd_prev[i]) / dt
-        else:
-            acc[i] = 0.0
-    model_inverse_dynamics(packed, q, qd, acc, work, idv)
-    if state[2] != 0.0:  # the model's load-dependent friction (JointFriction.transmitted)
-        for i in range(n):
-            tau_t[i] = tau[i] - load[i] * abs(tau[i]) * math.tanh(qd[i] / state[3])
-    else:
-        for i in range(n):
-            tau_t[i] = tau[i]
-    for i in range(n):
-        value = idv[i] - tau_t[i]
-        if not math.isfinite(value):
-            return 2
-        out[i] = value
-    for i in range(n):
-        qd_prev[i] = qd[i]
-    state[1] = 1.0
-    return 0
 
 
 class DirectEstimator(Estimator):
@@ -119,6 +61,7 @@ class DirectEstimator(Estimator):
         self._filter_state = None if self.sos_ is None else np.zeros((self.sos_.shape[0], n, 2))
         kernel = self.model_.step_kernel() if self.sos_ is None and self._own_update(DirectEstimator) else None
         self._direct_step = None
+        self._direct_factory = None
         if kernel is not None:  # streaming runs compiled (update); _update stays the reference
             packed, nw = kernel
             friction = self.model_.friction
@@ -126,13 +69,16 @@ class DirectEstimator(Estimator):
             load = np.asarray(friction.load, dtype=float) if friction.load_active else np.zeros(n)
             self._step_state = np.concatenate([head, load, np.zeros(4 * n + nw), packed])
             self._step_out = np.zeros(n)
-            self._direct_step = seal(direct_step, SIGNATURES)
+            self._direct_factory = _direct_step
 
     def update(self, sample: Sample) -> np.ndarray:
         """:meth:`Estimator.update`, in one compiled step when the model has one and there is no filter."""
         step = getattr(self, "_direct_step", None)
         if step is None:
-            return super().update(sample)
+            if getattr(self, "_direct_factory", None) is None:
+                return super().update(sample)
+            step = self._direct_step = self._direct_factory()
+            self._direct_factory = None
         out = self._step_out
         qdd = sample.qdd
         try:
@@ -203,3 +149,11 @@ class DirectEstimator(Estimator):
         a1, b1, c1, d1 = signal.tf2ss(b, a)
         eye = np.eye(n)
         return np.kron(eye, a1), np.kron(eye, b1), np.kron(eye, c1), np.kron(eye, d1)
+
+
+def _direct_step() -> Any:
+    """The compiled step, imported and sealed on the first streaming update (the batch path never loads numba)."""
+    from impactid.estimators.steps import DIRECT_SIGNATURES, direct_step
+    from impactid.util.jit import seal
+
+    return seal(direct_step, DIRECT_SIGNATURES)

@@ -472,7 +472,7 @@ class KalmanEstimator(Estimator):
             state[rows["packed"], :packed.size] = packed
             self._step_state = state
             self._step_out = np.zeros(n)
-            self._step = seal(disturbance_stream_step, STEP_SIGNATURES)
+            self._step_factory = _kalman_step
 
     def _step_start(self, sample: Sample) -> None:
         """The first sample of the compiled step: x = [q_dot, 0] and the steady-state covariance at q."""
@@ -635,3 +635,8 @@ class KalmanEstimator(Estimator):
         b = np.vstack([(eye - k_v) @ g_ext, k_t @ g_ext])
         c = np.hstack([np.zeros((n, n)), eye])
         return a, b, c, np.zeros((n, n))
+
+
+def _kalman_step() -> Any:
+    """The compiled step, sealed on the first streaming update."""
+    return seal(disturbance_stream_step, STEP_SIGNATURES)

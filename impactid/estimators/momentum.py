@@ -38,75 +38,16 @@ a blocked first-order recursion on numpy (:func:`impactid.util.signals.first_ord
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 import numpy as np
 from impactid.estimators.base import Estimator
 from impactid.io.log import Log, Sample
-from impactid.model.kernels import model_inverse_dynamics
-from impactid.util.jit import jit, seal
 from impactid.util.signals import first_order
 
 DISCRETIZATIONS = ("semi-implicit", "trapezoidal")
 CHUNK = 65536
 """Samples per chunk of the batch increments."""
-
-
-HEAD = 8
-"""The compiled step's state array: [dt, started, load friction on, its smoothing, n, scratch length, 0, 0], then
-n entries each of the pole, the input gain, the load coefficients, the previous q, q_dot and torque, the residual,
-and scratch (q_ddot, inverse dynamics, transmitted torque), then the model's scratch and the packed model."""
-
-
-@jit
-def semi_implicit_step(state: np.ndarray, q: np.ndarray, qd: np.ndarray, tau: np.ndarray, out: np.ndarray) -> int:
-    """One streaming step of the semi-implicit observer (the arithmetic of :meth:`MomentumObserver._update`).
-
-    Writes the residual into ``out`` and returns 0; returns 1 (a non-finite input) or 2 (a non-finite residual)
-    without changing the state, 3 when a vector does not have n entries.
-    """
-    n = out.shape[0]
-    if q.shape[0] != n or qd.shape[0] != n or tau.shape[0] != n:
-        return 3
-    for i in range(n):
-        if not (math.isfinite(q[i]) and math.isfinite(qd[i]) and math.isfinite(tau[i])):
-            return 1
-    h = HEAD
-    dt = state[0]
-    nw = int(state[5])
-    pole, gain, load = state[h:h + n], state[h + n:h + 2 * n], state[h + 2 * n:h + 3 * n]
-    q_prev, qd_prev, tau_prev = state[h + 3 * n:h + 4 * n], state[h + 4 * n:h + 5 * n], state[h + 5 * n:h + 6 * n]
-    r, qdd, idv, tau_t = state[h + 6 * n:h + 7 * n], state[h + 7 * n:h + 8 * n], state[h + 8 * n:h + 9 * n], \
-        state[h + 9 * n:h + 10 * n]
-    work = state[h + 10 * n:h + 10 * n + nw]
-    packed = state[h + 10 * n + nw:]
-    if state[2] != 0.0:  # the model's load-dependent friction (JointFriction.transmitted)
-        for i in range(n):
-            tau_t[i] = tau[i] - load[i] * abs(tau[i]) * math.tanh(qd[i] / state[3])
-    else:
-        for i in range(n):
-            tau_t[i] = tau[i]
-    if state[1] != 0.0:
-        for i in range(n):
-            qdd[i] = (qd[i] - qd_prev[i]) / dt
-        model_inverse_dynamics(packed, q_prev, qd_prev, qdd, work, idv)
-        for i in range(n):
-            value = pole[i] * r[i] + gain[i] * (dt * (idv[i] - tau_prev[i]))
-            if not math.isfinite(value):
-                return 2
-            out[i] = value
-        for i in range(n):
-            r[i] = out[i]
-    else:
-        for i in range(n):
-            out[i] = r[i]
-    for i in range(n):
-        q_prev[i] = q[i]
-        qd_prev[i] = qd[i]
-        tau_prev[i] = tau_t[i]
-    state[1] = 1.0
-    return 0
 
 
 class MomentumObserver(Estimator):
@@ -185,13 +126,13 @@ class MomentumObserver(Estimator):
             packed, nw = kernel
             friction = self.model_.friction
             load_on = self.torque == "tau_m" and friction.load_active  # the load term acts on the motor torque
-            head = [self.dt_, 0.0, float(load_on), float(friction.smoothing), float(n), float(nw), 0.0, 0.0]
+            head = [self.dt_, 0.0, float(load_on), float(friction.smoothing), float(n), float(nw), 0.0, 0.0]  # steps.HEAD
             load = np.asarray(friction.load, dtype=float) if load_on else np.zeros(n)
             self._step_state = np.concatenate([head, self._pole, self._input_gain, load, np.zeros(7 * n + nw),
                                                packed])
             self._step_out = np.zeros(n)
             self._step_torque = self.torque
-            self._step = seal(semi_implicit_step)
+            self._step_factory = _momentum_step
 
     # ---------------------------------------------------------------- streaming
     def _update(self, sample: Sample) -> np.ndarray:
@@ -243,3 +184,11 @@ class MomentumObserver(Estimator):
         self._require_reset()
         n = self.model_.n_joints
         return (np.diag(self._pole), np.eye(n), np.diag(self._input_gain * self.dt_), np.zeros((n, n)))
+
+
+def _momentum_step() -> Any:
+    """The compiled step, imported and sealed on the first streaming update (the batch path never loads numba)."""
+    from impactid.estimators.steps import semi_implicit_step
+    from impactid.util.jit import seal
+
+    return seal(semi_implicit_step)

@@ -248,8 +248,6 @@ class URDFModel(RobotModel):
         cached = self.__dict__.get("_step_kernel")
         if cached is not None:
             return cached
-        from impactid.model.kernels import chain_work
-
         model, n = self._model, self.n_joints
         if not self.friction.kernel_exact or any(model.parents[k] != k - 1 for k in range(1, model.njoints)):
             return None
@@ -262,7 +260,7 @@ class URDFModel(RobotModel):
                       np.asarray(inertia.lever, dtype=float), np.asarray(inertia.inertia, dtype=float).ravel(),
                       [float(armature[k - 1])]]
         parts.append(self.friction.as_array())
-        out = (np.ascontiguousarray(np.concatenate(parts)), chain_work(n))
+        out = (np.ascontiguousarray(np.concatenate(parts)), 30 * n)  # kernels.chain_work(n), without importing numba
         self.__dict__["_step_kernel"] = out
         return out
 
