@@ -122,10 +122,12 @@ def test_other_input_types(name: str) -> None:
     model = nominal_model("planar3", "exact")
     fast, ref = _pair(name, model, log.dt)
     qd_f = np.asfortranarray(log.qd)
+    q_ro = log.q.copy()
+    q_ro.flags.writeable = False  # read-only (np.frombuffer, broadcast_to): copied for the step
     for k in range(log.n_samples):
         s = log.sample(k)
-        odd = dataclasses.replace(s, q=list(s.q), qd=qd_f[k], tau_m=s.tau_m.astype(np.float32).astype(float)
-                                  if k % 2 else s.tau_m)
+        odd = dataclasses.replace(s, q=list(s.q) if k % 3 else q_ro[k], qd=qd_f[k],
+                                  tau_m=s.tau_m.astype(np.float32).astype(float) if k % 2 else s.tau_m)
         assert np.array_equal(fast.update(odd), ref.update(odd))
     with pytest.raises(ValueError, match="needs 3 values") as info:
         fast.update(dataclasses.replace(log.sample(0), q=np.zeros(2)))

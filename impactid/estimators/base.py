@@ -44,6 +44,15 @@ force/torque sensor predicts (n, N m: the torques of contacts before the sensor)
 the sensor (Fx, Fy, Fz, N, world frame)."""
 
 
+def as_step_vector(value: Any) -> np.ndarray:
+    """``value`` as what a sealed compiled step takes: a writeable contiguous float64 vector (a copy when it is
+    read-only or of another type; an empty one for anything but a vector, which the step refuses by its length)."""
+    arr = np.ascontiguousarray(value, dtype=float)
+    if arr.ndim != 1:
+        return np.zeros(0)
+    return arr if arr.flags.writeable else arr.copy()
+
+
 def output_width(output: str, n: int) -> int:
     """Columns of a residual of kind ``output`` for ``n`` joints."""
     return {"scalar": 1, "joint_torque": n, "joint_torque_and_force": n + 3, "joint_torque_and_energy": n + 1,
@@ -248,10 +257,7 @@ class Estimator:
         tau = getattr(sample, self._step_torque, None)
         if tau is None:
             raise ValueError(f"{self.id}: the sample has no {self._step_torque!r}")
-        out = []
-        for value in (sample.q, sample.qd, tau):
-            arr = np.ascontiguousarray(value, dtype=float)
-            out.append(arr if arr.ndim == 1 else np.zeros(0))  # a matrix is refused by the step (status 3)
+        out = [as_step_vector(value) for value in (sample.q, sample.qd, tau)]
         return out[0], out[1], out[2]
 
     def update_arrays(self, t: float, q: Any, qd: Any, tau_m: Any) -> np.ndarray:
@@ -284,7 +290,8 @@ class Estimator:
 
         q, qd, tau = sample.q, sample.qd, sample.tau_m
         if (isinstance(q, np.ndarray) and isinstance(qd, np.ndarray) and isinstance(tau, np.ndarray) and q.dtype == qd.dtype
-                == tau.dtype == np.float64 and all_finite(q, qd, tau) and (sample.qdd is None or np.isfinite(sample.qdd).all())
+                == tau.dtype == np.float64 and q.flags.writeable and qd.flags.writeable and tau.flags.writeable
+                and all_finite(q, qd, tau) and (sample.qdd is None or np.isfinite(sample.qdd).all())
                 and (sample.base_wrench is None or np.isfinite(sample.base_wrench).all())
                 and (sample.tau_j is None or np.isfinite(sample.tau_j).all())
                 and (sample.ft_wrench is None or np.isfinite(sample.ft_wrench).all())):

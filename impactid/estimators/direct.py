@@ -6,7 +6,7 @@ from typing import Any
 
 import numpy as np
 
-from impactid.estimators.base import Estimator
+from impactid.estimators.base import Estimator, as_step_vector
 from impactid.io.log import Log, Sample
 
 NO_QDD = np.zeros(0)
@@ -85,8 +85,10 @@ class DirectEstimator(Estimator):
             status = step(self._step_state, sample.q, sample.qd, NO_QDD if qdd is None else qdd, sample.tau_m, out)
         except TypeError:  # not float64 vectors: convert (or say what is missing)
             q, qd, tau = self._step_inputs(sample)
-            acc = NO_QDD if qdd is None else np.ascontiguousarray(qdd, dtype=float)
-            status = step(self._step_state, q, qd, acc if acc.ndim == 1 else np.zeros(q.size + 1), tau, out)
+            acc = NO_QDD if qdd is None else as_step_vector(qdd)
+            if qdd is not None and acc.size == 0:
+                acc = np.zeros(self.model_.n_joints + 1)  # a matrix: refused by its length (status 3)
+            status = step(self._step_state, q, qd, acc, tau, out)
         if status == 0:
             return out.copy()
         if status == 3:
