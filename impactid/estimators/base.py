@@ -44,6 +44,15 @@ force/torque sensor predicts (n, N m: the torques of contacts before the sensor)
 the sensor (Fx, Fy, Fz, N, world frame)."""
 
 
+def as_step_vector(value: Any) -> np.ndarray:
+    """``value`` as what a sealed compiled step takes: a writeable contiguous float64 vector (a copy when it is
+    read-only or of another type; an empty one for anything but a vector, which the step refuses by its length)."""
+    arr = np.ascontiguousarray(value, dtype=float)
+    if arr.ndim != 1:
+        return np.zeros(0)
+    return arr if arr.flags.writeable else arr.copy()
+
+
 def output_width(output: str, n: int) -> int:
     """Columns of a residual of kind ``output`` for ``n`` joints."""
     return {"scalar": 1, "joint_torque": n, "joint_torque_and_force": n + 3, "joint_torque_and_energy": n + 1,
@@ -137,6 +146,8 @@ class Estimator:
         self.dt_ = float(dt)
         self._load_friction = model.friction if model.friction.load_active else None  # checked once per run
         self._delay_cache: float | None = None
+        self._step = None  # a subclass's _reset_state may set a compiled step, or its factory (see update)
+        self._step_factory = None
         self._reset_state()
         return self
 
@@ -194,6 +205,27 @@ class Estimator:
         numpy.ndarray, shape (n_outputs,)
             External joint torques in N m (or the scalar residual in W for a scalar estimator).
         """
+        step = self._step
+        if step is None and self._step_factory is not None:  # the first streaming update loads the step
+            step = self._step = self._step_factory()
+            self._step_factory = None
+        if step is not None:  # one compiled call: state in self._step_state, the model's terms compiled
+            out = self._step_out
+            try:
+                status = step(self._step_state, sample.q, sample.qd, getattr(sample, self._step_torque), out)
+            except TypeError:  # not float64 vectors (lists, another dtype, a missing signal): convert or say why
+                status = step(self._step_state, *self._step_inputs(sample), out)
+            if status == 4:  # the step's first sample needs Python (a Riccati solve, say): then the step again
+                self._step_start(sample)
+                status = step(self._step_state, *self._step_inputs(sample), out)
+            if status == 0:
+                return out.copy()
+            if status == 3:
+                n = self.model_.n_joints
+                raise ValueError(f"{self.id}: a sample needs {n} values of q, qd and {self._step_torque}, got "
+                                 f"{np.shape(sample.q)}, {np.shape(sample.qd)}, "
+                                 f"{np.shape(getattr(sample, self._step_torque))}")
+            self._raise_non_finite(sample)  # the step refused it before changing any state
         self._require_reset()
         if self._load_friction is not None:
             sample = dataclasses.replace(sample, tau_m=self._load_friction.transmitted(sample.tau_m, sample.qd))
@@ -201,6 +233,51 @@ class Estimator:
         if not math.isfinite(sum(out.tolist())):  # 0.2 µs; numpy's sum on a few entries costs 0.9
             self._raise_non_finite(sample)
         return out
+
+    # A compiled step (set by a subclass's _reset_state, after reset has cleared it): ``self._step(state, q, qd,
+    # tau, out) -> status`` sealed to float64 vectors (impactid.util.jit.seal), ``self._step_state`` its one state
+    # array (parameters, history, scratch), ``self._step_out`` the residual it writes, ``self._step_torque`` the
+    # sample's torque field.  Status 0: done; 1: a non-finite input, 2: a non-finite residual (the state is left
+    # as it was: call update again with a good sample, or reset); 3: the vectors do not have n entries.
+    _step: Any = None
+    _step_factory: Any = None  # a callable returning the step, called at the first streaming update
+    _step_torque = "tau_m"
+
+    def _own_update(self, owner: type, *names: str) -> bool:
+        """Whether ``_update`` (and the other methods ``names``) are those of ``owner``, the class whose compiled
+        step reproduces them: a subclass that changes the Python update must not stream through its parent's step."""
+        return all(getattr(type(self), name) is getattr(owner, name) for name in ("_update", *names))
+
+    def _step_start(self, sample: Sample) -> None:
+        """Prepare the compiled step's state at its first sample (for a step that returns status 4)."""
+        raise NotImplementedError
+
+    def _step_inputs(self, sample: Sample) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """q, qd and the torque of ``sample`` as contiguous float64 vectors, for the compiled step."""
+        tau = getattr(sample, self._step_torque, None)
+        if tau is None:
+            raise ValueError(f"{self.id}: the sample has no {self._step_torque!r}")
+        out = [as_step_vector(value) for value in (sample.q, sample.qd, tau)]
+        return out[0], out[1], out[2]
+
+    def update_arrays(self, t: float, q: Any, qd: Any, tau_m: Any) -> np.ndarray:
+        """:meth:`update` from the vectors a control loop holds (no :class:`Sample` to build when the estimator
+        streams through a compiled step on the motor torque; otherwise ``update(Sample(...))``).  The same residual,
+        the same errors."""
+        step = self._step
+        if step is None and self._step_factory is not None:
+            step = self._step = self._step_factory()
+            self._step_factory = None
+        if step is not None and self._step_torque == "tau_m":
+            out = self._step_out
+            try:
+                status = step(self._step_state, q, qd, tau_m, out)
+            except TypeError:
+                status = -1
+            if status == 0:
+                return out.copy()
+        return self.update(Sample(t=t, q=np.asarray(q, dtype=float), qd=np.asarray(qd, dtype=float), qdd=None,
+                                  tau_m=np.asarray(tau_m, dtype=float)))
 
     def _raise_non_finite(self, sample: Sample) -> None:
         self._check_sample(sample, hint="; call reset() to restart")
@@ -213,7 +290,8 @@ class Estimator:
 
         q, qd, tau = sample.q, sample.qd, sample.tau_m
         if (isinstance(q, np.ndarray) and isinstance(qd, np.ndarray) and isinstance(tau, np.ndarray) and q.dtype == qd.dtype
-                == tau.dtype == np.float64 and all_finite(q, qd, tau) and (sample.qdd is None or np.isfinite(sample.qdd).all())
+                == tau.dtype == np.float64 and q.flags.writeable and qd.flags.writeable and tau.flags.writeable
+                and all_finite(q, qd, tau) and (sample.qdd is None or np.isfinite(sample.qdd).all())
                 and (sample.base_wrench is None or np.isfinite(sample.base_wrench).all())
                 and (sample.tau_j is None or np.isfinite(sample.tau_j).all())
                 and (sample.ft_wrench is None or np.isfinite(sample.ft_wrench).all())):

@@ -2,10 +2,15 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
-from impactid.estimators.base import Estimator
+from impactid.estimators.base import Estimator, as_step_vector
 from impactid.io.log import Log, Sample
+
+NO_QDD = np.zeros(0)
+"""What the compiled step takes for "no measured acceleration" (it then differentiates q_dot)."""
 
 CHUNK = 65536
 """Samples per chunk of the batch inverse dynamics."""
@@ -54,6 +59,45 @@ class DirectEstimator(Estimator):
         n = self.model_.n_joints
         self._qd_prev: np.ndarray | None = None
         self._filter_state = None if self.sos_ is None else np.zeros((self.sos_.shape[0], n, 2))
+        kernel = self.model_.step_kernel() if self.sos_ is None and self._own_update(DirectEstimator) else None
+        self._direct_step = None
+        self._direct_factory = None
+        if kernel is not None:  # streaming runs compiled (update); _update stays the reference
+            packed, nw = kernel
+            friction = self.model_.friction
+            head = [self.dt_, 0.0, float(friction.load_active), float(friction.smoothing), float(n), float(nw), 0.0, 0.0]
+            load = np.asarray(friction.load, dtype=float) if friction.load_active else np.zeros(n)
+            self._step_state = np.concatenate([head, load, np.zeros(4 * n + nw), packed])
+            self._step_out = np.zeros(n)
+            self._direct_factory = _direct_step
+
+    def update(self, sample: Sample) -> np.ndarray:
+        """:meth:`Estimator.update`, in one compiled step when the model has one and there is no filter."""
+        step = getattr(self, "_direct_step", None)
+        if step is None:
+            if getattr(self, "_direct_factory", None) is None:
+                return super().update(sample)
+            step = self._direct_step = self._direct_factory()
+            self._direct_factory = None
+        out = self._step_out
+        qdd = sample.qdd
+        try:
+            status = step(self._step_state, sample.q, sample.qd, NO_QDD if qdd is None else qdd, sample.tau_m, out)
+        except TypeError:  # not float64 vectors: convert (or say what is missing)
+            q, qd, tau = self._step_inputs(sample)
+            acc = NO_QDD if qdd is None else as_step_vector(qdd)
+            if qdd is not None and acc.size == 0:
+                acc = np.zeros(self.model_.n_joints + 1)  # a matrix: refused by its length (status 3)
+            status = step(self._step_state, q, qd, acc, tau, out)
+        if status == 0:
+            return out.copy()
+        if status == 3:
+            n = self.model_.n_joints
+            raise ValueError(f"{self.id}: a sample needs {n} values of q, qd, tau_m (and qdd when given), got "
+                             f"{np.shape(sample.q)}, {np.shape(sample.qd)}, {np.shape(sample.tau_m)}"
+                             + ("" if qdd is None else f", {np.shape(qdd)}"))
+        self._raise_non_finite(sample)  # the step refused it before changing any state
+        raise AssertionError("unreachable")
 
     def _update(self, sample: Sample) -> np.ndarray:
         qd = np.asarray(sample.qd, dtype=float)
@@ -107,3 +151,11 @@ class DirectEstimator(Estimator):
         a1, b1, c1, d1 = signal.tf2ss(b, a)
         eye = np.eye(n)
         return np.kron(eye, a1), np.kron(eye, b1), np.kron(eye, c1), np.kron(eye, d1)
+
+
+def _direct_step() -> Any:
+    """The compiled step, imported and sealed on the first streaming update (the batch path never loads numba)."""
+    from impactid.estimators.steps import DIRECT_SIGNATURES, direct_step
+    from impactid.util.jit import seal
+
+    return seal(direct_step, DIRECT_SIGNATURES)

@@ -121,6 +121,18 @@ class MomentumObserver(Estimator):
             self._input_gain = k / (1.0 + a)
         self._prev: tuple[np.ndarray, ...] | None = None
         self._r = np.zeros(n)
+        kernel = self.model_.step_kernel() if self.discretization == "semi-implicit" and self._own_update(MomentumObserver) else None
+        if kernel is not None:  # streaming runs compiled (Estimator.update); _update stays the reference
+            packed, nw = kernel
+            friction = self.model_.friction
+            load_on = self.torque == "tau_m" and friction.load_active  # the load term acts on the motor torque
+            head = [self.dt_, 0.0, float(load_on), float(friction.smoothing), float(n), float(nw), 0.0, 0.0]  # steps.HEAD
+            load = np.asarray(friction.load, dtype=float) if load_on else np.zeros(n)
+            self._step_state = np.concatenate([head, self._pole, self._input_gain, load, np.zeros(7 * n + nw),
+                                               packed])
+            self._step_out = np.zeros(n)
+            self._step_torque = self.torque
+            self._step_factory = _momentum_step
 
     # ---------------------------------------------------------------- streaming
     def _update(self, sample: Sample) -> np.ndarray:
@@ -172,3 +184,11 @@ class MomentumObserver(Estimator):
         self._require_reset()
         n = self.model_.n_joints
         return (np.diag(self._pole), np.eye(n), np.diag(self._input_gain * self.dt_), np.zeros((n, n)))
+
+
+def _momentum_step() -> Any:
+    """The compiled step, imported and sealed on the first streaming update (the batch path never loads numba)."""
+    from impactid.estimators.steps import semi_implicit_step
+    from impactid.util.jit import seal
+
+    return seal(semi_implicit_step)
