@@ -60,6 +60,31 @@ def test_compiled_terms_equal_the_model(robot: str) -> None:
                 assert np.abs(h - h_ref).max() <= 1e-12 * (np.abs(h_ref).max() + 1.0)
 
 
+@pytest.mark.parametrize("robot", ["iiwa", "ur5"])
+def test_a_logs_inverse_dynamics_and_mass_equal_pinocchio_per_sample(robot: str) -> None:
+    """A URDF model's batch inverse dynamics and (M, h) come from the compiled chain kernels in one call per log: they
+    equal Pinocchio's per-sample rnea/crba/nonLinearEffects (+ friction) to 1e-12 relative, with armature and friction,
+    in the log's shape (N, n) and a (a, b, n) stack; a model without a packed chain takes Pinocchio's path."""
+    rng = np.random.default_rng(3)
+    plain = nominal_model(robot, "exact")
+    stribeck = plain.with_friction(JointFriction(viscous=(0.1,) * plain.n_joints, coulomb=(0.2,) * plain.n_joints,
+                                                 stribeck=(0.1,) * plain.n_joints))
+    for model in [*_models(robot), stribeck]:
+        n = model.n_joints
+        q, qd, qdd = rng.uniform(-3, 3, (3, 2, 25, n))
+        tau = model.inverse_dynamics(q, qd, qdd)
+        m, h = model.mass_and_bias(q, qd)
+        assert tau.shape == (2, 25, n) and m.shape == (2, 25, n, n) and h.shape == (2, 25, n)
+        for a in range(2):
+            for k in range(25):
+                ref = model.inverse_dynamics(q[a, k], qd[a, k], qdd[a, k])  # one sample: Pinocchio
+                m_ref, h_ref = model.mass_and_bias(q[a, k], qd[a, k])
+                assert np.abs(tau[a, k] - ref).max() <= 1e-12 * (np.abs(ref).max() + 1.0)
+                assert np.abs(m[a, k] - m_ref).max() <= 1e-12 * np.abs(m_ref).max()
+                assert np.abs(h[a, k] - h_ref).max() <= 1e-12 * (np.abs(h_ref).max() + 1.0)
+    assert stribeck.step_kernel() is None  # it took Pinocchio's batch path
+
+
 def test_no_kernel_for_friction_the_kernels_lack() -> None:
     model = nominal_model("planar3", "exact")
     stribeck = model.with_friction(JointFriction(viscous=(0.1,) * 3, coulomb=(0.2,) * 3, stribeck=(0.1,) * 3))
@@ -206,3 +231,32 @@ assert "numba" in sys.modules and est._step is not None
 """
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=600)
     assert done.returncode == 0, done.stderr[-2000:]
+
+
+def test_kalman_batch_runs_equal_their_single_steps_bit_for_bit() -> None:
+    """The Kalman filters' whole-log kernels (scratch allocated once) reproduce their one-step kernels exactly."""
+    from impactid.estimators import kalman
+
+    log = speed_log(0.5)
+    model = nominal_model("planar3", "exact")
+    n = model.n_joints
+    est = make("kalman", design="kinematic").reset(model, log.dt)
+    meas = np.empty((log.n_samples, 2 * n))
+    meas[:, 0::2], meas[:, 1::2] = log.q, log.qd
+    x0 = np.zeros(3 * n)
+    x0[0::3], x0[1::3] = log.q[0], log.qd[0]
+    fast = kalman.kinematic_run(meas, x0, est._p0, est._f, est._q, est._h, est._r)
+    x, p = x0.copy(), est._p0.copy()
+    for k in range(1, log.n_samples):
+        x, p = kalman.kf_step(x, p, est._f, np.zeros(3 * n), est._q, est._h, est._r, meas[k])
+        assert np.array_equal(fast[k], x)
+    est = make("kalman").reset(model, log.dt)
+    m, bias = model.mass_and_bias(log.q, log.qd)
+    u = log.tau_m - bias
+    p0 = est._steady_covariance(np.asarray(log.q[0], dtype=float))
+    args = (float(est.dt_), float(est.torque_noise), est._q_walk, float(est.velocity_noise) ** 2)
+    fast = kalman.disturbance_run(m, u, np.ascontiguousarray(log.qd), p0, *args)
+    x, p = np.concatenate([log.qd[0], np.zeros(n)]), p0.copy()
+    for k in range(1, log.n_samples):
+        kalman.disturbance_step(x, p, m[k - 1], u[k - 1], log.qd[k], *args)
+        assert np.array_equal(fast[k], x[n:])

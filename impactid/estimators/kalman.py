@@ -246,26 +246,90 @@ def disturbance_run(m: np.ndarray, u: np.ndarray, z: np.ndarray, p0: np.ndarray,
     x[:n] = z[0]
     p = p0.copy()
     out = np.zeros((count, n))
+    m2 = 2 * n  # the step's scratch, allocated once for the whole log (disturbance_step allocates it per call)
+    g, w1, s, w2, si = np.empty((n, n)), np.empty((n, n)), np.empty((n, n)), np.empty((n, n)), np.empty((n, n))
+    fp, pp, m1, k_gain, innov = np.empty((m2, m2)), np.empty((m2, m2)), np.empty((m2, m2)), np.empty((m2, n)), np.empty(n)
     for k in range(1, count):
-        disturbance_step(x, p, m[k - 1], u[k - 1], z[k], dt, torque_noise, q_walk, r_var)
+        disturbance_step_into(x, p, m[k - 1], u[k - 1], z[k], dt, torque_noise, q_walk, r_var, g, w1, fp, pp, s, w2,
+                              si, k_gain, innov, m1)
         out[k] = x[n:]
     return out
+
+
+@jit(inline="always")
+def _matmul_into(a: np.ndarray, b: np.ndarray, out: np.ndarray, b_transposed: bool) -> None:
+    """``out = a @ b`` (or ``a @ b.T``) with :func:`_matmul`'s arithmetic (the same order, zeros of ``a``
+    skipped), into ``out``: no allocation."""
+    rows, inner = a.shape
+    cols = out.shape[1]
+    for i in range(rows):
+        for j in range(cols):
+            out[i, j] = 0.0
+    for i in range(rows):
+        for k in range(inner):
+            aik = a[i, k]
+            if aik != 0.0:
+                for j in range(cols):
+                    out[i, j] += aik * (b[j, k] if b_transposed else b[k, j])
 
 
 @jit
 def kinematic_run(meas: np.ndarray, x0: np.ndarray, p0: np.ndarray, f: np.ndarray, q: np.ndarray, h: np.ndarray,
                   r: np.ndarray) -> np.ndarray:
     """The constant-acceleration filter over a log: meas (N, 2n) interleaved (q_i, q_dot_i); returns the
-    filtered states (N, 3n) interleaved (q_i, q_dot_i, q_ddot_i)."""
+    filtered states (N, 3n) interleaved (q_i, q_dot_i, q_ddot_i).
+
+    Each step is :func:`kf_step`'s arithmetic (zero input) on scratch allocated once for the whole log."""
     count = meas.shape[0]
-    out = np.zeros((count, x0.size))
+    m, l = x0.size, h.shape[0]
+    out = np.zeros((count, m))
     x = x0.copy()
     p = p0.copy()
     out[0] = x
-    bu = np.zeros(x0.size)
-    for k in range(1, count):
-        x, p = kf_step(x, p, f, bu, q, h, r, meas[k])
-        out[k] = x
+    xp, y = np.empty(m), np.empty(l)
+    fp, pp, ikh, w, pn = np.empty((m, m)), np.empty((m, m)), np.empty((m, m)), np.empty((m, m)), np.empty((m, m))
+    pht, gain, gr = np.empty((m, l)), np.empty((m, l)), np.empty((m, l))
+    s = np.empty((l, l))
+    for step in range(1, count):
+        z = meas[step]
+        for i in range(m):  # xp = F x + 0
+            acc = 0.0
+            for k in range(m):
+                acc += f[i, k] * x[k]
+            xp[i] = acc + 0.0
+        _matmul_into(f, p, fp, False)
+        _matmul_into(fp, f, pp, True)
+        for i in range(m):
+            for j in range(m):
+                pp[i, j] += q[i, j]
+        _matmul_into(pp, h, pht, True)
+        _matmul_into(h, pht, s, False)
+        for i in range(l):
+            for j in range(l):
+                s[i, j] += r[i, j]
+        _matmul_into(pht, np.linalg.inv(s), gain, False)
+        for i in range(l):
+            acc = 0.0
+            for k in range(m):
+                acc += h[i, k] * xp[k]
+            y[i] = z[i] - acc
+        for i in range(m):
+            acc = 0.0
+            for k in range(l):
+                acc += gain[i, k] * y[k]
+            x[i] = xp[i] + acc
+        _matmul_into(gain, h, ikh, False)
+        for i in range(m):
+            for j in range(m):
+                ikh[i, j] = (1.0 if i == j else 0.0) - ikh[i, j]
+        _matmul_into(ikh, pp, w, False)
+        _matmul_into(w, ikh, pn, True)
+        _matmul_into(gain, r, gr, False)
+        _matmul_into(gr, gain, p, True)
+        for i in range(m):
+            for j in range(m):
+                p[i, j] = pn[i, j] + p[i, j]
+        out[step] = x
     return out
 
 

@@ -385,3 +385,26 @@ def chain_mass_and_bias(packed: np.ndarray, q: np.ndarray, qd: np.ndarray, work:
         unit[j] = 0.0
         for i in range(n):
             m[n * i + j] = col[i]
+
+
+@jit
+def chain_inverse_dynamics_rows(packed: np.ndarray, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray,
+                                out: np.ndarray) -> None:
+    """:func:`chain_inverse_dynamics` of every row of q, qd, qdd (N, n) into ``out`` (N, n): a log's inverse
+    dynamics in one compiled call (Pinocchio's rnea costs a Python call per sample)."""
+    work = np.empty(30 * q.shape[1])  # chain_work(n)
+    for k in range(q.shape[0]):
+        chain_inverse_dynamics(packed, q[k], qd[k], qdd[k], work, out[k])
+
+
+@jit
+def chain_mass_and_bias_rows(packed: np.ndarray, q: np.ndarray, qd: np.ndarray, m: np.ndarray, h: np.ndarray) -> None:
+    """:func:`chain_mass_and_bias` of every row of q, qd (N, n) into ``m`` (N, n, n) and ``h`` (N, n)."""
+    n = q.shape[1]
+    work = np.empty(30 * n)  # chain_work(n)
+    flat = np.empty(n * n)
+    for k in range(q.shape[0]):
+        chain_mass_and_bias(packed, q[k], qd[k], work, flat, h[k])
+        for i in range(n):
+            for j in range(n):
+                m[k, i, j] = flat[n * i + j]

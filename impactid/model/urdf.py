@@ -185,6 +185,18 @@ class URDFModel(RobotModel):
             out[i] = np.reshape(fn(*(f[i] for f in flat)), tail)  # a 1-DoF arm's matrices come as vectors
         return out.reshape(lead + tail)
 
+    def _chain_rows(self, *arrays: np.ndarray) -> tuple[np.ndarray, ...] | None:
+        """``arrays`` (each (..., n), one shape) as C-contiguous float64 rows (N, n) for the compiled chain kernels
+        (:mod:`impactid.model.kernels`: one compiled call per log instead of a Pinocchio call per sample, equal to
+        Pinocchio's to ~1e-15 relative, tests), or None when this model has no packed chain (a branched tree, a
+        friction the kernels lack) or the shapes differ."""
+        if self.step_kernel() is None:
+            return None
+        rows = [np.ascontiguousarray(np.asarray(a, dtype=float).reshape(-1, self.n_joints)) for a in arrays]
+        if any(r.shape != rows[0].shape for r in rows) or np.shape(arrays[0]) != np.shape(arrays[-1]):
+            return None
+        return tuple(rows)
+
     def _check(self, q: np.ndarray) -> np.ndarray:
         q = np.asarray(q, dtype=float)
         if q.shape[-1:] != (self.n_joints,):
@@ -235,6 +247,13 @@ class URDFModel(RobotModel):
         if q.ndim == 1:
             out = np.array(pin.rnea(model, data, q, np.asarray(qd, dtype=float), np.asarray(qdd, dtype=float)))
         else:
+            rows = self._chain_rows(q, qd, qdd)
+            if rows is not None:
+                from impactid.model.kernels import chain_inverse_dynamics_rows
+
+                out = np.empty_like(rows[0])
+                chain_inverse_dynamics_rows(self.step_kernel()[0], *rows, out)  # friction included
+                return out.reshape(q.shape)
             out = self._each(lambda a, b, c: pin.rnea(model, data, a, b, c), (q, qd, qdd), (self.n_joints,))
         if self.friction.active:
             out = out + self.friction_torque(qd, q)
@@ -272,6 +291,12 @@ class URDFModel(RobotModel):
         if q.ndim == 1:
             m = np.array(pin.crba(model, data, q))
             h = np.array(pin.nonLinearEffects(model, data, q, qd))
+        elif (rows := self._chain_rows(q, qd)) is not None:
+            from impactid.model.kernels import chain_mass_and_bias_rows
+
+            m, h = np.empty(rows[0].shape + (n,)), np.empty_like(rows[0])
+            chain_mass_and_bias_rows(self.step_kernel()[0], *rows, m, h)  # friction included
+            return m.reshape(q.shape + (n,)), h.reshape(q.shape)
         else:
             m = self.mass_matrix(q)
             h = self.rigid_bias(q, qd)
