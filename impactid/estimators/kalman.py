@@ -279,7 +279,12 @@ def kinematic_run(meas: np.ndarray, x0: np.ndarray, p0: np.ndarray, f: np.ndarra
     """The constant-acceleration filter over a log: meas (N, 2n) interleaved (q_i, q_dot_i); returns the
     filtered states (N, 3n) interleaved (q_i, q_dot_i, q_ddot_i).
 
-    Each step is :func:`kf_step`'s arithmetic (zero input) on scratch allocated once for the whole log."""
+    Each step is :func:`kf_step`'s arithmetic (zero input) on scratch allocated once for the whole log.  The
+    covariance recursion does not depend on the data: once P returns bit for bit to its value of one or two steps
+    before (a fixed point, or the two-step cycle rounding settles into; seen after ~150 steps), every later gain
+    repeats with that period, and the steps after it apply the stored gains (the same numbers in the same order:
+    the same bits, tests) without the covariance's matrix products.
+    """
     count = meas.shape[0]
     m, l = x0.size, h.shape[0]
     out = np.zeros((count, m))
@@ -288,8 +293,11 @@ def kinematic_run(meas: np.ndarray, x0: np.ndarray, p0: np.ndarray, f: np.ndarra
     out[0] = x
     xp, y = np.empty(m), np.empty(l)
     fp, pp, ikh, w, pn = np.empty((m, m)), np.empty((m, m)), np.empty((m, m)), np.empty((m, m)), np.empty((m, m))
-    pht, gain, gr = np.empty((m, l)), np.empty((m, l)), np.empty((m, l))
+    pht, gr = np.empty((m, l)), np.empty((m, l))
     s = np.empty((l, l))
+    gains = np.empty((3, m, l))  # the gains of the last three steps (a ring), then the period's
+    p1, p2 = np.empty((m, m)), np.empty((m, m))  # P one and two steps before
+    period = 0
     for step in range(1, count):
         z = meas[step]
         for i in range(m):  # xp = F x + 0
@@ -297,17 +305,23 @@ def kinematic_run(meas: np.ndarray, x0: np.ndarray, p0: np.ndarray, f: np.ndarra
             for k in range(m):
                 acc += f[i, k] * x[k]
             xp[i] = acc + 0.0
-        _matmul_into(f, p, fp, False)
-        _matmul_into(fp, f, pp, True)
-        for i in range(m):
-            for j in range(m):
-                pp[i, j] += q[i, j]
-        _matmul_into(pp, h, pht, True)
-        _matmul_into(h, pht, s, False)
-        for i in range(l):
-            for j in range(l):
-                s[i, j] += r[i, j]
-        _matmul_into(pht, np.linalg.inv(s), gain, False)
+        slot = step % 3
+        if period == 0:
+            gain = gains[slot]
+            _matmul_into(f, p, fp, False)
+            _matmul_into(fp, f, pp, True)
+            for i in range(m):
+                for j in range(m):
+                    pp[i, j] += q[i, j]
+            _matmul_into(pp, h, pht, True)
+            _matmul_into(h, pht, s, False)
+            for i in range(l):
+                for j in range(l):
+                    s[i, j] += r[i, j]
+            _matmul_into(pht, np.linalg.inv(s), gain, False)
+        else:
+            gain = gains[(step - period) % 3] if period == 2 else gains[(step - 1) % 3]
+            gains[slot] = gain
         for i in range(l):
             acc = 0.0
             for k in range(m):
@@ -318,6 +332,9 @@ def kinematic_run(meas: np.ndarray, x0: np.ndarray, p0: np.ndarray, f: np.ndarra
             for k in range(l):
                 acc += gain[i, k] * y[k]
             x[i] = xp[i] + acc
+        out[step] = x
+        if period != 0:
+            continue
         _matmul_into(gain, h, ikh, False)
         for i in range(m):
             for j in range(m):
@@ -325,11 +342,22 @@ def kinematic_run(meas: np.ndarray, x0: np.ndarray, p0: np.ndarray, f: np.ndarra
         _matmul_into(ikh, pp, w, False)
         _matmul_into(w, ikh, pn, True)
         _matmul_into(gain, r, gr, False)
+        p2[:, :] = p1
+        p1[:, :] = p
         _matmul_into(gr, gain, p, True)
+        same1 = step >= 2
+        same2 = step >= 3
         for i in range(m):
             for j in range(m):
                 p[i, j] = pn[i, j] + p[i, j]
-        out[step] = x
+                same1 = same1 and p[i, j] == p1[i, j]
+                same2 = same2 and p[i, j] == p2[i, j]
+        # P after this step equals P after the step before (or two before): the next gain is this step's (or the
+        # step before's), and so on with that period
+        if same1:
+            period = 1
+        elif same2:
+            period = 2
     return out
 
 
