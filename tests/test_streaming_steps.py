@@ -260,3 +260,13 @@ def test_kalman_batch_runs_equal_their_single_steps_bit_for_bit() -> None:
     for k in range(1, log.n_samples):
         kalman.disturbance_step(x, p, m[k - 1], u[k - 1], log.qd[k], *args)
         assert np.array_equal(fast[k], x[n:])
+
+
+def test_the_compiled_steps_timing_runs_each_step_over_the_whole_log() -> None:
+    """``impactid speed``'s compiled-loop figure: each step with a compiled path is timed over the log's samples, and a
+    step that refused a sample would raise instead of being timed."""
+    from impactid.comparison.speed import measure_compiled_steps
+
+    rows = measure_compiled_steps("planar3", repeats=1, duration=0.3)
+    assert set(rows) == {"momentum", "kalman", "direct"}
+    assert all(row["n_samples"] == 299 and 0 < row["step_ns"] < 1e6 for row in rows.values())

@@ -388,7 +388,7 @@ def _one_line_text(exc: BaseException) -> str:
 
 def cmd_speed(args: argparse.Namespace) -> int:
     """Time every estimator on a 10 s, 1 kHz log, and the 3-D localization of an event."""
-    from impactid.comparison.speed import measure_localization, measure_monitor, measure_speed
+    from impactid.comparison.speed import measure_compiled_steps, measure_localization, measure_monitor, measure_speed
     from impactid.estimators import available, get_class
     from impactid.robots import get_robot
 
@@ -400,6 +400,7 @@ def cmd_speed(args: argparse.Namespace) -> int:
         get_class(name)  # fail early, in one line, on an unknown id
     results: dict[str, Any] = {"robot": spec.name, "estimators": measure_speed(
         [(name, name, {}) for name in names], repeats=args.repeats, robot=spec.name)}
+    results["compiled_steps"] = measure_compiled_steps(spec.name, repeats=args.repeats)
     try:
         results["monitor"] = measure_monitor(spec.name, repeats=args.repeats)
     except Exception as exc:  # noqa: BLE001 - a robot whose impact cannot be simulated is timed without it
@@ -415,6 +416,9 @@ def cmd_speed(args: argparse.Namespace) -> int:
         ref = row.get("reference_us_per_sample")
         print(f"{'':<{len(spec.name) + 1}} {name:<16} {row['update_p50_us']:>16.2f} {row['update_p99_us']:>10.2f} "
               f"{row['update_us']:>10.2f} {row['batch_us_per_sample']:>18.3f} {'' if ref is None else f'{ref:.3f}':>16}")
+    if results["compiled_steps"]:
+        print("  compiled steps inside a compiled loop (no Python call): " + ", ".join(
+            f"{name} {row['step_ns'] / 1e3:.2f} us" for name, row in results["compiled_steps"].items()))
     mon = results["monitor"]
     if "step_p50_us" in mon:
         ident = "" if mon["identify_step_ms"] is None else f"; a step that identifies an event: {mon['identify_step_ms']:.1f} ms"

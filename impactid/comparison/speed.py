@@ -11,6 +11,7 @@ same model, the yardstick for the batch path.  Batch figures are the best of ``r
 
 from __future__ import annotations
 
+import math
 import time
 from typing import Any, Callable
 
@@ -134,6 +135,61 @@ def _time_one(est: Any, model: Any, log: Log, samples: list[Any], repeats: int) 
         "batch_us_per_sample": 1e6 * _best(lambda: est.run(log), repeats) / log.n_samples,
         "n_samples": float(log.n_samples),
     }
+
+
+def measure_compiled_steps(robot: str = "planar3", repeats: int = 3, duration: float = 2.0) -> dict[str, Any]:
+    """Cost of each compiled streaming step inside a compiled loop over a log (no Python call per sample): the
+    arithmetic a control loop written in compiled code pays per step, the figure a C++ observer's per-step time
+    compares with.  ``update_p50_us`` of :func:`measure_speed` is this plus the cost of calling from Python (numba's
+    dispatch of the step's arrays, the fresh residual array, the estimator's method).
+
+    Returns ``{estimator: {"step_ns": best mean ns per step over repeats, "n_samples": ...}}`` for momentum, kalman
+    and direct, the estimators with a compiled step (one left out when it has none on this robot's model).
+    """
+    from numba import njit
+
+    from impactid.model import nominal_model
+
+    @njit
+    def loop5(step: Any, state: np.ndarray, q: np.ndarray, qd: np.ndarray, tau: np.ndarray, out: np.ndarray) -> int:
+        bad = 0
+        for k in range(1, q.shape[0]):
+            bad += step(state, q[k], qd[k], tau[k], out) != 0
+        return bad
+
+    @njit
+    def loop6(step: Any, state: np.ndarray, q: np.ndarray, qd: np.ndarray, tau: np.ndarray, out: np.ndarray,
+              none: np.ndarray) -> int:
+        bad = 0
+        for k in range(1, q.shape[0]):
+            bad += step(state, q[k], qd[k], none, tau[k], out) != 0
+        return bad
+
+    log = speed_log(duration=duration, robot=robot)
+    model = nominal_model(robot, "exact")
+    q, qd, tau = (np.ascontiguousarray(a, dtype=float) for a in (log.q, log.qd, log.tau_m))
+    results: dict[str, Any] = {}
+    for name in ("momentum", "kalman", "direct"):
+        best = math.inf
+        for rep in range(repeats + 1):  # the first also compiles the loop: not counted
+            est = make(name).reset(model, log.dt)
+            est.update(log.sample(0))  # loads the step and starts it (Kalman's first sample takes Python)
+            step = getattr(est, "_direct_step" if name == "direct" else "_step", None)
+            if step is None:
+                break
+            state = est._step_state.copy()  # noqa: SLF001
+            out = np.zeros(model.n_joints)
+            t0 = time.perf_counter()
+            bad = (loop6(step, state, q, qd, tau, out, np.zeros(0)) if name == "direct"
+                   else loop5(step, state, q, qd, tau, out))
+            elapsed = time.perf_counter() - t0
+            if bad:
+                raise RuntimeError(f"{name}: the compiled step refused {bad} samples of the timing log")
+            if rep:
+                best = min(best, elapsed)
+        if math.isfinite(best):
+            results[name] = {"step_ns": 1e9 * best / (log.n_samples - 1), "n_samples": float(log.n_samples - 1)}
+    return results
 
 
 def measure_monitor(robot: str, estimator: str = "momentum", repeats: int = 3, seed: int = 0,
