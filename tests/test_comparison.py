@@ -253,6 +253,19 @@ def _check_per_hour(f, what):
     assert f["per_hour_ci95_low"] <= f["per_hour"] <= f["per_hour_ci95_high"], (what, f)
 
 
+def test_excitation_runs_report_their_simulation_and_the_bench_counts_it():
+    """``simulation_only_s`` is every simulation the bench ran: an excitation run times its simulation (not its
+    calibration), and the results add it to the evaluation's."""
+    from impactid.comparison.results import build_results
+    from impactid.comparison.runner import Task, run_excitation
+
+    out = run_excitation(Task(0, preset("realistic"), "excitation", 0, 0))
+    assert out["model"] is not None and 0 < out["phase_s"]["simulate"]
+    raw = {"sets": (), "runs": {}, "calibrated": {}, "thresholds": {}, "tuned": {}, "failed_tasks": 0,
+           "phases_s": {}, "wall_s": 1.0, "excitation_cpu_s": {"simulate": 3.0}}
+    assert build_results(raw, seed=0, quick=True, workers=2, speed={})["timing"]["simulation_only_s"] == 1.5
+
+
 def test_quick_bench_is_identical_outside_timing_whatever_the_workers(quick_runs):
     a, b = (json.loads((o / "results.json").read_text()) for o in quick_runs)
     assert a["timing"]["workers"] == 2 and b["timing"]["workers"] == 1

@@ -470,7 +470,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
     print(f"wrote {out}/results.json, table3.md, report.md, report.html in {timing['wall_s']:.0f} s "
           f"(" + ", ".join(f"{k} {v:.0f} s" for k, v in timing["phases_s"].items()) + "; the simulation alone "
           f"{timing['simulation_only_s']:.0f} s on {timing['workers']} worker(s): the wall is "
-          f"{timing['wall_s'] / max(timing['simulation_only_s'], 1e-9):.1f}x it)")
+          f"{timing['wall_s'] / max(timing['simulation_only_s'], 1e-9):.2f}x it)")
     return 0
 
 

@@ -124,7 +124,8 @@ def build_results(raw: dict[str, Any], seed: int, quick: bool, workers: int, spe
     estimators: dict[str, Any] = {}
     examples: dict[str, Any] = {}
     cost: dict[str, dict[str, float]] = {}
-    phase_cpu: dict[str, float] = {"simulate": 0.0, "estimate": 0.0, "stage": 0.0}
+    phase_cpu: dict[str, float] = {"simulate": raw.get("excitation_cpu_s", {}).get("simulate", 0.0), "estimate": 0.0,
+                                   "stage": 0.0}
     for s in raw["sets"]:
         runs = raw["runs"][s.name]
         infos = _estimator_info(s)

@@ -200,12 +200,14 @@ def run_excitation(task: Task) -> dict[str, Any]:
     scenario_rng, noise_rng, model_rng = task.generators()
     s = task.scenario_set
     scenario = excitation_scenario(scenario_rng, sensors=s.sensors, robot=s.robot, trajectory=designed_excitation(s.robot))
+    t0 = time.perf_counter()
     log = simulate(scenario, noise_rng).resampled()
+    t_sim = time.perf_counter() - t0
     # one run does not determine every parameter (a URDF robot's inertias, a friction coefficient of a
     # joint that moves little): those keep the values of a nominal model as wrong as the runs' (never
     # the plant's own)
     start = perturbed_model(s, model_rng)
-    out: dict[str, Any] = {"set": s.name, "model": None}
+    out: dict[str, Any] = {"set": s.name, "model": None, "phase_s": {"simulate": t_sim}}
     if "calibrated" in s.variants:
         try:
             result = calibrate([log], start, fit="auto", load=s.calibrate_load_friction,
@@ -845,8 +847,11 @@ def run_benchmark(
             entry["friction"] = {"error": r["friction_error"]}
         calibrated[name] = entry
     calibrated = {k: v for k, v in calibrated.items() if v}
+    # the excitation runs' simulations are simulation too (their calibration is not)
+    excitation_cpu = {"simulate": sum(r.get("phase_s", {}).get("simulate", 0.0) for r in fitted.values())}
     return {"sets": sets, "thresholds": thresholds, "tuned": tuned, "runs": runs, "calibrated": calibrated,
-            "failed_tasks": failed_tasks, "phases_s": phases, "wall_s": time.perf_counter() - t_start}
+            "failed_tasks": failed_tasks, "phases_s": phases, "excitation_cpu_s": excitation_cpu,
+            "wall_s": time.perf_counter() - t_start}
 
 
 def _tuned(s: ScenarioSet, cal_results: list[dict[str, Any]]) -> dict[str, list[float]]:
