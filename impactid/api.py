@@ -837,7 +837,7 @@ def sweep(spec: str | Path, *, seed: int = 0, workers: int | None = None, execut
 # --------------------------------------------------------------------------------------------- online
 def monitor(robot: str | Any = "planar3", *, estimator: Any = "momentum", dt: float = 1e-3, ee: str | None = None,
             model_file: str | Path | None = None, thresholds: Any = None, threshold_window: float = 0.25,
-            prior: Any = None, config: Any = None) -> Any:
+            prior: Any = None, config: Any = None, identify_in: str = "step") -> Any:
     """A streaming :class:`~impactid.identification.monitor.Monitor` for a robot, ready to ``step``.
 
     Parameters
@@ -855,6 +855,9 @@ def monitor(robot: str | Any = "planar3", *, estimator: Any = "momentum", dt: fl
         them on the stream's first ``threshold_window`` seconds (assumed collision-free).
     prior, config
         Planar arm's prior; the shared stage's :class:`~impactid.identification.StageConfig`.
+    identify_in : str
+        ``"step"`` (the closing step identifies the event) or ``"process"`` (a worker process does, every step stays
+        short; close the monitor when done): see :data:`impactid.identification.monitor.IDENTIFY_IN`.
     """
     from impactid.estimators import make
     from impactid.identification.monitor import Monitor
@@ -870,7 +873,7 @@ def monitor(robot: str | Any = "planar3", *, estimator: Any = "momentum", dt: fl
         thresholds = thresholds_from(thresholds, est, spec)
     try:
         return Monitor(model, est, float(dt), thresholds=thresholds, calibrate_s=threshold_window, config=config,
-                       prior=prior)
+                       prior=prior, identify_in=identify_in)
     except ValueError as exc:
         raise InputError(str(exc).splitlines()[0]) from exc
 
@@ -890,7 +893,7 @@ def watch(source: Any = "-", *, robot: str | None = None, ee: str | None = None,
           model_file: str | Path | None = None, thresholds: Any = None, threshold_window: float = 0.25,
           columns: str | None = None, dt: float | None = None, udp: str | None = None,
           idle_timeout: float | None = None, realtime: bool = False, on_event: Any = None,
-          on_warning: Any = None) -> dict[str, Any]:
+          on_warning: Any = None, identify_in: str | None = None) -> dict[str, Any]:
     """Monitor a stream of samples and report each event the moment it is known (``impactid watch``).
 
     Parameters
@@ -918,6 +921,10 @@ def watch(source: Any = "-", *, robot: str | None = None, ee: str | None = None,
     on_warning : callable or None
         Called with a one-line message for each of the first :data:`MAX_WARNINGS_SHOWN` warnings of a kind
         (malformed, out-of-order, irregular or late samples); every one is counted.
+    identify_in : str or None
+        Where a closed event is identified (:func:`monitor`): None = in a worker process for a live stream
+        (``realtime`` or ``udp``: no step waits for the solver), in the closing step otherwise (a file or standard
+        input replayed as fast as it reads: each identification reported at a fixed sample).
 
     Returns
     -------
@@ -933,6 +940,12 @@ def watch(source: Any = "-", *, robot: str | None = None, ee: str | None = None,
     check_positive(threshold_window, "--threshold-window")
     check_positive(dt, "--dt")
     check_positive(idle_timeout, "--idle-timeout")
+    from impactid.identification.monitor import IDENTIFY_IN
+
+    if identify_in is None:
+        identify_in = "process" if realtime or udp is not None else "step"
+    if identify_in not in IDENTIFY_IN:
+        raise InputError(f"--identify-in must be one of {', '.join(IDENTIFY_IN)}, got {identify_in!r}")
     if udp is not None and realtime:
         raise InputError("--realtime replays a file on its own clock; a --udp stream already runs on the sender's")
     if udp is not None and isinstance(source, (str, Path)) and str(source) != "-":
@@ -988,7 +1001,7 @@ def watch(source: Any = "-", *, robot: str | None = None, ee: str | None = None,
             assert second_t is not None
             period = second_t - first_t
         state["monitor"] = monitor(state["spec"], estimator=estimator, dt=float(period), model_file=model_file,
-                                   thresholds=thresholds, threshold_window=threshold_window)
+                                   thresholds=thresholds, threshold_window=threshold_window, identify_in=identify_in)
 
     pending: list[Any] = []  # samples before the period is known
     timing = {"wall0": 0.0, "t0": 0.0, "last_t": -math.inf}
@@ -1079,13 +1092,14 @@ def watch(source: Any = "-", *, robot: str | None = None, ee: str | None = None,
         start = time.perf_counter()
         last = mon.finish()
         emit(last, time.perf_counter() - start)
+        mon.close()
     spec = state["spec"]
     summary: dict[str, Any] = {
         "kind": "summary", "robot": None if spec is None else spec.name,
         "estimator": None if mon is None else mon.estimator.id, "dt": None if mon is None else mon.dt,
         "samples": len(latencies), "lines": n_lines, "bad_samples": counts["bad"],
         "out_of_order_samples": counts["out_of_order"], "irregular_steps": counts["irregular"],
-        "late_samples": counts["late"] if realtime else None,
+        "late_samples": counts["late"] if realtime else None, "identify_in": identify_in,
         "step_us": _percentiles_us(latencies),
         "thresholds": None if mon is None or mon.thresholds is None else [float(x) for x in mon.thresholds],
         "detection_delay_samples": None if mon is None else mon.need - 1,

@@ -176,3 +176,30 @@ def test_many_events_in_one_stream_are_each_identify_logs():
         _same(a, b, True)
     assert {e.n_events for e in offline} == {len(offline)}
     assert [e.n_events for e in monitor.collisions] == list(range(1, len(offline) + 1))
+
+
+@pytest.mark.parametrize("robot, make_log", [("planar3", lambda: simulated(0)), ("iiwa", lambda: simulated_robot("iiwa", 7))],
+                         ids=["planar3", "iiwa"])
+def test_identification_in_a_worker_process_reports_the_same_events_later(robot, make_log):
+    """``identify_in="process"``: the closing step hands the event to a worker process and returns; the worker's
+    event is the one identified in the step, bit for bit, reported at the first step after it is done (never before
+    the step mode's sample), and finish() waits for what is still pending."""
+    log = make_log()
+    model = nominal_model(get_robot(robot))
+    inline = Monitor(model, make("momentum"), log.dt)
+    expected = _stream(inline, log)
+    with Monitor(model, make("momentum"), log.dt, identify_in="process") as worker:
+        emitted = _stream(worker, log)
+        assert [e.kind for e in emitted] == [e.kind for e in expected] and inline.collisions
+        assert [e.event.to_dict(planar=model.planar) for e in emitted] == \
+            [e.event.to_dict(planar=model.planar) for e in expected]
+        for got, want in zip(emitted, expected):
+            assert got.sample >= want.sample if got.kind == "identification" else got.sample == want.sample
+        worker.reset()  # a second stream on the same worker: the same events again
+        again = _stream(worker, log, finish=False)
+        pending = worker.finish()
+        assert [e.event.to_dict(planar=model.planar) for e in again + pending] == \
+            [e.event.to_dict(planar=model.planar) for e in expected]
+    assert worker._pool is None  # closed by the context manager
+    with pytest.raises(ValueError, match="identify_in must be one of step, process"):
+        Monitor(model, make("momentum"), log.dt, identify_in="thread")

@@ -44,6 +44,7 @@ def test_watch_a_file_prints_identifys_events_then_a_summary(paper_log, capsys):
     _same_as_identify(capsys, paper_log, records)
     summary = records[-1]
     assert summary["samples"] == 1923 and summary["bad_samples"] == 0 and summary["late_samples"] is None
+    assert summary["identify_in"] == "step"  # a file replayed as fast as it reads: each event at a fixed sample
     assert summary["robot"] == "planar3" and summary["dt"] == pytest.approx(1e-3)
     assert 0 < summary["step_us"]["p50"] <= summary["step_us"]["p99"] <= summary["step_us"]["max"]
     assert [e["delay_samples"] for e in summary["events"]] == [summary["detection_delay_samples"],
@@ -108,6 +109,10 @@ def test_watch_realtime_replays_on_the_logs_clock(paper_log, capsys):
     records = _lines(out)
     assert elapsed >= 1.9 and isinstance(records[-1]["late_samples"], int)
     assert [r["kind"] for r in records] == ["detection", "identification", "summary"]
+    assert records[-1]["identify_in"] == "process"  # a live stream: no step waits for the solver
+    _same_as_identify(capsys, paper_log, records)  # the worker's event is the step's
+    code, out, _ = call(capsys, "watch", str(paper_log), "--realtime", "--identify-in", "step")
+    assert code == 0 and _lines(out)[-1]["identify_in"] == "step"
 
 
 def test_watch_reads_a_foreign_csv_through_a_column_map(tmp_path, paper_log, capsys):

@@ -129,6 +129,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--udp", metavar="HOST:PORT", help="receive the lines as UDP datagrams on HOST:PORT instead")
     p.add_argument("--idle-timeout", type=float, metavar="S", help="with --udp: end after S seconds without a datagram")
     p.add_argument("--realtime", action="store_true", help="replay the source on its own clock (counts late samples)")
+    p.add_argument("--identify-in", choices=("step", "process"), default=None,
+                   help="identify a closed event in the step that closes it, or in a worker process so that no step "
+                        "waits for it (default: process with --realtime or --udp, step otherwise)")
     _robot_arg(p, default=None)
     p.add_argument("--columns", metavar="MAP.toml", help="column map for a foreign CSV stream (needs velocity columns)")
     p.add_argument("--estimator", default="momentum", help="estimator id or module:Class")

@@ -77,7 +77,7 @@ def cmd_watch(args: argparse.Namespace) -> int:
     summary = api.watch(args.source, robot=args.robot, ee=getattr(args, "ee", None), estimator=args.estimator,
                         model_file=args.model, thresholds=args.thresholds, threshold_window=args.threshold_window,
                         columns=args.columns, dt=args.dt, udp=args.udp, idle_timeout=args.idle_timeout,
-                        realtime=args.realtime, on_event=event, on_warning=warning)
+                        realtime=args.realtime, on_event=event, on_warning=warning, identify_in=args.identify_in)
     print(_json_line(summary), flush=True)
     return 130 if summary["interrupted"] else 0
 

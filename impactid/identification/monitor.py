@@ -15,7 +15,8 @@ would report for the same log, as soon as the samples that decide it have arrive
   event as ``identify_log`` closes it at the end of a log.
 
 The identification runs the offline stage (:func:`impactid.identification.stage.analyze`'s per-event
-solver) on the buffered slice of the event, inside the :meth:`Monitor.step` at which the event closes: its
+solver) on the buffered slice of the event, inside the :meth:`Monitor.step` at which the event closes (or, with
+``identify_in="process"``, in a worker process, reported by the first step after it is done): its
 cost (a closed form on the planar arm, a line of action or a contact particle filter on an n-DoF robot) is
 paid once per event, amortised over the event's samples (that one step takes the solver's time: on the
 order of milliseconds for the closed form and the line of action, far longer for a particle filter), and
@@ -32,6 +33,7 @@ joint-torque or force/torque sensors (Iskandar 2021) are refused.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, replace
 from typing import Any
@@ -46,6 +48,10 @@ from impactid.io.log import Sample
 from impactid.model.base import RobotModel
 
 KINDS = ("detection", "identification")
+IDENTIFY_IN = ("step", "process")
+"""Where :class:`Monitor` identifies a closed event: in the :meth:`Monitor.step` at which it closes (deterministic:
+the event is known at a fixed sample), or in a worker process (every step stays short; the event is reported by the
+first step after the worker has finished it, or by :meth:`Monitor.finish`)."""
 TRIM_CHUNK = 4096
 """Samples by which the buffers may outgrow what a next event can need before they are trimmed (at once)."""
 """What a :class:`MonitorEvent` reports: an event's detection, or its identification (when its window closed)."""
@@ -121,6 +127,12 @@ class Monitor:
         the calibration segment, or none with explicit thresholds, as offline).
     warmup : bool
         Warm the estimator's kernels before the first sample (see :meth:`Estimator.warmup`).
+    identify_in : str
+        ``"step"``: a closed event is identified in the step at which it closes (that step takes the solver's
+        time; the identification is known at a fixed sample).  ``"process"``: in a worker process started here
+        (and answered once before the first sample), so that no step waits for the solver; the identification,
+        the same event bit for bit, is reported by the first step after the worker has finished it, or by
+        :meth:`finish`.  :meth:`close` (or leaving a ``with`` block) stops the worker.
 
     Notes
     -----
@@ -133,7 +145,7 @@ class Monitor:
 
     def __init__(self, model: RobotModel, estimator: Estimator, dt: float, *, thresholds: Any = None,
                  calibrate_s: float = 0.25, config: StageConfig | None = None, prior: Prior | None = None,
-                 residual_std: Any = None, warmup: bool = True) -> None:
+                 residual_std: Any = None, warmup: bool = True, identify_in: str = "step") -> None:
         if not isinstance(estimator, Estimator):
             raise TypeError(f"Monitor needs an impactid Estimator instance, got {type(estimator).__name__}")
         if type(estimator).identification_residual is not Estimator.identification_residual:
@@ -149,6 +161,10 @@ class Monitor:
                              "q, qd, tau_m (and qdd) into single-contact residuals")
         if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):
             raise ValueError(f"the sample period must be a positive number of seconds, got {dt!r}")
+        if identify_in not in IDENTIFY_IN:
+            raise ValueError(f"identify_in must be one of {', '.join(IDENTIFY_IN)}, got {identify_in!r}")
+        self.identify_in = identify_in
+        self._pool: Any = None
         self.model = model
         self.estimator = estimator
         self.dt = float(dt)
@@ -185,6 +201,8 @@ class Monitor:
         self.lag = int(round(max(estimator.residual_delay(), 0.0) / self.dt))
         self._warmup = warmup
         self._trim_at = self.lag + TRIM_CHUNK
+        if identify_in == "process":
+            self._start_worker()
         self.reset()
 
     # ------------------------------------------------------------------ state
@@ -210,7 +228,39 @@ class Monitor:
         self._active: int | None = None  # first sample of the open event
         self._quiet_start = -1  # first sample of the current quiet run in the open event (-1: none)
         self._finished = False
+        for future in getattr(self, "_pending", []):  # a previous stream's identifications: not this one's
+            future.cancel()
+        self._pending: list[Any] = []  # identify_in="process": the events handed to the worker, oldest first
         return self
+
+    def _start_worker(self) -> None:
+        """Start the identification worker (one process, forked from this one where the platform allows, so
+        that it starts with this process's imports and compiled kernels) and wait until it answers once: the
+        first event does not pay for its start."""
+        import multiprocessing
+        import pickle
+        from concurrent.futures import ProcessPoolExecutor
+
+        method = "fork" if "fork" in multiprocessing.get_all_start_methods() else None
+        self._pool = ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context(method))
+        self._context = pickle.dumps((self.model, self.estimator.output, self.config, self.prior, self.lag))
+        self._pool.submit(_context, self._context).result()
+
+    def close(self) -> None:
+        """Stop the identification worker (``identify_in="process"``); pending identifications are dropped
+        (call :meth:`finish` first to collect them).  The monitor cannot identify in a worker afterwards."""
+        if self._pool is not None:
+            for future in self._pending:
+                future.cancel()
+            self._pending = []
+            self._pool.shutdown(wait=True, cancel_futures=True)
+            self._pool = None
+
+    def __enter__(self) -> "Monitor":
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self.close()
 
     def _set_levels(self) -> None:
         if self.thresholds is None:
@@ -252,6 +302,14 @@ class Monitor:
             Time that does not increase, a stream already finished, or a non-finite input (the estimator
             names it; call :meth:`reset` to restart).
         """
+        found = self._advance(t, q, qd, tau_m, qdd, base_wrench)
+        if self._pending and self._pending[0].done():  # identify_in="process": what the worker finished
+            ready = self._collect(self.n_samples - 1, self._last_t, wait=False)
+            self.events.extend(ready)
+            return found + ready
+        return found
+
+    def _advance(self, t: Any, q: Any, qd: Any, tau_m: Any, qdd: Any, base_wrench: Any) -> list[MonitorEvent]:
         t = float(t)
         if not t > self._last_t:
             raise ValueError(f"sample time {t!r} does not follow the previous one ({self._last_t!r})")
@@ -321,6 +379,7 @@ class Monitor:
         if self._active is not None:
             stop = self._quiet_start if self._quiet_start >= 0 else self.n_samples
             self._close(stop, self.n_samples - 1, out)
+        out.extend(self._collect(self.n_samples - 1, self._last_t, wait=True))
         self.events.extend(out)
         return out
 
@@ -379,20 +438,57 @@ class Monitor:
         self._active = None
         self._run_start = -1
         self._quiet_start = -1
-        out.append(self._identify(*job))
+        if self._pool is None:
+            out.append(self._identify(*job))
+            return
+        start, stop, first, t_list, q_list, r_list, period, count = job[:8]
+        self._pending.append(self._pool.submit(_identify_remote, self._context, start, stop, first, t_list, q_list,
+                                               r_list, period, count, self.thresholds, self.residual_std))
+
+    def _collect(self, k: int, t_k: float, wait: bool) -> list[MonitorEvent]:
+        """The worker's finished identifications, oldest first (all of them with ``wait``), as known at sample
+        ``k`` (time ``t_k``)."""
+        out = []
+        while self._pending and (wait or self._pending[0].done()):
+            event = self._pending.pop(0).result()
+            out.append(MonitorEvent(kind="identification", sample=k, t=t_k, event=event))
+        return out
 
     def _identify(self, start: int, stop: int, first: int, t_list: list[float], q_list: list[list[float]],
                   r_list: list[list[float]], period: float, count: int, k: int, t_k: float) -> MonitorEvent:
-        """The offline stage's solver on the event's samples (stream indices ``first``...), with one sample
-        extrapolated after the last, as the offline stage's clock extrapolates past a log's end."""
+        """The offline stage's solver on the event's samples (stream indices ``first``...), in this step."""
         assert self.thresholds is not None
-        t = np.array(t_list + [t_list[-1] + period])
-        q = np.array(q_list + [q_list[-1]])
-        r = np.array(r_list + [r_list[-1]])
-        found = Detection(start=start - first, stop=stop - first)
-        event = _one(found, r, q, self.model, t, self.thresholds, self.estimator.output, self.config, self.prior,
-                     self.lag, None, self.residual_std)
-        return MonitorEvent(kind="identification", sample=k, t=t_k, event=_shifted(event, first, count))
+        event = _solve(self.model, self.estimator.output, self.config, self.prior, self.lag, start, stop, first, t_list,
+                       q_list, r_list, period, count, self.thresholds, self.residual_std)
+        return MonitorEvent(kind="identification", sample=k, t=t_k, event=event)
+
+
+def _solve(model: RobotModel, output: str, config: StageConfig, prior: Prior, lag: int, start: int, stop: int,
+           first: int, t_list: list[float], q_list: list[list[float]], r_list: list[list[float]], period: float,
+           count: int, thresholds: np.ndarray, residual_std: np.ndarray | None) -> Event:
+    """The event [start, stop) identified from the buffered samples that start at stream index ``first``, with one
+    sample extrapolated after the last, as the offline stage's clock extrapolates past a log's end; on the stream's
+    indices."""
+    t = np.array(t_list + [t_list[-1] + period])
+    q = np.array(q_list + [q_list[-1]])
+    r = np.array(r_list + [r_list[-1]])
+    found = Detection(start=start - first, stop=stop - first)
+    event = _one(found, r, q, model, t, thresholds, output, config, prior, lag, None, residual_std)
+    return _shifted(event, first, count)
+
+
+@functools.lru_cache(maxsize=2)
+def _context(blob: bytes) -> tuple[Any, ...]:
+    """The worker's (model, output kind, stage config, prior, lag), unpickled once per monitor."""
+    import pickle
+
+    return tuple(pickle.loads(blob))
+
+
+def _identify_remote(blob: bytes, *job: Any) -> Event:
+    """:func:`_solve` in the worker process, its context (model, output kind, stage config, prior, lag) from
+    ``blob``: the same solver on the same samples, the same event."""
+    return _solve(*_context(blob), *job)
 
 
 def _shifted(event: Event, offset: int, count: int) -> Event:
