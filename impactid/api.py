@@ -1011,11 +1011,14 @@ def watch(source: Any = "-", *, robot: str | None = None, ee: str | None = None,
     def feed(sample: Any) -> None:
         mon = state["monitor"]
         period = mon.dt
-        if realtime:
+        if realtime:  # sleep until shortly before the sample is due, then wait for it on the clock (a sleep's
+            # wake-up overshoots by up to milliseconds on a loaded or virtual machine)
             due = timing["wall0"] + (sample.t - timing["t0"])
-            wait = due - time.perf_counter()
+            wait = due - time.perf_counter() - REALTIME_SPIN_S
             if wait > 0:
                 time.sleep(wait)
+            while time.perf_counter() < due:
+                pass
         start = time.perf_counter()
         try:
             found = mon.step(sample.t, sample.q, sample.qd, sample.tau_m, sample.qdd, sample.base_wrench)
@@ -1107,6 +1110,10 @@ def watch(source: Any = "-", *, robot: str | None = None, ee: str | None = None,
         "events": reported, "interrupted": interrupted,
     }
     return summary
+
+
+REALTIME_SPIN_S = 3e-4
+"""``watch --realtime``: how long before a sample is due the replay stops sleeping and watches the clock, s."""
 
 
 def _stream_name(source: Any, udp: str | None) -> str:

@@ -365,10 +365,7 @@ HEAD = 10
 """Row 0 of the compiled step's state: dt, started, load friction on, its smoothing, n, the model's scratch length,
 the torque noise, the velocity variance, the random-walk variance, the packed model's length."""
 
-STEP_SIGNATURES = (
-    "int64(float64[:, ::1], float64[::1], float64[::1], float64[::1], float64[::1])",
-    "int64(float64[:, ::1], float64[:], float64[:], float64[:], float64[::1])",
-)
+STEP_SIGNATURES = ("int64(float64[:, ::1], float64[::1], float64[::1], float64[::1], float64[::1])",)
 
 
 def _rows(n: int) -> dict[str, int]:

@@ -77,10 +77,7 @@ DIRECT_HEAD = 8
 then n entries each of the load coefficients, the previous q_dot, and scratch (q_ddot, inverse dynamics,
 transmitted torque), then the model's scratch and the packed model."""
 
-DIRECT_SIGNATURES = (
-    "int64(float64[::1], float64[::1], float64[::1], float64[::1], float64[::1], float64[::1])",
-    "int64(float64[::1], float64[:], float64[:], float64[:], float64[:], float64[::1])",
-)
+DIRECT_SIGNATURES = ("int64(float64[::1], float64[::1], float64[::1], float64[::1], float64[::1], float64[::1])",)
 NO_QDD = np.zeros(0)
 """What the step takes for "no measured acceleration" (it then differentiates q_dot)."""
 

@@ -248,7 +248,7 @@ class Monitor:
 
     def close(self) -> None:
         """Stop the identification worker (``identify_in="process"``); pending identifications are dropped
-        (call :meth:`finish` first to collect them).  The monitor cannot identify in a worker afterwards."""
+        (call :meth:`finish` first to collect them); the monitor identifies in the step afterwards."""
         if self._pool is not None:
             for future in self._pending:
                 future.cancel()
